@@ -1,0 +1,200 @@
+"""The `jaxwalk` command line.
+
+    jaxwalk simulate CONFIG [--set section.key=value ...] [--json] [--out FILE.npz]
+    jaxwalk keys WALKER
+
+Results go to stdout (a table, or one JSON object with `--json`); logs and progress
+go to stderr. Bad input exits with status 2 and one line saying what was wrong.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+
+EXIT_USAGE = 2
+
+
+def _log(msg: str) -> None:
+    print(f"jaxwalk: {msg}", file=sys.stderr, flush=True)
+
+
+def _num(x):
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def result_summary(cfg, res) -> dict:
+    """The JSON-ready summary of one rollout (see `jaxwalk simulate --json`)."""
+    import numpy as np
+
+    from ._strategies import OUTCOME_NAMES, PHASE_NAMES, REASON_NAMES
+
+    n = int(res.n_steps)
+    steps = [
+        {
+            "length": _num(res.step_length[k]),
+            "period": _num(res.step_period[k]),
+            "speed": _num(res.step_speed[k]),
+        }
+        for k in range(1, n + 1)
+    ]
+    outcome = OUTCOME_NAMES[int(res.outcome)]
+    gait = None
+    if outcome == "periodic":
+        gait = {
+            "step_length": _num(res.gait_length),
+            "step_period": _num(res.gait_period),
+            "speed": _num(res.gait_speed),
+        }
+    last = n
+    section = np.asarray(res.section_y[last]).tolist()
+    lead = int(res.section_lead[last])
+    return {
+        "walker": cfg.walker.name,
+        "outcome": outcome,
+        "reason": REASON_NAMES[int(res.reason)],
+        "steps": steps,
+        "gait": gait,
+        "section_state": section,
+        "section_phase": PHASE_NAMES[2 if lead == 1 else 0],
+        "t_end": _num(res.t_end),
+        "integration_steps": {"accepted": int(res.n_accepted), "rejected": int(res.n_rejected)},
+    }
+
+
+def compiled(fn, *args):
+    """(compiled callable, compile seconds) for an equinox-jitted `fn` at `args`."""
+    t0 = time.perf_counter()
+    comp = fn.lower(*args).compile()
+    return comp, time.perf_counter() - t0
+
+
+def cmd_simulate(args) -> int:
+    import jax
+    import numpy as np
+
+    from . import _io
+    from ._config import load_config
+    from ._rollout import simulate
+
+    cfg = load_config(args.config, args.set)
+    if args.out:
+        _io.check_writable(args.out)
+    model = cfg.model()
+    y0 = cfg.initial_state()
+    _log(f"{cfg.walker.name}: compiling the rollout ...")
+    run, compile_s = compiled(simulate, model, y0, cfg.options)
+    _log(f"compiled in {compile_s:.1f} s; simulating up to {cfg.options.t_max:g} s ...")
+    t0 = time.perf_counter()
+    res = jax.block_until_ready(run(model, y0, cfg.options))
+    wall_s = time.perf_counter() - t0
+    summary = result_summary(cfg, res)
+    summary["wall_s"] = wall_s
+    summary["compile_s"] = compile_s
+    _log(f"done in {wall_s:.2f} s: {summary['outcome']} after {len(summary['steps'])} steps")
+    if args.out:
+        arrays = {
+            k: getattr(res, k)
+            for k in (
+                "outcome", "reason", "t_end", "y_end", "n_steps", "step_length",
+                "step_period", "step_speed", "section_t", "section_y", "section_lead",
+            )
+        }
+        tr = res.trajectory
+        count = int(tr.count)
+        if cfg.options.n_save > 0:
+            arrays.update(
+                traj_t=np.asarray(tr.t)[:count], traj_y=np.asarray(tr.y)[:count],
+                traj_phase=np.asarray(tr.phase)[:count],
+                traj_contact_on=np.asarray(tr.contact_on)[:count],
+            )
+        _io.write_npz(
+            args.out, arrays,
+            meta={"kind": "jaxwalk.simulate", "config": cfg.raw, "summary": summary},
+        )
+        _log(f"wrote {args.out}")
+    if args.json:
+        print(json.dumps(summary))
+        return 0
+    print(f"walker: {cfg.walker.name}   ({cfg.path})")
+    print(f"{'step':>4}  {'length (m)':>11}  {'period (s)':>11}  {'speed (m/s)':>11}")
+    for k, s in enumerate(summary["steps"], 1):
+        cells = [s["length"], s["period"], s["speed"]]
+        print(f"{k:>4}  " + "  ".join(f"{c:11.5f}" if c is not None else f"{'nan':>11}"
+                                     for c in cells))
+    print(f"outcome: {summary['outcome']} ({summary['reason']}) at t = {summary['t_end']:.3f} s")
+    if summary["gait"]:
+        g = summary["gait"]
+        print(
+            f"gait: step length {g['step_length']:.4f} m, step period "
+            f"{g['step_period']:.4f} s, speed {g['speed']:.4f} m/s"
+        )
+    return 0
+
+
+def cmd_keys(args) -> int:
+    from ._config import ConfigError, describe_keys
+    from .walkers import WALKERS
+
+    if args.walker not in WALKERS:
+        raise ConfigError(
+            f"walker {args.walker!r}: unknown; allowed: {', '.join(sorted(WALKERS))}"
+        )
+    print(describe_keys(args.walker))
+    return 0
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, status 2
+        print(f"jaxwalk: error: {message}", file=sys.stderr)
+        raise SystemExit(EXIT_USAGE)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="jaxwalk", description="Periodic gaits of planar walkers in JAX.")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    def common(sp):
+        sp.add_argument("config", help="config file, or a bundled config name")
+        sp.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                        help="override a config value (repeatable)")
+        sp.add_argument("--json", action="store_true",
+                        help="print one JSON object on stdout")
+
+    sp = sub.add_parser("simulate", help="one rollout from the config's initial state")
+    common(sp)
+    sp.add_argument("--out", help="also write the result (and trajectory) as .npz")
+    sp.set_defaults(func=cmd_simulate)
+
+    sp = sub.add_parser("keys", help="list every config key of a walker")
+    sp.add_argument("walker")
+    sp.set_defaults(func=cmd_keys)
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    from ._config import ConfigError
+
+    try:
+        return args.func(args)
+    except ConfigError as e:
+        print(f"jaxwalk: error: {e}", file=sys.stderr)
+        return EXIT_USAGE
+    except OSError as e:
+        print(f"jaxwalk: error: {e}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("jaxwalk: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,333 @@
+"""Configs: TOML files, one per walker and study, validated before anything runs.
+
+A config has these sections (every key is documented in `configs/README.md` and
+by `jaxwalk keys WALKER`):
+
+- `[walker]`: `type` (a walker name: see `jaxwalk.WALKERS`).
+- `[params]`: the walker's model parameters.
+- `[contact]`: the contact law (Hunt-Crossley stiffness and damping, friction).
+- `[ground]`: slope, gravity and the optional step block.
+- `[initial]`: the walker's (reduced) initial state.
+- `[integrate]`, `[events]`, `[periodicity]`, `[output]`: options of the rollout.
+- further sections of the studies (for example `[grid]`) where a command reads them.
+
+Every problem is reported as a [`ConfigError`][] whose message names the key, the
+value and what is allowed, in one line.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.resources
+import math
+import os
+import tomllib
+from typing import Any
+
+from ._strategies import RolloutOptions
+from .walkers import WALKERS
+from .walkers._base import CONTACT_PARAMS, GROUND_PARAMS, Param, nonnegative, positive
+
+
+class ConfigError(ValueError):
+    """A config problem, worded for the user (one line)."""
+
+
+_SOLVERS = ("dopri5", "tsit5", "bosh3")
+
+OPTION_KEYS = {
+    "integrate": {
+        "solver": Param("dopri5", "-", "diffrax explicit Runge-Kutta solver",
+                        check=lambda v: v in _SOLVERS, allowed=" | ".join(_SOLVERS),
+                        kind=str),
+        "rtol": Param(1e-5, "-", "relative error tolerance", **positive()),
+        "atol": Param(1e-5, "-", "absolute error tolerance", **positive()),
+        "dt_max": Param(1e-4, "s", "largest integration step", **positive()),
+        "dt0": Param(1e-5, "s", "first integration step", **positive()),
+        "dt_min": Param(1e-10, "s", "a step below this means the rollout diverged",
+                        **positive()),
+        "t_max": Param(20.0, "s", "simulated time budget", **positive()),
+    },
+    "events": {
+        "force_threshold": Param(1e-6, "N", "a foot is loaded above this normal force",
+                                 **nonnegative()),
+        "phase_timeout": Param(2.0, "s", "a phase longer than this ends as timeout",
+                               **positive()),
+        "min_hip_height": Param(0.5, "leg lengths", "fall below this hip height",
+                                check=lambda v: 0 <= v < 1, allowed="in [0, 1)"),
+        "max_rate": Param(1e3, "m/s, rad/s", "diverged above this generalised speed",
+                          **positive()),
+        "max_steps": Param(64, "-", "steps recorded (the rollout ends when full)",
+                           check=lambda v: 1 <= v <= 100_000, allowed="1..100000",
+                           kind=int),
+    },
+    "periodicity": {
+        "n_check": Param(5, "-", "N_c: steps in the periodicity test",
+                         check=lambda v: v >= 2, allowed=">= 2", kind=int),
+        "eps": Param(5e-5, "m/s", "eps_c: std of the average speeds below this",
+                     **positive()),
+        "stop_when_periodic": Param(True, "-", "end the rollout once periodic",
+                                    kind=bool),
+    },
+    "output": {
+        "n_save": Param(0, "-", "trajectory samples to keep (0 = none)",
+                        check=lambda v: 0 <= v <= 1_000_000, allowed="0..1000000",
+                        kind=int),
+        "save_dt": Param(0.01, "s", "time between trajectory samples (>= dt_max)",
+                         **positive()),
+    },
+}
+
+MODEL_SECTIONS = ("params", "contact", "ground", "initial")
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    """A validated config.
+
+    - `walker`: the [`Walker`][jaxwalk.walkers._base.Walker] kind.
+    - `params`: flat dict of model parameters (`[params]`, `[contact]`, `[ground]`).
+    - `initial`: the `[initial]` values.
+    - `options`: [`RolloutOptions`][jaxwalk.RolloutOptions].
+    - `raw`: the merged TOML document (defaults filled in), for records.
+    - `extra`: the sections the rollout does not read (for study commands).
+    - `path`: the file it came from.
+    """
+
+    walker: Any
+    params: dict
+    initial: dict
+    options: RolloutOptions
+    raw: dict
+    extra: dict
+    path: str
+
+    def model(self):
+        return self.walker.build(self.params)
+
+    def initial_state(self):
+        return self.walker.initial_state(self.params, self.initial)
+
+
+def _fmt(v):
+    return repr(v) if isinstance(v, str) else str(v)
+
+
+def _coerce(where: str, value, spec: Param):
+    kind = spec.kind
+    if kind is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(f"{where} = {_fmt(value)}: must be a number")
+        value = float(value)
+        if not math.isfinite(value) and where.split(".")[-1] not in ("step_x0", "step_x1"):
+            raise ConfigError(f"{where} = {_fmt(value)}: must be finite")
+    elif kind is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{where} = {_fmt(value)}: must be an integer")
+    elif kind is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where} = {_fmt(value)}: must be true or false")
+    elif kind is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{where} = {_fmt(value)}: must be a string")
+    elif kind is list:
+        if not isinstance(value, list) or not all(
+            isinstance(x, int | float) and not isinstance(x, bool) for x in value
+        ):
+            raise ConfigError(f"{where} = {_fmt(value)}: must be a list of numbers")
+        value = [float(x) for x in value]
+    if spec.check is not None and not spec.check(value):
+        raise ConfigError(f"{where} = {_fmt(value)}: must be {spec.allowed}")
+    return value
+
+
+def _section(doc: dict, name: str, spec: dict, *, required_ok=False) -> dict:
+    given = doc.get(name, {})
+    if not isinstance(given, dict):
+        raise ConfigError(f"[{name}] must be a table of keys")
+    for key in given:
+        if key not in spec:
+            allowed = ", ".join(sorted(spec)) or "(none)"
+            raise ConfigError(f"{name}.{key}: unknown key; allowed: {allowed}")
+    out = {}
+    for key, p in spec.items():
+        if key in given:
+            out[key] = _coerce(f"{name}.{key}", given[key], p)
+        elif p.default is None and not required_ok and p.kind is not list:
+            raise ConfigError(f"{name}.{key}: missing required value ({p.doc}, {p.unit})")
+        else:
+            out[key] = p.default
+    return out
+
+
+def parse_override(item: str) -> tuple[list[str], Any]:
+    """`section.key=value` -> (["section", "key"], value); value read as TOML, else
+    taken as a string."""
+    if "=" not in item:
+        raise ConfigError(f"--set {item!r}: expected section.key=value")
+    path, text = item.split("=", 1)
+    keys = path.strip().split(".")
+    if len(keys) < 2 or not all(keys):
+        raise ConfigError(f"--set {item!r}: the key must be section.key")
+    try:
+        value = tomllib.loads(f"v = {text.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = text.strip()
+    return keys, value
+
+
+def apply_overrides(doc: dict, overrides) -> dict:
+    doc = {k: (dict(v) if isinstance(v, dict) else v) for k, v in doc.items()}
+    for item in overrides or ():
+        keys, value = parse_override(item)
+        node = doc
+        for k in keys[:-1]:
+            nxt = node.get(k)
+            if nxt is None:
+                nxt = node[k] = {}
+            elif not isinstance(nxt, dict):
+                raise ConfigError(f"--set {item!r}: {k} is not a section")
+            else:
+                nxt = node[k] = dict(nxt)
+            node = nxt
+        node[keys[-1]] = value
+    return doc
+
+
+def resolve_path(path: str) -> str:
+    """A config path, or the name of a bundled config (`compass`, `flatfoot`, ...)."""
+    if os.path.exists(path):
+        return path
+    name = path if path.endswith(".toml") else path + ".toml"
+    try:
+        bundled = importlib.resources.files("jaxwalk.configs") / os.path.basename(name)
+        if bundled.is_file():
+            return str(bundled)
+    except ModuleNotFoundError:  # pragma: no cover - running from a bare source tree
+        pass
+    raise ConfigError(f"config {path!r}: no such file (nor a bundled config of that name)")
+
+
+def read_toml(path: str) -> dict:
+    path = resolve_path(path)
+    try:
+        with open(path, "rb") as f:
+            return tomllib.load(f)
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"config {path!r}: not valid TOML ({e})") from None
+    except OSError as e:
+        raise ConfigError(f"config {path!r}: cannot be read ({e.strerror})") from None
+
+
+def load_config(path: str, overrides=(), *, extra_sections: dict | None = None) -> Config:
+    """Read, override (`section.key=value` strings) and validate a config.
+
+    `extra_sections` maps the names of further sections a command reads to their
+    key specs (or to None to accept them unchecked)."""
+    doc = apply_overrides(read_toml(path), overrides)
+    return config_from_dict(doc, path=path, extra_sections=extra_sections)
+
+
+def config_from_dict(doc: dict, *, path="<dict>", extra_sections=None) -> Config:
+    extra_sections = dict(extra_sections or {})
+    known = {"walker", *MODEL_SECTIONS, *OPTION_KEYS, *extra_sections}
+    for sec in doc:
+        if sec not in known:
+            raise ConfigError(f"[{sec}]: unknown section; allowed: {', '.join(sorted(known))}")
+    wsec = doc.get("walker", {})
+    if not isinstance(wsec, dict) or "type" not in wsec:
+        raise ConfigError(
+            f"walker.type: missing required value (one of {', '.join(sorted(WALKERS))})"
+        )
+    for key in wsec:
+        if key != "type":
+            raise ConfigError(f"walker.{key}: unknown key; allowed: type")
+    wtype = wsec["type"]
+    if wtype not in WALKERS:
+        raise ConfigError(
+            f"walker.type = {_fmt(wtype)}: must be one of {', '.join(sorted(WALKERS))}"
+        )
+    walker = WALKERS[wtype]
+    params = {}
+    params.update(_section(doc, "params", walker.params))
+    params.update(_section(doc, "contact", CONTACT_PARAMS))
+    params.update(_section(doc, "ground", GROUND_PARAMS))
+    initial = _section(doc, "initial", walker.initial)
+    if (initial.get("q") is None) != (initial.get("qd") is None):
+        raise ConfigError("initial.q and initial.qd: give both or neither")
+    if initial.get("q") is not None:
+        for key in ("q", "qd"):
+            if len(initial[key]) != walker.n_q:
+                raise ConfigError(
+                    f"initial.{key} = {initial[key]}: must have {walker.n_q} entries"
+                )
+    params = walker.prepare(params)
+    for key, value, message in walker.cross_checks(params):
+        raise ConfigError(f"{key} = {_fmt(value)}: {message}")
+
+    opt = {sec: _section(doc, sec, spec) for sec, spec in OPTION_KEYS.items()}
+    if opt["output"]["n_save"] > 0 and opt["output"]["save_dt"] < opt["integrate"]["dt_max"]:
+        raise ConfigError(
+            f"output.save_dt = {opt['output']['save_dt']}: must be >= integrate.dt_max"
+            f" = {opt['integrate']['dt_max']}"
+        )
+    if opt["integrate"]["dt0"] > opt["integrate"]["dt_max"]:
+        raise ConfigError(
+            f"integrate.dt0 = {opt['integrate']['dt0']}: must be <= integrate.dt_max"
+        )
+    options = RolloutOptions(
+        **opt["integrate"],
+        force_threshold=opt["events"]["force_threshold"],
+        phase_timeout=opt["events"]["phase_timeout"],
+        min_hip_height=opt["events"]["min_hip_height"],
+        max_rate=opt["events"]["max_rate"],
+        max_steps=opt["events"]["max_steps"],
+        n_check=opt["periodicity"]["n_check"],
+        eps_check=opt["periodicity"]["eps"],
+        stop_when_periodic=opt["periodicity"]["stop_when_periodic"],
+        n_save=opt["output"]["n_save"],
+        save_dt=opt["output"]["save_dt"],
+    )
+    if options.n_check > options.max_steps:
+        raise ConfigError(
+            f"periodicity.n_check = {options.n_check}: must be <= events.max_steps"
+            f" = {options.max_steps}"
+        )
+    extra = {}
+    for sec, spec in extra_sections.items():
+        if spec is None:
+            extra[sec] = doc.get(sec, {})
+        else:
+            extra[sec] = _section(doc, sec, spec)
+    raw = {
+        "walker": {"type": wtype},
+        "params": {k: params[k] for k in walker.params},
+        "contact": {k: params[k] for k in CONTACT_PARAMS},
+        "ground": {k: params[k] for k in GROUND_PARAMS},
+        "initial": {k: v for k, v in initial.items() if v is not None},
+        **opt,
+        **{k: v for k, v in extra.items()},
+    }
+    return Config(
+        walker=walker, params=params, initial=initial, options=options, raw=raw,
+        extra=extra, path=path,
+    )
+
+
+def describe_keys(walker_name: str) -> str:
+    """A table of every config key of a walker (for `jaxwalk keys`)."""
+    walker = WALKERS[walker_name]
+    rows = [("walker.type", walker_name, "-", "walker kind")]
+    sections = {
+        "params": walker.params, "contact": CONTACT_PARAMS, "ground": GROUND_PARAMS,
+        "initial": walker.initial, **OPTION_KEYS,
+    }
+    for sec, spec in sections.items():
+        for key, p in spec.items():
+            default = "required" if p.default is None and p.kind is not list else p.default
+            doc = p.doc + (f" ({p.allowed})" if p.allowed else "")
+            rows.append((f"{sec}.{key}", default, p.unit, doc))
+    w = [max(len(str(r[i])) for r in rows) for i in range(3)]
+    return "\n".join(
+        f"{r[0]:<{w[0]}}  {str(r[1]):<{w[1]}}  {r[2]:<{w[2]}}  {r[3]}" for r in rows
+    )

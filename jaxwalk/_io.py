@@ -1,0 +1,53 @@
+"""Files: written whole or not at all (temporary name, then rename)."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import tempfile
+
+import numpy as np
+
+
+@contextlib.contextmanager
+def atomic_path(path: str):
+    """Yield a temporary path beside `path`; rename it onto `path` on success,
+    remove it on any error or interrupt, so readers never see a partial file."""
+    directory = os.path.dirname(os.path.abspath(path)) or "."
+    base = os.path.basename(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{base}.", suffix=".part", dir=directory)
+    os.close(fd)
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.remove(tmp)
+        raise
+
+
+def write_json(path: str, obj) -> None:
+    with atomic_path(path) as tmp:
+        with open(tmp, "w") as f:
+            json.dump(obj, f, indent=2)
+            f.write("\n")
+
+
+def write_npz(path: str, arrays: dict, meta: dict | None = None) -> None:
+    """Write arrays (and a JSON `meta` string) as .npz, atomically."""
+    data = {k: np.asarray(v) for k, v in arrays.items()}
+    if meta is not None:
+        data["meta_json"] = np.asarray(json.dumps(meta))
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as f:
+            np.savez(f, **data)
+
+
+def check_writable(path: str) -> None:
+    """Raise OSError early if a file cannot be created at `path`."""
+    directory = os.path.dirname(os.path.abspath(path)) or "."
+    if not os.path.isdir(directory):
+        raise OSError(f"folder {directory!r} does not exist")
+    if not os.access(directory, os.W_OK):
+        raise OSError(f"folder {directory!r} is not writable")

@@ -1,0 +1,249 @@
+r"""The general model of a planar tree-shaped walker.
+
+A walker is a floating base (the hip, coordinates $x, y$ in the slope frame) with a
+tree of rigid bodies hanging from it by revolute joints. The generalised coordinates
+are
+
+$$q = (x_\mathrm{hip}, y_\mathrm{hip}, \varphi_1, \dots, \varphi_{n_b}),$$
+
+one *absolute* angle per body. **Angle convention:** $\varphi$ is measured from the
+downward normal of the slope, counter-clockwise positive (x runs downhill, y is the
+slope normal). A leg whose foot is ahead of the hip (larger x) has $\varphi > 0$; a
+stance leg that the hip vaults over rotates with $\dot\varphi < 0$, as in the grids of
+the study.
+
+Each body has a local frame that coincides with the world axes at $\varphi = 0$: a
+point with local coordinates $p$ sits at $o + R(\varphi) p$, where $o$ is the body's
+joint (for a root body, the hip). A leg of length $l$ hanging from the hip has its end
+at local $(0, -l)$.
+
+The static [`Structure`][] (which bodies, joints, contacts, guards, which strategies)
+is kept apart from the traced arrays of [`Model`][] (masses, lengths, stiffnesses,
+slope, ...), so that `jax.vmap` over model parameters runs one compiled program.
+Walkers are made with [`ModelBuilder`][] inside a pure function of their parameters.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import equinox as eqx
+import jax.numpy as jnp
+from jaxtyping import Array, Float
+
+from ._contact import ContactLaw, Ground
+
+HIP = -1  # body index of the floating base
+
+
+@dataclasses.dataclass(frozen=True)
+class Structure:
+    """Static description of a walker (hashable, never traced).
+
+    **Fields:**
+
+    - `name`: walker name.
+    - `body_names`: one name per body, in the order of their angles in `q`.
+    - `parents`: parent body of each body (`HIP` = -1 for bodies on the hip joint);
+      parents come before children.
+    - `lumped_bodies`: body carrying each lumped mass (`HIP` for the hip).
+    - `contact_bodies`: body of each contact (point or arc).
+    - `contact_feet`: foot index of each contact (contacts are switched per foot).
+    - `foot_names`: one name per foot (foot 0 is the left foot, 1 the right).
+    - `torsion_pairs`: (a, b) body pairs of the torsional spring-dampers; the element
+      acts on the relative angle $\varphi_a - \varphi_b$.
+    - `actuator_pairs`: (a, b) body pairs of the actuator torques.
+    - `guard_bodies`: body of each guard point (parts that must stay off the ground).
+    - `strategies`: the event strategies, applied in order after every step.
+    """
+
+    name: str
+    body_names: tuple[str, ...]
+    parents: tuple[int, ...]
+    lumped_bodies: tuple[int, ...]
+    contact_bodies: tuple[int, ...]
+    contact_feet: tuple[int, ...]
+    foot_names: tuple[str, ...]
+    torsion_pairs: tuple[tuple[int, int], ...]
+    actuator_pairs: tuple[tuple[int, int], ...]
+    guard_bodies: tuple[int, ...]
+    strategies: tuple = ()
+
+    @property
+    def n_bodies(self) -> int:
+        return len(self.body_names)
+
+    @property
+    def n_q(self) -> int:
+        return 2 + self.n_bodies
+
+    @property
+    def n_feet(self) -> int:
+        return len(self.foot_names)
+
+    @property
+    def n_contacts(self) -> int:
+        return len(self.contact_bodies)
+
+
+class Model(eqx.Module):
+    """A walker: static structure plus traced parameters.
+
+    **Fields** (shapes after the name; `nb` bodies, `nl` lumped masses, `nc` contacts,
+    `nt` torsional elements, `na` actuators, `ng` guard points):
+
+    - `structure`: the static [`Structure`][].
+    - `mass (nb,)`, `com (nb, 2)`, `inertia (nb,)`: body mass, centre of mass in the
+      body frame, inertia about the centre of mass.
+    - `attach (nb, 2)`: the joint of each body in its parent's frame (hip: offset
+      from the hip point, normally 0).
+    - `lumped_mass (nl,)`, `lumped_pos (nl, 2)`: point masses on bodies.
+    - `contact_pos (nc, 2)`, `contact_radius (nc,)`: contact point, or centre of a
+      contact arc, in its body's frame, and the arc radius (0 = point contact).
+    - `torsion_k`, `torsion_c`, `torsion_theta0 (nt,)`: spring stiffness (N m/rad),
+      damping (N m s/rad) and rest angle of each torsional element.
+    - `actuator_torque (na,)`: torque magnitude (N m) of each actuator when switched on.
+    - `guard_pos (ng, 2)`: guard points in their body frames.
+    - `law`: [`ContactLaw`][]; `ground`: [`Ground`][].
+    - `ref_length`: leg length (m), the scale of fall detection.
+    """
+
+    structure: Structure = eqx.field(static=True)
+    mass: Float[Array, " nb"]
+    com: Float[Array, "nb 2"]
+    inertia: Float[Array, " nb"]
+    attach: Float[Array, "nb 2"]
+    lumped_mass: Float[Array, " nl"]
+    lumped_pos: Float[Array, "nl 2"]
+    contact_pos: Float[Array, "nc 2"]
+    contact_radius: Float[Array, " nc"]
+    torsion_k: Float[Array, " nt"]
+    torsion_c: Float[Array, " nt"]
+    torsion_theta0: Float[Array, " nt"]
+    actuator_torque: Float[Array, " na"]
+    guard_pos: Float[Array, "ng 2"]
+    law: ContactLaw
+    ground: Ground
+    ref_length: Float[Array, ""]
+
+    @property
+    def total_mass(self):
+        return jnp.sum(self.mass) + jnp.sum(self.lumped_mass)
+
+
+def _f(x):
+    return jnp.asarray(x, dtype=float)
+
+
+def _stack(rows, shape):
+    if not rows:
+        return jnp.zeros((0,) + shape)
+    return jnp.stack([jnp.broadcast_to(_f(r), shape) for r in rows])
+
+
+class ModelBuilder:
+    """Builds a [`Model`][] from bodies, joints, masses, contacts and force elements.
+
+    Values may be traced JAX arrays: call the builder inside a pure function of the
+    walker's parameters and `jax.vmap` that function.
+
+    ```python
+    b = ModelBuilder("compass")
+    left = b.body("left_leg", parent=HIP, mass=m, com=(0, -bb), inertia=m * rg**2)
+    b.lumped(HIP, mass=M)
+    b.contact(left, pos=(0, -(l - rho)), radius=rho, foot="left")
+    ...
+    model = b.build(law=law, ground=ground, ref_length=l)
+    ```
+    """
+
+    def __init__(self, name: str):
+        self.name = name
+        self._bodies: list[tuple] = []
+        self._lumped: list[tuple] = []
+        self._contacts: list[tuple] = []
+        self._feet: list[str] = []
+        self._torsion: list[tuple] = []
+        self._actuators: list[tuple] = []
+        self._guards: list[tuple] = []
+
+    def _check_body(self, body: int, what: str):
+        if not (body == HIP or 0 <= body < len(self._bodies)):
+            raise ValueError(f"{what}: unknown body index {body}")
+
+    def body(self, name, *, parent=HIP, mass, com, inertia, attach=(0.0, 0.0)) -> int:
+        """Add a rigid body on a revolute joint at `attach` (parent frame); returns its
+        index."""
+        self._check_body(parent, f"body {name!r}")
+        self._bodies.append((name, parent, mass, com, inertia, attach))
+        return len(self._bodies) - 1
+
+    def lumped(self, body, *, mass, pos=(0.0, 0.0)):
+        """Add a point mass at `pos` in the frame of `body` (`HIP` for the hip)."""
+        self._check_body(body, "lumped mass")
+        self._lumped.append((body, mass, pos))
+
+    def contact(self, body, *, pos, radius=0.0, foot: str):
+        """Add a contact point (radius 0) or arc centred at `pos` on `body`, part of
+        the foot named `foot` (contacts are switched on and off per foot)."""
+        self._check_body(body, "contact")
+        if foot not in self._feet:
+            self._feet.append(foot)
+        self._contacts.append((body, pos, radius, self._feet.index(foot)))
+
+    def torsion(self, a, b, *, k=0.0, c=0.0, theta0=0.0):
+        r"""Add a torsional spring-damper on the relative angle
+        $\theta = \varphi_a - \varphi_b$: it applies $\tau = -k(\theta - \theta_0) -
+        c\dot\theta$ to `a` and $-\tau$ to `b`."""
+        self._check_body(a, "torsion")
+        self._check_body(b, "torsion")
+        self._torsion.append(((a, b), k, c, theta0))
+
+    def actuator(self, a, b, *, torque=0.0) -> int:
+        """Add an actuator applying `gate * torque` to `a` and the reaction to `b`;
+        the gate (in [-1, 1]) is set by a strategy. Returns its index."""
+        self._actuators.append(((a, b), torque))
+        return len(self._actuators) - 1
+
+    def guard(self, body, *, pos=(0.0, 0.0)):
+        """Add a guard point: the walker has fallen if it goes below the ground."""
+        self._check_body(body, "guard")
+        self._guards.append((body, pos))
+
+    def build(self, *, law: ContactLaw, ground: Ground, ref_length, strategies=()):
+        if not self._bodies:
+            raise ValueError("a walker needs at least one body")
+        if len(self._feet) < 1:
+            raise ValueError("a walker needs at least one foot contact")
+        structure = Structure(
+            name=self.name,
+            body_names=tuple(b[0] for b in self._bodies),
+            parents=tuple(b[1] for b in self._bodies),
+            lumped_bodies=tuple(x[0] for x in self._lumped),
+            contact_bodies=tuple(c[0] for c in self._contacts),
+            contact_feet=tuple(c[3] for c in self._contacts),
+            foot_names=tuple(self._feet),
+            torsion_pairs=tuple(t[0] for t in self._torsion),
+            actuator_pairs=tuple(a[0] for a in self._actuators),
+            guard_bodies=tuple(g[0] for g in self._guards),
+            strategies=tuple(strategies),
+        )
+        return Model(
+            structure=structure,
+            mass=_stack([b[2] for b in self._bodies], ()),
+            com=_stack([b[3] for b in self._bodies], (2,)),
+            inertia=_stack([b[4] for b in self._bodies], ()),
+            attach=_stack([b[5] for b in self._bodies], (2,)),
+            lumped_mass=_stack([x[1] for x in self._lumped], ()),
+            lumped_pos=_stack([x[2] for x in self._lumped], (2,)),
+            contact_pos=_stack([c[1] for c in self._contacts], (2,)),
+            contact_radius=_stack([c[2] for c in self._contacts], ()),
+            torsion_k=_stack([t[1] for t in self._torsion], ()),
+            torsion_c=_stack([t[2] for t in self._torsion], ()),
+            torsion_theta0=_stack([t[3] for t in self._torsion], ()),
+            actuator_torque=_stack([a[1] for a in self._actuators], ()),
+            guard_pos=_stack([g[1] for g in self._guards], (2,)),
+            law=law,
+            ground=ground,
+            ref_length=_f(ref_length),
+        )

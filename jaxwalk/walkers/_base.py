@@ -1,0 +1,115 @@
+"""What a walker provides: parameters, a model builder and a reduced initial state."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Callable
+
+import jax.numpy as jnp
+
+from .._contact import ContactLaw, Ground
+
+
+@dataclasses.dataclass(frozen=True)
+class Param:
+    """One configurable value: default (None = required), unit, doc and the check
+    that it must pass (a predicate and its wording)."""
+
+    default: object
+    unit: str
+    doc: str
+    check: Callable | None = None
+    allowed: str = ""
+    kind: type = float
+
+
+def positive():
+    return dict(check=lambda v: v > 0, allowed="> 0")
+
+
+def nonnegative():
+    return dict(check=lambda v: v >= 0, allowed=">= 0")
+
+
+@dataclasses.dataclass(frozen=True)
+class Walker:
+    """A walker kind.
+
+    - `name`: the `walker.type` of its configs.
+    - `params`: the `[params]` keys.
+    - `initial`: the `[initial]` keys of the reduced initial state.
+    - `build(p) -> Model`: pure function of the parameter dict `p` (all config
+      sections flattened: `p["l"]`, `p["k_c"]`, `p["slope"]`, ...).
+    - `initial_state(p, init) -> y0`: the full state from the reduced one.
+    - `cross_checks(p) -> list[(key, value, message)]`: physical consistency checks.
+    - `n_q`: number of generalised coordinates.
+    - `prepare(p) -> p`: derived parameter values, applied before the checks.
+    """
+
+    name: str
+    doc: str
+    params: dict
+    initial: dict
+    build: Callable
+    initial_state: Callable
+    cross_checks: Callable
+    n_q: int
+    prepare: Callable = lambda p: p  # fills derived values (e.g. a Table III case)
+
+
+CONTACT_PARAMS = {
+    "k_c": Param(None, "N m^-1.5", "Hunt-Crossley contact stiffness", **positive()),
+    "c_c": Param(None, "N s m^-2.5", "Hunt-Crossley contact damping", **nonnegative()),
+    "mu_s": Param(0.5, "-", "static friction coefficient", **nonnegative()),
+    "mu_d": Param(0.4, "-", "dynamic friction coefficient (<= mu_s)", **nonnegative()),
+    "v_s": Param(0.01, "m/s", "slip speed where mu_s is reached", **positive()),
+    "v_d": Param(0.02, "m/s", "slip speed where mu_d is reached (> v_s)", **positive()),
+    "smooth_depth": Param(
+        1e-7, "m", "smoothing width of the contact onset (0 = exact law)", **nonnegative()
+    ),
+    "smooth_rate": Param(
+        1e-6, "m/s", "smoothing width of the force clip at zero (0 = exact)",
+        **nonnegative(),
+    ),
+}
+
+GROUND_PARAMS = {
+    "slope_deg": Param(0.0, "deg", "slope angle gamma (downhill is +x)",
+                       check=lambda v: -45 < v < 45, allowed="in (-45, 45)"),
+    "g": Param(9.81, "m/s^2", "gravitational acceleration", **positive()),
+    "step_height": Param(0.0, "m", "height of the step block (> 0 up, < 0 down)",
+                         check=lambda v: abs(v) < 1.0, allowed="|h| < 1 m"),
+    "step_x0": Param(1e9, "m", "slope coordinate where the block starts"),
+    "step_x1": Param(2e9, "m", "slope coordinate where the block ends (> step_x0)"),
+    "edge_width": Param(1e-4, "m", "smoothing width of the block edges (0 = sharp)",
+                        **nonnegative()),
+}
+
+
+def contact_law(p) -> ContactLaw:
+    f = lambda k: jnp.asarray(p[k], dtype=float)  # noqa: E731
+    return ContactLaw(
+        k_c=f("k_c"), c_c=f("c_c"), mu_s=f("mu_s"), mu_d=f("mu_d"), v_s=f("v_s"),
+        v_d=f("v_d"), smooth_depth=f("smooth_depth"), smooth_rate=f("smooth_rate"),
+    )
+
+
+def ground(p) -> Ground:
+    f = lambda k: jnp.asarray(p[k], dtype=float)  # noqa: E731
+    return Ground(
+        slope=jnp.deg2rad(f("slope_deg")), gravity=f("g"), step_height=f("step_height"),
+        step_x0=f("step_x0"), step_x1=f("step_x1"), edge_width=f("edge_width"),
+    )
+
+
+def common_checks(p):
+    out = []
+    if p["mu_d"] > p["mu_s"]:
+        out.append(("contact.mu_d", p["mu_d"], f"must be <= contact.mu_s = {p['mu_s']}"))
+    if p["v_d"] <= p["v_s"]:
+        out.append(("contact.v_d", p["v_d"], f"must be > contact.v_s = {p['v_s']}"))
+    if p["step_x1"] <= p["step_x0"]:
+        out.append(
+            ("ground.step_x1", p["step_x1"], f"must be > ground.step_x0 = {p['step_x0']}")
+        )
+    return out
