@@ -93,11 +93,12 @@ def normal_force(delta, delta_dot, law: ContactLaw):
     $F_n = \max(k_c \delta^n + c_c \delta^n \dot\delta, 0)$, $n = 1.5$,
     zero for $\delta \le 0$.
 
-    With smoothing, $\delta$ is replaced by a softplus of width `smooth_depth` and the
-    clip by a softplus of width `smooth_rate` on $k_c/c_c + \dot\delta$ (in m/s).
+    With smoothing, $\max(\delta, 0)$ is replaced by a C1 smooth ramp of width
+    `smooth_depth` and the clip by one of width `smooth_rate` on
+    $k_c/c_c + \dot\delta$ (in m/s); see `jaxwalk._smooth`.
     """
     d = smooth_relu(delta, law.smooth_depth)
-    dn = d**HC_EXPONENT
+    dn = d * jnp.sqrt(d)  # d ** 1.5, without a pow
     # max(k + c*dd, 0) = c * max(k/c + dd, 0) for c > 0; exact max when c == 0.
     has_c = law.c_c > 0
     c_safe = jnp.where(has_c, law.c_c, 1.0)

@@ -1,17 +1,26 @@
 r"""Equations of motion of a [`Model`][], as pure functions.
 
-With the positions $p_k(q)$ of all mass points (body centres of mass and lumped
-masses), the kinetic energy is
-$T = \tfrac12 \sum_k m_k |J_k \dot q|^2 + \tfrac12 \sum_b I_b \dot\varphi_b^2$,
-$J_k = \partial p_k / \partial q$. Lagrange's equations then read
+With absolute body angles, every point of the tree sits at
+$p = p_\mathrm{hip} + c + \sum_j r_j$, one vector $r_j = R(\varphi_j) a_j$ per body
+$j$ on its path from the hip ($a_j$: the next joint, or the point itself, in body
+$j$'s frame). Hence, exactly and for any walker made with the builder,
+
+$$\frac{\partial p}{\partial (x, y)} = I,\qquad
+\frac{\partial p}{\partial \varphi_j} = r_j^\perp = (-r_{j,y}, r_{j,x}),\qquad
+a^0 = \dot J \dot q = -\sum_j \dot\varphi_j^2 r_j .$$
+
+The kinetic energy $T = \tfrac12\sum_k m_k |J_k\dot q|^2 + \tfrac12\sum_b I_b
+\dot\varphi_b^2$ gives Lagrange's equations
 
 $$M(q)\,\ddot q = \sum_k m_k J_k^\top (g - a_k^0) + Q_\mathrm{joint} +
 Q_\mathrm{contact} + Q_\mathrm{act},\qquad M = \sum_k m_k J_k^\top J_k +
-\mathrm{diag}(0, 0, I_b),$$
+\mathrm{diag}(0, 0, I_b).$$
 
-where $a_k^0 = \dot J_k \dot q$ is the velocity-product part of the acceleration of
-point $k$. $J_k$ and $a_k^0$ come from JAX forward-mode autodiff of the kinematics,
-so any walker made with the builder gets exact equations with no hand derivation.
+Everything is written as scalar expressions over the static structure (at trace
+time), so that under `jax.vmap` each becomes one fused vector operation over the
+batch instead of thousands of tiny matrix products; the tests check $M$ against the
+Hessian of $T$ obtained by autodiff and the motion against an independent scipy
+integration.
 """
 
 from __future__ import annotations
@@ -56,150 +65,200 @@ class ContactInfo(eqx.Module):
     x: Array
 
 
-def _rotate(phi, p):
-    c, s = jnp.cos(phi), jnp.sin(phi)
-    return jnp.stack([c * p[..., 0] - s * p[..., 1], s * p[..., 0] + c * p[..., 1]], -1)
+class _Point:
+    """A point of the tree: world position and its per-body arm vectors."""
+
+    __slots__ = ("x", "y", "terms")
+
+    def __init__(self, x, y, terms):
+        self.x, self.y, self.terms = x, y, terms
 
 
-def _idx(bodies, n_bodies):
-    # HIP (-1) maps to the extra last slot of the extended arrays.
-    return np.array([n_bodies if b == HIP else b for b in bodies], dtype=np.int32)
+class Kinematics:
+    """Kinematics of a model at (q, qd), as scalar expressions (see module doc)."""
+
+    def __init__(self, model: Model, q, qd=None):
+        st = model.structure
+        self.model = model
+        self.nb = st.n_bodies
+        self.q, self.qd = q, qd
+        phi = [q[2 + b] for b in range(self.nb)]
+        # The barrier makes XLA compute each sine and cosine once and keep it,
+        # instead of recomputing them inside every fused consumer.
+        self.cos, self.sin = jax.lax.optimization_barrier(
+            ([jnp.cos(p) for p in phi], [jnp.sin(p) for p in phi])
+        )
+        self.omega = None if qd is None else [qd[2 + b] for b in range(self.nb)]
+        # Joint of body b: hip + const[b] + sum of terms[b].
+        self._const, self._terms = [], []
+        for b, parent in enumerate(st.parents):
+            ax, ay = model.attach[b, 0], model.attach[b, 1]
+            if parent == HIP:
+                self._const.append((ax, ay))
+                self._terms.append([])
+            else:
+                self._const.append(self._const[parent])
+                self._terms.append(self._terms[parent] + [(parent, *self.rotate(parent, ax, ay))])
+
+    def rotate(self, b, lx, ly):
+        c, s = self.cos[b], self.sin[b]
+        return c * lx - s * ly, s * lx + c * ly
+
+    def point(self, body, lx, ly) -> _Point:
+        q = self.q
+        if body == HIP:
+            return _Point(q[0] + lx, q[1] + ly, [])
+        terms = self._terms[body] + [(body, *self.rotate(body, lx, ly))]
+        cx, cy = self._const[body]
+        x = q[0] + cx + sum(t[1] for t in terms)
+        y = q[1] + cy + sum(t[2] for t in terms)
+        return _Point(x, y, terms)
+
+    def velocity(self, p: _Point):
+        qd, w = self.qd, self.omega
+        vx = qd[0] - sum(w[j] * ry for j, _, ry in p.terms)
+        vy = qd[1] + sum(w[j] * rx for j, rx, _ in p.terms)
+        return vx, vy
+
+    def accel0(self, p: _Point):
+        """Velocity-product acceleration of the point (its acceleration at qdd = 0)."""
+        w = self.omega
+        ax = -sum(w[j] * w[j] * rx for j, rx, _ in p.terms)
+        ay = -sum(w[j] * w[j] * ry for j, _, ry in p.terms)
+        return ax, ay
+
+    @staticmethod
+    def jacobian_columns(p: _Point) -> dict:
+        """Nonzero columns {body j: (dx/dphi_j, dy/dphi_j)} of the point's Jacobian."""
+        cols = {}
+        for j, rx, ry in p.terms:
+            cx, cy = cols.get(j, (0.0, 0.0))
+            cols[j] = (cx - ry, cy + rx)
+        return cols
 
 
-def joint_positions(model: Model, q):
-    """World position (nb, 2) of every body's joint."""
+def _mass_points(kin: Kinematics):
+    model = kin.model
     st = model.structure
-    hip, phi = q[:2], q[2:]
+    pts = []
+    for b in range(st.n_bodies):
+        pts.append((model.mass[b], kin.point(b, model.com[b, 0], model.com[b, 1])))
+    for i, b in enumerate(st.lumped_bodies):
+        pts.append(
+            (model.lumped_mass[i], kin.point(b, model.lumped_pos[i, 0], model.lumped_pos[i, 1]))
+        )
+    return pts
+
+
+def _mass_matrix_rows(kin: Kinematics, pts):
+    """M as a list of lists of scalars (symmetric)."""
+    model = kin.model
+    nb = kin.nb
+    n = 2 + nb
+    mm = [[0.0] * n for _ in range(n)]
+    total = sum(m for m, _ in pts)
+    mm[0][0] = total
+    mm[1][1] = total
+    for m, p in pts:
+        cols = Kinematics.jacobian_columns(p)
+        for j, (jx, jy) in cols.items():
+            mm[0][2 + j] = mm[0][2 + j] + m * jx
+            mm[1][2 + j] = mm[1][2 + j] + m * jy
+            for i, (ix, iy) in cols.items():
+                if i <= j:
+                    mm[2 + i][2 + j] = mm[2 + i][2 + j] + m * (ix * jx + iy * jy)
+    for b in range(nb):
+        mm[2 + b][2 + b] = mm[2 + b][2 + b] + model.inertia[b]
+    for i in range(n):
+        for j in range(i):
+            mm[i][j] = mm[j][i]
+    return mm
+
+
+def _add_point_force(force, p: _Point, fx, fy):
+    force[0] = force[0] + fx
+    force[1] = force[1] + fy
+    for j, (jx, jy) in Kinematics.jacobian_columns(p).items():
+        force[2 + j] = force[2 + j] + jx * fx + jy * fy
+
+
+def _pair_angles(kin: Kinematics, pairs):
     out = []
-    for i, parent in enumerate(st.parents):
-        if parent == HIP:
-            out.append(hip + model.attach[i])
-        else:
-            out.append(out[parent] + _rotate(phi[parent], model.attach[i]))
-    return jnp.stack(out)
+    for a, b in pairs:
+        th = (kin.q[2 + a] if a != HIP else 0.0) - (kin.q[2 + b] if b != HIP else 0.0)
+        thd = (kin.qd[2 + a] if a != HIP else 0.0) - (kin.qd[2 + b] if b != HIP else 0.0)
+        out.append((th, thd))
+    return out
 
 
-def world_points(model: Model, q, bodies, local):
-    """World positions (k, 2) of points given in the frames of `bodies`."""
-    if len(bodies) == 0:
-        return jnp.zeros((0, 2))
-    nb = model.structure.n_bodies
-    origin = jnp.concatenate([joint_positions(model, q), q[None, :2]], 0)
-    phi = jnp.concatenate([q[2:], jnp.zeros(1)])
-    idx = _idx(bodies, nb)
-    return origin[idx] + _rotate(phi[idx], local)
+def _add_pair_torque(force, a, b, tau):
+    if a != HIP:
+        force[2 + a] = force[2 + a] + tau
+    if b != HIP:
+        force[2 + b] = force[2 + b] - tau
 
 
-def _mass_points(model: Model, q):
-    st = model.structure
-    bodies = tuple(range(st.n_bodies)) + st.lumped_bodies
-    local = jnp.concatenate([model.com, model.lumped_pos], 0)
-    return world_points(model, q, bodies, local)
-
-
-def point_masses(model: Model):
-    return jnp.concatenate([model.mass, model.lumped_mass])
-
-
-def contact_centres(model: Model, q):
-    return world_points(model, q, model.structure.contact_bodies, model.contact_pos)
-
-
-def guard_points(model: Model, q):
-    return world_points(model, q, model.structure.guard_bodies, model.guard_pos)
-
-
-def body_angle_rates(model: Model, qd, bodies):
-    nb = model.structure.n_bodies
-    ext = jnp.concatenate([qd[2:], jnp.zeros(1)])
-    return ext[_idx(bodies, nb)]
-
-
-def mass_matrix(model: Model, q):
-    """M(q), shape (n_q, n_q)."""
-    jac = jax.jacfwd(lambda q_: _mass_points(model, q_))(q)
-    m = point_masses(model)
-    mm = jnp.einsum("k,kin,kim->nm", m, jac, jac)
-    return mm + jnp.diag(jnp.concatenate([jnp.zeros(2), model.inertia]))
-
-
-def contact_state(model: Model, q, qd, gates: Gates):
-    """Contact kinematics and forces: ([`ContactInfo`][], centre Jacobian)."""
+def _contacts(kin: Kinematics, gates: Gates):
+    """Contact quantities (lists of scalars) and the points of the arc centres."""
+    model = kin.model
     st = model.structure
     law, ground = model.law, model.ground
-    fn = lambda q_: contact_centres(model, q_)  # noqa: E731
-    centre, vel = jax.jvp(fn, (q,), (qd,))
-    jac = jax.jacfwd(fn)(q)
-    r = model.contact_radius
-    omega = body_angle_rates(model, qd, st.contact_bodies)
-    depth = r - (centre[:, 1] - ground.height(centre[:, 0]))
-    depth_rate = -vel[:, 1]
-    slip = vel[:, 0] + omega * r
-    gate = gates.contact[np.array(st.contact_feet, dtype=np.int32)]
-    fn_ = normal_force(depth, depth_rate, law) * gate
-    ft = -friction_coefficient(slip, law) * fn_
+    rows = []
+    for i, b in enumerate(st.contact_bodies):
+        r = model.contact_radius[i]
+        p = kin.point(b, model.contact_pos[i, 0], model.contact_pos[i, 1])
+        vx, vy = kin.velocity(p)
+        depth = r - (p.y - ground.height(p.x))
+        depth_rate = -vy
+        slip = vx + (kin.omega[b] if b != HIP else 0.0) * r
+        rows.append((p, depth, depth_rate, slip, gates.contact[st.contact_feet[i]]))
+    if not rows:
+        return [], None
+    depth = jnp.stack([r[1] for r in rows])
+    rate = jnp.stack([r[2] for r in rows])
+    slip = jnp.stack([r[3] for r in rows])
+    gate = jnp.stack([r[4] for r in rows])
+    fn = normal_force(depth, rate, law) * gate
+    ft = -friction_coefficient(slip, law) * fn
     info = ContactInfo(
-        depth=depth, depth_rate=depth_rate, slip=slip, normal=fn_, friction=ft,
-        x=centre[:, 0],
+        depth=depth, depth_rate=rate, slip=slip, normal=fn, friction=ft,
+        x=jnp.stack([r[0].x for r in rows]),
     )
-    return info, jac
-
-
-def _torsion(model: Model, q, qd):
-    st = model.structure
-    if not st.torsion_pairs:
-        return jnp.zeros(0), jnp.zeros(0)
-    a = _idx([p[0] for p in st.torsion_pairs], st.n_bodies)
-    b = _idx([p[1] for p in st.torsion_pairs], st.n_bodies)
-    phi = jnp.concatenate([q[2:], jnp.zeros(1)])
-    om = jnp.concatenate([qd[2:], jnp.zeros(1)])
-    theta = phi[a] - phi[b]
-    theta_dot = om[a] - om[b]
-    return theta, theta_dot
-
-
-def _apply_pair_torques(model: Model, pairs, tau):
-    """Generalised force of torques `tau` on bodies a and reactions on b."""
-    nb = model.structure.n_bodies
-    out = jnp.zeros(nb + 1)
-    if pairs:
-        a = _idx([p[0] for p in pairs], nb)
-        b = _idx([p[1] for p in pairs], nb)
-        out = out.at[a].add(tau).at[b].add(-tau)
-    return jnp.concatenate([jnp.zeros(2), out[:nb]])
+    return [r[0] for r in rows], info
 
 
 def accelerations(model: Model, q, qd, gates: Gates):
-    """qdd and the contact info at (q, qd) under `gates`."""
+    """qdd and the [`ContactInfo`][] at (q, qd) under `gates`."""
     st = model.structure
-    pts = lambda q_: _mass_points(model, q_)  # noqa: E731
-    jac = jax.jacfwd(pts)(q)
-    vel_fn = lambda q_: jax.jvp(pts, (q_,), (qd,))[1]  # noqa: E731
-    a0 = jax.jvp(vel_fn, (q,), (qd,))[1]
-    m = point_masses(model)
-    g = model.ground.gravity_vector()
-    mm = jnp.einsum("k,kin,kim->nm", m, jac, jac) + jnp.diag(
-        jnp.concatenate([jnp.zeros(2), model.inertia])
-    )
-    force = jnp.einsum("k,kin,ki->n", m, jac, g[None, :] - a0)
-
-    theta, theta_dot = _torsion(model, q, qd)
-    tau_t = -model.torsion_k * (theta - model.torsion_theta0) - model.torsion_c * theta_dot
-    force = force + _apply_pair_torques(model, st.torsion_pairs, tau_t)
-    force = force + _apply_pair_torques(
-        model, st.actuator_pairs, gates.actuator * model.actuator_torque
-    )
-
-    info, cjac = contact_state(model, q, qd, gates)
-    fvec = jnp.stack([info.friction, info.normal], -1)
-    force = force + jnp.einsum("kin,ki->n", cjac, fvec)
-    # Friction acts at the arc's lowest point, radius r below the centre: torque r*F_t.
-    tau_c = jnp.zeros(st.n_bodies + 1).at[_idx(st.contact_bodies, st.n_bodies)].add(
-        model.contact_radius * info.friction
-    )
-    force = force + jnp.concatenate([jnp.zeros(2), tau_c[: st.n_bodies]])
+    kin = Kinematics(model, q, qd)
+    pts = _mass_points(kin)
+    mm = _mass_matrix_rows(kin, pts)
+    gx, gy = model.ground.gravity_vector()
+    force = [0.0] * st.n_q
+    for m, p in pts:
+        ax, ay = kin.accel0(p)
+        _add_point_force(force, p, m * (gx - ax), m * (gy - ay))
+    for k, ((a, b), (th, thd)) in enumerate(zip(st.torsion_pairs, _pair_angles(kin, st.torsion_pairs))):
+        tau = -model.torsion_k[k] * (th - model.torsion_theta0[k]) - model.torsion_c[k] * thd
+        _add_pair_torque(force, a, b, tau)
+    for k, (a, b) in enumerate(st.actuator_pairs):
+        _add_pair_torque(force, a, b, gates.actuator[k] * model.actuator_torque[k])
+    centres, info = _contacts(kin, gates)
+    for i, p in enumerate(centres):
+        ft, fn = info.friction[i], info.normal[i]
+        _add_point_force(force, p, ft, fn)
+        b = st.contact_bodies[i]
+        if b != HIP:  # friction acts radius r below the arc centre: torque r * F_t
+            force[2 + b] = force[2 + b] + model.contact_radius[i] * ft
+    # Materialise M and the force once (see Kinematics); the solve then reads them.
+    mm, force = jax.lax.optimization_barrier((mm, force))
     qdd = cholesky_solve(mm, force)
     return qdd, info
+
+
+def contact_state(model: Model, q, qd, gates: Gates) -> ContactInfo:
+    """The [`ContactInfo`][] at (q, qd) under `gates`."""
+    return _contacts(Kinematics(model, q, qd), gates)[1]
 
 
 def vector_field(model: Model, y, gates: Gates):
@@ -208,6 +267,42 @@ def vector_field(model: Model, y, gates: Gates):
     q, qd = y[:n], y[n:]
     qdd, _ = accelerations(model, q, qd, gates)
     return jnp.concatenate([qd, qdd])
+
+
+def mass_matrix(model: Model, q):
+    """M(q), shape (n_q, n_q)."""
+    kin = Kinematics(model, q)
+    rows = _mass_matrix_rows(kin, _mass_points(kin))
+    n = len(rows)
+    zero = jnp.zeros_like(q[0])
+    return jnp.stack([jnp.stack([rows[i][j] + zero for j in range(n)]) for i in range(n)])
+
+
+def world_point(model: Model, q, body, local):
+    """World position (2,) of the point with coordinates `local` in `body`'s frame."""
+    p = Kinematics(model, q).point(body, local[0], local[1])
+    return jnp.stack([p.x, p.y])
+
+
+def joint_positions(model: Model, q):
+    """World position (nb, 2) of every body's joint."""
+    kin = Kinematics(model, q)
+    out = []
+    for b, parent in enumerate(model.structure.parents):
+        if parent == HIP:
+            p = kin.point(HIP, model.attach[b, 0], model.attach[b, 1])
+        else:
+            p = kin.point(parent, model.attach[b, 0], model.attach[b, 1])
+        out.append(jnp.stack([p.x, p.y]))
+    return jnp.stack(out)
+
+
+def guard_points(model: Model, q):
+    st = model.structure
+    kin = Kinematics(model, q)
+    pts = [kin.point(b, model.guard_pos[i, 0], model.guard_pos[i, 1])
+           for i, b in enumerate(st.guard_bodies)]
+    return jnp.stack([jnp.stack([p.x, p.y]) for p in pts])
 
 
 def kinetic_energy(model: Model, y):
@@ -222,13 +317,13 @@ def potential_energy(model: Model, y, gates: Gates | None = None):
     st = model.structure
     n = st.n_q
     q, qd = y[:n], y[n:]
-    pts = _mass_points(model, q)
-    g = model.ground.gravity_vector()
-    v = -jnp.sum(point_masses(model) * (pts @ g))
-    theta, _ = _torsion(model, q, qd)
-    v = v + 0.5 * jnp.sum(model.torsion_k * (theta - model.torsion_theta0) ** 2)
+    kin = Kinematics(model, q, qd)
+    gx, gy = model.ground.gravity_vector()
+    v = -sum(m * (p.x * gx + p.y * gy) for m, p in _mass_points(kin))
+    for k, (th, _) in enumerate(_pair_angles(kin, st.torsion_pairs)):
+        v = v + 0.5 * model.torsion_k[k] * (th - model.torsion_theta0[k]) ** 2
     if gates is not None:
-        info, _ = contact_state(model, q, qd, gates)
+        _, info = _contacts(kin, gates)
         gate = gates.contact[np.array(st.contact_feet, dtype=np.int32)]
         v = v + jnp.sum(gate * contact_elastic_energy(info.depth, model.law))
     return v
@@ -241,16 +336,19 @@ def total_energy(model: Model, y, gates: Gates | None = None):
 def foot_sums(model: Model, values):
     """Sum per-contact `values` over each foot: shape (n_feet,)."""
     st = model.structure
-    onehot = np.zeros((st.n_feet, st.n_contacts))
-    onehot[np.array(st.contact_feet), np.arange(st.n_contacts)] = 1.0
-    return jnp.asarray(onehot) @ values
+    return jnp.stack(
+        [sum(values[i] for i, f in enumerate(st.contact_feet) if f == k)
+         for k in range(st.n_feet)]
+    )
 
 
 def foot_max(model: Model, values):
     st = model.structure
-    return jnp.stack(
-        [
-            jnp.max(values[np.array([i for i, f in enumerate(st.contact_feet) if f == k])])
-            for k in range(st.n_feet)
-        ]
-    )
+    out = []
+    for k in range(st.n_feet):
+        idx = [i for i, f in enumerate(st.contact_feet) if f == k]
+        v = values[idx[0]]
+        for i in idx[1:]:
+            v = jnp.maximum(v, values[i])
+        out.append(v)
+    return jnp.stack(out)

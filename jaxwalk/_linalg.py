@@ -11,17 +11,19 @@ import jax.numpy as jnp
 
 
 def cholesky_solve(a, b):
-    """Solve `a @ x = b` for a symmetric positive definite `a` of static size n."""
-    n = a.shape[-1]
+    """Solve `a @ x = b` for a symmetric positive definite `a` of static size n.
+
+    `a` may be an array or a list of lists of scalars, `b` an array or a list."""
+    n = len(b)
     el = [[None] * n for _ in range(n)]
     for j in range(n):
-        s = a[j, j]
+        s = a[j][j]
         for k in range(j):
             s = s - el[j][k] * el[j][k]
         d = jnp.sqrt(s)
         el[j][j] = d
         for i in range(j + 1, n):
-            s = a[i, j]
+            s = a[i][j]
             for k in range(j):
                 s = s - el[i][k] * el[j][k]
             el[i][j] = s / d

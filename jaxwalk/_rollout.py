@@ -4,6 +4,14 @@
 `rollout` is a pure function of (model, initial state); `jax.vmap` it over initial
 states and/or models (parameters) to run thousands of cells in one program. One
 cell never raises: it ends with an outcome code.
+
+The loop is two-level. The inner loop ([`advance`][]) takes up to `opts.chunk`
+integration steps and carries only small state (the ODE state, solver and
+controller state, the [`Switches`][jaxwalk._strategies.Switches]); sections found
+meanwhile wait in the switches' pending slots. Between chunks the pending sections
+are copied into the per-step record, so the large record arrays are touched once a
+chunk, not once a step. `init_state` / `advance` / `finalize` are public so that a
+batch driver can run chunks and retire finished cells between them.
 """
 
 from __future__ import annotations
@@ -27,6 +35,7 @@ from ._model import Model
 from ._strategies import (
     DIVERGED,
     DSLF,
+    N_PENDING,
     PERIODIC,
     R_BUFFER,
     R_PERIODIC,
@@ -38,8 +47,8 @@ from ._strategies import (
     StepInfo,
     Switches,
     _decide,
+    conditions,
     fire_events,
-    gait_summary,
     initial_switches,
     periodicity_test,
 )
@@ -104,12 +113,12 @@ def gates_of(sw: Switches) -> Gates:
     return Gates(contact=sw.contact_on.astype(float), actuator=sw.actuator)
 
 
-def observe(model: Model, t, y, gates: Gates) -> Observation:
+def observe(model: Model, t, y, gates: Gates, opts: RolloutOptions) -> Observation:
     """The [`Observation`][jaxwalk.Observation] the strategies read at (t, y)."""
     st = model.structure
     n = st.n_q
     q, qd = y[:n], y[n:]
-    info, _ = contact_state(model, q, qd, gates)
+    info = contact_state(model, q, qd, gates)
     counts = foot_sums(model, jnp.ones(st.n_contacts))
     ground = model.ground
     if st.guard_bodies:
@@ -118,20 +127,268 @@ def observe(model: Model, t, y, gates: Gates) -> Observation:
     else:
         guard = jnp.asarray(jnp.inf)
     force = foot_sums(model, info.normal)
+    depth = foot_max(model, info.depth)
+    foot_x = foot_sums(model, info.x) / counts
+    loaded, above = conditions(force, depth, foot_x, opts.force_threshold)
     return Observation(
         t=jnp.asarray(t, dtype=float),
         y=y,
+        loaded=loaded,
+        above=above,
         foot_force=force,
-        foot_depth=foot_max(model, info.depth),
-        foot_x=foot_sums(model, info.x) / counts,
+        foot_depth=depth,
+        foot_x=foot_x,
         hip_height=q[1] - ground.height(q[0]),
         guard_height=guard,
         finite=jnp.all(jnp.isfinite(y)) & jnp.all(jnp.isfinite(force)),
     )
 
 
+def _save_sample(traj, due, ts, step, sw, n_save):
+    i = traj.count
+    ii = jnp.minimum(i, n_save - 1)
+    ys = step.interpolation.evaluate(jnp.clip(ts, step.t0, step.obs.t))
+
+    def put(arr, val):
+        return arr.at[ii].set(jnp.where(due, val, arr[ii]))
+
+    return Trajectory(
+        t=put(traj.t, ts),
+        y=put(traj.y, ys),
+        phase=put(traj.phase, sw.phase),
+        contact_on=put(traj.contact_on, sw.contact_on),
+        count=jnp.where(due, i + 1, i),
+    )
+
+
 def _select(pred, a, b):
     return jax.tree.map(lambda x, y: jnp.where(pred, x, y), a, b)
+
+
+class Record(eqx.Module):
+    """Per-step record of a rollout (`S = max_steps + 1` rows; row 0 is the
+    initial state, row k the section that ends step k)."""
+
+    section_t: Float[Array, " S"]
+    section_y: Float[Array, "S ny"]
+    section_lead: Int[Array, " S"]
+    stats: Float[Array, "S 3"]
+
+
+class LoopState(eqx.Module):
+    """Everything a rollout carries from one chunk to the next."""
+
+    t: Float[Array, ""]
+    y: Float[Array, " ny"]
+    t_next: Float[Array, ""]
+    solver_state: object
+    controller_state: object
+    made_jump: Bool[Array, ""]
+    sw: Switches
+    obs: Observation
+    n_accepted: Int[Array, ""]
+    n_rejected: Int[Array, ""]
+    n_iter: Int[Array, ""]
+    record: Record
+    trajectory: Trajectory
+
+
+def _solver(opts: RolloutOptions):
+    solver = SOLVERS[opts.solver]()
+    controller = diffrax.PIDController(rtol=opts.rtol, atol=opts.atol, dtmax=opts.dt_max)
+    return solver, controller
+
+
+def _terms(model):
+    return diffrax.ODETerm(lambda t, y, gates: vector_field(model, y, gates))
+
+
+def _max_iters(opts: RolloutOptions) -> int:
+    return int(50 * opts.t_max / opts.dt_max) + 10_000
+
+
+def init_state(model: Model, y0, opts: RolloutOptions, phase0: int = DSLF, t0=0.0):
+    """The [`LoopState`][] of a rollout from `y0` (at the start of `phase0`)."""
+    st = model.structure
+    y0 = jnp.asarray(y0, dtype=float)
+    terms = _terms(model)
+    solver, controller = _solver(opts)
+    t0 = jnp.asarray(t0, dtype=float)
+    gates0 = Gates(contact=jnp.ones(st.n_feet), actuator=jnp.zeros(len(st.actuator_pairs)))
+    obs0 = observe(model, t0, y0, gates0, opts)
+    sw = initial_switches(model, opts, obs0, phase0)
+    sstate = solver.init(terms, t0, t0 + opts.dt0, y0, gates0)
+    t1, cstate = controller.init(
+        terms, t0, t0 + opts.t_max, y0, opts.dt0, gates0, solver.func,
+        solver.error_order(terms),
+    )
+    ny = y0.shape[0]
+    s = opts.max_steps + 1
+    record = Record(
+        section_t=jnp.full((s,), jnp.nan).at[0].set(t0),
+        section_y=jnp.full((s, ny), jnp.nan).at[0].set(y0),
+        section_lead=jnp.full((s,), -1, dtype=jnp.int32).at[0].set(
+            jnp.where(sw.phase == 2, 1, 0)
+        ),
+        stats=jnp.full((s, 3), jnp.nan),
+    )
+    ns = max(opts.n_save, 1)
+    traj = Trajectory(
+        t=jnp.full((ns,), jnp.nan).at[0].set(t0),
+        y=jnp.full((ns, ny), jnp.nan).at[0].set(y0),
+        phase=jnp.full((ns,), -1, dtype=jnp.int32).at[0].set(sw.phase),
+        contact_on=jnp.zeros((ns, st.n_feet), dtype=bool).at[0].set(sw.contact_on),
+        count=jnp.asarray(1 if opts.n_save > 0 else 0, dtype=jnp.int32),
+    )
+    zero = jnp.asarray(0, dtype=jnp.int32)
+    return LoopState(
+        t=t0, y=y0, t_next=jnp.asarray(t1, dtype=float), solver_state=sstate,
+        controller_state=cstate, made_jump=jnp.asarray(False), sw=sw, obs=obs0,
+        n_accepted=zero, n_rejected=zero, n_iter=zero, record=record, trajectory=traj,
+    )
+
+
+def running(state: LoopState, opts: RolloutOptions):
+    """Whether a rollout still has work to do."""
+    t_end = state.record.section_t[0] + opts.t_max
+    return (
+        (state.sw.outcome == WALKING)
+        & (state.t < t_end)
+        & (state.sw.n_steps < opts.max_steps)
+        & (state.n_iter < _max_iters(opts))
+    )
+
+
+def _step(model, opts, terms, solver, controller, t_end, t0_run, s: LoopState):
+    """One integration step (accepted or rejected) and the strategies after it."""
+    st = model.structure
+    t, y, sw, prev = s.t, s.y, s.sw, s.obs
+    t1 = jnp.minimum(s.t_next, t_end)
+    gates = gates_of(sw)
+    y1, y_err, dense, sstate1, _ = solver.step(
+        terms, t, t1, y, gates, s.solver_state, s.made_jump
+    )
+    keep, nt0, nt1, _, cstate1, _ = controller.adapt_step_size(
+        t, t1, y, y1, gates, y_err, solver.error_order(terms), s.controller_state
+    )
+    # A rejected step is passed to the strategies as a null step (obs = prev).
+    obs = _select(keep, observe(model, t1, y1, gates, opts), prev)
+    step = StepInfo(
+        t0=t, y0=y, prev=prev, obs=obs, events=fire_events(prev, obs),
+        interpolation=solver.interpolation_cls(t0=t, t1=t1, **dense),
+    )
+    sw1 = sw
+    jumped = jnp.asarray(False)
+    for strategy in st.strategies:
+        before = sw1
+        sw1 = strategy.update(model, opts, step, sw1)
+        if not strategy.smooth_switching:
+            jumped = jumped | jnp.any(sw1.contact_on != before.contact_on) | jnp.any(
+                sw1.actuator != before.actuator
+            )
+    # A collapsing step size ends the cell as diverged.
+    sw1 = _decide(sw1, (nt1 - nt0) < opts.dt_min, DIVERGED, R_STEP_SIZE)
+    traj = s.trajectory
+    if opts.n_save > 0:
+        i = traj.count
+        ts = t0_run + i * opts.save_dt
+        due = keep & (t1 >= ts) & (i < opts.n_save)
+        traj = _save_sample(traj, due, ts, step, sw1, opts.n_save)
+    return LoopState(
+        t=jnp.where(keep, t1, t),
+        y=jnp.where(keep, y1, y),
+        t_next=nt1,
+        solver_state=_select(keep, sstate1, s.solver_state),
+        controller_state=cstate1,
+        made_jump=jnp.where(keep, jumped, s.made_jump),
+        sw=sw1,
+        obs=obs,
+        n_accepted=s.n_accepted + keep.astype(jnp.int32),
+        n_rejected=s.n_rejected + (~keep).astype(jnp.int32),
+        n_iter=s.n_iter + 1,
+        record=s.record,
+        trajectory=traj,
+    )
+
+
+def _flush(state: LoopState, opts: RolloutOptions) -> LoopState:
+    """Copy the pending sections into the record and empty the slots."""
+    sw, rec = state.sw, state.record
+    cap = opts.max_steps
+    for p in range(N_PENDING):
+        k = sw.n_steps - sw.pending_count + 1 + p
+        ok = (p < sw.pending_count) & (k <= cap)
+        kk = jnp.clip(k, 0, cap)
+
+        def put(arr, val, ok=ok, kk=kk):
+            return arr.at[kk].set(jnp.where(ok, val, arr[kk]))
+
+        rec = Record(
+            section_t=put(rec.section_t, sw.pending_t[p]),
+            section_y=put(rec.section_y, sw.pending_y[p]),
+            section_lead=put(rec.section_lead, sw.pending_lead[p]),
+            stats=put(rec.stats, sw.pending_stats[p]),
+        )
+    sw = eqx.tree_at(lambda s: s.pending_count, sw, jnp.zeros_like(sw.pending_count))
+    return eqx.tree_at(lambda s: (s.sw, s.record), state, (sw, rec))
+
+
+def advance(model: Model, state: LoopState, opts: RolloutOptions) -> LoopState:
+    """Run one chunk: up to `opts.chunk` integration steps (fewer if the outcome is
+    decided or the pending slots fill), then flush the pending sections."""
+    terms = _terms(model)
+    solver, controller = _solver(opts)
+    t0_run = state.record.section_t[0]
+    t_end = t0_run + opts.t_max
+    n_start = state.n_iter
+
+    def cond(s):
+        return (
+            running(s, opts)
+            & (s.sw.pending_count < N_PENDING)
+            & (s.n_iter - n_start < opts.chunk)
+        )
+
+    def body(s):
+        return _step(model, opts, terms, solver, controller, t_end, t0_run, s)
+
+    state = jax.lax.while_loop(cond, body, state)
+    return _flush(state, opts)
+
+
+def finalize(state: LoopState, opts: RolloutOptions) -> RolloutResult:
+    """The [`RolloutResult`][] of a finished (or stopped) rollout."""
+    sw, rec = state.sw, state.record
+    still = sw.outcome == WALKING
+    reason = jnp.where(
+        still & (sw.reason == 0),
+        jnp.where(sw.n_steps >= opts.max_steps, R_BUFFER, R_T_MAX),
+        sw.reason,
+    )
+    ok = periodicity_test(sw.recent, opts.n_check, opts.eps_check)
+    outcome = jnp.where(still & ok, PERIODIC, sw.outcome)
+    reason = jnp.where(still & ok, R_PERIODIC, reason)
+    periodic = outcome == PERIODIC
+    gait = jnp.where(periodic, jnp.mean(sw.recent, axis=0), jnp.nan)
+    return RolloutResult(
+        outcome=outcome.astype(jnp.int32),
+        reason=reason.astype(jnp.int32),
+        t_end=state.t,
+        y_end=state.y,
+        n_steps=sw.n_steps,
+        step_length=rec.stats[:, 0],
+        step_period=rec.stats[:, 1],
+        step_speed=rec.stats[:, 2],
+        section_t=rec.section_t,
+        section_y=rec.section_y,
+        section_lead=rec.section_lead,
+        gait_length=gait[0],
+        gait_period=gait[1],
+        gait_speed=gait[2],
+        n_accepted=state.n_accepted,
+        n_rejected=state.n_rejected,
+        trajectory=state.trajectory,
+    )
 
 
 def rollout(
@@ -154,159 +411,11 @@ def rollout(
 
     **Returns:** a [`RolloutResult`][jaxwalk.RolloutResult].
     """
-    st = model.structure
-    strategies = st.strategies
-    y0 = jnp.asarray(y0, dtype=float)
-    terms = diffrax.ODETerm(lambda t, y, gates: vector_field(model, y, gates))
-    solver = SOLVERS[opts.solver]()
-    controller = diffrax.PIDController(rtol=opts.rtol, atol=opts.atol, dtmax=opts.dt_max)
-    err_order = solver.error_order(terms)
-    t0 = jnp.asarray(t0, dtype=float)
-    t_max = jnp.asarray(opts.t_max, dtype=float)
-
-    gates0 = Gates(
-        contact=jnp.ones(st.n_feet), actuator=jnp.zeros(len(st.actuator_pairs))
+    state = init_state(model, y0, opts, phase0, t0)
+    state = jax.lax.while_loop(
+        lambda s: running(s, opts), lambda s: advance(model, s, opts), state
     )
-    obs0 = observe(model, t0, y0, gates0)
-    sw = initial_switches(model, opts, obs0, phase0)
-    sstate = solver.init(terms, t0, t0 + opts.dt0, y0, gates0)
-    t1, cstate = controller.init(
-        terms, t0, t_max, y0, opts.dt0, gates0, solver.func, err_order
-    )
-    ny = y0.shape[0]
-    ns = max(opts.n_save, 1)
-    traj = Trajectory(
-        t=jnp.full((ns,), jnp.nan),
-        y=jnp.full((ns, ny), jnp.nan),
-        phase=jnp.full((ns,), -1, dtype=jnp.int32),
-        contact_on=jnp.zeros((ns, st.n_feet), dtype=bool),
-        count=jnp.asarray(0, dtype=jnp.int32),
-    )
-    if opts.n_save > 0:
-        traj = eqx.tree_at(
-            lambda tr: (tr.t, tr.y, tr.phase, tr.contact_on, tr.count),
-            traj,
-            (
-                traj.t.at[0].set(t0),
-                traj.y.at[0].set(y0),
-                traj.phase.at[0].set(sw.phase),
-                traj.contact_on.at[0].set(sw.contact_on),
-                jnp.asarray(1, dtype=jnp.int32),
-            ),
-        )
-    max_iters = int(50 * opts.t_max / opts.dt_max) + 10_000
-    zero = jnp.asarray(0, dtype=jnp.int32)
-    carry0 = (t0, y0, t1, sstate, cstate, jnp.asarray(False), sw, obs0, zero, zero,
-              zero, traj)
-
-    def cond(carry):
-        t, _, _, _, _, _, sw, _, _, _, n_iter, _ = carry
-        return (
-            (sw.outcome == WALKING)
-            & (t < t_max)
-            & (sw.n_steps < opts.max_steps)
-            & (n_iter < max_iters)
-        )
-
-    def body(carry):
-        t, y, t1, sstate, cstate, made_jump, sw, prev, n_acc, n_rej, n_iter, traj = carry
-        t1 = jnp.minimum(t1, t_max)
-        gates = gates_of(sw)
-        y1, y_err, dense, sstate1, _ = solver.step(
-            terms, t, t1, y, gates, sstate, made_jump
-        )
-        keep, nt0, nt1, _, cstate1, _ = controller.adapt_step_size(
-            t, t1, y, y1, gates, y_err, err_order, cstate
-        )
-        obs = observe(model, t1, y1, gates)
-        step = StepInfo(
-            t0=t,
-            y0=y,
-            prev=prev,
-            obs=obs,
-            events=fire_events(prev, obs, opts),
-            interpolation=solver.interpolation_cls(t0=t, t1=t1, **dense),
-        )
-        sw1 = sw
-        for strategy in strategies:
-            sw1 = strategy.update(model, opts, step, sw1)
-        g1 = gates_of(sw1)
-        jumped = jnp.any(g1.contact != gates.contact) | jnp.any(
-            g1.actuator != gates.actuator
-        )
-        sw1 = _decide(sw1, (nt1 - nt0) < opts.dt_min, DIVERGED, R_STEP_SIZE)
-        if opts.n_save > 0:
-            i = traj.count
-            ts = t0 + i * opts.save_dt
-            due = (t1 >= ts) & (i < opts.n_save)
-            ii = jnp.minimum(i, opts.n_save - 1)
-            ys = step.interpolation.evaluate(jnp.clip(ts, t, t1))
-            traj1 = Trajectory(
-                t=jnp.where(due, traj.t.at[ii].set(ts), traj.t),
-                y=jnp.where(due, traj.y.at[ii].set(ys), traj.y),
-                phase=jnp.where(due, traj.phase.at[ii].set(sw1.phase), traj.phase),
-                contact_on=jnp.where(
-                    due, traj.contact_on.at[ii].set(sw1.contact_on), traj.contact_on
-                ),
-                count=jnp.where(due, i + 1, i),
-            )
-        else:
-            traj1 = traj
-        # Accepted: take everything. Rejected: keep the old state, shrink the step
-        # (a collapsing step size still ends the cell as diverged).
-        sw_rej = _decide(sw, (nt1 - nt0) < opts.dt_min, DIVERGED, R_STEP_SIZE)
-        new = (
-            jnp.where(keep, t1, t),
-            jnp.where(keep, y1, y),
-            nt1,
-            _select(keep, sstate1, sstate),
-            cstate1,
-            jnp.where(keep, jumped, made_jump),
-            _select(keep, sw1, sw_rej),
-            _select(keep, obs, prev),
-            n_acc + keep.astype(jnp.int32),
-            n_rej + (~keep).astype(jnp.int32),
-            n_iter + 1,
-            _select(keep, traj1, traj),
-        )
-        return new
-
-    t, y, _, _, _, _, sw, _, n_acc, n_rej, n_iter, traj = jax.lax.while_loop(
-        cond, body, carry0
-    )
-    still = sw.outcome == WALKING
-    reason = jnp.where(
-        still & (sw.reason == 0),
-        jnp.where(sw.n_steps >= opts.max_steps, R_BUFFER, R_T_MAX),
-        sw.reason,
-    )
-    ok = periodicity_test(sw.step_speed, sw.n_steps, opts.n_check, opts.eps_check)
-    outcome = jnp.where(still & ok, PERIODIC, sw.outcome)
-    reason = jnp.where(still & ok, R_PERIODIC, reason)
-    length, period, speed = gait_summary(
-        sw.step_length, sw.step_period, sw.step_speed, sw.n_steps, opts.n_check
-    )
-    periodic = outcome == PERIODIC
-    nan = jnp.nan
-    return RolloutResult(
-        outcome=outcome.astype(jnp.int32),
-        reason=reason.astype(jnp.int32),
-        t_end=t,
-        y_end=y,
-        n_steps=sw.n_steps,
-        step_length=sw.step_length,
-        step_period=sw.step_period,
-        step_speed=sw.step_speed,
-        section_t=sw.section_t,
-        section_y=sw.section_y,
-        section_lead=sw.section_lead,
-        gait_length=jnp.where(periodic, length, nan),
-        gait_period=jnp.where(periodic, period, nan),
-        gait_speed=jnp.where(periodic, speed, nan),
-        n_accepted=n_acc,
-        n_rejected=n_rej,
-        trajectory=traj,
-    )
+    return finalize(state, opts)
 
 
 simulate = eqx.filter_jit(rollout)

@@ -91,6 +91,9 @@ class RolloutOptions:
     record (the rollout ends as `walking` when it is full).
 
     **Saving.** `n_save` samples of the trajectory every `save_dt` seconds (0 = none).
+
+    **Chunks.** `chunk`: integration steps between two copies of the pending
+    sections into the per-step record (a cost knob; results do not depend on it).
     """
 
     solver: str = "dopri5"
@@ -110,6 +113,7 @@ class RolloutOptions:
     max_steps: int = 64
     n_save: int = 0
     save_dt: float = 0.01
+    chunk: int = 256
 
 
 class Observation(eqx.Module):
@@ -122,6 +126,8 @@ class Observation(eqx.Module):
     - `hip_height`: hip above the ground below it (m).
     - `guard_height`: lowest guard point above the ground (m; +inf if none).
     - `finite`: state and forces finite.
+    - `loaded`, `above (nf,)`: the foot-on and foot-above conditions (see
+      [`conditions`][]).
     """
 
     t: Float[Array, ""]
@@ -132,6 +138,8 @@ class Observation(eqx.Module):
     hip_height: Float[Array, ""]
     guard_height: Float[Array, ""]
     finite: Bool[Array, ""]
+    loaded: Bool[Array, " nf"]
+    above: Bool[Array, " nf"]
 
 
 class Events(eqx.Module):
@@ -154,18 +162,21 @@ class StepInfo(eqx.Module):
     interpolation: eqx.Module  # the solver's dense output on [t0, t1]: .evaluate(t)
 
 
-class Switches(eqx.Module):
-    """Discrete state carried through a rollout.
+N_PENDING = 2  # sections a cell may hold between two flushes of its record
 
-    `S = max_steps + 1` sections (index 0 is the initial state).
+
+class Switches(eqx.Module):
+    """Discrete state carried through a rollout (small: it is updated every step).
 
     - `contact_on (nf,)`, `actuator (na,)`: gates read by the force laws.
     - `phase`, `t_phase`: current phase and the time it began.
-    - `n_steps`: steps completed; `section_t (S,)`, `section_x (S,)` (hip x),
-      `section_y (S, ny)`, `section_lead (S,)` (foot that landed): the state at the
-      start of each double support, located within the step by interpolation.
-    - `step_length`, `step_period`, `step_speed (S,)`: statistics of step k (from
-      section k-1 to k; index 0 unused, NaN).
+    - `n_steps`: steps completed; `last_t`, `last_x`: time and hip x of the latest
+      Poincare section.
+    - `recent (n_check, 3)`: (length, period, speed) of the last `n_check` steps,
+      newest last (NaN before there are that many).
+    - `pending_count`, `pending_t (P,)`, `pending_y (P, ny)`, `pending_lead (P,)`,
+      `pending_stats (P, 3)`: sections not yet copied into the rollout's record (the
+      rollout flushes them every chunk of steps).
     - `outcome`, `reason`: outcome code and reason (see `OUTCOME_NAMES`,
       `REASON_NAMES`).
     - `memory`: free for further strategies.
@@ -176,13 +187,14 @@ class Switches(eqx.Module):
     phase: Int[Array, ""]
     t_phase: Float[Array, ""]
     n_steps: Int[Array, ""]
-    section_t: Float[Array, " S"]
-    section_x: Float[Array, " S"]
-    section_y: Float[Array, "S ny"]
-    section_lead: Int[Array, " S"]
-    step_length: Float[Array, " S"]
-    step_period: Float[Array, " S"]
-    step_speed: Float[Array, " S"]
+    last_t: Float[Array, ""]
+    last_x: Float[Array, ""]
+    recent: Float[Array, "nc 3"]
+    pending_count: Int[Array, ""]
+    pending_t: Float[Array, " P"]
+    pending_y: Float[Array, "P ny"]
+    pending_lead: Int[Array, " P"]
+    pending_stats: Float[Array, "P 3"]
     outcome: Int[Array, ""]
     reason: Int[Array, ""]
     memory: dict
@@ -190,48 +202,55 @@ class Switches(eqx.Module):
 
 def initial_switches(model, opts: RolloutOptions, obs: Observation, phase) -> Switches:
     st = model.structure
-    s = opts.max_steps + 1
-    nan = jnp.full((s,), jnp.nan)
+    ny = obs.y.shape[0]
     return Switches(
         contact_on=jnp.ones(st.n_feet, dtype=bool),
         actuator=jnp.zeros(len(st.actuator_pairs)),
         phase=jnp.asarray(phase, dtype=jnp.int32),
         t_phase=obs.t,
         n_steps=jnp.asarray(0, dtype=jnp.int32),
-        section_t=nan.at[0].set(obs.t),
-        section_x=nan.at[0].set(obs.y[0]),
-        section_y=jnp.full((s, obs.y.shape[0]), jnp.nan).at[0].set(obs.y),
-        section_lead=jnp.full((s,), -1, dtype=jnp.int32).at[0].set(
-            jnp.where(phase == DSRF, 1, 0)
-        ),
-        step_length=nan,
-        step_period=nan,
-        step_speed=nan,
+        last_t=obs.t,
+        last_x=obs.y[0],
+        recent=jnp.full((opts.n_check, 3), jnp.nan),
+        pending_count=jnp.asarray(0, dtype=jnp.int32),
+        pending_t=jnp.full((N_PENDING,), jnp.nan),
+        pending_y=jnp.full((N_PENDING, ny), jnp.nan),
+        pending_lead=jnp.full((N_PENDING,), -1, dtype=jnp.int32),
+        pending_stats=jnp.full((N_PENDING, 3), jnp.nan),
         outcome=jnp.asarray(WALKING, dtype=jnp.int32),
         reason=jnp.asarray(R_NONE, dtype=jnp.int32),
         memory={},
     )
 
 
-def conditions(obs: Observation, opts: RolloutOptions):
-    """Per-foot (loaded, above) conditions of an observation."""
-    loaded = obs.foot_force > opts.force_threshold
-    nf = obs.foot_x.shape[0]
-    if nf > 1:
-        others = jnp.stack(
-            [jnp.max(jnp.delete(obs.foot_x, i, assume_unique_indices=True)) for i in range(nf)]
-        )
-        ahead = obs.foot_x > others
-    else:
-        ahead = jnp.ones(1, dtype=bool)
-    above = (obs.foot_depth < 0) & ahead
+def conditions(foot_force, foot_depth, foot_x, force_threshold):
+    """Per-foot (loaded, above) conditions: loaded = normal force above the
+    threshold; above = every contact clear of the ground and the foot ahead of
+    every other foot."""
+    loaded = foot_force > force_threshold
+    nf = foot_x.shape[0]
+    ahead = []
+    for i in range(nf):
+        others = [foot_x[j] for j in range(nf) if j != i]
+        if not others:
+            ahead.append(jnp.asarray(True))
+            continue
+        m = others[0]
+        for o in others[1:]:
+            m = jnp.maximum(m, o)
+        ahead.append(foot_x[i] > m)
+    above = (foot_depth < 0) & jnp.stack(ahead)
     return loaded, above
 
 
-def fire_events(prev: Observation, obs: Observation, opts: RolloutOptions) -> Events:
-    l0, a0 = conditions(prev, opts)
-    l1, a1 = conditions(obs, opts)
-    return Events(on=l1 & ~l0, off=~l1 & l0, above=a1 & ~a0, loaded=l1)
+def fire_events(prev: Observation, obs: Observation) -> Events:
+    """Events of the step from `prev` to `obs` (conditions turning true)."""
+    return Events(
+        on=obs.loaded & ~prev.loaded,
+        off=~obs.loaded & prev.loaded,
+        above=obs.above & ~prev.above,
+        loaded=obs.loaded,
+    )
 
 
 def _decide(sw: Switches, cond, outcome, reason) -> Switches:
@@ -245,7 +264,20 @@ def _decide(sw: Switches, cond, outcome, reason) -> Switches:
 
 
 class Strategy:
-    """Base of the event strategies: `update(model, opts, step, sw) -> sw`."""
+    """Base of the event strategies: `update(model, opts, step, sw) -> sw`.
+
+    `smooth_switching = True` declares that the strategy changes gates only where
+    the forces they control are zero (as ground clearance does), so the solver may
+    keep its last stage; otherwise a change of gates makes the solver re-evaluate
+    the vector field at the start of the next step.
+
+    `update` runs after every integration step. A rejected step is passed as a
+    null step (`obs` equal to `prev`, no events), on which a strategy must leave
+    the switches as they are; this keeps the rollout from selecting between whole
+    copies of the switches on every step.
+    """
+
+    smooth_switching = False
 
     def update(self, model, opts: RolloutOptions, step: StepInfo, sw: Switches):
         raise NotImplementedError
@@ -254,7 +286,12 @@ class Strategy:
 @dataclasses.dataclass(frozen=True)
 class GroundClearance(Strategy):
     """A foot's contact goes off at its foot-off event and back on at its
-    foot-above event, so that a swinging foot does not scuff the ground."""
+    foot-above event, so that a swinging foot does not scuff the ground.
+
+    Both switches happen where the foot's force is zero (at most
+    `force_threshold`), so they do not make the force law jump."""
+
+    smooth_switching = True
 
     def update(self, model, opts, step, sw):
         ev = step.events
@@ -272,7 +309,8 @@ class PhaseBookkeeping(Strategy):
     each section the step's period, length (landing foot minus the other foot) and
     average speed (hip displacement over the period) are recorded. The crossing is
     located inside the step by linear interpolation of the landing foot's depth,
-    and the section state by the solver's dense output.
+    and the section state by the solver's dense output. Sections go to the pending
+    slots of the switches; the rollout copies them into its record.
     """
 
     def update(self, model, opts, step, sw):
@@ -299,36 +337,37 @@ class PhaseBookkeeping(Strategy):
         t_s = step.t0 + frac * (step.obs.t - step.t0)
         y_s = step.interpolation.evaluate(t_s)
         x_feet = step.prev.foot_x + frac * (step.obs.foot_x - step.prev.foot_x)
-
-        # The rollout stops once the record is full; clamp to stay in bounds.
-        kk = jnp.minimum(sw.n_steps + 1, opts.max_steps)
-        period = t_s - sw.section_t[kk - 1]
-        speed = (y_s[0] - sw.section_x[kk - 1]) / period
+        period = t_s - sw.last_t
+        speed = (y_s[0] - sw.last_x) / period
         length = x_feet[lead] - x_feet[1 - lead]
+        stats = jnp.stack([length, period, speed])
 
-        def put(arr, val):
-            return jnp.where(section, arr.at[kk].set(val), arr)
-
-        sw = eqx.tree_at(
+        # Small writes only: the pending slot and the ring of recent steps.
+        slot = (jnp.arange(N_PENDING) == sw.pending_count) & section
+        recent = jnp.where(
+            section, jnp.concatenate([sw.recent[1:], stats[None]], 0), sw.recent
+        )
+        return eqx.tree_at(
             lambda s: (
-                s.phase, s.t_phase, s.n_steps, s.section_t, s.section_x, s.section_y,
-                s.section_lead, s.step_length, s.step_period, s.step_speed,
+                s.phase, s.t_phase, s.n_steps, s.last_t, s.last_x, s.recent,
+                s.pending_count, s.pending_t, s.pending_y, s.pending_lead,
+                s.pending_stats,
             ),
             sw,
             (
                 new_phase,
                 jnp.where(changed, jnp.where(section, t_s, step.obs.t), sw.t_phase),
-                jnp.where(section, kk, sw.n_steps).astype(jnp.int32),
-                put(sw.section_t, t_s),
-                put(sw.section_x, y_s[0]),
-                jnp.where(section, sw.section_y.at[kk].set(y_s), sw.section_y),
-                put(sw.section_lead, lead),
-                put(sw.step_length, length),
-                put(sw.step_period, period),
-                put(sw.step_speed, speed),
+                sw.n_steps + section.astype(jnp.int32),
+                jnp.where(section, t_s, sw.last_t),
+                jnp.where(section, y_s[0], sw.last_x),
+                recent,
+                sw.pending_count + section.astype(jnp.int32),
+                jnp.where(slot, t_s, sw.pending_t),
+                jnp.where(slot[:, None], y_s[None, :], sw.pending_y),
+                jnp.where(slot, lead, sw.pending_lead),
+                jnp.where(slot[:, None], stats[None, :], sw.pending_stats),
             ),
         )
-        return sw
 
 
 @dataclasses.dataclass(frozen=True)
@@ -351,13 +390,12 @@ class FailureDetection(Strategy):
         return sw
 
 
-def periodicity_test(step_speed, n_steps, n_check: int, eps: float):
-    """Std of the average speed of the last `n_check` steps below `eps`."""
-    start = jnp.maximum(n_steps - n_check + 1, 1)
-    last = jax.lax.dynamic_slice(step_speed, (start,), (n_check,))
-    enough = n_steps >= n_check
-    last = jnp.where(enough, last, 0.0)
-    return enough & jnp.all(jnp.isfinite(last)) & (jnp.std(last) < eps)
+def periodicity_test(recent, n_check: int, eps: float):
+    """Std of the average speeds of the last `n_check` steps (`recent[:, 2]`)
+    below `eps`; False while fewer steps are known (NaN)."""
+    v = recent[:, 2]
+    ok = jnp.all(jnp.isfinite(v))
+    return ok & (jnp.std(jnp.where(ok, v, 0.0)) < eps)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -366,7 +404,7 @@ class Periodicity(Strategy):
     standard deviation below eps_c (only ends the rollout if `stop_when_periodic`)."""
 
     def update(self, model, opts, step, sw):
-        ok = periodicity_test(sw.step_speed, sw.n_steps, opts.n_check, opts.eps_check)
+        ok = periodicity_test(sw.recent, opts.n_check, opts.eps_check)
         if not opts.stop_when_periodic:
             return sw
         return _decide(sw, ok, PERIODIC, R_PERIODIC)
@@ -374,13 +412,3 @@ class Periodicity(Strategy):
 
 def default_strategies():
     return (GroundClearance(), PhaseBookkeeping(), FailureDetection(), Periodicity())
-
-
-def gait_summary(step_length, step_period, step_speed, n_steps, n_check: int):
-    """Mean length, period and speed over the last `n_check` steps."""
-    start = jnp.maximum(n_steps - n_check + 1, 1)
-    out = []
-    for arr in (step_length, step_period, step_speed):
-        out.append(jnp.mean(jax.lax.dynamic_slice(arr, (start,), (n_check,))))
-    return out
-

@@ -1,0 +1,353 @@
+"""The round-foot compass walker written out by hand, for the benchmark baselines.
+
+Closed-form mass matrix and forces of spec 4.1 in plain Python scalars (the `math`
+module only), the Dormand-Prince 5(4) pair with the same PID controller as
+jaxwalk's default (diffrax's `PIDController` with I-control: safety 0.9, factor
+limits 0.2 and 10, error order 6), and the same strategies (ground clearance,
+phases, step statistics, periodicity, failure). Run as plain Python it is the
+"one cell at a time" baseline; compiled with numba (`numba_kernels()`), the speed
+limit of this CPU.
+
+State y = (x, y, phi_L, phi_R, xd, yd, omega_L, omega_R), slope frame, angles from
+the downward normal, counter-clockwise positive (as jaxwalk).
+
+Parameter vector P (float64):
+ 0 l, 1 rho, 2 m, 3 M, 4 b, 5 r_g, 6 k_c, 7 c_c, 8 mu_s, 9 mu_d, 10 v_s, 11 v_d,
+ 12 slope (rad), 13 g, 14 smooth_depth, 15 smooth_rate
+"""
+
+import math
+
+import numpy as np
+
+N_P = 16
+
+
+def params_vector(p: dict) -> np.ndarray:
+    keys = ("l", "rho", "m", "M", "b", "r_g", "k_c", "c_c", "mu_s", "mu_d", "v_s", "v_d")
+    out = [float(p[k]) for k in keys]
+    out += [math.radians(p["slope_deg"]), float(p["g"]), float(p["smooth_depth"]),
+            float(p["smooth_rate"])]
+    return np.array(out)
+
+
+def _sramp(x, w):
+    if w <= 0.0:
+        return x if x > 0.0 else 0.0
+    h = 0.5 * w
+    if x >= h:
+        return x
+    if x <= -h:
+        return 0.0
+    return (x + h) * (x + h) / (2.0 * w)
+
+
+def _step(x, x0, y0, x1, y1):
+    d = (x - x0) / (x1 - x0)
+    d = 0.0 if d < 0.0 else (1.0 if d > 1.0 else d)
+    return y0 + (y1 - y0) * d * d * (3.0 - 2.0 * d)
+
+
+def _mu(v, mu_s, mu_d, v_s, v_d):
+    if abs(v) < v_s:
+        return _step(v, -v_s, -mu_s, v_s, mu_s)
+    s = 1.0 if v > 0 else -1.0
+    return s * _step(abs(v), v_s, mu_s, v_d, mu_d)
+
+
+def contact(y, leg, P):
+    """(depth, normal force, friction force, contact x) of leg 0 (left) or 1."""
+    l, rho, k, c = P[0], P[1], P[6], P[7]
+    r = l - rho
+    phi = y[2 + leg]
+    w = y[6 + leg]
+    s, co = math.sin(phi), math.cos(phi)
+    cx = y[0] + r * s
+    cy = y[1] - r * co
+    vx = y[4] + r * co * w
+    vy = y[5] + r * s * w
+    depth = rho - cy
+    rate = -vy
+    slip = vx + w * rho
+    d = _sramp(depth, P[14])
+    dn = d * math.sqrt(d)
+    if c > 0.0:
+        fn = dn * c * _sramp(k / c + rate, P[15])
+    else:
+        fn = dn * k
+    ft = -_mu(slip, P[8], P[9], P[10], P[11]) * fn
+    return depth, fn, ft, cx
+
+
+def rhs(y, gates, P, out):
+    """Write dy/dt into `out` (closed-form equations of motion)."""
+    l, rho, m, M, b, rg = P[0], P[1], P[2], P[3], P[4], P[5]
+    gam, g = P[12], P[13]
+    r = l - rho
+    mt = M + 2.0 * m
+    s1, c1 = math.sin(y[2]), math.cos(y[2])
+    s2, c2 = math.sin(y[3]), math.cos(y[3])
+    w1, w2 = y[6], y[7]
+    gx, gy = g * math.sin(gam), -g * math.cos(gam)
+    ia = m * b * b + m * rg * rg
+    # Mass matrix (symmetric).
+    m00 = mt
+    m11 = mt
+    m02 = m * b * c1
+    m03 = m * b * c2
+    m12 = m * b * s1
+    m13 = m * b * s2
+    m22 = ia
+    m33 = ia
+    # Generalised forces: gravity, centripetal terms, contacts.
+    f0 = mt * gx + m * b * (s1 * w1 * w1 + s2 * w2 * w2)
+    f1 = mt * gy - m * b * (c1 * w1 * w1 + c2 * w2 * w2)
+    f2 = m * b * (c1 * gx + s1 * gy)
+    f3 = m * b * (c2 * gx + s2 * gy)
+    for leg in range(2):
+        if gates[leg] > 0.0:
+            _, fn, ft, _ = contact(y, leg, P)
+            s, co = (s1, c1) if leg == 0 else (s2, c2)
+            f0 += ft
+            f1 += fn
+            tau = r * s * fn + (r * co + rho) * ft
+            if leg == 0:
+                f2 += tau
+            else:
+                f3 += tau
+    # Cholesky of the 4x4 mass matrix (m01 = 0, m23 = 0).
+    l00 = math.sqrt(m00)
+    l11 = math.sqrt(m11)
+    l20 = m02 / l00
+    l21 = m12 / l11
+    l22 = math.sqrt(m22 - l20 * l20 - l21 * l21)
+    l30 = m03 / l00
+    l31 = m13 / l11
+    l32 = (0.0 - l30 * l20 - l31 * l21) / l22
+    l33 = math.sqrt(m33 - l30 * l30 - l31 * l31 - l32 * l32)
+    z0 = f0 / l00
+    z1 = f1 / l11
+    z2 = (f2 - l20 * z0 - l21 * z1) / l22
+    z3 = (f3 - l30 * z0 - l31 * z1 - l32 * z2) / l33
+    a3 = z3 / l33
+    a2 = (z2 - l32 * a3) / l22
+    a1 = (z1 - l21 * a2 - l31 * a3) / l11
+    a0 = (z0 - l20 * a2 - l30 * a3) / l00
+    out[0], out[1], out[2], out[3] = y[4], y[5], y[6], y[7]
+    out[4], out[5], out[6], out[7] = a0, a1, a2, a3
+
+
+# Dormand-Prince 5(4) tableau.
+A21 = 1 / 5
+A31, A32 = 3 / 40, 9 / 40
+A41, A42, A43 = 44 / 45, -56 / 15, 32 / 9
+A51, A52, A53, A54 = 19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729
+A61, A62, A63, A64, A65 = 9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656
+B1, B3, B4, B5, B6 = 35 / 384, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84
+E1, E3, E4, E5, E6, E7 = (
+    71 / 57600, -71 / 16695, 71 / 1920, -17253 / 339200, 22 / 525, -1 / 40
+)
+
+
+def rollout(y0, P, opts, out_stats):
+    """One cell: integrate until periodic / fell / timeout / diverged / t_max.
+
+    opts = (rtol, atol, dt_max, dt0, t_max, phase_timeout, min_hip, n_check, eps,
+            force_threshold, max_steps). `out_stats` (max_steps + 1, 3) receives
+    (length, period, speed) per step. Returns (outcome, n_steps, n_iter, t).
+    """
+    rtol, atol, dt_max, dt0, t_max = opts[0], opts[1], opts[2], opts[3], opts[4]
+    phase_timeout, min_hip, n_check, eps = opts[5], opts[6], int(opts[7]), opts[8]
+    fthr, max_steps = opts[9], int(opts[10])
+    n = 8
+    y = y0.copy()
+    k1 = np.empty(n)
+    k2 = np.empty(n)
+    k3 = np.empty(n)
+    k4 = np.empty(n)
+    k5 = np.empty(n)
+    k6 = np.empty(n)
+    k7 = np.empty(n)
+    yt = np.empty(n)
+    y1 = np.empty(n)
+    gates = np.ones(2)
+    t = 0.0
+    dt = dt0
+    rhs(y, gates, P, k1)
+    # Observation: per foot (loaded, above, depth, x).
+    prev_loaded = np.zeros(2, dtype=np.bool_)
+    prev_above = np.zeros(2, dtype=np.bool_)
+    prev_depth = np.zeros(2)
+    prev_x = np.zeros(2)
+    for leg in range(2):
+        d, fn, _, cx = contact(y, leg, P)
+        prev_loaded[leg] = fn > fthr
+        prev_depth[leg] = d
+        prev_x[leg] = cx
+    for leg in range(2):
+        prev_above[leg] = prev_depth[leg] < 0 and prev_x[leg] > prev_x[1 - leg]
+    phase = 0
+    t_phase = 0.0
+    n_steps = 0
+    sec_t = 0.0
+    sec_x = y[0]
+    outcome = 0
+    n_iter = 0
+    err_order = 6.0
+    cur_loaded = np.zeros(2, dtype=np.bool_)
+    cur_above = np.zeros(2, dtype=np.bool_)
+    cur_depth = np.zeros(2)
+    cur_x = np.zeros(2)
+    while outcome == 0 and t < t_max and n_steps < max_steps:
+        n_iter += 1
+        h = min(dt, t_max - t)
+        for i in range(n):
+            yt[i] = y[i] + h * A21 * k1[i]
+        rhs(yt, gates, P, k2)
+        for i in range(n):
+            yt[i] = y[i] + h * (A31 * k1[i] + A32 * k2[i])
+        rhs(yt, gates, P, k3)
+        for i in range(n):
+            yt[i] = y[i] + h * (A41 * k1[i] + A42 * k2[i] + A43 * k3[i])
+        rhs(yt, gates, P, k4)
+        for i in range(n):
+            yt[i] = y[i] + h * (A51 * k1[i] + A52 * k2[i] + A53 * k3[i] + A54 * k4[i])
+        rhs(yt, gates, P, k5)
+        for i in range(n):
+            yt[i] = y[i] + h * (
+                A61 * k1[i] + A62 * k2[i] + A63 * k3[i] + A64 * k4[i] + A65 * k5[i]
+            )
+        rhs(yt, gates, P, k6)
+        for i in range(n):
+            y1[i] = y[i] + h * (
+                B1 * k1[i] + B3 * k3[i] + B4 * k4[i] + B5 * k5[i] + B6 * k6[i]
+            )
+        rhs(y1, gates, P, k7)
+        err = 0.0
+        for i in range(n):
+            e = h * (
+                E1 * k1[i] + E3 * k3[i] + E4 * k4[i] + E5 * k5[i] + E6 * k6[i]
+                + E7 * k7[i]
+            )
+            sc = atol + rtol * max(abs(y[i]), abs(y1[i]))
+            err += (e / sc) ** 2
+        err = math.sqrt(err / n)
+        keep = err < 1.0
+        inv = 1.0 / err if err > 0 else math.inf
+        fac = 0.9 * inv ** (1.0 / err_order)
+        if keep:
+            fac = min(max(fac, 1.0), 10.0)
+        else:
+            fac = min(max(fac, 0.2), 0.9)
+        dt = min(h * fac, dt_max)
+        if not keep:
+            continue
+        t0 = t
+        t = t + h
+        for leg in range(2):
+            d, fn, _, cx = contact(y1, leg, P)
+            if gates[leg] == 0.0:
+                fn = 0.0
+            cur_loaded[leg] = fn > fthr
+            cur_depth[leg] = d
+            cur_x[leg] = cx
+        for leg in range(2):
+            cur_above[leg] = cur_depth[leg] < 0 and cur_x[leg] > cur_x[1 - leg]
+        # Ground clearance.
+        changed = False
+        for leg in range(2):
+            on = cur_loaded[leg] and not prev_loaded[leg]
+            off = prev_loaded[leg] and not cur_loaded[leg]
+            above = cur_above[leg] and not prev_above[leg]
+            new_gate = gates[leg]
+            if off:
+                new_gate = 0.0
+            if above:
+                new_gate = 1.0
+            if new_gate != gates[leg]:
+                changed = True
+            gates[leg] = new_gate
+            # Phases.
+            if on and ((phase == 1 and leg == 1) or (phase == 3 and leg == 0)):
+                d0, d1 = prev_depth[leg], cur_depth[leg]
+                frac = -d0 / (d1 - d0) if d1 - d0 > 0 else 1.0
+                frac = min(max(frac, 0.0), 1.0)
+                ts = t0 + frac * h
+                xs = y[0] + frac * (y1[0] - y[0])
+                period = ts - sec_t
+                speed = (xs - sec_x) / period
+                xl = prev_x[leg] + frac * (cur_x[leg] - prev_x[leg])
+                xo = prev_x[1 - leg] + frac * (cur_x[1 - leg] - prev_x[1 - leg])
+                n_steps += 1
+                out_stats[n_steps, 0] = xl - xo
+                out_stats[n_steps, 1] = period
+                out_stats[n_steps, 2] = speed
+                sec_t, sec_x = ts, xs
+                phase = 2 if leg == 1 else 0
+                t_phase = ts
+                if n_steps >= n_check:
+                    mean = 0.0
+                    for j in range(n_steps - n_check + 1, n_steps + 1):
+                        mean += out_stats[j, 2]
+                    mean /= n_check
+                    var = 0.0
+                    for j in range(n_steps - n_check + 1, n_steps + 1):
+                        var += (out_stats[j, 2] - mean) ** 2
+                    if math.sqrt(var / n_check) < eps:
+                        outcome = 1
+            elif off and ((phase == 0 and leg == 1) or (phase == 2 and leg == 0)):
+                phase = phase + 1
+                t_phase = t
+        for i in range(n):
+            y[i] = y1[i]
+        if changed:
+            rhs(y, gates, P, k1)
+        else:
+            for i in range(n):
+                k1[i] = k7[i]
+        for leg in range(2):
+            prev_loaded[leg] = cur_loaded[leg]
+            prev_above[leg] = cur_above[leg]
+            prev_depth[leg] = cur_depth[leg]
+            prev_x[leg] = cur_x[leg]
+        finite = True
+        for i in range(n):
+            if not math.isfinite(y[i]):
+                finite = False
+        if outcome == 0:
+            if not finite:
+                outcome = 4
+            elif y[1] < min_hip * P[0]:
+                outcome = 2
+            elif t - t_phase > phase_timeout:
+                outcome = 3
+    return outcome, n_steps, n_iter, t
+
+
+_PLAIN = {n: globals()[n] for n in ("_sramp", "_step", "_mu", "contact", "rhs", "rollout")}
+
+
+def numba_kernels():
+    """Compile this module with numba and return `run_cells(Y0, P, opts, stats,
+    out)`, a loop over cells parallel over the cores (`numba.prange`).
+
+    The module's functions are replaced by their compiled versions (numba resolves
+    the calls between them through the module globals); `_PLAIN` keeps the
+    Python originals.
+    """
+    import numba
+
+    for name in ("_sramp", "_step", "_mu", "contact", "rhs", "rollout"):
+        globals()[name] = numba.njit(_PLAIN[name], fastmath=False)
+    one = globals()["rollout"]
+
+    @numba.njit(parallel=True)
+    def run_cells(Y0, P, opts, stats, out):
+        for i in numba.prange(Y0.shape[0]):
+            o, ns, ni, t = one(Y0[i], P, opts, stats[i])
+            out[i, 0] = o
+            out[i, 1] = ns
+            out[i, 2] = ni
+            out[i, 3] = t
+
+    return run_cells
