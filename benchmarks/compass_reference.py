@@ -191,6 +191,7 @@ def rollout(y0, P, opts, out_stats):
     n_steps = 0
     sec_t = 0.0
     sec_x = y[0]
+    land_x = prev_x[0]
     outcome = 0
     n_iter = 0
     err_order = 6.0
@@ -277,9 +278,9 @@ def rollout(y0, P, opts, out_stats):
                 period = ts - sec_t
                 speed = (xs - sec_x) / period
                 xl = prev_x[leg] + frac * (cur_x[leg] - prev_x[leg])
-                xo = prev_x[1 - leg] + frac * (cur_x[1 - leg] - prev_x[1 - leg])
                 n_steps += 1
-                out_stats[n_steps, 0] = xl - xo
+                out_stats[n_steps, 0] = xl - land_x
+                land_x = xl
                 out_stats[n_steps, 1] = period
                 out_stats[n_steps, 2] = speed
                 sec_t, sec_x = ts, xs

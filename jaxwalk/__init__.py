@@ -1,7 +1,7 @@
 """jaxwalk: periodic gaits of planar walking machines with force-based contact."""
 
 from ._batch import batched_rollout as batched_rollout
-from ._batch import prepare_batch as prepare_batch
+from ._batch import compile_batched as compile_batched
 from ._contact import ContactLaw as ContactLaw
 from ._contact import Ground as Ground
 from ._contact import friction_coefficient as friction_coefficient

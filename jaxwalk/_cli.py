@@ -176,11 +176,24 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
+def _configure_jax() -> None:
+    """float64 numerics, and the CPU cores as separate devices so that batches
+    are split across them (JAXWALK_CPU_DEVICES overrides the count)."""
+    import os
+
     import jax
 
     jax.config.update("jax_enable_x64", True)
+    n = int(os.environ.get("JAXWALK_CPU_DEVICES", "0") or 0) or (os.cpu_count() or 1)
+    try:
+        jax.config.update("jax_num_cpu_devices", n)
+    except RuntimeError:  # backends already initialised (embedded use): keep them
+        pass
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    _configure_jax()
     from ._config import ConfigError
 
     try:

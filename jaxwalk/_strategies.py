@@ -170,8 +170,8 @@ class Switches(eqx.Module):
 
     - `contact_on (nf,)`, `actuator (na,)`: gates read by the force laws.
     - `phase`, `t_phase`: current phase and the time it began.
-    - `n_steps`: steps completed; `last_t`, `last_x`: time and hip x of the latest
-      Poincare section.
+    - `n_steps`: steps completed; `last_t`, `last_x`, `last_land_x`: time, hip x
+      and landing-foot x of the latest Poincare section.
     - `recent (n_check, 3)`: (length, period, speed) of the last `n_check` steps,
       newest last (NaN before there are that many).
     - `pending_count`, `pending_t (P,)`, `pending_y (P, ny)`, `pending_lead (P,)`,
@@ -189,6 +189,7 @@ class Switches(eqx.Module):
     n_steps: Int[Array, ""]
     last_t: Float[Array, ""]
     last_x: Float[Array, ""]
+    last_land_x: Float[Array, ""]
     recent: Float[Array, "nc 3"]
     pending_count: Int[Array, ""]
     pending_t: Float[Array, " P"]
@@ -211,6 +212,7 @@ def initial_switches(model, opts: RolloutOptions, obs: Observation, phase) -> Sw
         n_steps=jnp.asarray(0, dtype=jnp.int32),
         last_t=obs.t,
         last_x=obs.y[0],
+        last_land_x=obs.foot_x[jnp.where(phase == DSRF, 1, 0)],
         recent=jnp.full((opts.n_check, 3), jnp.nan),
         pending_count=jnp.asarray(0, dtype=jnp.int32),
         pending_t=jnp.full((N_PENDING,), jnp.nan),
@@ -306,8 +308,11 @@ class PhaseBookkeeping(Strategy):
 
     DSLF ends at the right foot-off, LFS at the right foot-on (a new double support
     and a Poincare section), DSRF at the left foot-off, RFS at the left foot-on. At
-    each section the step's period, length (landing foot minus the other foot) and
-    average speed (hip displacement over the period) are recorded. The crossing is
+    each section the step's period, length (from the previous footfall to this one:
+    where the landing foot's contact points are at touchdown) and average speed (hip
+    displacement over the period) are recorded. For round feet the footfall
+    distance includes the rolling of the stance foot, so in a periodic gait
+    speed = length / period for every foot shape. The crossing is
     located inside the step by linear interpolation of the landing foot's depth,
     and the section state by the solver's dense output. Sections go to the pending
     slots of the switches; the rollout copies them into its record.
@@ -339,7 +344,7 @@ class PhaseBookkeeping(Strategy):
         x_feet = step.prev.foot_x + frac * (step.obs.foot_x - step.prev.foot_x)
         period = t_s - sw.last_t
         speed = (y_s[0] - sw.last_x) / period
-        length = x_feet[lead] - x_feet[1 - lead]
+        length = x_feet[lead] - sw.last_land_x
         stats = jnp.stack([length, period, speed])
 
         # Small writes only: the pending slot and the ring of recent steps.
@@ -349,7 +354,8 @@ class PhaseBookkeeping(Strategy):
         )
         return eqx.tree_at(
             lambda s: (
-                s.phase, s.t_phase, s.n_steps, s.last_t, s.last_x, s.recent,
+                s.phase, s.t_phase, s.n_steps, s.last_t, s.last_x, s.last_land_x,
+                s.recent,
                 s.pending_count, s.pending_t, s.pending_y, s.pending_lead,
                 s.pending_stats,
             ),
@@ -360,6 +366,7 @@ class PhaseBookkeeping(Strategy):
                 sw.n_steps + section.astype(jnp.int32),
                 jnp.where(section, t_s, sw.last_t),
                 jnp.where(section, y_s[0], sw.last_x),
+                jnp.where(section, x_feet[lead], sw.last_land_x),
                 recent,
                 sw.pending_count + section.astype(jnp.int32),
                 jnp.where(slot, t_s, sw.pending_t),

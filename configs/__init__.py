@@ -1,0 +1,1 @@
+"""The bundled configs of jaxwalk (TOML files beside this one)."""

@@ -1,0 +1,190 @@
+"""Rollouts: the compass gait, strategies, batching over states and parameters,
+sharding, and failure codes."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxwalk as jw
+from jaxwalk._config import load_config
+from jaxwalk._strategies import DSLF, DSRF, LFS, RFS
+
+FIELDS = ("outcome", "reason", "n_steps", "step_length", "step_period", "step_speed",
+          "section_t", "section_y", "t_end", "y_end")
+
+
+def assert_same(a, b, rtol=1e-9, atol=1e-12, index=None):
+    for name in FIELDS:
+        x, y = np.asarray(getattr(a, name)), np.asarray(getattr(b, name))
+        if index is not None:
+            x = x[index]
+        np.testing.assert_allclose(x, y, rtol=rtol, atol=atol, err_msg=f"mismatch: {name}")
+
+
+def test_compass_config_walks_to_a_periodic_gait(compass_cfg):
+    res = jw.simulate(compass_cfg.model(), compass_cfg.initial_state(), compass_cfg.options)
+    assert jw.OUTCOME_NAMES[int(res.outcome)] == "periodic"
+    length, period, speed = float(res.gait_length), float(res.gait_period), float(res.gait_speed)
+    # A 0.41 m walker on 2 deg: steps of 0.1-0.3 m at 0.3-0.8 s.
+    assert 0.1 < length < 0.3 and 0.3 < period < 0.8
+    # In a periodic gait the hip advances one step length per step.
+    np.testing.assert_allclose(speed, length / period, rtol=2e-3)
+    n = int(res.n_steps)
+    v = np.asarray(res.step_speed)[n - 4 : n + 1]
+    assert np.std(v) < 5e-5
+    # Sections alternate between the feet, starting with a right landing.
+    lead = np.asarray(res.section_lead)[: n + 1]
+    assert lead[0] == 0 and np.all(lead[1:] == np.arange(1, n + 1) % 2)
+
+
+def test_strategies_switch_in_order(compass_cfg):
+    opts = dataclasses.replace(compass_cfg.options, t_max=1.2, n_save=1200, save_dt=0.001,
+                               stop_when_periodic=False)
+    res = jw.simulate(compass_cfg.model(), compass_cfg.initial_state(), opts)
+    tr = res.trajectory
+    n = int(tr.count)
+    t = np.asarray(tr.t)[:n]
+    phase = np.asarray(tr.phase)[:n]
+    on = np.asarray(tr.contact_on)[:n]
+    # The phase sequence is DSLF, LFS, DSRF, RFS, DSLF, ... with no skips.
+    changes = phase[np.r_[True, np.diff(phase) != 0]]
+    expect = [DSLF, LFS, DSRF, RFS, DSLF, LFS, DSRF, RFS][: len(changes)]
+    assert list(changes) == expect
+    # Ground clearance: the right foot's contact goes off when DSLF ends (foot-off)
+    # and comes back on before it lands (foot-above), then the left's likewise.
+    t_lfs = t[np.argmax(phase == LFS)]
+    t_dsrf = t[np.argmax(phase == DSRF)]
+    off = t[np.argmax(~on[:, 1])]
+    back = t[np.argmax((t > off) & on[:, 1])]
+    assert abs(off - t_lfs) < 2e-3 and off < back < t_dsrf
+    assert np.all(on[(t > t_lfs + 2e-3) & (t < back - 2e-3), 1] == False)  # noqa: E712
+    assert np.all(on[t < t_lfs - 2e-3])
+
+
+def test_tolerance_convergence(compass_cfg):
+    # The first three step periods converge as the tolerance tightens: each
+    # tenfold tightening cuts the difference to a 1e-11 reference.
+    base = dataclasses.replace(compass_cfg.options, t_max=1.6, stop_when_periodic=False,
+                               dt_max=1e-2)
+    model, y0 = compass_cfg.model(), compass_cfg.initial_state()
+    periods = {}
+    for tol in (1e-5, 1e-7, 1e-9, 1e-11):
+        r = jw.simulate(model, y0, dataclasses.replace(base, rtol=tol, atol=tol))
+        periods[tol] = np.asarray(r.step_period)[1:4]
+    errs = [np.max(np.abs(periods[t] - periods[1e-11])) for t in (1e-5, 1e-7, 1e-9)]
+    assert errs[0] > errs[1] > errs[2]
+    assert errs[2] < 1e-7
+
+
+@pytest.fixture(scope="module")
+def short_opts(compass_cfg):
+    return dataclasses.replace(compass_cfg.options, t_max=0.7, max_steps=8)
+
+
+def perturbed_states(cfg, n, seed=0):
+    rng = np.random.default_rng(seed)
+    base = np.asarray(cfg.initial_state())
+    y = np.tile(base, (n, 1))
+    y[:, 6:] += rng.normal(scale=1.5, size=(n, 2))
+    return jnp.asarray(y)
+
+
+def test_vmap_over_initial_states_equals_single_rollouts(compass_cfg, short_opts):
+    model = compass_cfg.model()
+    ys = perturbed_states(compass_cfg, 64)
+    batch = jax.jit(jax.vmap(lambda y: jw.rollout(model, y, short_opts)))(ys)
+    single = jax.jit(lambda y: jw.rollout(model, y, short_opts))
+    outcomes = set()
+    for i in range(64):
+        r = single(ys[i])
+        outcomes.add(int(r.outcome))
+        assert_same(batch, r, index=i)
+    assert len(outcomes) >= 2  # the sample spans more than one outcome
+
+
+def test_vmap_over_parameter_sets_equals_single_rollouts(compass_cfg, short_opts):
+    walker = compass_cfg.walker
+    base = dict(compass_cfg.params)
+    base.pop("case")
+    cases = jw.walkers._compass.CASES
+    params = {k: jnp.full(8, v) for k, v in base.items()}
+    params["b"] = jnp.array([cases[i][0] for i in range(1, 7)] + [0.18, 0.2])
+    params["r_g"] = jnp.array([cases[i][1] for i in range(1, 7)] + [0.11, 0.1])
+    params["slope_deg"] = jnp.linspace(1.8, 2.3, 8)
+    models = jax.vmap(walker.build)(params)
+    y0 = compass_cfg.initial_state()
+    batch = jax.jit(jax.vmap(lambda m: jw.rollout(m, y0, short_opts)))(models)
+    single = jax.jit(lambda m: jw.rollout(m, y0, short_opts))
+    for i in range(8):
+        p = {k: v[i] for k, v in params.items()}
+        assert_same(batch, single(walker.build(p)), index=i)
+    # One compiled program served all eight: the parameters were traced.
+    assert len({float(x) for x in np.asarray(batch.step_period)[:, 1]}) == 8
+
+
+def test_sharded_batches_equal_vmap(compass_cfg, short_opts):
+    assert len(jax.devices()) == 2
+    model = compass_cfg.model()
+    ys = perturbed_states(compass_cfg, 13, seed=1)  # odd: exercises padding
+    ref = jax.jit(jax.vmap(lambda y: jw.rollout(model, y, short_opts)))(ys)
+    one = jw.batched_rollout(model, ys, short_opts, devices=1)
+    two = jw.batched_rollout(model, ys, short_opts, devices=2)
+    # Splitting across devices changes nothing, bit for bit.
+    assert_same(two, one, rtol=0, atol=0)
+    # Against a separately compiled plain vmap, XLA may fuse differently: rounding
+    # differences only (1e-9 relative bounds them with room over 0.7 s).
+    assert_same(one, ref)
+
+
+def test_chunk_size_does_not_change_results(compass_cfg, short_opts):
+    model, y0 = compass_cfg.model(), compass_cfg.initial_state()
+    ref = jw.simulate(model, y0, short_opts)
+    for chunk in (1, 37):
+        got = jw.simulate(model, y0, dataclasses.replace(short_opts, chunk=chunk))
+        assert_same(got, ref, rtol=0, atol=0)
+
+
+def test_blown_up_cell_diverges_and_leaves_neighbours_alone(compass_cfg, short_opts):
+    model = compass_cfg.model()
+    ys = perturbed_states(compass_cfg, 4, seed=2)
+    bad = ys.at[2, 6].set(1e6)
+    ref = jw.batched_rollout(model, ys, short_opts)
+    got = jw.batched_rollout(model, bad, short_opts)
+    assert jw.OUTCOME_NAMES[int(got.outcome[2])] == "diverged"
+    for i in (0, 1, 3):
+        assert_same(got, jax.tree.map(lambda a: a[i], ref), index=i, rtol=0, atol=0)
+    nan = ys.at[1, 7].set(jnp.nan)
+    got = jw.batched_rollout(model, nan, short_opts)
+    assert jw.OUTCOME_NAMES[int(got.outcome[1])] == "diverged"
+    assert jw.REASON_NAMES[int(got.reason[1])] == "non_finite"
+    assert np.isfinite(np.asarray(got.t_end)).all()
+
+
+def test_fall_and_timeout_codes(compass_cfg):
+    model = compass_cfg.model()
+    y0 = np.asarray(compass_cfg.initial_state())
+    # Thrown backwards: it falls.
+    back = y0.copy()
+    back[6:] = [3.0, 3.0]
+    back[4] = -1.0
+    r = jw.simulate(model, jnp.asarray(back), compass_cfg.options)
+    assert jw.OUTCOME_NAMES[int(r.outcome)] == "fell"
+    # Standing still with legs apart on level ground, no phase change: timeout.
+    cfg = load_config("configs/compass.toml", ["ground.slope_deg=0", "initial.omega_right_leg=0",
+                                               "initial.omega_left_leg=0", "initial.theta_h=0.3",
+                                               "events.phase_timeout=0.5"])
+    r = jw.simulate(cfg.model(), cfg.initial_state(), cfg.options)
+    assert jw.OUTCOME_NAMES[int(r.outcome)] == "timeout"
+    assert jw.REASON_NAMES[int(r.reason)] == "phase_timeout"
+
+
+def test_point_feet_and_other_masses_run():
+    cfg = load_config("configs/compass.toml", ["params.rho=0", "params.M=10", "params.m=5",
+                                               "params.b=0.25", "params.r_g=0.05",
+                                               "integrate.t_max=1.0"])
+    r = jw.simulate(cfg.model(), cfg.initial_state(), cfg.options)
+    assert np.isfinite(np.asarray(r.y_end)).all()
+    assert int(r.n_accepted) > 100
