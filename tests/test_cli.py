@@ -1,0 +1,124 @@
+"""The command line: simulate output, bundled configs and bad input."""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from jaxwalk._cli import main
+
+CONFIG = "configs/compass.toml"
+
+
+def run(capsys, *argv):
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_simulate_json(capsys, tmp_path):
+    out_file = tmp_path / "gait.npz"
+    code, out, err = run(capsys, "simulate", CONFIG, "--json", "--out", str(out_file))
+    assert code == 0
+    summary = json.loads(out)  # stdout is exactly one JSON object
+    assert summary["walker"] == "compass" and summary["outcome"] == "periodic"
+    assert set(summary["gait"]) == {"step_length", "step_period", "speed"}
+    assert len(summary["section_state"]) == 8
+    assert all(set(s) == {"length", "period", "speed"} for s in summary["steps"])
+    assert "compiling" in err  # logs went to stderr
+    with np.load(out_file) as f:
+        meta = json.loads(str(f["meta_json"]))
+        assert meta["kind"] == "jaxwalk.simulate"
+        assert int(f["n_steps"]) == len(summary["steps"])
+    assert [p.name for p in tmp_path.iterdir()] == ["gait.npz"]  # no temporary left
+
+
+def test_simulate_table_and_bundled_config(capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # the bundled config is found by name
+    code, out, _ = run(capsys, "simulate", "compass", "--set", "integrate.t_max=1.0")
+    assert code == 0
+    assert "length (m)" in out and "outcome: walking (t_max)" in out
+
+
+def test_table_iii_case_sets_mass_distribution():
+    from jaxwalk._config import load_config
+
+    for case, (b, rg) in {1: (0.1356, 0.1192), 6: (0.2313, 0.1146)}.items():
+        cfg = load_config(CONFIG, [f"params.case={case}"])
+        assert (cfg.params["b"], cfg.params["r_g"]) == (b, rg)
+
+
+def test_keys_lists_every_key(capsys):
+    code, out, _ = run(capsys, "keys", "compass")
+    assert code == 0
+    for key in ("params.rho", "contact.k_c", "ground.slope_deg", "initial.theta_h",
+                "integrate.dt_max", "events.phase_timeout", "periodicity.eps",
+                "output.n_save"):
+        assert key in out
+
+
+BAD = [
+    (["--set", "params.foo=1"], "params.foo"),
+    (["--set", "params.m='heavy'"], "params.m"),
+    (["--set", "params.m=-5"], "params.m"),
+    (["--set", "params.l=-0.4"], "params.l"),
+    (["--set", "params.rho=0.5"], "params.rho"),
+    (["--set", "contact.mu_d=0.6"], "contact.mu_d"),
+    (["--set", "contact.v_d=0.01"], "contact.v_d"),
+    (["--set", "contact.k_c=0"], "contact.k_c"),
+    (["--set", "periodicity.n_check=1.5"], "periodicity.n_check"),
+    (["--set", "integrate.solver='euler'"], "integrate.solver"),
+    (["--set", "walker.type='biped'"], "walker.type"),
+    (["--set", "nonsense.key=1"], "nonsense"),
+    (["--set", "params.case=9"], "params.case"),
+    (["--set", "noequals"], "noequals"),
+]
+
+
+@pytest.mark.parametrize("extra,key", BAD)
+def test_bad_values_exit_2_with_one_line(capsys, tmp_path, extra, key):
+    out_file = tmp_path / "r.npz"
+    code, out, err = run(capsys, "simulate", CONFIG, "--out", str(out_file), *extra)
+    assert code == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("jaxwalk: error:"), err
+    assert key in lines[0]
+    assert "Traceback" not in err and out == ""
+    assert not any(tmp_path.iterdir())  # nothing written
+
+
+def write(tmp_path, text):
+    p = tmp_path / "c.toml"
+    p.write_text(text)
+    return str(p)
+
+
+def test_missing_required_value(capsys, tmp_path):
+    src = open(CONFIG).read().replace("k_c = 9.3920e5", "")
+    code, _, err = run(capsys, "simulate", write(tmp_path, src))
+    assert code == 2 and "contact.k_c: missing required value" in err
+
+
+@pytest.mark.parametrize("text,word", [("[walker\ntype=", "not valid TOML"),
+                                       ("[params]\nl = 1\n", "walker.type")])
+def test_broken_files(capsys, tmp_path, text, word):
+    code, _, err = run(capsys, "simulate", write(tmp_path, text))
+    assert code == 2 and word in err and len(err.strip().splitlines()) == 1
+
+
+def test_missing_file_and_unwritable_output(capsys, tmp_path):
+    code, _, err = run(capsys, "simulate", str(tmp_path / "nope.toml"))
+    assert code == 2 and "no such file" in err
+    code, _, err = run(capsys, "simulate", CONFIG, "--out", str(tmp_path / "no" / "r.npz"))
+    assert code == 2 and "does not exist" in err
+
+
+def test_console_script_exit_status():
+    env = dict(os.environ, JAXWALK_CPU_DEVICES="1")
+    p = subprocess.run([sys.executable, "-m", "jaxwalk", "simulate", CONFIG, "--set",
+                        "params.m=-1"], capture_output=True, text=True, env=env)
+    assert p.returncode == 2
+    assert p.stderr.strip() == "jaxwalk: error: params.m = -1.0: must be > 0"
