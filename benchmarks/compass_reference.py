@@ -149,16 +149,133 @@ E1, E3, E4, E5, E6, E7 = (
 )
 
 
+# Switch state vector (float64, so that numba and numpy share it):
+SW_PHASE, SW_T_PHASE, SW_N, SW_SEC_T, SW_SEC_X, SW_LAND_X, SW_OUT = range(7)
+SW_GATE = 7  # 2 gates
+SW_LOADED = 9  # 2 previous foot-on conditions
+SW_ABOVE = 11  # 2 previous foot-above conditions
+SW_DEPTH = 13  # 2 previous depths
+SW_X = 15  # 2 previous contact x
+N_SW = 17
+
+
+def _observe(y, gates, P, fthr, out):
+    """(loaded, above, depth, x) of both feet into out[0:8]."""
+    for leg in range(2):
+        d, fn, _, cx = contact(y, leg, P)
+        if gates[leg] == 0.0:
+            fn = 0.0
+        out[leg] = 1.0 if fn > fthr else 0.0
+        out[4 + leg] = d
+        out[6 + leg] = cx
+    for leg in range(2):
+        out[2 + leg] = 1.0 if (out[4 + leg] < 0.0 and out[6 + leg] > out[6 + 1 - leg]) else 0.0
+
+
+def init_switches(y, P, opts, sw):
+    obs = np.empty(8)
+    sw[SW_GATE] = 1.0
+    sw[SW_GATE + 1] = 1.0
+    _observe(y, sw[SW_GATE:SW_GATE + 2], P, opts[9], obs)
+    sw[SW_PHASE] = 0.0
+    sw[SW_T_PHASE] = 0.0
+    sw[SW_N] = 0.0
+    sw[SW_SEC_T] = 0.0
+    sw[SW_SEC_X] = y[0]
+    sw[SW_LAND_X] = obs[6]
+    sw[SW_OUT] = 0.0
+    for leg in range(2):
+        sw[SW_LOADED + leg] = obs[leg]
+        sw[SW_ABOVE + leg] = obs[2 + leg]
+        sw[SW_DEPTH + leg] = obs[4 + leg]
+        sw[SW_X + leg] = obs[6 + leg]
+
+
+def after_step(t0, h, y, y1, P, opts, sw, out_stats, obs):
+    """The strategies after an accepted step from (t0, y) to (t0 + h, y1): ground
+    clearance, phases and step statistics, periodicity, failure. Returns True when
+    a gate changed. `obs` is scratch space of 8 floats."""
+    min_hip, n_check, eps, fthr = opts[6], int(opts[7]), opts[8], opts[9]
+    phase_timeout = opts[5]
+    t = t0 + h
+    _observe(y1, sw[SW_GATE:SW_GATE + 2], P, fthr, obs)
+    changed = False
+    phase = int(sw[SW_PHASE])
+    for leg in range(2):
+        now_loaded = obs[leg] > 0.5
+        was_loaded = sw[SW_LOADED + leg] > 0.5
+        on = now_loaded and not was_loaded
+        off = was_loaded and not now_loaded
+        above = obs[2 + leg] > 0.5 and not sw[SW_ABOVE + leg] > 0.5
+        gate = sw[SW_GATE + leg]
+        if off:
+            gate = 0.0
+        if above:
+            gate = 1.0
+        if gate != sw[SW_GATE + leg]:
+            changed = True
+        sw[SW_GATE + leg] = gate
+        if on and ((phase == 1 and leg == 1) or (phase == 3 and leg == 0)):
+            d0, d1 = sw[SW_DEPTH + leg], obs[4 + leg]
+            frac = -d0 / (d1 - d0) if d1 - d0 > 0 else 1.0
+            frac = min(max(frac, 0.0), 1.0)
+            ts = t0 + frac * h
+            xs = y[0] + frac * (y1[0] - y[0])
+            xl = sw[SW_X + leg] + frac * (obs[6 + leg] - sw[SW_X + leg])
+            period = ts - sw[SW_SEC_T]
+            n = int(sw[SW_N]) + 1
+            out_stats[n, 0] = xl - sw[SW_LAND_X]
+            out_stats[n, 1] = period
+            out_stats[n, 2] = (xs - sw[SW_SEC_X]) / period
+            sw[SW_N] = n
+            sw[SW_SEC_T] = ts
+            sw[SW_SEC_X] = xs
+            sw[SW_LAND_X] = xl
+            phase = 2 if leg == 1 else 0
+            sw[SW_T_PHASE] = ts
+            if n >= n_check:
+                mean = 0.0
+                for j in range(n - n_check + 1, n + 1):
+                    mean += out_stats[j, 2]
+                mean /= n_check
+                var = 0.0
+                for j in range(n - n_check + 1, n + 1):
+                    var += (out_stats[j, 2] - mean) ** 2
+                if math.sqrt(var / n_check) < eps and sw[SW_OUT] == 0.0:
+                    sw[SW_OUT] = 1.0
+        elif off and ((phase == 0 and leg == 1) or (phase == 2 and leg == 0)):
+            phase = phase + 1
+            sw[SW_T_PHASE] = t
+    sw[SW_PHASE] = phase
+    for leg in range(2):
+        sw[SW_LOADED + leg] = obs[leg]
+        sw[SW_ABOVE + leg] = obs[2 + leg]
+        sw[SW_DEPTH + leg] = obs[4 + leg]
+        sw[SW_X + leg] = obs[6 + leg]
+    if sw[SW_OUT] == 0.0:
+        finite = True
+        for i in range(8):
+            if not math.isfinite(y1[i]):
+                finite = False
+        if not finite:
+            sw[SW_OUT] = 4.0
+        elif y1[1] < min_hip * P[0]:
+            sw[SW_OUT] = 2.0
+        elif t - sw[SW_T_PHASE] > phase_timeout:
+            sw[SW_OUT] = 3.0
+    return changed
+
+
 def rollout(y0, P, opts, out_stats):
-    """One cell: integrate until periodic / fell / timeout / diverged / t_max.
+    """One cell with the hand-written Dormand-Prince loop: integrate until
+    periodic / fell / timeout / diverged / t_max.
 
     opts = (rtol, atol, dt_max, dt0, t_max, phase_timeout, min_hip, n_check, eps,
             force_threshold, max_steps). `out_stats` (max_steps + 1, 3) receives
     (length, period, speed) per step. Returns (outcome, n_steps, n_iter, t).
     """
     rtol, atol, dt_max, dt0, t_max = opts[0], opts[1], opts[2], opts[3], opts[4]
-    phase_timeout, min_hip, n_check, eps = opts[5], opts[6], int(opts[7]), opts[8]
-    fthr, max_steps = opts[9], int(opts[10])
+    max_steps = int(opts[10])
     n = 8
     y = y0.copy()
     k1 = np.empty(n)
@@ -170,36 +287,16 @@ def rollout(y0, P, opts, out_stats):
     k7 = np.empty(n)
     yt = np.empty(n)
     y1 = np.empty(n)
-    gates = np.ones(2)
+    sw = np.zeros(N_SW)
+    obs = np.empty(8)
+    init_switches(y, P, opts, sw)
+    gates = sw[SW_GATE:SW_GATE + 2]
     t = 0.0
     dt = dt0
     rhs(y, gates, P, k1)
-    # Observation: per foot (loaded, above, depth, x).
-    prev_loaded = np.zeros(2, dtype=np.bool_)
-    prev_above = np.zeros(2, dtype=np.bool_)
-    prev_depth = np.zeros(2)
-    prev_x = np.zeros(2)
-    for leg in range(2):
-        d, fn, _, cx = contact(y, leg, P)
-        prev_loaded[leg] = fn > fthr
-        prev_depth[leg] = d
-        prev_x[leg] = cx
-    for leg in range(2):
-        prev_above[leg] = prev_depth[leg] < 0 and prev_x[leg] > prev_x[1 - leg]
-    phase = 0
-    t_phase = 0.0
-    n_steps = 0
-    sec_t = 0.0
-    sec_x = y[0]
-    land_x = prev_x[0]
-    outcome = 0
     n_iter = 0
     err_order = 6.0
-    cur_loaded = np.zeros(2, dtype=np.bool_)
-    cur_above = np.zeros(2, dtype=np.bool_)
-    cur_depth = np.zeros(2)
-    cur_x = np.zeros(2)
-    while outcome == 0 and t < t_max and n_steps < max_steps:
+    while sw[SW_OUT] == 0.0 and t < t_max and sw[SW_N] < max_steps:
         n_iter += 1
         h = min(dt, t_max - t)
         for i in range(n):
@@ -243,62 +340,8 @@ def rollout(y0, P, opts, out_stats):
         dt = min(h * fac, dt_max)
         if not keep:
             continue
-        t0 = t
+        changed = after_step(t, h, y, y1, P, opts, sw, out_stats, obs)
         t = t + h
-        for leg in range(2):
-            d, fn, _, cx = contact(y1, leg, P)
-            if gates[leg] == 0.0:
-                fn = 0.0
-            cur_loaded[leg] = fn > fthr
-            cur_depth[leg] = d
-            cur_x[leg] = cx
-        for leg in range(2):
-            cur_above[leg] = cur_depth[leg] < 0 and cur_x[leg] > cur_x[1 - leg]
-        # Ground clearance.
-        changed = False
-        for leg in range(2):
-            on = cur_loaded[leg] and not prev_loaded[leg]
-            off = prev_loaded[leg] and not cur_loaded[leg]
-            above = cur_above[leg] and not prev_above[leg]
-            new_gate = gates[leg]
-            if off:
-                new_gate = 0.0
-            if above:
-                new_gate = 1.0
-            if new_gate != gates[leg]:
-                changed = True
-            gates[leg] = new_gate
-            # Phases.
-            if on and ((phase == 1 and leg == 1) or (phase == 3 and leg == 0)):
-                d0, d1 = prev_depth[leg], cur_depth[leg]
-                frac = -d0 / (d1 - d0) if d1 - d0 > 0 else 1.0
-                frac = min(max(frac, 0.0), 1.0)
-                ts = t0 + frac * h
-                xs = y[0] + frac * (y1[0] - y[0])
-                period = ts - sec_t
-                speed = (xs - sec_x) / period
-                xl = prev_x[leg] + frac * (cur_x[leg] - prev_x[leg])
-                n_steps += 1
-                out_stats[n_steps, 0] = xl - land_x
-                land_x = xl
-                out_stats[n_steps, 1] = period
-                out_stats[n_steps, 2] = speed
-                sec_t, sec_x = ts, xs
-                phase = 2 if leg == 1 else 0
-                t_phase = ts
-                if n_steps >= n_check:
-                    mean = 0.0
-                    for j in range(n_steps - n_check + 1, n_steps + 1):
-                        mean += out_stats[j, 2]
-                    mean /= n_check
-                    var = 0.0
-                    for j in range(n_steps - n_check + 1, n_steps + 1):
-                        var += (out_stats[j, 2] - mean) ** 2
-                    if math.sqrt(var / n_check) < eps:
-                        outcome = 1
-            elif off and ((phase == 0 and leg == 1) or (phase == 2 and leg == 0)):
-                phase = phase + 1
-                t_phase = t
         for i in range(n):
             y[i] = y1[i]
         if changed:
@@ -306,26 +349,45 @@ def rollout(y0, P, opts, out_stats):
         else:
             for i in range(n):
                 k1[i] = k7[i]
-        for leg in range(2):
-            prev_loaded[leg] = cur_loaded[leg]
-            prev_above[leg] = cur_above[leg]
-            prev_depth[leg] = cur_depth[leg]
-            prev_x[leg] = cur_x[leg]
-        finite = True
-        for i in range(n):
-            if not math.isfinite(y[i]):
-                finite = False
-        if outcome == 0:
-            if not finite:
-                outcome = 4
-            elif y[1] < min_hip * P[0]:
-                outcome = 2
-            elif t - t_phase > phase_timeout:
-                outcome = 3
-    return outcome, n_steps, n_iter, t
+    return int(sw[SW_OUT]), int(sw[SW_N]), n_iter, t
 
 
-_PLAIN = {n: globals()[n] for n in ("_sramp", "_step", "_mu", "contact", "rhs", "rollout")}
+def scipy_rollout(y0, P, opts, out_stats):
+    """One cell the way a researcher writes it today: scipy's RK45 (the same
+    Dormand-Prince pair, its own controller) stepped in a Python loop, the
+    strategies applied after every step. Returns (outcome, n_steps, n_iter, t)."""
+    from scipy.integrate import RK45
+
+    rtol, atol, dt_max, dt0, t_max = opts[0], opts[1], opts[2], opts[3], opts[4]
+    max_steps = int(opts[10])
+    sw = np.zeros(N_SW)
+    init_switches(y0, P, opts, sw)
+    gates = np.array(sw[SW_GATE:SW_GATE + 2])
+    buf = np.empty(8)
+    obs = np.empty(8)
+
+    def fun(t, y):
+        rhs(y, gates, P, buf)
+        return buf.copy()
+
+    solver = RK45(fun, 0.0, np.array(y0, float), t_max, max_step=dt_max, rtol=rtol,
+                  atol=atol, first_step=dt0)
+    n_iter = 0
+    while sw[SW_OUT] == 0.0 and solver.status == "running" and sw[SW_N] < max_steps:
+        y_prev, t_prev = solver.y.copy(), solver.t
+        solver.step()
+        n_iter += 1
+        h = solver.t - t_prev
+        if after_step(t_prev, h, y_prev, solver.y, P, opts, sw, out_stats, obs):
+            gates[:] = sw[SW_GATE:SW_GATE + 2]
+            solver = RK45(fun, solver.t, solver.y, t_max, max_step=dt_max, rtol=rtol,
+                          atol=atol, first_step=min(solver.step_size, dt_max))
+    return int(sw[SW_OUT]), int(sw[SW_N]), n_iter, solver.t
+
+
+_NAMES = ("_sramp", "_step", "_mu", "contact", "rhs", "_observe", "init_switches",
+          "after_step", "rollout")
+_PLAIN = {n: globals()[n] for n in _NAMES}
 
 
 def numba_kernels():
@@ -338,7 +400,7 @@ def numba_kernels():
     """
     import numba
 
-    for name in ("_sramp", "_step", "_mu", "contact", "rhs", "rollout"):
+    for name in _NAMES:
         globals()[name] = numba.njit(_PLAIN[name], fastmath=False)
     one = globals()["rollout"]
 

@@ -109,14 +109,16 @@ def batched_rollout(
         dyn = jax.tree.map(grow, dyn)
     # Compile (once per device), then run: one thread per device works through
     # its blocks in order (execution releases the GIL, so devices run at once).
+    t_c = time.perf_counter()
+    fresh = compile_batched(model, y0s, opts, model_batched=model_batched,
+                            phase0=phase0, devices=n_dev, block=blk)
+    compile_s = time.perf_counter() - t_c if fresh else 0.0
     blocks = []
-    compile_s = 0.0
     for b in range(n_blocks):
         device = devs[b % n_dev]
         sl = slice(b * blk, (b + 1) * blk)
         d_b = jax.tree.map(lambda a: a[sl], dyn) if model_batched else dyn
-        exe, c = _executable(static, d_b, y0s[sl], model_batched, opts, phase0, device)
-        compile_s += c
+        exe, _ = _executable(static, d_b, y0s[sl], model_batched, opts, phase0, device)
         blocks.append((exe, device, d_b, y0s[sl]))
 
     def work(k):
@@ -138,8 +140,9 @@ def batched_rollout(
 
 def compile_batched(model, y0s, opts, *, model_batched=False, phase0=DSLF,
                     devices=None, block=None) -> float:
-    """Compile the block program of a batch for every device ahead of time;
-    returns the seconds spent (0 when already compiled)."""
+    """Compile the block program of a batch for every device it will use, ahead of
+    time and in parallel (one thread per device); returns the wall seconds spent
+    (0 when everything was compiled already)."""
     y0s = jnp.asarray(y0s, dtype=float)
     n = int(y0s.shape[0])
     devs = jax.local_devices()
@@ -148,8 +151,12 @@ def compile_batched(model, y0s, opts, *, model_batched=False, phase0=DSLF,
     dyn, static = eqx.partition(model, eqx.is_array)
     y_blk = jnp.zeros((blk,) + y0s.shape[1:])
     if model_batched:
-        dyn = jax.tree.map(lambda a: jnp.repeat(a[:1], blk, axis=0), dyn)
-    total = 0.0
-    for device in devs[: -(-n // blk)]:
-        total += _executable(static, dyn, y_blk, model_batched, opts, phase0, device)[1]
-    return total
+        dyn = jax.tree.map(lambda a: jnp.zeros((blk,) + a.shape[1:], a.dtype), dyn)
+    use = devs[: -(-n // blk)]
+    t0 = time.perf_counter()
+    with concurrent.futures.ThreadPoolExecutor(max_workers=len(use)) as pool:
+        spent = list(pool.map(
+            lambda d: _executable(static, dyn, y_blk, model_batched, opts, phase0, d)[1],
+            use,
+        ))
+    return time.perf_counter() - t0 if any(s > 0 for s in spent) else 0.0
