@@ -106,7 +106,7 @@ class Config:
         return self.walker.build(self.params)
 
     def initial_state(self):
-        return self.walker.initial_state(self.params, self.initial)
+        return self.walker.state(self.params, self.initial)
 
 
 def _fmt(v):

@@ -56,6 +56,15 @@ class Walker:
     n_q: int
     prepare: Callable = lambda p: p  # fills derived values (e.g. a Table III case)
 
+    def state(self, p, init):
+        """The full initial state: `init["q"]`, `init["qd"]` when given, else the
+        walker's reduced state construction."""
+        if init.get("q") is not None:
+            return jnp.concatenate(
+                [jnp.asarray(init["q"], float), jnp.asarray(init["qd"], float)]
+            )
+        return self.initial_state(p, init)
+
 
 CONTACT_PARAMS = {
     "k_c": Param(None, "N m^-1.5", "Hunt-Crossley contact stiffness", **positive()),

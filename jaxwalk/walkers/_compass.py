@@ -104,8 +104,6 @@ def weight_depth(p):
 
 def initial_state(p, init):
     """Full state y0 = (x, y, phi_L, phi_R, xd, yd, omega_L, omega_R)."""
-    if init.get("q") is not None:
-        return jnp.concatenate([jnp.asarray(init["q"], float), jnp.asarray(init["qd"], float)])
     l, rho = p["l"], p["rho"]
     r = l - rho
     th = jnp.asarray(init["theta_h"], dtype=float)

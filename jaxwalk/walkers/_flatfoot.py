@@ -135,8 +135,6 @@ def total_mass(p):
 
 def initial_state(p, init):
     """Full state y0 = (q, qd) from the reduced initial state (module doc)."""
-    if init.get("q") is not None:
-        return jnp.concatenate([jnp.asarray(init["q"], float), jnp.asarray(init["qd"], float)])
     ll = jnp.asarray(p["l_l"], dtype=float)
     heel, toe, _ = foot_points(p)
     th = jnp.asarray(init["theta_h"], dtype=float)
