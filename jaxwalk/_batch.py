@@ -1,15 +1,20 @@
 """Batched rollouts over many cells, spread over all local devices.
 
 The cells are cut into blocks of `block` cells (a multiple of 8). Each block is one
-call of the same compiled program, `jax.vmap(rollout)`, placed on a device in turn;
+call of the same compiled program (`jax.vmap` of the rollout) placed on a device;
 one host thread per device runs that device's blocks in turn (execution releases
 the GIL), so all devices work at once, and a block whose cells have all finished
-frees its device for the next block. Every cell sees
-the same program with the same block shape whatever the number of devices, so the
-results are bit-identical for any split. On a CPU the cores are exposed as
-separate host devices by `jax.config.update("jax_num_cpu_devices", n)` at program
-start (the CLI and the tests do this); on GPUs the same code spreads the blocks over
-the GPUs (use a larger `block` there).
+frees its device for the next block. Every cell sees the same program with the
+same block shape whatever the number of devices, so the results are bit-identical
+for any split. On a CPU the cores are exposed as separate host devices by
+`jax.config.update("jax_num_cpu_devices", n)` at program start (the CLI and the
+tests do this); on GPUs the same code spreads the blocks over the GPUs (use a
+larger `block` there).
+
+Two entry points: [`batched_rollout`][] runs every cell to its end in one go;
+[`BlockRunner`][] runs cells in chunks of simulated time so that a driver (the
+cell map) can retire finished cells between chunks and keep the cost following
+the cells still walking.
 """
 
 from __future__ import annotations
@@ -19,10 +24,9 @@ import time
 
 import equinox as eqx
 import jax
-import jax.numpy as jnp
 import numpy as np
 
-from ._rollout import RolloutResult, rollout
+from ._rollout import RolloutResult, advance, init_state, rollout, running
 from ._strategies import DSLF, RolloutOptions
 
 LANES = 8
@@ -31,7 +35,9 @@ DEFAULT_BLOCK = 256
 _CACHE: dict = {}
 
 
-def _block_size(n: int, block: int | None) -> int:
+def round_block(n: int, block: int | None) -> int:
+    """Cells per program call: `block` (default 256), at most `n`, rounded up to a
+    multiple of 8."""
     block = DEFAULT_BLOCK if block is None else int(block)
     if block < 1:
         raise ValueError(f"block = {block}: must be >= 1")
@@ -39,26 +45,139 @@ def _block_size(n: int, block: int | None) -> int:
     return -(-block // LANES) * LANES
 
 
-def _executable(static, dyn, y_blk, model_batched, opts, phase0, device):
-    """The compiled block program for `device` (cached), and its compile time."""
-    shapes = jax.tree.map(lambda a: (a.shape, a.dtype), (dyn, y_blk))
-    key = (static, jax.tree.structure(dyn), str(shapes), model_batched, opts, phase0,
-           device.id, device.platform)
-    if key in _CACHE:
-        return _CACHE[key], 0.0
+def _programs(static, model_batched, opts, phase0):
+    """The per-block programs, all vmapped over the block: `whole` (dyn, y0s) ->
+    result; `start` (dyn, y0s) -> loop states; `resume` (dyn, states, t_until) ->
+    loop states run on to `t_until` (or their end)."""
+    axes = 0 if model_batched else None
 
-    def block_fn(dyn_model, y0s):
-        model = eqx.combine(dyn_model, static)
-        in_axes = (0 if model_batched else None, 0)
-        return jax.vmap(lambda m, y: rollout(m, y, opts, phase0), in_axes=in_axes)(
+    def whole(dyn, y0s):
+        model = eqx.combine(dyn, static)
+        return jax.vmap(lambda m, y: rollout(m, y, opts, phase0), in_axes=(axes, 0))(model, y0s)
+
+    def run_until(model, s, t_until):
+        def cond(s):
+            return running(s, opts) & (s.t < t_until)
+
+        return jax.lax.while_loop(cond, lambda s: advance(model, s, opts), s)
+
+    def start(dyn, y0s):
+        model = eqx.combine(dyn, static)
+        return jax.vmap(lambda m, y: init_state(m, y, opts, phase0), in_axes=(axes, 0))(
             model, y0s
         )
 
+    def resume(dyn, states, t_until):
+        model = eqx.combine(dyn, static)
+        return jax.vmap(lambda m, s: run_until(m, s, t_until), in_axes=(axes, 0))(
+            model, states
+        )
+
+    return {"whole": whole, "start": start, "resume": resume}
+
+
+def _executable(kind, static, args, model_batched, opts, phase0, device):
+    """The compiled `kind` program for these argument shapes on `device` (cached),
+    and the seconds its compilation took (0 if cached)."""
+    shapes = jax.tree.map(lambda a: (np.shape(a), np.asarray(a).dtype.str), args)
+    key = (kind, static, str(jax.tree.structure(args)), str(shapes), model_batched, opts,
+           phase0, device.id, device.platform)
+    if key in _CACHE:
+        return _CACHE[key], 0.0
     t0 = time.perf_counter()
-    args = jax.device_put((dyn, y_blk), device)
-    exe = jax.jit(block_fn).lower(*args).compile()
+    fn = _programs(static, model_batched, opts, phase0)[kind]
+    exe = jax.jit(fn).lower(*jax.device_put(args, device)).compile()
     _CACHE[key] = exe
     return exe, time.perf_counter() - t0
+
+
+def _devices(devices):
+    devs = jax.local_devices()
+    return devs[: max(1, min(devices or len(devs), len(devs)))]
+
+
+def _pad(tree, n_to):
+    def grow(a):
+        a = np.asarray(a)
+        extra = n_to - a.shape[0]
+        return np.concatenate([a, np.repeat(a[-1:], extra, axis=0)], 0) if extra else a
+
+    return jax.tree.map(grow, tree)
+
+
+class BlockRunner:
+    """Runs a program over cells in blocks across the local devices.
+
+    **Arguments:**
+
+    - `model`: a [`Model`][jaxwalk.Model] (or, with `model_batched`, one whose
+      arrays have a leading cell axis).
+    - `opts`, `phase0`: as [`rollout`][jaxwalk.rollout].
+    - `block`: cells per program call (rounded up to a multiple of 8).
+    - `devices`: number of local devices (default: all).
+
+    `compile_s` accumulates the compilation time spent so far.
+    """
+
+    def __init__(self, model, opts: RolloutOptions, *, model_batched=False, phase0=DSLF,
+                 block=None, devices=None):
+        self.dyn, self.static = eqx.partition(model, eqx.is_array)
+        self.opts, self.phase0 = opts, phase0
+        self.model_batched = model_batched
+        self.block = block
+        self.devs = _devices(devices)
+        self.compile_s = 0.0
+
+    def _dyn_rows(self, rows):
+        if not self.model_batched:
+            return self.dyn
+        return jax.tree.map(lambda a: np.asarray(a)[rows], self.dyn)
+
+    def compile(self, kind, blk, sample_args):
+        """Compile `kind` at block size `blk` on every device, in parallel."""
+        def one(device):
+            return _executable(kind, self.static, sample_args, self.model_batched,
+                               self.opts, self.phase0, device)[1]
+
+        t0 = time.perf_counter()
+        with concurrent.futures.ThreadPoolExecutor(max_workers=len(self.devs)) as pool:
+            spent = list(pool.map(one, self.devs))
+        if any(s > 0 for s in spent):
+            self.compile_s += time.perf_counter() - t0
+
+    def map(self, kind, rows, per_cell, extra=(), blk=None):
+        """Run program `kind` on the cells `rows` (indices into the model's cell
+        axis when `model_batched`) with per-cell inputs `per_cell` (a pytree with
+        a leading axis of len(rows)) and shared scalars `extra`; returns the
+        outputs as numpy arrays, in the order of `rows`."""
+        n = len(rows)
+        blk = blk or round_block(n, self.block)
+        n_blocks = -(-n // blk)
+        rows = np.asarray(rows)
+        rows_p = np.concatenate([rows, np.repeat(rows[-1:], n_blocks * blk - n)])
+        per_cell = _pad(per_cell, n_blocks * blk)
+        jobs = []
+        for b in range(n_blocks):
+            sl = slice(b * blk, (b + 1) * blk)
+            args = (self._dyn_rows(rows_p[sl]), jax.tree.map(lambda a: a[sl], per_cell),
+                    *extra)
+            jobs.append(args)
+        self.compile(kind, blk, jobs[0])
+        n_dev = len(self.devs)
+
+        def work(k):
+            out = []
+            device = self.devs[k]
+            for args in jobs[k::n_dev]:
+                exe, _ = _executable(kind, self.static, args, self.model_batched,
+                                     self.opts, self.phase0, device)
+                out.append(jax.device_get(exe(*jax.device_put(args, device))))
+            return out
+
+        with concurrent.futures.ThreadPoolExecutor(max_workers=n_dev) as pool:
+            per_dev = list(pool.map(work, range(n_dev)))
+        host = [per_dev[b % n_dev][b // n_dev] for b in range(n_blocks)]
+        return jax.tree.map(lambda *a: np.concatenate(a, 0)[:n], *host)
 
 
 def batched_rollout(
@@ -89,74 +208,30 @@ def batched_rollout(
     **Returns:** a [`RolloutResult`][jaxwalk.RolloutResult] with a leading
     `n_cells` axis (numpy arrays on the host).
     """
-    y0s = jnp.asarray(y0s, dtype=float)
+    y0s = np.asarray(y0s, dtype=float)
     n = int(y0s.shape[0])
     if n == 0:
         raise ValueError("batched_rollout: no cells (y0s is empty)")
-    devs = jax.local_devices()
-    n_dev = max(1, min(devices or len(devs), len(devs)))
-    devs = devs[:n_dev]
-    blk = _block_size(n, block)
-    n_blocks = -(-n // blk)
-    pad = n_blocks * blk - n
-    dyn, static = eqx.partition(model, eqx.is_array)
-
-    def grow(a):
-        return jnp.concatenate([a, jnp.repeat(a[-1:], pad, axis=0)], 0) if pad else a
-
-    y0s = grow(y0s)
-    if model_batched:
-        dyn = jax.tree.map(grow, dyn)
-    # Compile (once per device), then run: one thread per device works through
-    # its blocks in order (execution releases the GIL, so devices run at once).
-    t_c = time.perf_counter()
-    fresh = compile_batched(model, y0s, opts, model_batched=model_batched,
-                            phase0=phase0, devices=n_dev, block=blk)
-    compile_s = time.perf_counter() - t_c if fresh else 0.0
-    blocks = []
-    for b in range(n_blocks):
-        device = devs[b % n_dev]
-        sl = slice(b * blk, (b + 1) * blk)
-        d_b = jax.tree.map(lambda a: a[sl], dyn) if model_batched else dyn
-        exe, _ = _executable(static, d_b, y0s[sl], model_batched, opts, phase0, device)
-        blocks.append((exe, device, d_b, y0s[sl]))
-
-    def work(k):
-        out = []
-        for exe, device, d_b, y_b in blocks[k::n_dev]:
-            out.append(jax.device_get(exe(*jax.device_put((d_b, y_b), device))))
-        return out
-
-    t_run = time.perf_counter()
-    with concurrent.futures.ThreadPoolExecutor(max_workers=n_dev) as pool:
-        per_dev = list(pool.map(work, range(n_dev)))
-    run_s = time.perf_counter() - t_run
-    host = [per_dev[b % n_dev][b // n_dev] for b in range(n_blocks)]
+    runner = BlockRunner(model, opts, model_batched=model_batched, phase0=phase0,
+                         block=block, devices=devices)
+    blk = round_block(n, block)
+    runner.compile("whole", blk, (runner._dyn_rows(np.zeros(blk, int)), y0s[:1].repeat(blk, 0)))
+    t0 = time.perf_counter()
+    res = runner.map("whole", np.arange(n), y0s, blk=blk)
     if timing is not None:
-        timing.update(compile_s=compile_s, run_s=run_s)
-    res = jax.tree.map(lambda *a: np.concatenate(a, 0)[:n], *host)
+        timing.update(compile_s=runner.compile_s, run_s=time.perf_counter() - t0)
     return res
 
 
 def compile_batched(model, y0s, opts, *, model_batched=False, phase0=DSLF,
                     devices=None, block=None) -> float:
-    """Compile the block program of a batch for every device it will use, ahead of
-    time and in parallel (one thread per device); returns the wall seconds spent
-    (0 when everything was compiled already)."""
-    y0s = jnp.asarray(y0s, dtype=float)
+    """Compile the block program of `batched_rollout` for every device ahead of
+    time (in parallel); returns the seconds spent (0 when already compiled)."""
+    y0s = np.asarray(y0s, dtype=float)
     n = int(y0s.shape[0])
-    devs = jax.local_devices()
-    devs = devs[: max(1, min(devices or len(devs), len(devs)))]
-    blk = _block_size(n, block)
-    dyn, static = eqx.partition(model, eqx.is_array)
-    y_blk = jnp.zeros((blk,) + y0s.shape[1:])
-    if model_batched:
-        dyn = jax.tree.map(lambda a: jnp.zeros((blk,) + a.shape[1:], a.dtype), dyn)
-    use = devs[: -(-n // blk)]
-    t0 = time.perf_counter()
-    with concurrent.futures.ThreadPoolExecutor(max_workers=len(use)) as pool:
-        spent = list(pool.map(
-            lambda d: _executable(static, dyn, y_blk, model_batched, opts, phase0, d)[1],
-            use,
-        ))
-    return time.perf_counter() - t0 if any(s > 0 for s in spent) else 0.0
+    runner = BlockRunner(model, opts, model_batched=model_batched, phase0=phase0,
+                         block=block, devices=devices)
+    blk = round_block(n, block)
+    runner.compile("whole", blk, (runner._dyn_rows(np.zeros(blk, int)), y0s[:1].repeat(blk, 0)))
+    return runner.compile_s
+

@@ -1,6 +1,7 @@
 """The `jaxwalk` command line.
 
     jaxwalk simulate CONFIG [--set section.key=value ...] [--json] [--out FILE.npz]
+    jaxwalk cellmap CONFIG [--set section.key=value ...] [--json] [--out DIR] [--first]
     jaxwalk keys WALKER
 
 Results go to stdout (a table, or one JSON object with `--json`); logs and progress
@@ -14,6 +15,8 @@ import json
 import math
 import sys
 import time
+
+import numpy as np
 
 EXIT_USAGE = 2
 
@@ -136,6 +139,45 @@ def cmd_simulate(args) -> int:
     return 0
 
 
+def cmd_cellmap(args) -> int:
+    import os
+
+    from ._cellmap import cellmap, parse_grid, stderr_progress
+    from ._config import load_config
+
+    cfg = load_config(args.config, args.set)
+    axes = parse_grid(cfg)  # grid errors before any work
+    n_cells = int(np.prod([len(a.values) for a in axes]))
+    out = args.out or os.path.join(
+        "results", os.path.splitext(os.path.basename(cfg.path))[0] or "cellmap"
+    )
+    try:
+        os.makedirs(out, exist_ok=True)
+    except OSError as e:
+        raise OSError(f"output folder {out!r} cannot be created ({e.strerror})") from None
+    if not os.access(out, os.W_OK):
+        raise OSError(f"output folder {out!r} is not writable")
+    _log(f"{cfg.walker.name}: cell map of {n_cells} cells over "
+         + " x ".join(f"{a.name}[{len(a.values)}]" for a in axes)
+         + (" (stopping at the first gait)" if args.first else ""))
+    res = cellmap(cfg, first=args.first, progress=stderr_progress(n_cells))
+    res.save(out)
+    summary = res.summary()
+    _log(f"wrote {out}/results.npz and {out}/summary.json "
+         f"({res.wall_s:.1f} s run, {res.compile_s:.1f} s compile)")
+    if args.json:
+        print(json.dumps(summary))
+        return 0
+    print(f"walker: {cfg.walker.name}   cells: {res.cells}   "
+          + ", ".join(f"{k} {v}" for k, v in summary["outcomes"].items()))
+    if not res.gaits:
+        print("no stable periodic gait found")
+    for k, g in enumerate(res.gaits):
+        print(f"gait {k}: speed {g['speed']:.4f} m/s, step length {g['step_length']:.4f} m, "
+              f"step period {g['step_period']:.4f} s, {g['cells']} cells")
+    return 0
+
+
 def cmd_keys(args) -> int:
     from ._config import ConfigError, describe_keys
     from .walkers import WALKERS
@@ -169,6 +211,12 @@ def build_parser() -> argparse.ArgumentParser:
     common(sp)
     sp.add_argument("--out", help="also write the result (and trajectory) as .npz")
     sp.set_defaults(func=cmd_simulate)
+
+    sp = sub.add_parser("cellmap", help="roll out every cell of the config's [grid]")
+    common(sp)
+    sp.add_argument("--out", help="results folder (default results/CONFIG_NAME)")
+    sp.add_argument("--first", action="store_true", help="stop at the first stable gait")
+    sp.set_defaults(func=cmd_cellmap)
 
     sp = sub.add_parser("keys", help="list every config key of a walker")
     sp.add_argument("walker")

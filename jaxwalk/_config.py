@@ -80,6 +80,19 @@ OPTION_KEYS = {
 
 MODEL_SECTIONS = ("params", "contact", "ground", "initial")
 
+CELLMAP_KEYS = {
+    "chunk_time": Param(2.0, "s", "simulated time between two retirements of cells",
+                        **positive()),
+    "block": Param(256, "-", "cells per program call", check=lambda v: v >= 1,
+                   allowed=">= 1", kind=int),
+    "gait_tol": Param(1e-3, "-", "relative tolerance for two cells to share a gait",
+                      **positive()),
+}
+
+# Sections of the studies, read by their commands: [grid] is checked against the
+# walker by `jaxwalk cellmap` (its keys are the walker's initial variables).
+STUDY_SECTIONS = {"grid": None, "cellmap": CELLMAP_KEYS}
+
 
 @dataclasses.dataclass(frozen=True)
 class Config:
@@ -229,7 +242,7 @@ def load_config(path: str, overrides=(), *, extra_sections: dict | None = None) 
 
 
 def config_from_dict(doc: dict, *, path="<dict>", extra_sections=None) -> Config:
-    extra_sections = dict(extra_sections or {})
+    extra_sections = {**STUDY_SECTIONS, **(extra_sections or {})}
     known = {"walker", *MODEL_SECTIONS, *OPTION_KEYS, *extra_sections}
     for sec in doc:
         if sec not in known:
@@ -322,6 +335,7 @@ def describe_keys(walker_name: str) -> str:
         "params": walker.params, "contact": CONTACT_PARAMS, "ground": GROUND_PARAMS,
         "initial": walker.initial, **OPTION_KEYS,
     }
+    sections["cellmap"] = CELLMAP_KEYS
     for sec, spec in sections.items():
         for key, p in spec.items():
             default = "required" if p.default is None and p.kind is not list else p.default

@@ -1,0 +1,312 @@
+"""Cell mapping (the study's step 1): every cell of a grid of reduced initial
+states rolled out at once, and the distinct stable gaits that come out of it.
+
+The grid is the product of axes over the walker's `[initial]` variables (each
+with `lo`, `hi`, `count`); the other initial values come from `[initial]`. The
+cells run in chunks of simulated time (`cellmap.chunk_time`): after each chunk the
+finished cells are retired and the ones still walking are packed into fresh
+blocks, so the cost follows the cells still walking, not the slowest cell.
+Periodic cells are grouped into gaits: two cells share a gait when their average
+speed, step length and step period agree to `cellmap.gait_tol` (relative). A
+period-one gait of the step map is found from either foot, so left and right
+steps are not told apart.
+
+Results files: `results.npz` (per-cell arrays over the grid, readable by numpy
+and by any tool that reads zip archives of .npy files) and `summary.json`. We
+chose .npz plus JSON over NetCDF because it needs no library beyond numpy, keeps
+the exact float64 values, and the JSON side is readable by anything.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+import os
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import _io
+from ._batch import BlockRunner, round_block
+from ._config import CELLMAP_KEYS, Config, ConfigError
+from ._rollout import _max_iters, finalize
+from ._strategies import OUTCOME_NAMES, PERIODIC, WALKING, RolloutOptions
+
+
+# Outcome names in the summary: `walking` at t_max counts as timed out.
+SUMMARY_OUTCOMES = ("periodic", "fell", "timeout", "diverged")
+
+
+@dataclasses.dataclass(frozen=True)
+class Axis:
+    name: str
+    values: np.ndarray
+
+
+def parse_grid(cfg: Config) -> list[Axis]:
+    """The grid axes of a config's `[grid]` section, validated."""
+    grid = cfg.extra.get("grid") or {}
+    if not isinstance(grid, dict) or not grid:
+        raise ConfigError("[grid]: empty; give at least one axis, e.g. "
+                          "theta_h = { lo = 0.4, hi = 0.6, count = 3 }")
+    allowed = [k for k, p in cfg.walker.initial.items() if p.kind is float]
+    axes = []
+    for name, spec in grid.items():
+        where = f"grid.{name}"
+        if name not in allowed:
+            raise ConfigError(f"{where}: not a variable of the {cfg.walker.name} walker; "
+                              f"allowed: {', '.join(allowed)}")
+        if not isinstance(spec, dict) or set(spec) != {"lo", "hi", "count"}:
+            raise ConfigError(f"{where} = {spec!r}: must be a table {{ lo = .., hi = .., "
+                              "count = .. }}")
+        lo, hi, count = spec["lo"], spec["hi"], spec["count"]
+        for key, v in (("lo", lo), ("hi", hi)):
+            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+                raise ConfigError(f"{where}.{key} = {v!r}: must be a finite number")
+        if isinstance(count, bool) or not isinstance(count, int) or count < 1:
+            raise ConfigError(f"{where}.count = {count!r}: must be an integer >= 1")
+        if lo > hi:
+            raise ConfigError(f"{where}.lo = {lo}: must be <= {where}.hi = {hi}")
+        if count == 1 and lo != hi:
+            raise ConfigError(f"{where}: count = 1 needs lo == hi (got {lo}, {hi})")
+        spec_p = cfg.walker.initial[name]
+        values = np.linspace(float(lo), float(hi), count)
+        for v in (values[0], values[-1]):
+            if spec_p.check is not None and not spec_p.check(float(v)):
+                raise ConfigError(f"{where} = {float(v)}: must be {spec_p.allowed}")
+        axes.append(Axis(name, values))
+    return axes
+
+
+def grid_states(cfg: Config, axes: list[Axis]) -> tuple[np.ndarray, np.ndarray]:
+    """(points (n, n_axes), initial states (n, 2 n_q)) of the grid, C order."""
+    pts = np.array(list(itertools.product(*[a.values for a in axes])), dtype=float)
+    names = [a.name for a in axes]
+    base = {k: v for k, v in cfg.initial.items() if k not in ("q", "qd")}
+
+    def one(row):
+        init = dict(base)
+        init.update({n: row[i] for i, n in enumerate(names)})
+        return cfg.walker.initial_state(cfg.params, init)
+
+    ys = np.asarray(jax.jit(jax.vmap(one))(jnp.asarray(pts)))
+    return pts, ys
+
+
+def _running(states, opts: RolloutOptions) -> np.ndarray:
+    """Host-side copy of `jaxwalk._rollout.running` for a batch of loop states."""
+    t_end = np.asarray(states.record.section_t)[:, 0] + opts.t_max
+    return (
+        (np.asarray(states.sw.outcome) == WALKING)
+        & (np.asarray(states.t) < t_end)
+        & (np.asarray(states.sw.n_steps) < opts.max_steps)
+        & (np.asarray(states.n_iter) < _max_iters(opts))
+    )
+
+
+def _take(tree, idx):
+    return jax.tree.map(lambda a: np.asarray(a)[idx], tree)
+
+
+def _put(tree, idx, sub):
+    def put(a, b):
+        a = np.array(a, copy=True)
+        a[idx] = b
+        return a
+
+    return jax.tree.map(put, tree, sub)
+
+
+def run_cells(model, y0s, opts: RolloutOptions, *, model_batched=False, chunk_time=2.0,
+              block=256, first=False, progress=None):
+    """Roll out all cells with retirement between chunks of `chunk_time` simulated
+    seconds; returns (result, info). With `first`, stop after the chunk in which a
+    cell first becomes periodic (other cells keep the outcome they had then:
+    still-walking ones end as `walking`)."""
+    n = len(y0s)
+    runner = BlockRunner(model, opts, model_batched=model_batched, block=block)
+    rows = np.arange(n)
+    t0 = time.perf_counter()
+    states = runner.map("start", rows, np.asarray(y0s))
+    big = round_block(n, block)
+    small = max(8, big // 8)
+    t_until = 0.0
+    chunks = 0
+    while True:
+        active = np.flatnonzero(_running(states, opts))
+        periodic = int(np.sum(np.asarray(states.sw.outcome) == PERIODIC))
+        if progress is not None:
+            progress(t_until, len(active), states, time.perf_counter() - t0 - runner.compile_s)
+        if len(active) == 0 or (first and periodic > 0):
+            break
+        t_until += chunk_time
+        blk = big if len(active) > small else small
+        sub = runner.map("resume", rows[active], _take(states, active),
+                         extra=(np.float64(t_until),), blk=blk)
+        states = _put(states, active, sub)
+        chunks += 1
+    wall = time.perf_counter() - t0 - runner.compile_s  # compilation reported apart
+    res = jax.device_get(jax.jit(jax.vmap(lambda s: finalize(s, opts)))(states))
+    return res, {"wall_s": wall, "compile_s": runner.compile_s, "chunks": chunks}
+
+
+@dataclasses.dataclass
+class CellMapResult:
+    """A cell map over a grid (arrays shaped like the grid, C order of `axes`).
+
+    - `walker`, `axes` (names), `axis_values`: the grid.
+    - `outcome`: codes (`jaxwalk.OUTCOME_NAMES`); `reason`: codes.
+    - `gait_id`: index into `gaits`, -1 for cells that found no periodic gait.
+    - `n_steps`, `final_speed` (average speed of the last step, NaN if none),
+      `gait_speed`, `gait_length`, `gait_period` (NaN unless periodic),
+      `section_state` (grid..., 2 n_q): the state at the last Poincare section.
+    - `gaits`: one dict per distinct gait (speed, step_length, step_period, cells,
+      section_state), most cells first.
+    - `wall_s`, `compile_s`: run and compile time.
+    """
+
+    walker: str
+    axes: list
+    axis_values: list
+    outcome: np.ndarray
+    reason: np.ndarray
+    gait_id: np.ndarray
+    n_steps: np.ndarray
+    final_speed: np.ndarray
+    gait_speed: np.ndarray
+    gait_length: np.ndarray
+    gait_period: np.ndarray
+    section_state: np.ndarray
+    gaits: list
+    wall_s: float
+    compile_s: float
+
+    @property
+    def cells(self) -> int:
+        return int(self.outcome.size)
+
+    def outcome_counts(self) -> dict:
+        codes = self.outcome.ravel()
+        counts = {k: 0 for k in SUMMARY_OUTCOMES}
+        for c in codes:
+            name = OUTCOME_NAMES[int(c)]
+            counts["timeout" if name == "walking" else name] += 1
+        return counts
+
+    def summary(self) -> dict:
+        return {
+            "walker": self.walker,
+            "cells": self.cells,
+            "outcomes": self.outcome_counts(),
+            "gaits": self.gaits,
+            "wall_s": self.wall_s,
+            "compile_s": self.compile_s,
+            "axes": {n: [float(v) for v in vals] for n, vals in zip(self.axes, self.axis_values)},
+        }
+
+    def save(self, folder: str) -> None:
+        """Write `results.npz` and `summary.json` into `folder` (atomically each)."""
+        _io.write_npz(
+            os.path.join(folder, "results.npz"),
+            {
+                "outcome": self.outcome, "reason": self.reason, "gait_id": self.gait_id,
+                "n_steps": self.n_steps, "final_speed": self.final_speed,
+                "gait_speed": self.gait_speed, "gait_length": self.gait_length,
+                "gait_period": self.gait_period, "section_state": self.section_state,
+                "outcome_names": np.array(OUTCOME_NAMES),
+                **{f"axis_{n}": v for n, v in zip(self.axes, self.axis_values)},
+            },
+            meta={"kind": "jaxwalk.cellmap", "walker": self.walker, "axes": self.axes},
+        )
+        _io.write_json(os.path.join(folder, "summary.json"), self.summary())
+
+
+def group_gaits(res, tol: float):
+    """Gait ids per cell (-1: none) and the gait list, most cells first."""
+    n = len(res.outcome)
+    ids = np.full(n, -1, dtype=np.int64)
+    reps: list[list[int]] = []
+    metrics = np.stack([res.gait_speed, res.gait_length, res.gait_period], 1)
+    for i in np.flatnonzero(res.outcome == PERIODIC):
+        for g, members in enumerate(reps):
+            ref = metrics[members[0]]
+            if np.all(np.abs(metrics[i] - ref) <= tol * np.abs(ref)):
+                members.append(i)
+                ids[i] = g
+                break
+        else:
+            reps.append([i])
+            ids[i] = len(reps) - 1
+    order = sorted(range(len(reps)), key=lambda g: -len(reps[g]))
+    remap = {g: k for k, g in enumerate(order)}
+    ids = np.array([remap[g] if g >= 0 else -1 for g in ids], dtype=np.int64)
+    gaits = []
+    for g in order:
+        members = reps[g]
+        mean = metrics[members].mean(0)
+        rep = members[int(np.argmin(np.abs(metrics[members] - mean).sum(1)))]
+        lead = int(res.section_lead[rep, res.n_steps[rep]])
+        gaits.append({
+            "speed": float(mean[0]), "step_length": float(mean[1]),
+            "step_period": float(mean[2]), "cells": len(members),
+            "section_state": [float(v) for v in res.section_y[rep, res.n_steps[rep]]],
+            "section_phase": "DSRF" if lead == 1 else "DSLF",
+        })
+    return ids, gaits
+
+
+def cellmap(cfg: Config, *, first=False, progress=None) -> CellMapResult:
+    """Cell map of a config: its walker, parameters, `[grid]` and options.
+
+    **Arguments:**
+
+    - `cfg`: a [`Config`][jaxwalk._config.Config] (from `load_config`) whose
+      `[grid]` section defines the axes.
+    - `first`: stop at the first stable gait found.
+    - `progress`: called as `progress(t_sim, n_active, states, wall_s)` after
+      every chunk.
+
+    **Returns:** a [`CellMapResult`][].
+    """
+    axes = parse_grid(cfg)
+    opts_cm = cfg.extra.get("cellmap") or {k: p.default for k, p in CELLMAP_KEYS.items()}
+    pts, ys = grid_states(cfg, axes)
+    bad = ~np.all(np.isfinite(ys), axis=1)
+    if bad.all():
+        raise ConfigError("[grid]: no cell has a valid initial state (check the ranges)")
+    res, info = run_cells(cfg.model(), ys, cfg.options, chunk_time=opts_cm["chunk_time"],
+                          block=opts_cm["block"], first=first, progress=progress)
+    ids, gaits = group_gaits(res, opts_cm["gait_tol"])
+    shape = tuple(len(a.values) for a in axes)
+    last = np.asarray(res.n_steps)
+    section = np.take_along_axis(np.asarray(res.section_y), last[:, None, None], 1)[:, 0]
+    final_speed = np.take_along_axis(np.asarray(res.step_speed), last[:, None], 1)[:, 0]
+
+    def g(a):
+        return np.asarray(a).reshape(shape + np.asarray(a).shape[1:])
+
+    return CellMapResult(
+        walker=cfg.walker.name, axes=[a.name for a in axes],
+        axis_values=[a.values for a in axes], outcome=g(res.outcome), reason=g(res.reason),
+        gait_id=g(ids), n_steps=g(res.n_steps), final_speed=g(final_speed),
+        gait_speed=g(res.gait_speed), gait_length=g(res.gait_length),
+        gait_period=g(res.gait_period), section_state=g(section), gaits=gaits,
+        wall_s=info["wall_s"], compile_s=info["compile_s"],
+    )
+
+
+def stderr_progress(n_cells):
+    def show(t_sim, n_active, states, wall):
+        oc = np.asarray(states.sw.outcome)
+        counts = {OUTCOME_NAMES[c]: int(np.sum(oc == c)) for c in range(1, 5)}
+        done = n_cells - n_active
+        print(f"jaxwalk: cellmap t = {t_sim:5.1f} s simulated | {done}/{n_cells} cells "
+              f"decided | periodic {counts['periodic']}, fell {counts['fell']}, timeout "
+              f"{counts['timeout']}, diverged {counts['diverged']} | {wall:6.1f} s",
+              file=sys.stderr, flush=True)
+
+    return show

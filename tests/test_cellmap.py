@@ -1,0 +1,120 @@
+"""Cell mapping: small grids, determinism, retirement, outputs and bad input."""
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+import jaxwalk as jw
+from jaxwalk._cellmap import cellmap, grid_states, parse_grid, run_cells
+from jaxwalk._cli import main
+from jaxwalk._config import load_config
+
+CONFIG = "configs/compass.toml"
+SMALL = [
+    "grid.theta_h={lo=0.5,hi=0.52,count=2}",
+    "grid.omega_right_leg={lo=-2.3,hi=-1.5,count=2}",
+    "grid.omega_left_leg={lo=-2.0,hi=1.0,count=2}",
+    "integrate.t_max=10.0",
+]
+
+
+@pytest.fixture(scope="module")
+def small_cfg():
+    return load_config(CONFIG, SMALL)
+
+
+@pytest.fixture(scope="module")
+def small_map(small_cfg):
+    return cellmap(small_cfg)
+
+
+def test_small_grid_is_deterministic_and_matches_single_rollouts(small_cfg, small_map):
+    again = cellmap(small_cfg)
+    for name in ("outcome", "n_steps", "gait_speed", "section_state", "final_speed"):
+        np.testing.assert_array_equal(getattr(small_map, name), getattr(again, name),
+                                      err_msg=f"mismatch: {name}")
+    assert small_map.outcome.shape == (2, 2, 2)
+    pts, ys = grid_states(small_cfg, parse_grid(small_cfg))
+    model = small_cfg.model()
+    for i, y in enumerate(ys):
+        r = jw.simulate(model, y, small_cfg.options)
+        idx = np.unravel_index(i, (2, 2, 2))
+        assert int(r.outcome) == small_map.outcome[idx]
+        assert int(r.n_steps) == small_map.n_steps[idx]
+        # a separately compiled program: rounding differences only
+        np.testing.assert_allclose(small_map.gait_speed[idx], float(r.gait_speed), rtol=1e-9)
+    counts = small_map.outcome_counts()
+    assert sum(counts.values()) == 8 and counts["periodic"] >= 1
+    assert len(small_map.gaits) >= 1 and small_map.gaits[0]["cells"] == counts["periodic"]
+
+
+def test_retiring_cells_changes_nothing(small_cfg):
+    pts, ys = grid_states(small_cfg, parse_grid(small_cfg))
+    model = small_cfg.model()
+    once, _ = run_cells(model, ys, small_cfg.options, chunk_time=100.0)
+    chunked, info = run_cells(model, ys, small_cfg.options, chunk_time=0.5)
+    assert info["chunks"] > 3
+    whole = jw.batched_rollout(model, ys, small_cfg.options)
+    for name in ("outcome", "n_steps", "step_speed", "section_y", "y_end", "t_end"):
+        np.testing.assert_array_equal(np.asarray(getattr(once, name)),
+                                      np.asarray(getattr(chunked, name)),
+                                      err_msg=f"mismatch: {name}")
+        np.testing.assert_array_equal(np.asarray(getattr(once, name)),
+                                      np.asarray(getattr(whole, name)),
+                                      err_msg=f"mismatch: {name}")
+
+
+def test_cli_cellmap_outputs(capsys, tmp_path):
+    out = tmp_path / "run"
+    code = main(["cellmap", CONFIG, *sum([["--set", s] for s in SMALL], []),
+                 "--out", str(out), "--json"])
+    stdout, stderr = capsys.readouterr()
+    assert code == 0
+    summary = json.loads(stdout)
+    assert set(summary) >= {"walker", "cells", "outcomes", "gaits", "wall_s", "compile_s"}
+    assert summary["cells"] == 8 and set(summary["outcomes"]) == {
+        "periodic", "fell", "timeout", "diverged"}
+    assert "cells decided" in stderr  # progress on stderr
+    assert sorted(os.listdir(out)) == ["results.npz", "summary.json"]
+    with np.load(out / "results.npz") as f:
+        assert f["outcome"].shape == (2, 2, 2)
+        assert list(f["axis_theta_h"]) == [0.5, 0.52]
+    assert json.loads((out / "summary.json").read_text())["cells"] == 8
+
+
+def test_first_stops_early(capsys, tmp_path):
+    code = main(["cellmap", CONFIG, *sum([["--set", s] for s in SMALL], []),
+                 "--out", str(tmp_path), "--json", "--first"])
+    summary = json.loads(capsys.readouterr()[0])
+    assert code == 0 and summary["outcomes"]["periodic"] >= 1
+
+
+BAD = [
+    ("grid.theta_h={lo=0.4,hi=0.5,count=0}", "grid.theta_h.count"),
+    ("grid.theta_h={lo=0.6,hi=0.5,count=2}", "grid.theta_h.lo"),
+    ("grid.omega_right_foot={lo=-1,hi=0,count=2}", "grid.omega_right_foot"),
+    ("grid.theta_h=3", "grid.theta_h"),
+    ("params.k_h=1", "params.k_h"),  # a flat-foot key in a compass config
+]
+
+
+@pytest.mark.parametrize("override,key", BAD)
+def test_bad_grid_exits_2(capsys, tmp_path, override, key):
+    code = main(["cellmap", CONFIG, "--set", override, "--out", str(tmp_path / "o")])
+    err = capsys.readouterr()[1]
+    assert code == 2 and len(err.strip().splitlines()) == 1 and key in err, err
+    assert not (tmp_path / "o" / "results.npz").exists()
+
+
+def test_empty_grid_and_unwritable_folder(capsys, tmp_path):
+    src = open(CONFIG).read().split("[grid]")[0]
+    p = tmp_path / "nogrid.toml"
+    p.write_text(src)
+    assert main(["cellmap", str(p), "--out", str(tmp_path / "o")]) == 2
+    assert "[grid]: empty" in capsys.readouterr()[1]
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    assert main(["cellmap", CONFIG, "--out", str(blocker / "sub")]) == 2
+    assert "cannot be created" in capsys.readouterr()[1]
