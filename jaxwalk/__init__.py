@@ -1,6 +1,12 @@
 """jaxwalk: periodic gaits of planar walking machines with force-based contact."""
 
+from ._batch import BlockRunner as BlockRunner
 from ._batch import batched_rollout as batched_rollout
+from ._cellmap import CellMapResult as CellMapResult
+from ._cellmap import cellmap as cellmap
+from ._config import Config as Config
+from ._config import ConfigError as ConfigError
+from ._config import load_config as load_config
 from ._batch import compile_batched as compile_batched
 from ._contact import ContactLaw as ContactLaw
 from ._contact import Ground as Ground

@@ -144,7 +144,9 @@ def run_cells(model, y0s, opts: RolloutOptions, *, model_batched=False, chunk_ti
         if len(active) == 0 or (first and periodic > 0):
             break
         t_until += chunk_time
-        blk = big if len(active) > small else small
+        # Few cells left: small blocks, so that every device gets some and few
+        # lanes idle; two block sizes only, to bound the compilations.
+        blk = big if len(active) > 4 * small * len(runner.devs) else small
         sub = runner.map("resume", rows[active], _take(states, active),
                          extra=(np.float64(t_until),), blk=blk)
         states = _put(states, active, sub)
