@@ -143,7 +143,9 @@ def run_cells(model, y0s, opts: RolloutOptions, *, model_batched=False, chunk_ti
             progress(t_until, len(active), states, time.perf_counter() - t0 - runner.compile_s)
         if len(active) == 0 or (first and periodic > 0):
             break
-        t_until += chunk_time
+        # Chunks grow from chunk_time / 4 to chunk_time: most cells that fall do
+        # so early, and are retired sooner.
+        t_until += min(chunk_time, chunk_time / 4 * 2**chunks)
         # Few cells left: small blocks, so that every device gets some and few
         # lanes idle; two block sizes only, to bound the compilations.
         blk = big if len(active) > 4 * small * len(runner.devs) else small

@@ -327,6 +327,42 @@ def config_from_dict(doc: dict, *, path="<dict>", extra_sections=None) -> Config
     )
 
 
+def make_config(walker: str, params: dict | None = None, *, grid: dict | None = None,
+                initial: dict | None = None, **sections) -> Config:
+    """A validated [`Config`][] from Python values, without a file.
+
+    `params` is one flat dict of model values: each key goes to the section it
+    belongs to (`[params]`, `[contact]` or `[ground]`); `grid` maps initial
+    variables to `{"lo", "hi", "count"}`; further sections (`integrate`,
+    `events`, `periodicity`, `output`, `cellmap`) are passed as keyword dicts.
+    Defaults fill what is not given; a walker's required values must be given.
+
+    ```python
+    cfg = make_config("compass", {"k_c": 9.392e5, "c_c": 1.6879e7, "slope_deg": 2.05},
+                      grid={"theta_h": {"lo": 0.4, "hi": 0.6, "count": 3}})
+    ```
+    """
+    if walker not in WALKERS:
+        raise ConfigError(f"walker {walker!r}: unknown; allowed: {', '.join(sorted(WALKERS))}")
+    w = WALKERS[walker]
+    doc: dict = {"walker": {"type": walker}}
+    for key, value in (params or {}).items():
+        for sec, spec in (("params", w.params), ("contact", CONTACT_PARAMS),
+                          ("ground", GROUND_PARAMS)):
+            if key in spec:
+                doc.setdefault(sec, {})[key] = value
+                break
+        else:
+            allowed = sorted({*w.params, *CONTACT_PARAMS, *GROUND_PARAMS})
+            raise ConfigError(f"params.{key}: unknown key; allowed: {', '.join(allowed)}")
+    if initial:
+        doc["initial"] = dict(initial)
+    if grid:
+        doc["grid"] = dict(grid)
+    doc.update(sections)
+    return config_from_dict(doc, path=f"<{walker}>")
+
+
 def describe_keys(walker_name: str) -> str:
     """A table of every config key of a walker (for `jaxwalk keys`)."""
     walker = WALKERS[walker_name]

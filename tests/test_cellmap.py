@@ -118,3 +118,38 @@ def test_empty_grid_and_unwritable_folder(capsys, tmp_path):
     blocker.write_text("x")
     assert main(["cellmap", CONFIG, "--out", str(blocker / "sub")]) == 2
     assert "cannot be created" in capsys.readouterr()[1]
+
+
+def test_make_config_and_flatfoot_grid():
+    # A cell map set up in Python, on the flat-foot walker: the same machinery.
+    cfg = jw.make_config(
+        "flatfoot",
+        {"k_c": 1e6, "c_c": 5e6, "slope_deg": 1.567},
+        initial={"omega_right_foot": -0.5},
+        grid={"omega_right_leg": {"lo": -1.8333, "hi": -1.8333, "count": 1},
+              "omega_left_leg": {"lo": -4.5, "hi": -1.8333, "count": 2},
+              "theta_h": {"lo": 0.6545, "hi": 0.6545, "count": 1}},
+        integrate={"t_max": 1.2, "dt_max": 1e-3},
+    )
+    cm = cellmap(cfg)
+    assert cm.walker == "flatfoot" and cm.outcome.shape == (1, 2, 1)
+    assert np.all(cm.n_steps >= 1)  # both cells make steps within 1.2 s
+    with pytest.raises(jw.ConfigError, match="params.wheel"):
+        jw.make_config("flatfoot", {"wheel": 1.0})
+
+
+def test_interrupted_cellmap_writes_nothing(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "o"
+    p = subprocess.Popen([sys.executable, "-m", "jaxwalk", "cellmap", CONFIG, "--out",
+                          str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True)
+    time.sleep(8.0)  # inside compilation or the first chunk
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 130 and "interrupted" in err
+    assert not out.exists() or not any(out.iterdir())
