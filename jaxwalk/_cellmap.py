@@ -137,6 +137,7 @@ def run_cells(model, y0s, opts: RolloutOptions, *, model_batched=False, chunk_ti
     t_until = 0.0
     chunks = 0
     while True:
+        _io.check_interrupt()
         active = np.flatnonzero(_running(states, opts))
         periodic = int(np.sum(np.asarray(states.sw.outcome) == PERIODIC))
         if progress is not None:

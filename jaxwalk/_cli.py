@@ -239,9 +239,25 @@ def _configure_jax() -> None:
         pass
 
 
+def _on_sigint(signum, frame):
+    from ._io import INTERRUPT
+
+    INTERRUPT.set()
+    raise KeyboardInterrupt
+
+
 def main(argv=None) -> int:
+    import signal
+    import threading
+
     args = build_parser().parse_args(argv)
     _configure_jax()
+    # After the backend is up (it may install handlers of its own).
+    import jax
+
+    jax.devices()
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, _on_sigint)
     from ._config import ConfigError
 
     try:

@@ -278,25 +278,6 @@ def mass_matrix(model: Model, q):
     return jnp.stack([jnp.stack([rows[i][j] + zero for j in range(n)]) for i in range(n)])
 
 
-def world_point(model: Model, q, body, local):
-    """World position (2,) of the point with coordinates `local` in `body`'s frame."""
-    p = Kinematics(model, q).point(body, local[0], local[1])
-    return jnp.stack([p.x, p.y])
-
-
-def joint_positions(model: Model, q):
-    """World position (nb, 2) of every body's joint."""
-    kin = Kinematics(model, q)
-    out = []
-    for b, parent in enumerate(model.structure.parents):
-        if parent == HIP:
-            p = kin.point(HIP, model.attach[b, 0], model.attach[b, 1])
-        else:
-            p = kin.point(parent, model.attach[b, 0], model.attach[b, 1])
-        out.append(jnp.stack([p.x, p.y]))
-    return jnp.stack(out)
-
-
 def guard_points(model: Model, q):
     st = model.structure
     kin = Kinematics(model, q)

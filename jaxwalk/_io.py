@@ -6,8 +6,20 @@ import contextlib
 import json
 import os
 import tempfile
+import threading
 
 import numpy as np
+
+
+# Set by the command line's Ctrl-C handler. Long runs check it between chunks and
+# before writing, so that an interrupt never ends in a results file even if a
+# library call in progress swallowed the KeyboardInterrupt.
+INTERRUPT = threading.Event()
+
+
+def check_interrupt() -> None:
+    if INTERRUPT.is_set():
+        raise KeyboardInterrupt
 
 
 @contextlib.contextmanager
@@ -22,6 +34,7 @@ def atomic_path(path: str):
     os.umask(umask)
     try:
         yield tmp
+        check_interrupt()
         os.chmod(tmp, 0o666 & ~umask)  # as an ordinary new file, not mkstemp's 0600
         os.replace(tmp, path)
     except BaseException:

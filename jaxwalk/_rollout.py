@@ -20,7 +20,6 @@ import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
 from ._dynamics import (
@@ -419,9 +418,3 @@ def rollout(
 
 
 simulate = eqx.filter_jit(rollout)
-
-
-def outcome_name(code) -> str:
-    from ._strategies import OUTCOME_NAMES
-
-    return OUTCOME_NAMES[int(np.asarray(code))]

@@ -148,8 +148,16 @@ def test_interrupted_cellmap_writes_nothing(tmp_path):
     p = subprocess.Popen([sys.executable, "-m", "jaxwalk", "cellmap", CONFIG, "--out",
                           str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                          text=True)
-    time.sleep(8.0)  # inside compilation or the first chunk
+    # wait until the map is running (its first progress line), then Ctrl-C
+    deadline = time.monotonic() + 120
+    seen = []
+    while time.monotonic() < deadline:
+        line = p.stderr.readline()
+        seen.append(line)
+        if "cells decided" in line or not line:
+            break
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=120)
-    assert p.returncode == 130 and "interrupted" in err
+    err = "".join(seen) + err
+    assert p.returncode == 130 and "interrupted" in err, err
     assert not out.exists() or not any(out.iterdir())

@@ -4,7 +4,6 @@ conservation, and convergence with step size."""
 import jax
 import jax.numpy as jnp
 import numpy as np
-import pytest
 from helpers import compass_params, gates, solve
 
 import jaxwalk as jw
