@@ -214,7 +214,9 @@ class CellMapResult:
         }
 
     def save(self, folder: str) -> None:
-        """Write `results.npz` and `summary.json` into `folder` (atomically each)."""
+        """Write `results.npz` and `summary.json` into `folder` (created if needed;
+        each file written atomically)."""
+        os.makedirs(folder, exist_ok=True)
         _io.write_npz(
             os.path.join(folder, "results.npz"),
             {

@@ -27,11 +27,18 @@ def test_mass_matrix_is_hessian_of_kinetic_energy():
             t = t + 0.5 * m * v @ v + 0.5 * m * rg**2 * qd[i] ** 2
         return t
 
-    rng = np.random.default_rng(0)
-    for _ in range(5):
-        q = jnp.asarray(rng.normal(size=4))
-        ref = jax.hessian(kinetic, argnums=1)(q, jnp.zeros(4))
-        np.testing.assert_allclose(np.asarray(jw.mass_matrix(model, q)), ref, rtol=1e-13, atol=1e-13)
+    assert_mass_matrix_is_hessian(model, kinetic, n_q=4, samples=5, seed=0, tol=1e-13)
+
+
+def assert_mass_matrix_is_hessian(model, kinetic, n_q, samples, seed, tol):
+    """M(q) against d^2 T / d qd^2 at random q. Both are sums of the same few
+    products: agreement to rounding (`tol`, a few ulps of the largest entry)."""
+    rng = np.random.default_rng(seed)
+    for _ in range(samples):
+        q = jnp.asarray(rng.normal(size=n_q))
+        ref = jax.hessian(kinetic, argnums=1)(q, jnp.zeros(n_q))
+        np.testing.assert_allclose(np.asarray(jw.mass_matrix(model, q)), ref, rtol=tol,
+                                   atol=tol)
 
 
 def chain_model():
@@ -82,11 +89,7 @@ def test_mass_matrix_of_a_tree_against_autodiff():
             t = t + 0.5 * m * vels[k] @ vels[k] + 0.5 * inertia * qd[i] ** 2
         return t
 
-    rng = np.random.default_rng(3)
-    for _ in range(3):
-        q = jnp.asarray(rng.normal(size=6))
-        ref = jax.hessian(kinetic, argnums=1)(q, jnp.zeros(6))
-        np.testing.assert_allclose(np.asarray(jw.mass_matrix(model, q)), ref, rtol=1e-12, atol=1e-12)
+    assert_mass_matrix_is_hessian(model, kinetic, n_q=6, samples=3, seed=3, tol=1e-12)
 
 
 def energy_drift(model, y0, g, t_end=2.0):
