@@ -256,10 +256,13 @@ def main(argv=None) -> int:
     import jax
 
     jax.devices()
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGINT, _on_sigint)
     from ._config import ConfigError
+    from ._io import INTERRUPT
 
+    INTERRUPT.clear()
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGINT, _on_sigint)
     try:
         return args.func(args)
     except ConfigError as e:
@@ -271,6 +274,9 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("jaxwalk: interrupted", file=sys.stderr)
         return 130
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
 
 
 if __name__ == "__main__":
