@@ -26,7 +26,14 @@ from typing import Any
 
 from ._strategies import RolloutOptions
 from .walkers import WALKERS
-from .walkers._base import CONTACT_PARAMS, GROUND_PARAMS, Param, nonnegative, positive
+from .walkers._base import (
+    CONTACT_PARAMS,
+    GROUND_PARAMS,
+    Param,
+    common_checks,
+    nonnegative,
+    positive,
+)
 
 
 class ConfigError(ValueError):
@@ -275,7 +282,7 @@ def config_from_dict(doc: dict, *, path="<dict>", extra_sections=None) -> Config
                     f"initial.{key} = {initial[key]}: must have {walker.n_q} entries"
                 )
     params = walker.prepare(params)
-    for key, value, message in walker.cross_checks(params):
+    for key, value, message in common_checks(params) + walker.cross_checks(params):
         raise ConfigError(f"{key} = {_fmt(value)}: {message}")
 
     opt = {sec: _section(doc, sec, spec) for sec, spec in OPTION_KEYS.items()}

@@ -52,8 +52,9 @@ class Walker:
     initial: dict
     build: Callable
     initial_state: Callable
-    cross_checks: Callable
     n_q: int
+    cross_checks: Callable = lambda p: []  # walker-specific checks (the common
+    # contact and ground checks are applied to every walker by the config loader)
     prepare: Callable = lambda p: p  # fills derived values (e.g. a Table III case)
 
     def state(self, p, init):

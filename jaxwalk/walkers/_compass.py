@@ -30,7 +30,6 @@ from .._strategies import default_strategies
 from ._base import (
     Param,
     Walker,
-    common_checks,
     contact_law,
     ground,
     nonnegative,
@@ -128,7 +127,7 @@ def initial_state(p, init):
 
 
 def cross_checks(p):
-    out = common_checks(p)
+    out = []
     if p["rho"] >= p["l"]:
         out.append(("params.rho", p["rho"], f"must be < params.l = {p['l']}"))
     if p["b"] > p["l"]:

@@ -50,7 +50,6 @@ from .._strategies import default_strategies
 from ._base import (
     Param,
     Walker,
-    common_checks,
     contact_law,
     ground,
     nonnegative,
@@ -205,10 +204,6 @@ def initial_state(p, init):
     return jnp.concatenate([q, qd])
 
 
-def cross_checks(p):
-    return common_checks(p)
-
-
 FLATFOOT = Walker(
     name="flatfoot",
     doc=__doc__,
@@ -216,6 +211,5 @@ FLATFOOT = Walker(
     initial=INITIAL,
     build=build,
     initial_state=initial_state,
-    cross_checks=cross_checks,
     n_q=6,
 )
