@@ -212,10 +212,7 @@ def batched_rollout(
     n = int(y0s.shape[0])
     if n == 0:
         raise ValueError("batched_rollout: no cells (y0s is empty)")
-    runner = BlockRunner(model, opts, model_batched=model_batched, phase0=phase0,
-                         block=block, devices=devices)
-    blk = round_block(n, block)
-    runner.compile("whole", blk, (runner._dyn_rows(np.zeros(blk, int)), y0s[:1].repeat(blk, 0)))
+    runner, blk = _whole_runner(model, y0s, opts, model_batched, phase0, block, devices)
     t0 = time.perf_counter()
     res = runner.map("whole", np.arange(n), y0s, blk=blk)
     if timing is not None:
@@ -228,10 +225,16 @@ def compile_batched(model, y0s, opts, *, model_batched=False, phase0=DSLF,
     """Compile the block program of `batched_rollout` for every device ahead of
     time (in parallel); returns the seconds spent (0 when already compiled)."""
     y0s = np.asarray(y0s, dtype=float)
-    n = int(y0s.shape[0])
+    return _whole_runner(model, y0s, opts, model_batched, phase0, block, devices)[0].compile_s
+
+
+def _whole_runner(model, y0s, opts, model_batched, phase0, block, devices):
+    """A [`BlockRunner`][] with the `whole` program compiled for these cells, and
+    the block size."""
     runner = BlockRunner(model, opts, model_batched=model_batched, phase0=phase0,
                          block=block, devices=devices)
-    blk = round_block(n, block)
-    runner.compile("whole", blk, (runner._dyn_rows(np.zeros(blk, int)), y0s[:1].repeat(blk, 0)))
-    return runner.compile_s
+    blk = round_block(int(y0s.shape[0]), block)
+    sample = (runner._dyn_rows(np.zeros(blk, int)), y0s[:1].repeat(blk, 0))
+    runner.compile("whole", blk, sample)
+    return runner, blk
 
