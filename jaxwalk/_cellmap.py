@@ -20,6 +20,7 @@ the exact float64 values, and the JSON side is readable by anything.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import itertools
 import math
 import os
@@ -33,8 +34,8 @@ import numpy as np
 from . import _io
 from ._batch import BlockRunner, round_block
 from ._config import CELLMAP_KEYS, Config, ConfigError
-from ._rollout import _max_iters, finalize
-from ._strategies import OUTCOME_NAMES, PERIODIC, WALKING, RolloutOptions
+from ._rollout import finalize, running
+from ._strategies import OUTCOME_NAMES, PERIODIC, RolloutOptions
 
 
 # Outcome names in the summary: `walking` at t_max counts as timed out.
@@ -97,15 +98,15 @@ def grid_states(cfg: Config, axes: list[Axis]) -> tuple[np.ndarray, np.ndarray]:
     return pts, ys
 
 
+@functools.lru_cache(maxsize=16)
+def _running_fn(opts: RolloutOptions):
+    return jax.jit(jax.vmap(lambda s: running(s, opts)))
+
+
 def _running(states, opts: RolloutOptions) -> np.ndarray:
-    """Host-side copy of `jaxwalk._rollout.running` for a batch of loop states."""
-    t_end = np.asarray(states.record.section_t)[:, 0] + opts.t_max
-    return (
-        (np.asarray(states.sw.outcome) == WALKING)
-        & (np.asarray(states.t) < t_end)
-        & (np.asarray(states.sw.n_steps) < opts.max_steps)
-        & (np.asarray(states.n_iter) < _max_iters(opts))
-    )
+    """`jaxwalk._rollout.running` for every cell of a batch of loop states (one
+    compiled program per options)."""
+    return np.asarray(_running_fn(opts)(states))
 
 
 def _take(tree, idx):
