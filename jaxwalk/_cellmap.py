@@ -168,6 +168,9 @@ class CellMapResult:
     - `outcome`: codes (`jaxwalk.OUTCOME_NAMES`); `reason`: codes.
     - `gait_id`: index into `gaits`, -1 for cells that found no periodic gait.
     - `n_steps`, `final_speed` (average speed of the last step, NaN if none),
+      `t_end` (simulated time at the end, s), `integration_steps` (accepted and
+      rejected steps of the integrator), `step_speed` (grid..., S): average speed
+      of each step (index k = step k; NaN where none),
       `gait_speed`, `gait_length`, `gait_period` (NaN unless periodic),
       `section_state` (grid..., 2 n_q): the state at the last Poincare section.
     - `gaits`: one dict per distinct gait (speed, step_length, step_period, cells,
@@ -183,6 +186,9 @@ class CellMapResult:
     gait_id: np.ndarray
     n_steps: np.ndarray
     final_speed: np.ndarray
+    t_end: np.ndarray
+    integration_steps: np.ndarray
+    step_speed: np.ndarray
     gait_speed: np.ndarray
     gait_length: np.ndarray
     gait_period: np.ndarray
@@ -223,6 +229,8 @@ class CellMapResult:
             {
                 "outcome": self.outcome, "reason": self.reason, "gait_id": self.gait_id,
                 "n_steps": self.n_steps, "final_speed": self.final_speed,
+                "t_end": self.t_end, "integration_steps": self.integration_steps,
+                "step_speed": self.step_speed,
                 "gait_speed": self.gait_speed, "gait_length": self.gait_length,
                 "gait_period": self.gait_period, "section_state": self.section_state,
                 "outcome_names": np.array(OUTCOME_NAMES),
@@ -301,6 +309,9 @@ def cellmap(cfg: Config, *, first=False, progress=None) -> CellMapResult:
         walker=cfg.walker.name, axes=[a.name for a in axes],
         axis_values=[a.values for a in axes], outcome=g(res.outcome), reason=g(res.reason),
         gait_id=g(ids), n_steps=g(res.n_steps), final_speed=g(final_speed),
+        t_end=g(res.t_end),
+        integration_steps=g(np.asarray(res.n_accepted) + np.asarray(res.n_rejected)),
+        step_speed=g(res.step_speed),
         gait_speed=g(res.gait_speed), gait_length=g(res.gait_length),
         gait_period=g(res.gait_period), section_state=g(section), gaits=gaits,
         wall_s=info["wall_s"], compile_s=info["compile_s"],

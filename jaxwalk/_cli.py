@@ -2,6 +2,7 @@
 
     jaxwalk simulate CONFIG [--set section.key=value ...] [--json] [--out FILE.npz]
     jaxwalk cellmap CONFIG [--set section.key=value ...] [--json] [--out DIR] [--first]
+    jaxwalk plot KIND INPUT [--out FILE] [--set section.key=value ...]
     jaxwalk keys WALKER
 
 Results go to stdout (a table, or one JSON object with `--json`); logs and progress
@@ -165,6 +166,12 @@ def cmd_cellmap(args) -> int:
     summary = res.summary()
     _log(f"wrote {out}/results.npz and {out}/summary.json "
          f"({res.wall_s:.1f} s run, {res.compile_s:.1f} s compile)")
+    if not args.no_plot:
+        from . import plots
+
+        for by in ("outcome", "gait"):
+            plots.cellmap_image(res, os.path.join(out, f"cellmap_{by}.png"), by=by)
+        _log(f"wrote {out}/cellmap_outcome.png and {out}/cellmap_gait.png")
     if args.json:
         print(json.dumps(summary))
         return 0
@@ -175,6 +182,66 @@ def cmd_cellmap(args) -> int:
     for k, g in enumerate(res.gaits):
         print(f"gait {k}: speed {g['speed']:.4f} m/s, step length {g['step_length']:.4f} m, "
               f"step period {g['step_period']:.4f} s, {g['cells']} cells")
+    return 0
+
+
+PLOT_KINDS = {
+    "stick": "stick figure of the last gait cycle (.png)",
+    "animate": "animation of the rollout (.gif, or .mp4 with ffmpeg)",
+    "history": "angles and foot forces over the gait cycle (.png)",
+    "cellmap": "cell-map slices by outcome (--by gait: by gait) (.png)",
+    "convergence": "average speed per step of every cell that walked (.png)",
+    "energy": "cumulative energy loss by source within one step (.png)",
+}
+GAIT_PLOTS = ("stick", "animate", "history")
+
+
+def cmd_plot(args) -> int:
+    import os
+
+    from . import plots
+    from ._config import ConfigError
+
+    kind = args.kind
+    if kind not in PLOT_KINDS:
+        raise ConfigError(f"plot kind {kind!r}: unknown; allowed: {', '.join(PLOT_KINDS)}")
+    if kind == "energy":
+        raise ConfigError("plot energy: needs the per-source energy accounting of a "
+                          "rollout, which jaxwalk does not compute yet (the plot function "
+                          "jaxwalk.plots.energy takes any breakdown)")
+    ext = ".gif" if kind == "animate" else ".png"
+    src = args.input
+    if args.out:
+        out = args.out
+    elif os.path.isdir(src):
+        out = os.path.join(src, f"{kind}{ext}")
+    else:
+        stem = os.path.splitext(os.path.basename(src))[0] or kind
+        folder = os.path.dirname(src) if src.endswith(".npz") else os.path.join("results", stem)
+        out = os.path.join(folder or ".", f"{kind}{ext}")
+    try:
+        if kind in GAIT_PLOTS:
+            if args.by is not None:
+                raise ConfigError(f"--by: only for the cellmap plot, not {kind}")
+            rec = plots.load_gait(src, args.set, progress=_log)
+            if kind == "stick":
+                plots.stick(rec, out)
+            elif kind == "history":
+                plots.history(rec, out)
+            else:
+                _, frames = plots.animate(rec, out, fps=args.fps, speed=args.speed)
+                _log(f"{frames} frames")
+        else:
+            if args.set:
+                raise ConfigError(f"--set: a {kind} plot reads a saved result, not a config")
+            data = plots.load_cellmap(src)
+            if kind == "cellmap":
+                plots.cellmap_image(data, out, by=args.by or "outcome")
+            else:
+                plots.convergence(data, out)
+    except plots.PlotError as e:
+        raise ConfigError(str(e)) from None
+    _log(f"wrote {out}")
     return 0
 
 
@@ -216,7 +283,26 @@ def build_parser() -> argparse.ArgumentParser:
     common(sp)
     sp.add_argument("--out", help="results folder (default results/CONFIG_NAME)")
     sp.add_argument("--first", action="store_true", help="stop at the first stable gait")
+    sp.add_argument("--no-plot", action="store_true",
+                    help="do not write the cell-map images into the results folder")
     sp.set_defaults(func=cmd_cellmap)
+
+    sp = sub.add_parser("plot", help="draw a picture of a gait or a cell map",
+                        description="Kinds: " + "; ".join(
+                            f"{k}: {v}" for k, v in PLOT_KINDS.items()))
+    sp.add_argument("kind", help="one of: " + ", ".join(PLOT_KINDS))
+    sp.add_argument("input", help="a config (simulated first) or a saved result: a "
+                    "simulate .npz, a cellmap folder or its results.npz")
+    sp.add_argument("--out", help="image file (default: beside the result, or "
+                    "results/CONFIG_NAME/KIND.png)")
+    sp.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                    help="override a config value (repeatable)")
+    sp.add_argument("--by", choices=("outcome", "gait"), default=None,
+                    help="cellmap: colour by outcome (default) or by gait")
+    sp.add_argument("--fps", type=float, default=25.0, help="animate: frames per second")
+    sp.add_argument("--speed", type=float, default=1.0,
+                    help="animate: playback speed (1 = real time)")
+    sp.set_defaults(func=cmd_plot)
 
     sp = sub.add_parser("keys", help="list every config key of a walker")
     sp.add_argument("walker")

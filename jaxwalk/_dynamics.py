@@ -32,7 +32,7 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from ._contact import contact_elastic_energy, friction_coefficient, normal_force
-from ._linalg import cholesky_solve
+from ._linalg import cholesky_solve, materialize
 from ._model import HIP, Model
 
 
@@ -83,9 +83,8 @@ class Kinematics:
         self.nb = st.n_bodies
         self.q, self.qd = q, qd
         phi = [q[2 + b] for b in range(self.nb)]
-        # The barrier makes XLA compute each sine and cosine once and keep it,
-        # instead of recomputing them inside every fused consumer.
-        self.cos, self.sin = jax.lax.optimization_barrier(
+        # Each sine and cosine computed once, not inside every fused consumer.
+        self.cos, self.sin = materialize(
             ([jnp.cos(p) for p in phi], [jnp.sin(p) for p in phi])
         )
         self.omega = None if qd is None else [qd[2 + b] for b in range(self.nb)]
@@ -250,8 +249,8 @@ def accelerations(model: Model, q, qd, gates: Gates):
         b = st.contact_bodies[i]
         if b != HIP:  # friction acts radius r below the arc centre: torque r * F_t
             force[2 + b] = force[2 + b] + model.contact_radius[i] * ft
-    # Materialise M and the force once (see Kinematics); the solve then reads them.
-    mm, force = jax.lax.optimization_barrier((mm, force))
+    # M and the force computed once (see Kinematics); the solve then reads them.
+    mm, force = materialize((mm, force))
     qdd = cholesky_solve(mm, force)
     return qdd, info
 

@@ -7,6 +7,7 @@ operations under `jax.vmap`. The mass matrix is symmetric positive definite, so 
 Cholesky factorisation without pivoting is stable.
 """
 
+import jax
 import jax.numpy as jnp
 
 
@@ -16,27 +17,43 @@ def cholesky_solve(a, b):
     `a` may be an array or a list of lists of scalars, `b` an array or a list."""
     n = len(b)
     el = [[None] * n for _ in range(n)]
+    inv = [None] * n  # 1 / L[j][j]: one division per row, multiplications elsewhere
     for j in range(n):
         s = a[j][j]
         for k in range(j):
             s = s - el[j][k] * el[j][k]
-        d = jnp.sqrt(s)
-        el[j][j] = d
+        inv[j] = 1.0 / jnp.sqrt(s)
         for i in range(j + 1, n):
             s = a[i][j]
             for k in range(j):
                 s = s - el[i][k] * el[j][k]
-            el[i][j] = s / d
+            el[i][j] = s * inv[j]
     z = [None] * n
     for i in range(n):
         s = b[i]
         for k in range(i):
             s = s - el[i][k] * z[k]
-        z[i] = s / el[i][i]
+        z[i] = s * inv[i]
     x = [None] * n
     for i in reversed(range(n)):
         s = z[i]
         for k in range(i + 1, n):
             s = s - el[k][i] * x[k]
-        x[i] = s / el[i][i]
+        x[i] = s * inv[i]
     return jnp.stack(x)
+
+
+def materialize(tree):
+    """The scalars of `tree`, each computed once and kept.
+
+    XLA's CPU fusion duplicates a producer into every fused consumer, so that a
+    sine read by twenty expressions is evaluated twenty times per call (and the
+    entries of a mass matrix once per use in the solve). A product with the
+    identity matrix is not fused into its consumers, so its inputs are computed
+    once. The product is exact: every output is one input times 1 plus zeros
+    (non-finite values stay within the cell they belong to).
+    """
+    leaves, treedef = jax.tree.flatten(tree)
+    flat = jnp.stack([jnp.asarray(x, dtype=float) for x in leaves])
+    out = jnp.eye(flat.shape[0], dtype=flat.dtype) @ flat
+    return jax.tree.unflatten(treedef, [out[i] for i in range(len(leaves))])

@@ -31,6 +31,7 @@ from ._dynamics import (
     vector_field,
 )
 from ._model import Model
+from ._solvers import Unrolled
 from ._strategies import (
     DIVERGED,
     DSLF,
@@ -193,7 +194,7 @@ class LoopState(eqx.Module):
 
 
 def _solver(opts: RolloutOptions):
-    solver = SOLVERS[opts.solver]()
+    solver = Unrolled(SOLVERS[opts.solver]())
     controller = diffrax.PIDController(rtol=opts.rtol, atol=opts.atol, dtmax=opts.dt_max)
     return solver, controller
 
@@ -264,8 +265,11 @@ def _step(model, opts, terms, solver, controller, t_end, t0_run, s: LoopState):
     t, y, sw, prev = s.t, s.y, s.sw, s.obs
     t1 = jnp.minimum(s.t_next, t_end)
     gates = gates_of(sw)
+    # Without a strategy that can make the force law jump, the solver never needs
+    # to re-evaluate its first stage: made_jump is statically False.
+    can_jump = any(x.changes_gates and not x.smooth_switching for x in st.strategies)
     y1, y_err, dense, sstate1, _ = solver.step(
-        terms, t, t1, y, gates, s.solver_state, s.made_jump
+        terms, t, t1, y, gates, s.solver_state, s.made_jump if can_jump else False
     )
     keep, nt0, nt1, _, cstate1, _ = controller.adapt_step_size(
         t, t1, y, y1, gates, y_err, solver.error_order(terms), s.controller_state
@@ -281,7 +285,7 @@ def _step(model, opts, terms, solver, controller, t_end, t0_run, s: LoopState):
     for strategy in st.strategies:
         before = sw1
         sw1 = strategy.update(model, opts, step, sw1)
-        if not strategy.smooth_switching:
+        if strategy.changes_gates and not strategy.smooth_switching:
             jumped = jumped | jnp.any(sw1.contact_on != before.contact_on) | jnp.any(
                 sw1.actuator != before.actuator
             )

@@ -270,7 +270,10 @@ class Strategy:
     `smooth_switching = True` declares that the strategy changes gates only where
     the forces they control are zero (as ground clearance does), so the solver may
     keep its last stage; otherwise a change of gates makes the solver re-evaluate
-    the vector field at the start of the next step.
+    the vector field at the start of the next step. `changes_gates = False`
+    declares that it never touches the gates at all (phases, failure, periodicity);
+    a walker whose strategies all switch smoothly or not at all compiles without
+    the re-evaluation.
 
     `update` runs after every integration step. A rejected step is passed as a
     null step (`obs` equal to `prev`, no events), on which a strategy must leave
@@ -279,6 +282,7 @@ class Strategy:
     """
 
     smooth_switching = False
+    changes_gates = True
 
     def update(self, model, opts: RolloutOptions, step: StepInfo, sw: Switches):
         raise NotImplementedError
@@ -316,6 +320,8 @@ class PhaseBookkeeping(Strategy):
     and the section state by the solver's dense output. Sections go to the pending
     slots of the switches; the rollout copies them into its record.
     """
+
+    changes_gates = False
 
     def update(self, model, opts, step, sw):
         ev = step.events
@@ -382,6 +388,8 @@ class FailureDetection(Strategy):
     ground. Timeout: a phase lasting over `phase_timeout`. Diverged: a non-finite
     state or a generalised velocity above `max_rate`."""
 
+    changes_gates = False
+
     def update(self, model, opts, step, sw):
         obs = step.obs
         n_q = model.structure.n_q
@@ -408,6 +416,8 @@ def periodicity_test(recent, n_check: int, eps: float):
 class Periodicity(Strategy):
     """After each new step: periodic when the last N_c average speeds have a
     standard deviation below eps_c (only ends the rollout if `stop_when_periodic`)."""
+
+    changes_gates = False
 
     def update(self, model, opts, step, sw):
         ok = periodicity_test(sw.recent, opts.n_check, opts.eps_check)

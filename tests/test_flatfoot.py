@@ -26,7 +26,7 @@ def test_reduced_initial_state_construction():
     np.testing.assert_allclose(float(np.pi / 2 + q[2] - q[4]), np.radians(95.0), atol=1e-12)
     np.testing.assert_allclose(float(np.pi / 2 + q[3] - q[5]), np.radians(85.0), atol=1e-12)
     assert float(qd[2]) == float(qd[4])
-    np.testing.assert_allclose(float(q[2] - q[3]), 0.65, atol=1e-12)
+    np.testing.assert_allclose(float(q[2] - q[3]), cfg.initial["theta_h"], atol=1e-12)
     # the right foot's loaded point does not move
     low = 2 + int(np.argmax(np.asarray(info.depth[2:])))
     assert abs(float(info.slip[low])) < 1e-12 and abs(float(info.depth_rate[low])) < 1e-12

@@ -56,6 +56,12 @@ class Walker:
     cross_checks: Callable = lambda p: []  # walker-specific checks (the common
     # contact and ground checks are applied to every walker by the config loader)
     prepare: Callable = lambda p: p  # fills derived values (e.g. a Table III case)
+    headline: tuple = ()  # parameters named in the titles of pictures
+    angles: Callable = None  # q (T, n_q) -> {name: angles (T,)} for time histories
+
+    def __post_init__(self):
+        if self.angles is None:
+            object.__setattr__(self, "angles", hip_angle)
 
     def state(self, p, init):
         """The full initial state: `init["q"]`, `init["qd"]` when given, else the
@@ -65,6 +71,11 @@ class Walker:
                 [jnp.asarray(init["q"], float), jnp.asarray(init["qd"], float)]
             )
         return self.initial_state(p, init)
+
+
+def hip_angle(q):
+    """The angle between the first two bodies on the hip (left minus right)."""
+    return {"hip angle": q[:, 2] - q[:, 3]}
 
 
 CONTACT_PARAMS = {

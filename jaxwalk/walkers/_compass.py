@@ -145,5 +145,6 @@ COMPASS = Walker(
     cross_checks=cross_checks,
     n_q=4,
     prepare=params_with_case,
+    headline=("b", "r_g"),
 )
 

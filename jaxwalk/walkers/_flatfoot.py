@@ -204,6 +204,15 @@ def initial_state(p, init):
     return jnp.concatenate([q, qd])
 
 
+def angles(q):
+    """Hip angle (left leg minus right) and ankle angles theta_a (module doc)."""
+    return {
+        "hip angle": q[:, 2] - q[:, 3],
+        "left ankle": jnp.pi / 2 + q[:, 2] - q[:, 4],
+        "right ankle": jnp.pi / 2 + q[:, 3] - q[:, 5],
+    }
+
+
 FLATFOOT = Walker(
     name="flatfoot",
     doc=__doc__,
@@ -212,4 +221,6 @@ FLATFOOT = Walker(
     build=build,
     initial_state=initial_state,
     n_q=6,
+    headline=("k_h", "k_a"),
+    angles=angles,
 )

@@ -1,0 +1,86 @@
+"""Every plot kind writes a valid, non-blank image of the expected size; the
+animation has the expected number of frames; bad input exits with status 2."""
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from jaxwalk._cli import main
+
+# A short compass rollout: 2.5 s is five steps, two full gait cycles.
+SIM_SETS = ["--set", "integrate.t_max=2.5", "--set", "output.n_save=300",
+            "--set", "output.save_dt=0.01"]
+# A 2 x 2 x 2 compass cell map around the gait, 2.5 s per cell.
+MAP_SETS = ["--set", "integrate.t_max=2.5",
+            "--set", "grid.theta_h={lo=0.45,hi=0.55,count=2}",
+            "--set", "grid.omega_right_leg={lo=-2.4,hi=-2.2,count=2}",
+            "--set", "grid.omega_left_leg={lo=-2.1,hi=-1.9,count=2}"]
+
+
+@pytest.fixture(scope="module")
+def results(tmp_path_factory):
+    d = tmp_path_factory.mktemp("plots")
+    assert main(["simulate", "configs/compass.toml", *SIM_SETS, "--out",
+                 str(d / "sim.npz")]) == 0
+    assert main(["cellmap", "configs/compass.toml", *MAP_SETS, "--out", str(d / "map")]) == 0
+    return d
+
+
+def check_image(path, size):
+    # Valid and not blank: the pixel standard deviation of a drawn figure is tens
+    # of grey levels; a blank (single-colour) image has 0.
+    with Image.open(path) as im:
+        assert im.size == size
+        px = np.asarray(im.convert("L"), dtype=float)
+    assert px.std() > 5.0
+
+
+@pytest.mark.parametrize("kind,size", [("stick", (1100, 420)), ("history", (900, 850))])
+def test_gait_pictures(results, kind, size, capsys):
+    out = results / f"{kind}.png"
+    assert main(["plot", kind, str(results / "sim.npz"), "--out", str(out)]) == 0
+    check_image(out, size)
+    # deterministic: the same input gives the same bytes
+    again = results / f"{kind}_again.png"
+    assert main(["plot", kind, str(results / "sim.npz"), "--out", str(again)]) == 0
+    assert out.read_bytes() == again.read_bytes()
+
+
+def test_animation_frames(results):
+    out = results / "walk.gif"
+    # 2.5 s (the saved samples end at the last one, 2.49 s) at 10 frames per second,
+    # twice real time: floor(2.49 * 10 / 2) + 1 = 13 frames.
+    assert main(["plot", "animate", str(results / "sim.npz"), "--out", str(out),
+                 "--fps", "10", "--speed", "2"]) == 0
+    with Image.open(out) as im:
+        assert im.n_frames == 13
+        assert im.size == (800, 450)
+
+
+def test_cellmap_writes_its_images_and_convergence(results):
+    # 2 x 2 x 2 cells: two panels of 2 x 2, (2.3 * 2 + 1.5) x (2.3 + 1.6) inches
+    for by in ("outcome", "gait"):
+        check_image(results / "map" / f"cellmap_{by}.png", (610, 390))
+    out = results / "conv.png"
+    assert main(["plot", "convergence", str(results / "map"), "--out", str(out)]) == 0
+    check_image(out, (900, 500))
+    out = results / "map_by_gait.png"
+    assert main(["plot", "cellmap", str(results / "map" / "results.npz"), "--by", "gait",
+                 "--out", str(out)]) == 0
+    with Image.open(out) as a, Image.open(results / "map" / "cellmap_gait.png") as b:
+        assert np.array_equal(np.asarray(a), np.asarray(b))
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["plot", "sketch", "configs/compass.toml"], "plot kind 'sketch': unknown"),
+    (["plot", "stick", "no/such/file.npz"], "no such file"),
+    (["plot", "cellmap", "no/such/folder"], "no such file or folder"),
+    (["plot", "cellmap", "{sim}"], "needs a cell map result"),
+    (["plot", "stick", "{map}/results.npz"], "gait pictures need a config"),
+    (["plot", "energy", "configs/compass.toml"], "energy accounting"),
+])
+def test_bad_input(results, capsys, argv, needle):
+    argv = [a.format(sim=results / "sim.npz", map=results / "map") for a in argv]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and needle in err[0], err

@@ -1,0 +1,59 @@
+"""The unrolled Runge-Kutta step against diffrax's own step, and the exactness of
+the identity product that keeps shared subexpressions from being recomputed."""
+
+import diffrax
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from helpers import compass_params, gates
+
+import jaxwalk as jw
+from jaxwalk._linalg import materialize
+from jaxwalk._solvers import Unrolled
+from jaxwalk.walkers import _compass as compass
+
+
+@pytest.mark.parametrize("solver", [diffrax.Dopri5, diffrax.Tsit5, diffrax.Bosh3])
+def test_unrolled_step_matches_diffrax(solver):
+    # Reference: diffrax's step of the same tableau (a loop over the stages). The
+    # two sum the stage increments in a different order, so they agree to
+    # rounding: 1e-12 relative to the size of the state and of the increments.
+    model = compass.build(compass_params())
+    g = gates(model)
+    term = diffrax.ODETerm(lambda t, y, a: jw.vector_field(model, y, a))
+    y = jnp.array([0.0, 0.49, 0.25, -0.25, 0.4, -0.05, -1.2, -1.9])
+    base, un = solver(), Unrolled(solver())
+    sb, su = base.init(term, 0.0, 1e-3, y, g), un.init(term, 0.0, 1e-3, y, g)
+    yb = yu = y
+    for k in range(4):
+        t0, t1 = k * 1e-3, (k + 1) * 1e-3
+        rb = base.step(term, t0, t1, yb, g, sb, False)
+        ru = un.step(term, t0, t1, yu, g, su, False)
+        scale = float(jnp.max(jnp.abs(rb[2]["k"])))
+        np.testing.assert_allclose(ru[0], rb[0], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(ru[1], rb[1], rtol=0, atol=1e-12 * scale)
+        np.testing.assert_allclose(ru[2]["k"], rb[2]["k"], rtol=0, atol=1e-12 * scale)
+        ib = base.interpolation_cls(t0=t0, t1=t1, **rb[2]).evaluate(t0 + 0.37e-3)
+        iu = un.interpolation_cls(t0=t0, t1=t1, **ru[2]).evaluate(t0 + 0.37e-3)
+        np.testing.assert_allclose(iu, ib, rtol=0, atol=1e-12)
+        yb, sb, yu, su = rb[0], rb[3], ru[0], ru[3]
+    # After a jump the first stage is re-evaluated: a stale state gives the same
+    # step as a fresh one.
+    stale = jnp.full_like(su, 1e3)
+    fresh = un.step(term, 0.0, 1e-3, y, g, un.init(term, 0.0, 1e-3, y, g), False)[0]
+    jumped = un.step(term, 0.0, 1e-3, y, g, stale, jnp.asarray(True))[0]
+    np.testing.assert_array_equal(jumped, fresh)
+
+
+def test_materialize_is_exact():
+    # Every output is its input times 1 plus exact zeros: bit-identical, also under
+    # vmap and for values of very different magnitude.
+    rng = np.random.default_rng(0)
+    x = jnp.asarray(rng.normal(size=(16, 5)) * 10.0 ** rng.integers(-200, 200, size=(16, 5)))
+
+    def f(row):
+        a, (b, c) = materialize((row[0], [row[1], (row[2], row[3], row[4])]))
+        return jnp.stack([a, b, *c])
+
+    np.testing.assert_array_equal(jax.jit(jax.vmap(f))(x), x)
