@@ -176,6 +176,7 @@ class CellMapResult:
     - `gaits`: one dict per distinct gait (speed, step_length, step_period, cells,
       section_state), most cells first.
     - `wall_s`, `compile_s`: run and compile time.
+    - `config`: the merged config document (also in the results file's meta).
     """
 
     walker: str
@@ -196,6 +197,7 @@ class CellMapResult:
     gaits: list
     wall_s: float
     compile_s: float
+    config: dict | None = None  # the merged config document it ran
 
     @property
     def cells(self) -> int:
@@ -236,7 +238,8 @@ class CellMapResult:
                 "outcome_names": np.array(OUTCOME_NAMES),
                 **{f"axis_{n}": v for n, v in zip(self.axes, self.axis_values)},
             },
-            meta={"kind": "jaxwalk.cellmap", "walker": self.walker, "axes": self.axes},
+            meta={"kind": "jaxwalk.cellmap", "walker": self.walker, "axes": self.axes,
+                  "config": self.config},
         )
         _io.write_json(os.path.join(folder, "summary.json"), self.summary())
 
@@ -314,7 +317,7 @@ def cellmap(cfg: Config, *, first=False, progress=None) -> CellMapResult:
         step_speed=g(res.step_speed),
         gait_speed=g(res.gait_speed), gait_length=g(res.gait_length),
         gait_period=g(res.gait_period), section_state=g(section), gaits=gaits,
-        wall_s=info["wall_s"], compile_s=info["compile_s"],
+        wall_s=info["wall_s"], compile_s=info["compile_s"], config=cfg.raw,
     )
 
 

@@ -3,6 +3,7 @@
     jaxwalk simulate CONFIG [--set section.key=value ...] [--json] [--out FILE.npz]
     jaxwalk cellmap CONFIG [--set section.key=value ...] [--json] [--out DIR] [--first]
     jaxwalk plot KIND INPUT [--out FILE] [--set section.key=value ...]
+    jaxwalk report INPUT [--set section.key=value ...] [--json]
     jaxwalk keys WALKER
 
 Results go to stdout (a table, or one JSON object with `--json`); logs and progress
@@ -193,7 +194,7 @@ PLOT_KINDS = {
     "convergence": "average speed per step of every cell that walked (.png)",
     "energy": "cumulative energy loss by source within one step (.png)",
 }
-GAIT_PLOTS = ("stick", "animate", "history")
+GAIT_PLOTS = ("stick", "animate", "history")  # and energy: from a config
 
 
 def cmd_plot(args) -> int:
@@ -205,10 +206,6 @@ def cmd_plot(args) -> int:
     kind = args.kind
     if kind not in PLOT_KINDS:
         raise ConfigError(f"plot kind {kind!r}: unknown; allowed: {', '.join(PLOT_KINDS)}")
-    if kind == "energy":
-        raise ConfigError("plot energy: needs the per-source energy accounting of a "
-                          "rollout, which jaxwalk does not compute yet (the plot function "
-                          "jaxwalk.plots.energy takes any breakdown)")
     ext = ".gif" if kind == "animate" else ".png"
     src = args.input
     if args.out:
@@ -220,7 +217,19 @@ def cmd_plot(args) -> int:
         folder = os.path.dirname(src) if src.endswith(".npz") else os.path.join("results", stem)
         out = os.path.join(folder or ".", f"{kind}{ext}")
     try:
-        if kind in GAIT_PLOTS:
+        if kind == "energy":
+            if src.endswith(".npz") or os.path.isdir(src):
+                raise ConfigError(f"{src}: the energy plot needs a config (its gait is "
+                                  "walked to and one step accounted)")
+            from ._config import load_config, resolve_path
+
+            cfg = load_config(resolve_path(src), args.set)
+            _log(f"{cfg.walker.name}: walking to the gait, then one step with energy "
+                 "accounting ...")
+            breakdown, rep = plots.step_energy_breakdown(cfg)
+            plots.energy(breakdown, out, title=plots._title(
+                cfg, f"energy loss by source over one step ({rep['step_period']:.3f} s)"))
+        elif kind in GAIT_PLOTS:
             if args.by is not None:
                 raise ConfigError(f"--by: only for the cellmap plot, not {kind}")
             rec = plots.load_gait(src, args.set, progress=_log)
@@ -242,6 +251,46 @@ def cmd_plot(args) -> int:
     except plots.PlotError as e:
         raise ConfigError(str(e)) from None
     _log(f"wrote {out}")
+    return 0
+
+
+def cmd_report(args) -> int:
+    import os
+
+    from ._config import ConfigError, config_from_dict, load_config, resolve_path
+    from ._report import cellmap_report, config_report, format_report
+
+    src = args.config
+    folder = src if os.path.isdir(src) else (os.path.dirname(src) if src.endswith(".npz")
+                                             else None)
+    if folder is not None:
+        npz = os.path.join(folder, "results.npz")
+        summ = os.path.join(folder, "summary.json")
+        if not (os.path.isfile(npz) and os.path.isfile(summ)):
+            raise ConfigError(f"{src}: not a cell map result (no results.npz and "
+                              "summary.json)")
+        with np.load(npz) as f:
+            meta = json.loads(str(f["meta_json"])) if "meta_json" in f.files else {}
+        if meta.get("kind") != "jaxwalk.cellmap" or not meta.get("config"):
+            raise ConfigError(f"{src}: not a cell map result of this jaxwalk version")
+        from ._config import apply_overrides
+
+        cfg = config_from_dict(apply_overrides(meta["config"], args.set), path=npz)
+        with open(summ) as f:
+            gaits = json.load(f)["gaits"]
+        if not gaits:
+            raise ConfigError(f"{src}: the cell map found no periodic gait")
+        _log(f"{cfg.walker.name}: energy of one step of each of {len(gaits)} gaits ...")
+        reports = cellmap_report(cfg, gaits)
+    else:
+        cfg = load_config(resolve_path(src), args.set)
+        _log(f"{cfg.walker.name}: walking to the gait, then one step with energy "
+             "accounting ...")
+        reports = config_report(cfg)
+    if args.json:
+        print(json.dumps({"gaits": reports}))
+    else:
+        print(format_report(reports))
     return 0
 
 
@@ -304,6 +353,15 @@ def build_parser() -> argparse.ArgumentParser:
                     help="animate: playback speed (1 = real time)")
     sp.set_defaults(func=cmd_plot)
 
+    sp = sub.add_parser("report", help="gait metrics and the energy balance of one step "
+                        "by source")
+    sp.add_argument("config", metavar="INPUT",
+                    help="a config (walked to its gait) or a cellmap results folder")
+    sp.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                    help="override a config value (repeatable)")
+    sp.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    sp.set_defaults(func=cmd_report)
+
     sp = sub.add_parser("keys", help="list every config key of a walker")
     sp.add_argument("walker")
     sp.set_defaults(func=cmd_keys)
@@ -318,6 +376,17 @@ def _configure_jax() -> None:
     import jax
 
     jax.config.update("jax_enable_x64", True)
+    # Compiled programs are kept on disk, so that a second run of the same walker
+    # and options starts at once (JAXWALK_CACHE_DIR="" turns this off).
+    cache = os.environ.get("JAXWALK_CACHE_DIR",
+                           os.path.join(os.path.expanduser("~"), ".cache", "jaxwalk"))
+    if cache:
+        try:
+            os.makedirs(cache, exist_ok=True)
+            jax.config.update("jax_compilation_cache_dir", cache)
+            jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+        except OSError:  # an unwritable home: compile every time
+            pass
     n = int(os.environ.get("JAXWALK_CPU_DEVICES", "0") or 0) or (os.cpu_count() or 1)
     try:
         jax.config.update("jax_num_cpu_devices", n)

@@ -55,6 +55,8 @@ class Structure:
     - `actuator_pairs`: (a, b) body pairs of the actuator torques.
     - `guard_bodies`: body of each guard point (parts that must stay off the ground).
     - `strategies`: the event strategies, applied in order after every step.
+    - `contact_names`, `torsion_names`, `actuator_names`: names of the contacts and
+      force elements (in energy breakdowns and pictures).
     """
 
     name: str
@@ -68,6 +70,9 @@ class Structure:
     actuator_pairs: tuple[tuple[int, int], ...]
     guard_bodies: tuple[int, ...]
     strategies: tuple = ()
+    contact_names: tuple[str, ...] = ()
+    torsion_names: tuple[str, ...] = ()
+    actuator_names: tuple[str, ...] = ()
 
     @property
     def n_bodies(self) -> int:
@@ -183,26 +188,27 @@ class ModelBuilder:
         self._check_body(body, "lumped mass")
         self._lumped.append((body, mass, pos))
 
-    def contact(self, body, *, pos, radius=0.0, foot: str):
+    def contact(self, body, *, pos, radius=0.0, foot: str, name: str | None = None):
         """Add a contact point (radius 0) or arc centred at `pos` on `body`, part of
         the foot named `foot` (contacts are switched on and off per foot)."""
         self._check_body(body, "contact")
         if foot not in self._feet:
             self._feet.append(foot)
-        self._contacts.append((body, pos, radius, self._feet.index(foot)))
+        name = name or f"{foot} contact {sum(c[3] == self._feet.index(foot) for c in self._contacts)}"
+        self._contacts.append((body, pos, radius, self._feet.index(foot), name))
 
-    def torsion(self, a, b, *, k=0.0, c=0.0, theta0=0.0):
+    def torsion(self, a, b, *, k=0.0, c=0.0, theta0=0.0, name: str | None = None):
         r"""Add a torsional spring-damper on the relative angle
         $\theta = \varphi_a - \varphi_b$: it applies $\tau = -k(\theta - \theta_0) -
         c\dot\theta$ to `a` and $-\tau$ to `b`."""
         self._check_body(a, "torsion")
         self._check_body(b, "torsion")
-        self._torsion.append(((a, b), k, c, theta0))
+        self._torsion.append(((a, b), k, c, theta0, name or f"torsion {len(self._torsion)}"))
 
-    def actuator(self, a, b, *, torque=0.0) -> int:
+    def actuator(self, a, b, *, torque=0.0, name: str | None = None) -> int:
         """Add an actuator applying `gate * torque` to `a` and the reaction to `b`;
         the gate (in [-1, 1]) is set by a strategy. Returns its index."""
-        self._actuators.append(((a, b), torque))
+        self._actuators.append(((a, b), torque, name or f"actuator {len(self._actuators)}"))
         return len(self._actuators) - 1
 
     def guard(self, body, *, pos=(0.0, 0.0)):
@@ -227,6 +233,9 @@ class ModelBuilder:
             actuator_pairs=tuple(a[0] for a in self._actuators),
             guard_bodies=tuple(g[0] for g in self._guards),
             strategies=tuple(strategies),
+            contact_names=tuple(c[4] for c in self._contacts),
+            torsion_names=tuple(t[4] for t in self._torsion),
+            actuator_names=tuple(a[2] for a in self._actuators),
         )
         return Model(
             structure=structure,

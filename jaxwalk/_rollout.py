@@ -88,6 +88,7 @@ class RolloutResult(eqx.Module):
       periodic, else NaN.
     - `n_accepted`, `n_rejected`: integration steps.
     - `trajectory`: a [`Trajectory`][] (empty when `n_save == 0`).
+    - `memory`: what the strategies keep (e.g. the energy accounting's totals).
     """
 
     outcome: Int[Array, ""]
@@ -107,6 +108,7 @@ class RolloutResult(eqx.Module):
     n_accepted: Int[Array, ""]
     n_rejected: Int[Array, ""]
     trajectory: Trajectory
+    memory: dict
 
 
 def gates_of(sw: Switches) -> Gates:
@@ -278,7 +280,7 @@ def _step(model, opts, terms, solver, controller, t_end, t0_run, s: LoopState):
     obs = _select(keep, observe(model, t1, y1, gates, opts), prev)
     step = StepInfo(
         t0=t, y0=y, prev=prev, obs=obs, events=fire_events(prev, obs),
-        interpolation=solver.interpolation_cls(t0=t, t1=t1, **dense),
+        interpolation=solver.interpolation_cls(t0=t, t1=t1, **dense), gates=gates,
     )
     sw1 = sw
     jumped = jnp.asarray(False)
@@ -391,6 +393,7 @@ def finalize(state: LoopState, opts: RolloutOptions) -> RolloutResult:
         n_accepted=state.n_accepted,
         n_rejected=state.n_rejected,
         trajectory=state.trajectory,
+        memory=sw.memory,
     )
 
 

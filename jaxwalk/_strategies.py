@@ -151,7 +151,8 @@ class Events(eqx.Module):
 
 
 class StepInfo(eqx.Module):
-    """One accepted step as the strategies see it."""
+    """One accepted step as the strategies see it (`gates`: those the step was
+    integrated with)."""
 
     t0: Float[Array, ""]
     y0: Float[Array, " ny"]
@@ -159,6 +160,7 @@ class StepInfo(eqx.Module):
     obs: Observation
     events: Events
     interpolation: eqx.Module  # the solver's dense output on [t0, t1]: .evaluate(t)
+    gates: eqx.Module = None
 
 
 N_PENDING = 2  # sections a cell may hold between two flushes of its record
@@ -220,7 +222,7 @@ def initial_switches(model, opts: RolloutOptions, obs: Observation, phase) -> Sw
         pending_stats=jnp.full((N_PENDING, 3), jnp.nan),
         outcome=jnp.asarray(WALKING, dtype=jnp.int32),
         reason=jnp.asarray(R_NONE, dtype=jnp.int32),
-        memory={},
+        memory={k: v for s in st.strategies for k, v in s.init_memory(model).items()},
     )
 
 
@@ -283,6 +285,10 @@ class Strategy:
 
     smooth_switching = False
     changes_gates = True
+
+    def init_memory(self, model) -> dict:
+        """Entries this strategy keeps in `Switches.memory` (initial values)."""
+        return {}
 
     def update(self, model, opts: RolloutOptions, step: StepInfo, sw: Switches):
         raise NotImplementedError

@@ -14,8 +14,8 @@ or a results folder (see [`load_cellmap`][]).
 - [`cellmap_image`][]: 2-D slices of the grid coloured by outcome or by gait.
 - [`convergence`][]: average speed of every step of every cell that walked,
   coloured by the gait it reached.
-- [`energy`][]: cumulative energy loss by source within one step (from an energy
-  breakdown, see the function).
+- [`energy`][]: cumulative energy loss by source within one step (the breakdown
+  from [`step_energy_breakdown`][], or any of the same form).
 
 Colours are the same in every picture: left blue, right red; outcomes and gaits
 as `OUTCOME_COLOURS` and `GAIT_COLOURS`. The same input gives the same file.
@@ -470,6 +470,33 @@ class CellMapData:
     title: str = ""
 
 
+def _params_title(raw) -> str:
+    """'slope .. deg, k = ..' from a merged config document (empty if unreadable)."""
+    if not raw:
+        return ""
+    try:
+        from ._config import config_from_dict
+
+        return _title(config_from_dict(raw), "").split("\n", 1)[1]
+    except Exception:  # noqa: BLE001 - a title is not worth failing a picture for
+        return ""
+
+
+def _axis_label(walker: str, name: str) -> str:
+    from .walkers import WALKERS
+
+    p = WALKERS[walker].initial.get(name) if walker in WALKERS else None
+    return f"{name} ({p.unit})" if p is not None and p.unit not in ("-", "") else name
+
+
+def _axis_value(walker: str, name: str, value) -> str:
+    label = _axis_label(walker, name)
+    if label.endswith(")"):
+        name, unit = label[:-1].split(" (", 1)
+        return f"{name} = {value:.3g} {unit}"
+    return f"{name} = {value:.3g}"
+
+
 def load_cellmap(path) -> CellMapData:
     """Cell-map data from a [`CellMapResult`][jaxwalk.CellMapResult], a results
     folder of `jaxwalk cellmap` or its `results.npz`."""
@@ -478,7 +505,8 @@ def load_cellmap(path) -> CellMapData:
     if isinstance(path, CellMapResult):
         cm = path
         return CellMapData(cm.walker, list(cm.axes), list(cm.axis_values), cm.outcome,
-                           cm.gait_id, cm.n_steps, cm.step_speed, len(cm.gaits))
+                           cm.gait_id, cm.n_steps, cm.step_speed, len(cm.gaits),
+                           _params_title(cm.config))
     p = os.path.join(path, "results.npz") if os.path.isdir(path) else path
     if not os.path.exists(p):
         raise PlotError(f"{path}: no such file or folder" if not os.path.isdir(path)
@@ -495,6 +523,7 @@ def load_cellmap(path) -> CellMapData:
     return CellMapData(
         meta["walker"], axes, [data[f"axis_{a}"] for a in axes], data["outcome"], gid,
         data["n_steps"], data["step_speed"], int(gid.max()) + 1 if gid.size else 0,
+        _params_title(meta.get("config")),
     )
 
 
@@ -559,19 +588,19 @@ def cellmap_image(cm, out: str, *, by: str = "outcome") -> str:
                   aspect="auto", interpolation="nearest",
                   extent=_extent(xv, yv))
         ax.grid(False)
-        ax.set_title(", ".join(f"{d.axes[a]} = {d.axis_values[a][v]:.3g}"
+        ax.set_title(", ".join(_axis_value(d.walker, d.axes[a], d.axis_values[a][v])
                                for a, v in zip(rest, combo)), fontsize=8)
         if k // ncols == nrows - 1:
-            ax.set_xlabel(d.axes[ix], fontsize=9)
+            ax.set_xlabel(_axis_label(d.walker, d.axes[ix]), fontsize=9)
         if k % ncols == 0 and iy is not None:
-            ax.set_ylabel(d.axes[iy], fontsize=9)
+            ax.set_ylabel(_axis_label(d.walker, d.axes[iy]), fontsize=9)
         ax.tick_params(labelsize=7)
     for k in range(len(combos), nrows * ncols):
         axs[k // ncols][k % ncols].axis("off")
     fig.legend(handles=[Patch(color=c, label=lab) for c, lab in zip(colours, labels)],
                loc="upper right", ncol=min(len(colours), 5))
     fig.suptitle(f"{d.walker} walker: cell map of {d.outcome.size} cells by {by}"
-                 f"{' - ' + d.title if d.title else ''}", x=0.02, ha="left")
+                 f"{chr(10) + d.title if d.title else ''}", x=0.02, ha="left")
     fig.tight_layout(rect=(0, 0, 1, 0.93))
     return _save(fig, out)
 
@@ -607,10 +636,58 @@ def convergence(cm, out: str) -> str:
     ax.plot([], [], color=NO_GAIT, label="no gait")
     ax.set_xlabel("step (half gait cycle)")
     ax.set_ylabel("average speed of the step (m/s)")
-    ax.set_title(f"{d.walker} walker: convergence of the {len(walked)} cells that walked")
+    ax.set_title(f"{d.walker} walker: convergence of the {len(walked)} cells that walked"
+                 f"{chr(10) + d.title if d.title else ''}")
     ax.legend(loc="best")
     fig.tight_layout()
     return _save(fig, out)
+
+
+def step_energy_breakdown(cfg, *, save_dt: float = 2e-4):
+    """Cumulative loss by source over one periodic step of the gait that the
+    config's initial state walks into: `({source: (t, joules)}, report)`.
+
+    The curves integrate the source powers at the saved samples (trapezoid rule,
+    `save_dt` apart); the report's totals come from the accounting along the
+    rollout itself (see `jaxwalk._energy`)."""
+    import jax
+    import jax.numpy as jnp
+
+    from ._dynamics import Gates
+    from ._energy import n_inputs, powers, source_names, with_energy
+    from ._report import config_report
+    from ._rollout import simulate
+    from ._strategies import DSLF, DSRF
+
+    model = cfg.model()
+    base = jax.device_get(simulate(model, cfg.initial_state(), cfg.options))
+    report = config_report(cfg)[0]
+    n = int(base.n_steps)
+    lead = int(base.section_lead[n])
+    period = report["step_period"]
+    opts = dataclasses.replace(cfg.options, max_steps=1, stop_when_periodic=False,
+                               t_max=4 * period, save_dt=save_dt,
+                               n_save=int(math.ceil(4 * period / save_dt)) + 2)
+    me = with_energy(model)
+    res = jax.device_get(simulate(me, jnp.asarray(base.section_y[n]), opts,
+                                  DSRF if lead == 1 else DSLF))
+    tr = res.trajectory
+    k = int(tr.count)
+    t, y, on = np.asarray(tr.t)[:k], np.asarray(tr.y)[:k], np.asarray(tr.contact_on)[:k]
+    keep = t <= float(res.section_t[1])
+    t, y, on = t[keep], y[keep], on[keep]
+    st = me.structure
+
+    def one(yy, cc):
+        return powers(me, yy, Gates(contact=cc.astype(float),
+                                    actuator=jnp.zeros(len(st.actuator_pairs))))
+
+    p = np.asarray(jax.jit(jax.vmap(one))(y, on))
+    cum = np.concatenate([np.zeros((1, p.shape[1])),
+                          np.cumsum(0.5 * (p[1:] + p[:-1]) * np.diff(t)[:, None], 0)])
+    names = source_names(st)
+    n_in = n_inputs(st)
+    return {names[i]: (t - t[0], cum[:, i]) for i in range(n_in, len(names))}, report
 
 
 def energy(breakdown: dict, out: str, *, title: str = "") -> str:
@@ -624,7 +701,7 @@ def energy(breakdown: dict, out: str, *, title: str = "") -> str:
     if not breakdown:
         raise PlotError("energy: no sources to draw")
     fig, ax = plt.subplots(figsize=(9, 5))
-    names = list(breakdown)
+    names = [n for n in breakdown if np.max(np.abs(breakdown[n][1])) > 0] or list(breakdown)
     t = np.asarray(breakdown[names[0]][0], float)
     vals = [np.interp(t, *map(np.asarray, breakdown[n])) for n in names]
     colours = [GAIT_COLOURS[k % len(GAIT_COLOURS)] for k in range(len(names))]

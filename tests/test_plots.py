@@ -71,13 +71,19 @@ def test_cellmap_writes_its_images_and_convergence(results):
         assert np.array_equal(np.asarray(a), np.asarray(b))
 
 
+def test_energy_plot(tmp_path):
+    out = tmp_path / "energy.png"
+    assert main(["plot", "energy", "configs/compass.toml", "--out", str(out)]) == 0
+    check_image(out, (900, 500))
+
+
 @pytest.mark.parametrize("argv,needle", [
     (["plot", "sketch", "configs/compass.toml"], "plot kind 'sketch': unknown"),
     (["plot", "stick", "no/such/file.npz"], "no such file"),
     (["plot", "cellmap", "no/such/folder"], "no such file or folder"),
     (["plot", "cellmap", "{sim}"], "needs a cell map result"),
     (["plot", "stick", "{map}/results.npz"], "gait pictures need a config"),
-    (["plot", "energy", "configs/compass.toml"], "energy accounting"),
+    (["plot", "energy", "{sim}"], "the energy plot needs a config"),
 ])
 def test_bad_input(results, capsys, argv, needle):
     argv = [a.format(sim=results / "sim.npz", map=results / "map") for a in argv]

@@ -87,7 +87,8 @@ def build(p):
             f"{side}_leg", parent=HIP, mass=m, com=jnp.stack([zero, -b + zero]),
             inertia=m * rg**2,
         )
-        bld.contact(leg, pos=jnp.stack([zero, -(l - rho)]), radius=rho, foot=side)
+        bld.contact(leg, pos=jnp.stack([zero, -(l - rho)]), radius=rho, foot=side,
+                    name=f"{side} foot")
     bld.lumped(HIP, mass=p["M"])
     return bld.build(
         law=contact_law(p), ground=ground(p), ref_length=l,

@@ -117,11 +117,11 @@ def build(p):
     for side, leg in zip(("left", "right"), legs):
         foot = bld.body(f"{side}_foot", parent=leg, attach=jnp.stack([zero, -ll]),
                         mass=p["m_f"], com=fcom, inertia=p["J_f"])
-        bld.contact(foot, pos=heel, foot=side)
-        bld.contact(foot, pos=toe, foot=side)
+        bld.contact(foot, pos=heel, foot=side, name=f"{side} heel")
+        bld.contact(foot, pos=toe, foot=side, name=f"{side} toe")
         # ankle: theta_a - pi/2 = phi_leg - phi_foot, rest at theta_a0 - pi/2
-        bld.torsion(leg, foot, k=p["k_a"], c=c_a, theta0=theta0)
-    bld.torsion(legs[0], legs[1], k=p["k_h"], c=0.0, theta0=0.0)
+        bld.torsion(leg, foot, k=p["k_a"], c=c_a, theta0=theta0, name=f"{side} ankle")
+    bld.torsion(legs[0], legs[1], k=p["k_h"], c=0.0, theta0=0.0, name="hip spring")
     bld.lumped(HIP, mass=p["m_a"])
     bld.guard(HIP)
     return bld.build(law=contact_law(p), ground=ground(p), ref_length=ll + p["h_f"],

@@ -1,0 +1,172 @@
+r"""Energy accounting per step and per source (spec section 8, eq. 11 of the study).
+
+Sources, for any walker of the builder (in this order, see [`source_names`][]):
+
+- **gravity**: work of gravity on the walker, $\sum_k m_k\, g \cdot v_k$ (input);
+- **actuators**: $u\,\tau\,(\dot\varphi_a - \dot\varphi_b)$ per actuator (input);
+- **damping** of each torsional element: $c\,\dot\theta^2$ (ankles: $c_a(\omega_
+  \mathrm{leg} - \omega_\mathrm{foot})^2$);
+- **contact damping** of each contact: the normal force minus its elastic part
+  times the penetration rate, $(F_n - k_c\delta^{1.5})\dot\delta$; this is
+  $c_c\delta^{1.5}\dot\delta^2$ while $F_n > 0$ and $-k_c\delta^{1.5}\dot\delta$ (the
+  elastic energy given up without doing work) while the force is clipped to zero
+  with the contact on, as the spec; plus the elastic energy a contact holds when a
+  strategy switches it off (or gains when switched on);
+- **friction** of each contact: $|F_t v_t|$.
+
+Losses are positive. Stored mechanical energy (kinetic, springs, elastic contact
+energy of the contacts switched on) then changes over any interval by the input
+work minus the losses; over a periodic step the change is zero, so the gravity
+work equals the dissipation of a passive walker and its mechanical cost of
+transport is sin(gamma).
+
+[`EnergyAccounting`][] is a strategy that integrates the source powers along a
+rollout (Simpson's rule on every accepted step, its midpoint from the solver's
+dense output: fifth order, like the step) and keeps the cumulative energies at
+the last two Poincare sections. Add it to a model with [`with_energy`][].
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import equinox as eqx
+import jax.numpy as jnp
+
+from ._contact import contact_elastic_energy
+from ._dynamics import (
+    Gates,
+    Kinematics,
+    _contacts,
+    _mass_points,
+    _pair_angles,
+    kinetic_energy,
+)
+from ._model import Model
+from ._smooth import smooth_relu
+from ._strategies import Strategy
+
+
+def source_names(structure) -> tuple[str, ...]:
+    """Names of the energy sources of a model structure (see the module doc)."""
+    return (
+        ("gravity",)
+        + tuple(f"{n} actuator" for n in structure.actuator_names)
+        + tuple(f"{n} damping" for n in structure.torsion_names)
+        + tuple(f"{n} contact damping" for n in structure.contact_names)
+        + tuple(f"{n} friction" for n in structure.contact_names)
+    )
+
+
+def n_inputs(structure) -> int:
+    """How many of the first sources are inputs (gravity and the actuators)."""
+    return 1 + len(structure.actuator_pairs)
+
+
+def powers(model: Model, y, gates):
+    """Powers of the sources at state `y` under `gates` (W; inputs as work done
+    on the walker, losses positive), shape `(n_sources,)`."""
+    st = model.structure
+    n = st.n_q
+    q, qd = y[:n], y[n:]
+    kin = Kinematics(model, q, qd)
+    gx, gy = model.ground.gravity_vector()
+    p_grav = 0.0
+    for m, p in _mass_points(kin):
+        vx, vy = kin.velocity(p)
+        p_grav = p_grav + m * (gx * vx + gy * vy)
+    out = [p_grav]
+    for k, (a, b) in enumerate(st.actuator_pairs):
+        rate = (qd[2 + a] if a >= 0 else 0.0) - (qd[2 + b] if b >= 0 else 0.0)
+        out.append(gates.actuator[k] * model.actuator_torque[k] * rate)
+    for k, (_, thd) in enumerate(_pair_angles(kin, st.torsion_pairs)):
+        out.append(model.torsion_c[k] * thd * thd)
+    _, info = _contacts(kin, gates)
+    if info is not None:
+        law = model.law
+        gate = gates.contact[jnp.asarray(st.contact_feet, dtype=jnp.int32)]
+        d = smooth_relu(info.depth, law.smooth_depth)
+        elastic = gate * law.k_c * d * jnp.sqrt(d)
+        damping = (info.normal - elastic) * info.depth_rate
+        friction = -info.friction * info.slip
+        out.extend([damping[i] for i in range(st.n_contacts)])
+        out.extend([friction[i] for i in range(st.n_contacts)])
+    return jnp.stack([jnp.asarray(v, dtype=float) + 0.0 * y[0] for v in out])
+
+
+def contact_elastic(model: Model, y, gates):
+    """Elastic energy held by each contact under `gates`, shape `(n_contacts,)`."""
+    st = model.structure
+    n = st.n_q
+    _, info = _contacts(Kinematics(model, y[:n], y[n:]), gates)
+    gate = gates.contact[jnp.asarray(st.contact_feet, dtype=jnp.int32)]
+    return gate * contact_elastic_energy(info.depth, model.law)
+
+
+def stored_energy(model: Model, y, gates):
+    """Kinetic energy + torsional springs + elastic energy of the contacts that
+    `gates` switches on (gravity apart: its work is a source)."""
+    st = model.structure
+    n = st.n_q
+    kin = Kinematics(model, y[:n], y[n:])
+    v = kinetic_energy(model, y)
+    for k, (th, _) in enumerate(_pair_angles(kin, st.torsion_pairs)):
+        v = v + 0.5 * model.torsion_k[k] * (th - model.torsion_theta0[k]) ** 2
+    return v + jnp.sum(contact_elastic(model, y, gates))
+
+
+@dataclasses.dataclass(frozen=True)
+class EnergyAccounting(Strategy):
+    """Integrates the source powers along the rollout; memory (all `(n_sources,)`
+    unless noted): `energy` cumulative since the start, `energy_sections (2, ns)`
+    the cumulative energy at the previous and at the latest Poincare section,
+    `energy_steps` the step count they belong to, `t_single` the time at which the
+    walker first entered single support. Put it after the phase bookkeeping."""
+
+    changes_gates = False
+
+    def init_memory(self, model):
+        ns = len(source_names(model.structure))
+        return {
+            "energy": jnp.zeros(ns), "energy_sections": jnp.zeros((2, ns)),
+            "energy_steps": jnp.asarray(0, dtype=jnp.int32),
+            "t_single": jnp.asarray(jnp.nan),
+        }
+
+    def update(self, model, opts, step, sw):
+        st = model.structure
+        mem = sw.memory
+        t0, t1 = step.t0, step.obs.t
+        h = t1 - t0
+        g = step.gates
+        y_mid = step.interpolation.evaluate(t0 + 0.5 * h)
+        p0 = powers(model, step.y0, g)
+        pm = powers(model, y_mid, g)
+        p1 = powers(model, step.obs.y, g)
+        gained = h / 6.0 * (p0 + 4.0 * pm + p1)
+        # Elastic energy lost (or gained) when the contacts were switched.
+        new = Gates(contact=sw.contact_on.astype(float), actuator=sw.actuator)
+        jump = contact_elastic(model, step.obs.y, g) - contact_elastic(model, step.obs.y, new)
+        i_cd = n_inputs(st) + len(st.torsion_pairs)
+        gained = gained.at[i_cd: i_cd + st.n_contacts].add(jnp.where(h > 0, jump, 0.0))
+        before = mem["energy"]
+        after = before + gained
+        new_section = sw.n_steps > mem["energy_steps"]
+        frac = jnp.where(h > 0, (sw.last_t - t0) / jnp.where(h > 0, h, 1.0), 1.0)
+        at_section = before + jnp.clip(frac, 0.0, 1.0) * gained
+        sections = jnp.where(new_section, jnp.stack([mem["energy_sections"][1], at_section]),
+                             mem["energy_sections"])
+        single = (sw.phase == 1) | (sw.phase == 3)
+        t_single = jnp.where(jnp.isnan(mem["t_single"]) & single, t1, mem["t_single"])
+        memory = {**mem, "energy": after, "energy_sections": sections,
+                  "energy_steps": sw.n_steps, "t_single": t_single}
+        return eqx.tree_at(lambda s: s.memory, sw, memory)
+
+
+def with_energy(model: Model) -> Model:
+    """The model with [`EnergyAccounting`][] added after its strategies."""
+    st = model.structure
+    if any(isinstance(s, EnergyAccounting) for s in st.strategies):
+        return model
+    st2 = dataclasses.replace(st, strategies=st.strategies + (EnergyAccounting(),))
+    return dataclasses.replace(model, structure=st2)

@@ -1,0 +1,130 @@
+r"""Gait reports: speed, step, cost of transport, Froude number, double support and
+the energy balance of one periodic step by source (`jaxwalk report`).
+
+A gait is given by a Poincare section state (the start of a double support). The
+report rolls out one step from it with [`EnergyAccounting`][jaxwalk._energy.
+EnergyAccounting] and reads:
+
+- `speed`, `step_length`, `step_period` of that step;
+- `mcot`: mechanical cost of transport, input work over weight times distance
+  (the hip's displacement along the ground); for a passive walker the input is the
+  gravity work and the value must equal sin(gamma) (`mcot_expected`); for a
+  powered walker it is the actuators' work;
+- `froude`: v / sqrt(g l), l = the walker's leg length (`Model.ref_length`);
+- `double_support`: fraction of the step spent in double support;
+- `inputs`: work of gravity and of each actuator (J) and their shares of the total;
+- `losses`: dissipation by source (J) and shares;
+- `balance`: input work, dissipation, change of stored energy and the residual
+  `input - dissipation - change` (J), and the residual relative to the input.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._config import ConfigError
+from ._dynamics import Gates
+from ._energy import n_inputs, source_names, stored_energy, with_energy
+from ._rollout import simulate
+from ._strategies import DSLF, DSRF, OUTCOME_NAMES
+
+
+def step_report(cfg, section_state, lead: int = 0, *, period_hint: float | None = None):
+    """The report (a dict, see the module doc) of the step that starts at
+    `section_state` (lead 0: the left foot just landed, 1: the right)."""
+    model = with_energy(cfg.model())
+    st = model.structure
+    y0 = jnp.asarray(section_state, dtype=float)
+    t_max = 4.0 * period_hint if period_hint else cfg.options.t_max
+    opts = dataclasses.replace(cfg.options, max_steps=1, stop_when_periodic=False,
+                               t_max=t_max, n_save=0)
+    res = jax.device_get(simulate(model, y0, opts, DSRF if lead == 1 else DSLF))
+    if int(res.n_steps) < 1:
+        raise ConfigError(f"{cfg.walker.name}: the step from this section state did not "
+                          f"complete ({OUTCOME_NAMES[int(res.outcome)]})")
+    names = source_names(st)
+    n_in = n_inputs(st)
+    e = np.asarray(res.memory["energy_sections"][1])
+    on = Gates(contact=jnp.ones(st.n_feet), actuator=jnp.zeros(len(st.actuator_pairs)))
+    y1 = jnp.asarray(res.section_y[1])
+    change = float(stored_energy(model, y1, on) - stored_energy(model, y0, on))
+    w_in = float(np.sum(e[:n_in]))
+    loss = float(np.sum(e[n_in:]))
+    period = float(res.step_period[1])
+    speed = float(res.step_speed[1])
+    distance = speed * period
+    weight = float(model.total_mass) * float(model.ground.gravity)
+    passive = len(st.actuator_pairs) == 0
+    work = w_in if passive else float(np.sum(e[1:n_in]))
+    t_single = float(res.memory["t_single"])
+    ds = (t_single - 0.0) / period if math.isfinite(t_single) else float("nan")
+
+    def shares(vals, total):
+        return {n: {"joules": float(v), "share": float(v / total) if total else None}
+                for n, v in vals}
+
+    return {
+        "walker": cfg.walker.name,
+        "speed": speed,
+        "step_length": float(res.step_length[1]),
+        "step_period": period,
+        "mcot": work / (weight * distance),
+        "mcot_expected": math.sin(float(model.ground.slope)) if passive else None,
+        "froude": speed / math.sqrt(float(model.ground.gravity) * float(model.ref_length)),
+        "double_support": ds,
+        "inputs": shares(zip(names[:n_in], e[:n_in]), w_in),
+        "losses": shares(zip(names[n_in:], e[n_in:]), loss),
+        "balance": {"input": w_in, "dissipation": loss, "stored_change": change,
+                    "residual": w_in - loss - change,
+                    "relative_residual": (w_in - loss - change) / w_in if w_in else None},
+    }
+
+
+def config_report(cfg):
+    """Reports of the gait the config's initial state walks into (a list of one),
+    or a ConfigError when it reaches none."""
+    model = cfg.model()
+    res = jax.device_get(simulate(model, cfg.initial_state(), cfg.options))
+    if OUTCOME_NAMES[int(res.outcome)] != "periodic":
+        raise ConfigError(f"{cfg.path}: the initial state reaches no periodic gait "
+                          f"({OUTCOME_NAMES[int(res.outcome)]} after {int(res.n_steps)} "
+                          "steps); report a cell map result instead")
+    n = int(res.n_steps)
+    return [step_report(cfg, res.section_y[n], int(res.section_lead[n]),
+                        period_hint=float(res.gait_period))]
+
+
+def cellmap_report(cfg, gaits: list):
+    """Reports of the gaits of a cell map summary (their section states)."""
+    return [step_report(cfg, g["section_state"], 1 if g["section_phase"] == "DSRF" else 0,
+                        period_hint=g["step_period"]) for g in gaits]
+
+
+def format_report(reports: list) -> str:
+    lines = []
+    for k, r in enumerate(reports):
+        lines.append(f"gait {k} ({r['walker']}): speed {r['speed']:.4f} m/s, step "
+                     f"{r['step_length']:.4f} m in {r['step_period']:.4f} s")
+        exp = f" (sin(gamma) = {r['mcot_expected']:.5f})" if r["mcot_expected"] is not None else ""
+        lines.append(f"  mCOT {r['mcot']:.5f}{exp}, Froude {r['froude']:.4f}, double "
+                     f"support {100 * r['double_support']:.1f} % of the step")
+        lines.append(f"  {'input':<28} {'J':>10} {'share':>7}")
+        for n, v in r["inputs"].items():
+            lines.append(f"  {n:<28} {v['joules']:>10.4f} {_pct(v['share'])}")
+        lines.append(f"  {'loss':<28} {'J':>10} {'share':>7}")
+        for n, v in r["losses"].items():
+            lines.append(f"  {n:<28} {v['joules']:>10.4f} {_pct(v['share'])}")
+        b = r["balance"]
+        lines.append(f"  balance: input {b['input']:.5f} J = dissipation "
+                     f"{b['dissipation']:.5f} J + stored change {b['stored_change']:.2e} J "
+                     f"(residual {b['residual']:.1e} J)")
+    return "\n".join(lines)
+
+
+def _pct(x):
+    return f"{100 * x:6.1f}%" if x is not None else "      -"
