@@ -65,6 +65,8 @@ class Trajectory(eqx.Module):
 
     - `t (n_save,)`, `y (n_save, ny)`: time and state;
     - `phase (n_save,)`, `contact_on (n_save, nf)`: switches in force.
+    - `energy (n_save, ns)`: cumulative energy by source when the model has the
+      energy accounting strategy (ns = 0 otherwise).
     - `count`: number of rows filled.
     """
 
@@ -72,6 +74,7 @@ class Trajectory(eqx.Module):
     y: Float[Array, "n ny"]
     phase: Int[Array, " n"]
     contact_on: Bool[Array, "n nf"]
+    energy: Float[Array, "n ns"]
     count: Int[Array, ""]
 
 
@@ -146,7 +149,7 @@ def observe(model: Model, t, y, gates: Gates, opts: RolloutOptions) -> Observati
     )
 
 
-def _save_sample(traj, due, ts, step, sw, n_save):
+def _save_sample(traj, due, ts, step, sw, n_save, sw_before=None):
     i = traj.count
     ii = jnp.minimum(i, n_save - 1)
     ys = step.interpolation.evaluate(jnp.clip(ts, step.t0, step.obs.t))
@@ -154,11 +157,18 @@ def _save_sample(traj, due, ts, step, sw, n_save):
     def put(arr, val):
         return arr.at[ii].set(jnp.where(due, val, arr[ii]))
 
+    energy = traj.energy
+    if "energy" in sw.memory and sw_before is not None:
+        h = step.obs.t - step.t0
+        frac = jnp.clip((ts - step.t0) / jnp.where(h > 0, h, 1.0), 0.0, 1.0)
+        e0, e1 = sw_before.memory["energy"], sw.memory["energy"]
+        energy = put(energy, e0 + frac * (e1 - e0))
     return Trajectory(
         t=put(traj.t, ts),
         y=put(traj.y, ys),
         phase=put(traj.phase, sw.phase),
         contact_on=put(traj.contact_on, sw.contact_on),
+        energy=energy,
         count=jnp.where(due, i + 1, i),
     )
 
@@ -240,6 +250,7 @@ def init_state(model: Model, y0, opts: RolloutOptions, phase0: int = DSLF, t0=0.
         y=jnp.full((ns, ny), jnp.nan).at[0].set(y0),
         phase=jnp.full((ns,), -1, dtype=jnp.int32).at[0].set(sw.phase),
         contact_on=jnp.zeros((ns, st.n_feet), dtype=bool).at[0].set(sw.contact_on),
+        energy=jnp.zeros((ns, jnp.shape(sw.memory.get("energy", jnp.zeros(0)))[0])),
         count=jnp.asarray(1 if opts.n_save > 0 else 0, dtype=jnp.int32),
     )
     zero = jnp.asarray(0, dtype=jnp.int32)
@@ -298,7 +309,7 @@ def _step(model, opts, terms, solver, controller, t_end, t0_run, s: LoopState):
         i = traj.count
         ts = t0_run + i * opts.save_dt
         due = keep & (t1 >= ts) & (i < opts.n_save)
-        traj = _save_sample(traj, due, ts, step, sw1, opts.n_save)
+        traj = _save_sample(traj, due, ts, step, sw1, opts.n_save, sw)
     return LoopState(
         t=jnp.where(keep, t1, t),
         y=jnp.where(keep, y1, y),

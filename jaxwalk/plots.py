@@ -647,14 +647,13 @@ def step_energy_breakdown(cfg, *, save_dt: float = 2e-4):
     """Cumulative loss by source over one periodic step of the gait that the
     config's initial state walks into: `({source: (t, joules)}, report)`.
 
-    The curves integrate the source powers at the saved samples (trapezoid rule,
-    `save_dt` apart); the report's totals come from the accounting along the
-    rollout itself (see `jaxwalk._energy`)."""
+    The curves are the accounting's cumulative energies (see `jaxwalk._energy`)
+    sampled every `save_dt` seconds and at the end of the step, so they end at the
+    report's totals."""
     import jax
     import jax.numpy as jnp
 
-    from ._dynamics import Gates
-    from ._energy import n_inputs, powers, source_names, with_energy
+    from ._energy import n_inputs, source_names, with_energy
     from ._report import config_report
     from ._rollout import simulate
     from ._strategies import DSLF, DSRF
@@ -673,20 +672,12 @@ def step_energy_breakdown(cfg, *, save_dt: float = 2e-4):
                                   DSRF if lead == 1 else DSLF))
     tr = res.trajectory
     k = int(tr.count)
-    t, y, on = np.asarray(tr.t)[:k], np.asarray(tr.y)[:k], np.asarray(tr.contact_on)[:k]
+    t, cum = np.asarray(tr.t)[:k], np.asarray(tr.energy)[:k]
     keep = t <= float(res.section_t[1])
-    t, y, on = t[keep], y[keep], on[keep]
-    st = me.structure
-
-    def one(yy, cc):
-        return powers(me, yy, Gates(contact=cc.astype(float),
-                                    actuator=jnp.zeros(len(st.actuator_pairs))))
-
-    p = np.asarray(jax.jit(jax.vmap(one))(y, on))
-    cum = np.concatenate([np.zeros((1, p.shape[1])),
-                          np.cumsum(0.5 * (p[1:] + p[:-1]) * np.diff(t)[:, None], 0)])
-    names = source_names(st)
-    n_in = n_inputs(st)
+    t = np.append(t[keep], float(res.section_t[1]))
+    cum = np.concatenate([cum[keep], np.asarray(res.memory["energy_sections"])[1:2]])
+    names = source_names(me.structure)
+    n_in = n_inputs(me.structure)
     return {names[i]: (t - t[0], cum[:, i]) for i in range(n_in, len(names))}, report
 
 
@@ -701,7 +692,10 @@ def energy(breakdown: dict, out: str, *, title: str = "") -> str:
     if not breakdown:
         raise PlotError("energy: no sources to draw")
     fig, ax = plt.subplots(figsize=(9, 5))
-    names = [n for n in breakdown if np.max(np.abs(breakdown[n][1])) > 0] or list(breakdown)
+    peak = max(float(np.max(np.abs(v[1]))) for v in breakdown.values())
+    # sources below 1e-4 of the largest are left out (listed as zero in reports)
+    names = [n for n in breakdown if np.max(np.abs(breakdown[n][1])) > 1e-4 * peak]
+    names = names or list(breakdown)
     t = np.asarray(breakdown[names[0]][0], float)
     vals = [np.interp(t, *map(np.asarray, breakdown[n])) for n in names]
     colours = [GAIT_COLOURS[k % len(GAIT_COLOURS)] for k in range(len(names))]

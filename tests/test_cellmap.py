@@ -77,7 +77,8 @@ def test_cli_cellmap_outputs(capsys, tmp_path):
     assert summary["cells"] == 8 and set(summary["outcomes"]) == {
         "periodic", "fell", "timeout", "diverged"}
     assert "cells decided" in stderr  # progress on stderr
-    assert sorted(os.listdir(out)) == ["results.npz", "summary.json"]
+    assert sorted(os.listdir(out)) == ["cellmap_gait.png", "cellmap_outcome.png",
+                                       "results.npz", "summary.json"]
     with np.load(out / "results.npz") as f:
         assert f["outcome"].shape == (2, 2, 2)
         assert list(f["axis_theta_h"]) == [0.5, 0.52]
