@@ -4,6 +4,7 @@
     jaxwalk cellmap CONFIG [--set section.key=value ...] [--json] [--out DIR] [--first]
     jaxwalk plot KIND INPUT [--out FILE] [--set section.key=value ...]
     jaxwalk report INPUT [--set section.key=value ...] [--json]
+    jaxwalk robustness CONFIG [--set section.key=value ...] [--json] [--resolution M]
     jaxwalk keys WALKER
 
 Results go to stdout (a table, or one JSON object with `--json`); logs and progress
@@ -294,6 +295,27 @@ def cmd_report(args) -> int:
     return 0
 
 
+def cmd_robustness(args) -> int:
+    from ._config import load_config, resolve_path
+    from ._robustness import robustness
+
+    cfg = load_config(resolve_path(args.config), args.set)
+    _log(f"{cfg.walker.name}: walking to the gait, then bisecting step heights ...")
+    r = robustness(cfg, resolution=args.resolution, per_round=args.per_round,
+                   steps_after=args.steps_after, progress=_log)
+    if args.json:
+        print(json.dumps(r))
+        return 0
+    leg = r["leg_length"]
+    print(f"walker: {cfg.walker.name}   leg length {leg:.4f} m   resolution "
+          f"{r['resolution']:g} m   survival: {r['steps_after']} steps after the block")
+    print(f"largest step-up:   {r['step_up']:+.4f} m ({100 * r['step_up_fraction']:.2f} % "
+          "of the leg)")
+    print(f"deepest step-down: {r['step_down']:+.4f} m ({100 * r['step_down_fraction']:.2f} % "
+          "of the leg)")
+    return 0
+
+
 def cmd_keys(args) -> int:
     from ._config import ConfigError, describe_keys
     from .walkers import WALKERS
@@ -361,6 +383,17 @@ def build_parser() -> argparse.ArgumentParser:
                     help="override a config value (repeatable)")
     sp.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     sp.set_defaults(func=cmd_report)
+
+    sp = sub.add_parser("robustness", help="largest step-up and deepest step-down the "
+                        "config's gait survives")
+    common(sp)
+    sp.add_argument("--resolution", type=float, default=1e-3,
+                    help="width of the final bracket, m (default 1e-3)")
+    sp.add_argument("--per-round", type=int, default=16,
+                    help="heights rolled out at once per bisection round (default 16)")
+    sp.add_argument("--steps-after", type=int, default=6,
+                    help="steps to complete after the block to survive (default 6)")
+    sp.set_defaults(func=cmd_robustness)
 
     sp = sub.add_parser("keys", help="list every config key of a walker")
     sp.add_argument("walker")
