@@ -617,8 +617,8 @@ def _extent(xv, yv):
 
 
 def convergence(cm, out: str) -> str:
-    """Average speed of each step against the step number (a half gait cycle) for
-    every cell that walked at least one step, coloured by the gait it reached
+    """Average speed of each step (a half gait cycle) against the gait-cycle number
+    for every cell that walked at least one step, coloured by the gait it reached
     (light grey: none)."""
     d = cm if isinstance(cm, CellMapData) else load_cellmap(cm)
     plt = _plt()
@@ -628,13 +628,13 @@ def convergence(cm, out: str) -> str:
     fig, ax = plt.subplots(figsize=(9, 5))
     walked = np.flatnonzero(steps >= 1)
     for i in sorted(walked, key=lambda i: gid[i]):  # gaits drawn over the rest
-        k = np.arange(1, steps[i] + 1)
+        k = np.arange(1, steps[i] + 1) / 2.0  # gait cycles: two steps each
         ax.plot(k, speeds[i, 1: steps[i] + 1], color=_gait_colour(gid[i]),
                 lw=1.0 if gid[i] >= 0 else 0.7, alpha=0.5 if gid[i] >= 0 else 0.6)
     for g in range(d.n_gaits):
         ax.plot([], [], color=_gait_colour(g), label=f"gait {g} ({int(np.sum(gid == g))} cells)")
     ax.plot([], [], color=NO_GAIT, label="no gait")
-    ax.set_xlabel("step (half gait cycle)")
+    ax.set_xlabel("gait cycle (one point per step, a half cycle)")
     ax.set_ylabel("average speed of the step (m/s)")
     ax.set_title(f"{d.walker} walker: convergence of the {len(walked)} cells that walked"
                  f"{chr(10) + d.title if d.title else ''}")
