@@ -52,6 +52,7 @@ from ._base import (
     Walker,
     contact_law,
     ground,
+    hip_angle,
     nonnegative,
     positive,
 )
@@ -207,7 +208,7 @@ def initial_state(p, init):
 def angles(q):
     """Hip angle (left leg minus right) and ankle angles theta_a (module doc)."""
     return {
-        "hip angle": q[:, 2] - q[:, 3],
+        **hip_angle(q),
         "left ankle": jnp.pi / 2 + q[:, 2] - q[:, 4],
         "right ankle": jnp.pi / 2 + q[:, 3] - q[:, 5],
     }
