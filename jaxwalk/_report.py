@@ -62,7 +62,7 @@ def step_report(cfg, section_state, lead: int = 0, *, period_hint: float | None 
     passive = len(st.actuator_pairs) == 0
     work = w_in if passive else float(np.sum(e[1:n_in]))
     t_single = float(res.memory["t_single"])
-    ds = (t_single - 0.0) / period if math.isfinite(t_single) else float("nan")
+    ds = t_single / period if math.isfinite(t_single) else float("nan")  # step starts at t = 0
 
     def shares(vals, total):
         return {n: {"joules": float(v), "share": float(v / total) if total else None}
@@ -85,18 +85,25 @@ def step_report(cfg, section_state, lead: int = 0, *, period_hint: float | None 
     }
 
 
-def config_report(cfg):
-    """Reports of the gait the config's initial state walks into (a list of one),
-    or a ConfigError when it reaches none."""
-    model = cfg.model()
-    res = jax.device_get(simulate(model, cfg.initial_state(), cfg.options))
+def gait_section(cfg, needed_for: str):
+    """(section state, lead foot, step length, step period) of the periodic gait
+    that the config's initial state walks into; a ConfigError naming what it was
+    `needed_for` when it reaches none."""
+    res = jax.device_get(simulate(cfg.model(), cfg.initial_state(), cfg.options))
     if OUTCOME_NAMES[int(res.outcome)] != "periodic":
         raise ConfigError(f"{cfg.path}: the initial state reaches no periodic gait "
                           f"({OUTCOME_NAMES[int(res.outcome)]} after {int(res.n_steps)} "
-                          "steps); report a cell map result instead")
+                          f"steps); {needed_for}")
     n = int(res.n_steps)
-    return [step_report(cfg, res.section_y[n], int(res.section_lead[n]),
-                        period_hint=float(res.gait_period))]
+    return (np.asarray(res.section_y[n]), int(res.section_lead[n]), float(res.gait_length),
+            float(res.gait_period))
+
+
+def config_report(cfg):
+    """Reports of the gait the config's initial state walks into (a list of one),
+    or a ConfigError when it reaches none."""
+    y_s, lead, _, period = gait_section(cfg, "report a cell map result instead")
+    return [step_report(cfg, y_s, lead, period_hint=period)]
 
 
 def cellmap_report(cfg, gaits: list):

@@ -27,21 +27,14 @@ import numpy as np
 from ._batch import batched_rollout
 from ._config import ConfigError
 from ._dynamics import Gates, contact_state
-from ._rollout import simulate
-from ._strategies import DSLF, DSRF, OUTCOME_NAMES, PERIODIC, WALKING
+from ._report import gait_section
+from ._strategies import DSLF, DSRF, PERIODIC, WALKING
 
 
 def _gait_start(cfg):
-    """(section state, phase, step length, step period) of the config's gait."""
-    model = cfg.model()
-    res = jax.device_get(simulate(model, cfg.initial_state(), cfg.options))
-    if OUTCOME_NAMES[int(res.outcome)] != "periodic":
-        raise ConfigError(f"{cfg.path}: the initial state reaches no periodic gait "
-                          f"({OUTCOME_NAMES[int(res.outcome)]}); robustness needs one")
-    n = int(res.n_steps)
-    lead = int(res.section_lead[n])
-    return (np.asarray(res.section_y[n]), DSRF if lead == 1 else DSLF, lead,
-            float(res.gait_length), float(res.gait_period))
+    """(section state, phase, lead foot, step length, step period) of the gait."""
+    y_s, lead, length, period = gait_section(cfg, "robustness needs one")
+    return y_s, DSRF if lead == 1 else DSLF, lead, length, period
 
 
 def robustness(cfg, *, resolution: float = 1e-3, per_round: int = 16,

@@ -654,21 +654,19 @@ def step_energy_breakdown(cfg, *, save_dt: float = 2e-4):
     import jax.numpy as jnp
 
     from ._energy import n_inputs, source_names, with_energy
-    from ._report import config_report
+    from ._report import gait_section, step_report
     from ._rollout import simulate
     from ._strategies import DSLF, DSRF
 
     model = cfg.model()
-    base = jax.device_get(simulate(model, cfg.initial_state(), cfg.options))
-    report = config_report(cfg)[0]
-    n = int(base.n_steps)
-    lead = int(base.section_lead[n])
+    y_s, lead, _, period_hint = gait_section(cfg, "the energy plot needs a gait")
+    report = step_report(cfg, y_s, lead, period_hint=period_hint)
     period = report["step_period"]
     opts = dataclasses.replace(cfg.options, max_steps=1, stop_when_periodic=False,
                                t_max=4 * period, save_dt=save_dt,
                                n_save=int(math.ceil(4 * period / save_dt)) + 2)
     me = with_energy(model)
-    res = jax.device_get(simulate(me, jnp.asarray(base.section_y[n]), opts,
+    res = jax.device_get(simulate(me, jnp.asarray(y_s), opts,
                                   DSRF if lead == 1 else DSLF))
     tr = res.trajectory
     k = int(tr.count)
