@@ -4,7 +4,8 @@
                                  [--skip-scipy] [--json]
 
 CONFIG defaults to the bundled flat-foot walker (configs/flatfoot.toml: the
-study's 2560-cell grid). jaxwalk runs the whole grid with `jaxwalk.cellmap` on
+study's 2560-cell grid); configs/kneed.toml is the kneed walker on the same grid
+(the scipy baseline exists for the flat-foot walker only). jaxwalk runs the whole grid with `jaxwalk.cellmap` on
 all local devices (one per CPU core); the figures are its wall time (compilation
 apart, and with it), cells per second, nanoseconds per cell-step (wall time over
 all integration steps of all cells, accepted and rejected) and the outcome counts.
@@ -83,6 +84,9 @@ def main():
         outcomes=cm.outcome_counts(), gaits=len(cm.gaits),
     )
 
+    if not args.skip_scipy and cfg.walker.name != "flatfoot":
+        log(f"no hand-written scipy reference of the {cfg.walker.name} walker: jaxwalk "
+            "figures only")
     if not args.skip_scipy and cfg.walker.name == "flatfoot":
         import flatfoot_reference as ref
 

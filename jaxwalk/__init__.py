@@ -2,13 +2,13 @@
 
 from ._batch import BlockRunner as BlockRunner
 from ._batch import batched_rollout as batched_rollout
+from ._batch import compile_batched as compile_batched
 from ._cellmap import CellMapResult as CellMapResult
 from ._cellmap import cellmap as cellmap
 from ._config import Config as Config
 from ._config import ConfigError as ConfigError
 from ._config import load_config as load_config
 from ._config import make_config as make_config
-from ._batch import compile_batched as compile_batched
 from ._contact import ContactLaw as ContactLaw
 from ._contact import Ground as Ground
 from ._contact import friction_coefficient as friction_coefficient

@@ -37,7 +37,6 @@ from ._config import CELLMAP_KEYS, Config, ConfigError
 from ._rollout import finalize, running
 from ._strategies import OUTCOME_NAMES, PERIODIC, RolloutOptions
 
-
 # Outcome names in the summary: `walking` at t_max counts as timed out.
 SUMMARY_OUTCOMES = ("periodic", "fell", "timeout", "diverged")
 

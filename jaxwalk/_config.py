@@ -8,6 +8,7 @@ by `jaxwalk keys WALKER`):
 - `[contact]`: the contact law (Hunt-Crossley stiffness and damping, friction).
 - `[ground]`: slope, gravity and the optional step block.
 - `[initial]`: the walker's (reduced) initial state.
+- `[strategies]`: which event strategies the walker runs (those it has).
 - `[integrate]`, `[events]`, `[periodicity]`, `[output]`: options of the rollout.
 - further sections of the studies (for example `[grid]`) where a command reads them.
 
@@ -29,10 +30,13 @@ from .walkers import WALKERS
 from .walkers._base import (
     CONTACT_PARAMS,
     GROUND_PARAMS,
+    STRATEGY_KEYS,
+    STRATEGY_NEEDS,
     Param,
     common_checks,
     nonnegative,
     positive,
+    strategy_choice,
 )
 
 
@@ -108,6 +112,7 @@ class Config:
     - `walker`: the [`Walker`][jaxwalk.walkers._base.Walker] kind.
     - `params`: flat dict of model parameters (`[params]`, `[contact]`, `[ground]`).
     - `initial`: the `[initial]` values.
+    - `strategies`: the `[strategies]` choices (the walker's defaults filled in).
     - `options`: [`RolloutOptions`][jaxwalk.RolloutOptions].
     - `raw`: the merged TOML document (defaults filled in), for records.
     - `extra`: the sections the rollout does not read (for study commands).
@@ -121,9 +126,10 @@ class Config:
     raw: dict
     extra: dict
     path: str
+    strategies: dict = dataclasses.field(default_factory=dict)
 
     def model(self):
-        return self.walker.build(self.params)
+        return self.walker.build(self.params, self.strategies)
 
     def initial_state(self):
         return self.walker.state(self.params, self.initial)
@@ -250,7 +256,7 @@ def load_config(path: str, overrides=(), *, extra_sections: dict | None = None) 
 
 def config_from_dict(doc: dict, *, path="<dict>", extra_sections=None) -> Config:
     extra_sections = {**STUDY_SECTIONS, **(extra_sections or {})}
-    known = {"walker", *MODEL_SECTIONS, *OPTION_KEYS, *extra_sections}
+    known = {"walker", *MODEL_SECTIONS, "strategies", *OPTION_KEYS, *extra_sections}
     for sec in doc:
         if sec not in known:
             raise ConfigError(f"[{sec}]: unknown section; allowed: {', '.join(sorted(known))}")
@@ -281,6 +287,17 @@ def config_from_dict(doc: dict, *, path="<dict>", extra_sections=None) -> Config
                 raise ConfigError(
                     f"initial.{key} = {initial[key]}: must have {walker.n_q} entries"
                 )
+    given = doc.get("strategies", {})
+    if not isinstance(given, dict):
+        raise ConfigError("[strategies] must be a table of keys")
+    for key in given:
+        if key in STRATEGY_KEYS and key not in walker.strategies:
+            has = ", ".join(walker.strategies) or "none"
+            raise ConfigError(f"strategies.{key}: the {wtype} walker has no "
+                              f"{STRATEGY_NEEDS[key]}; its strategies: {has}")
+    chosen = _section({"strategies": given}, "strategies", STRATEGY_KEYS)
+    strategies = strategy_choice(
+        walker.strategies, {k: chosen[k] for k in given})
     params = walker.prepare(params)
     for key, value, message in common_checks(params) + walker.cross_checks(params):
         raise ConfigError(f"{key} = {_fmt(value)}: {message}")
@@ -325,12 +342,13 @@ def config_from_dict(doc: dict, *, path="<dict>", extra_sections=None) -> Config
         "contact": {k: params[k] for k in CONTACT_PARAMS},
         "ground": {k: params[k] for k in GROUND_PARAMS},
         "initial": {k: v for k, v in initial.items() if v is not None},
+        "strategies": strategies,
         **opt,
         **{k: v for k, v in extra.items()},
     }
     return Config(
         walker=walker, params=params, initial=initial, options=options, raw=raw,
-        extra=extra, path=path,
+        extra=extra, path=path, strategies=strategies,
     )
 
 
@@ -376,7 +394,10 @@ def describe_keys(walker_name: str) -> str:
     rows = [("walker.type", walker_name, "-", "walker kind")]
     sections = {
         "params": walker.params, "contact": CONTACT_PARAMS, "ground": GROUND_PARAMS,
-        "initial": walker.initial, **OPTION_KEYS,
+        "initial": walker.initial,
+        "strategies": {k: dataclasses.replace(STRATEGY_KEYS[k], default=v)
+                       for k, v in walker.strategies.items()},
+        **OPTION_KEYS,
     }
     sections["cellmap"] = CELLMAP_KEYS
     for sec, spec in sections.items():

@@ -97,17 +97,29 @@ def normal_force(delta, delta_dot, law: ContactLaw):
     `smooth_depth` and the clip by one of width `smooth_rate` on
     $k_c/c_c + \dot\delta$ (in m/s); see `jaxwalk._smooth`.
     """
-    d = smooth_relu(delta, law.smooth_depth)
+    return hunt_crossley(delta, delta_dot, law.k_c, law.c_c, law.smooth_depth,
+                         law.smooth_rate)
+
+
+def hunt_crossley(delta, delta_dot, k, c, smooth_depth, smooth_rate):
+    """The Hunt-Crossley force of [`normal_force`][] for stiffness `k` and damping
+    `c` (also used by the joint stops, which have their own k and c)."""
+    d = smooth_relu(delta, smooth_depth)
     dn = d * jnp.sqrt(d)  # d ** 1.5, without a pow
     # max(k + c*dd, 0) = c * max(k/c + dd, 0) for c > 0; exact max when c == 0.
-    has_c = law.c_c > 0
-    c_safe = jnp.where(has_c, law.c_c, 1.0)
-    clipped = c_safe * smooth_relu(law.k_c / c_safe + delta_dot, law.smooth_rate)
-    factor = jnp.where(has_c, clipped, jnp.maximum(law.k_c, 0.0))
+    has_c = c > 0
+    c_safe = jnp.where(has_c, c, 1.0)
+    clipped = c_safe * smooth_relu(k / c_safe + delta_dot, smooth_rate)
+    factor = jnp.where(has_c, clipped, jnp.maximum(k, 0.0))
     return dn * factor
+
+
+def elastic_energy(delta, k):
+    r"""$\int_0^\delta k s^n ds = k \delta^{n+1}/(n+1)$ for $\delta > 0$."""
+    d = jnp.maximum(delta, 0.0)
+    return k * d ** (HC_EXPONENT + 1.0) / (HC_EXPONENT + 1.0)
 
 
 def contact_elastic_energy(delta, law: ContactLaw):
     r"""Potential of the elastic part, $\int_0^\delta k_c s^n ds = k_c \delta^{n+1}/(n+1)$."""
-    d = jnp.maximum(delta, 0.0)
-    return law.k_c * d ** (HC_EXPONENT + 1.0) / (HC_EXPONENT + 1.0)
+    return elastic_energy(delta, law.k_c)

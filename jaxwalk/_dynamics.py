@@ -26,12 +26,17 @@ integration.
 from __future__ import annotations
 
 import equinox as eqx
-import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from ._contact import contact_elastic_energy, friction_coefficient, normal_force
+from ._contact import (
+    contact_elastic_energy,
+    elastic_energy,
+    friction_coefficient,
+    hunt_crossley,
+    normal_force,
+)
 from ._linalg import cholesky_solve, materialize
 from ._model import HIP, Model
 
@@ -226,6 +231,67 @@ def _contacts(kin: Kinematics, gates: Gates):
     return [r[0] for r in rows], info
 
 
+def actuator_torques(kin: Kinematics, gates: Gates):
+    """Gated torque of each actuator (on body a of its pair; -tau on b), from its
+    law (`jaxwalk._model.ACTUATOR_LAWS`)."""
+    model = kin.model
+    st = model.structure
+    out = []
+    for k, (th, _) in enumerate(_pair_angles(kin, st.actuator_pairs)):
+        law = st.actuator_laws[k]
+        big_t, r, th0 = model.actuator_torque[k], model.actuator_rate[k], model.actuator_theta0[k]
+        if law == "constant":
+            tau = big_t
+        elif law == "exp_lock":
+            tau = -big_t * jnp.exp(-r * (th - th0))
+        elif law == "push_spring":
+            tau = jnp.maximum(-r * (th - th0), 0.0)
+        elif law == "push_spring_abs":
+            tau = jnp.maximum(-r * (kin.q[2 + st.actuator_pairs[k][0]] - th0), 0.0)
+        else:  # pragma: no cover - the builder checks the law names
+            raise ValueError(f"unknown actuator law {law!r}")
+        out.append(gates.actuator[k] * tau)
+    return out
+
+
+class StopInfo(eqx.Module):
+    """Per-stop quantities (each `(n_stops,)`): `depth` past the plane (m, > 0 in
+    contact), its rate `depth_rate` (m/s), the normal `force` (N) and the `torque`
+    it applies to body b of the pair (N m; -torque on a)."""
+
+    depth: Array
+    depth_rate: Array
+    force: Array
+    torque: Array
+
+
+def stop_state(kin: Kinematics) -> StopInfo | None:
+    r"""The joint stops at the kinematics' state. With $\psi = arphi_b -
+    arphi_a$ and $r = R(\psi) p$ (the stop point from the joint, in a's frame),
+    the depth is $n \cdot r$, its rate $n \cdot r^\perp \dot\psi$, and the force
+    $-F_n n$ on b at the point is the torque $-F_n (r 	imes n)$ on b."""
+    model = kin.model
+    st = model.structure
+    if not st.stop_pairs:
+        return None
+    rows = []
+    for s, (a, b) in enumerate(st.stop_pairs):
+        ca, sa, cb, sb = kin.cos[a], kin.sin[a], kin.cos[b], kin.sin[b]
+        c, si = cb * ca + sb * sa, sb * ca - cb * sa
+        px, py = model.stop_pos[s, 0], model.stop_pos[s, 1]
+        nx, ny = model.stop_normal[s, 0], model.stop_normal[s, 1]
+        rx, ry = c * px - si * py, si * px + c * py
+        psid = kin.qd[2 + b] - kin.qd[2 + a]
+        rows.append((nx * rx + ny * ry, (ny * rx - nx * ry) * psid, rx * ny - ry * nx))
+    depth = jnp.stack([r[0] for r in rows])
+    rate = jnp.stack([r[1] for r in rows])
+    arm = jnp.stack([r[2] for r in rows])
+    law = model.law
+    fn = hunt_crossley(depth, rate, model.stop_k, model.stop_c, law.smooth_depth,
+                       law.smooth_rate)
+    return StopInfo(depth=depth, depth_rate=rate, force=fn, torque=-fn * arm)
+
+
 def accelerations(model: Model, q, qd, gates: Gates):
     """qdd and the [`ContactInfo`][] at (q, qd) under `gates`."""
     st = model.structure
@@ -240,8 +306,11 @@ def accelerations(model: Model, q, qd, gates: Gates):
     for k, ((a, b), (th, thd)) in enumerate(zip(st.torsion_pairs, _pair_angles(kin, st.torsion_pairs))):
         tau = -model.torsion_k[k] * (th - model.torsion_theta0[k]) - model.torsion_c[k] * thd
         _add_pair_torque(force, a, b, tau)
-    for k, (a, b) in enumerate(st.actuator_pairs):
-        _add_pair_torque(force, a, b, gates.actuator[k] * model.actuator_torque[k])
+    for (a, b), tau in zip(st.actuator_pairs, actuator_torques(kin, gates)):
+        _add_pair_torque(force, a, b, tau)
+    stops = stop_state(kin)
+    for s, (a, b) in enumerate(st.stop_pairs):
+        _add_pair_torque(force, b, a, stops.torque[s])
     centres, info = _contacts(kin, gates)
     for i, p in enumerate(centres):
         ft, fn = info.friction[i], info.normal[i]
@@ -302,11 +371,20 @@ def potential_energy(model: Model, y, gates: Gates | None = None):
     v = -sum(m * (p.x * gx + p.y * gy) for m, p in _mass_points(kin))
     for k, (th, _) in enumerate(_pair_angles(kin, st.torsion_pairs)):
         v = v + 0.5 * model.torsion_k[k] * (th - model.torsion_theta0[k]) ** 2
+    v = v + stop_elastic(kin)
     if gates is not None:
         _, info = _contacts(kin, gates)
         gate = gates.contact[np.array(st.contact_feet, dtype=np.int32)]
         v = v + jnp.sum(gate * contact_elastic_energy(info.depth, model.law))
     return v
+
+
+def stop_elastic(kin: Kinematics):
+    """Elastic energy held by the joint stops (J)."""
+    stops = stop_state(kin)
+    if stops is None:
+        return 0.0
+    return jnp.sum(elastic_energy(stops.depth, kin.model.stop_k))
 
 
 def total_energy(model: Model, y, gates: Gates | None = None):

@@ -3,9 +3,12 @@ r"""Energy accounting per step and per source (spec section 8, eq. 11 of the stu
 Sources, for any walker of the builder (in this order, see [`source_names`][]):
 
 - **gravity**: work of gravity on the walker, $\sum_k m_k\, g \cdot v_k$ (input);
-- **actuators**: $u\,\tau\,(\dot\varphi_a - \dot\varphi_b)$ per actuator (input);
+- **actuators**: $u\,\tau\,(\dot\varphi_a - \dot\varphi_b)$ per actuator (input;
+  the knee locks of the kneed walker are actuators too, passive ones);
 - **damping** of each torsional element: $c\,\dot\theta^2$ (ankles: $c_a(\omega_
   \mathrm{leg} - \omega_\mathrm{foot})^2$);
+- **stop damping** of each joint stop (the knee stops): the Hunt-Crossley force
+  minus its elastic part times the depth rate, as for the contacts below;
 - **contact damping** of each contact: the normal force minus its elastic part
   times the penetration rate, $(F_n - k_c\delta^{1.5})\dot\delta$; this is
   $c_c\delta^{1.5}\dot\delta^2$ while $F_n > 0$ and $-k_c\delta^{1.5}\dot\delta$ (the
@@ -40,7 +43,10 @@ from ._dynamics import (
     _contacts,
     _mass_points,
     _pair_angles,
+    actuator_torques,
     kinetic_energy,
+    stop_elastic,
+    stop_state,
 )
 from ._model import Model
 from ._smooth import smooth_relu
@@ -53,6 +59,7 @@ def source_names(structure) -> tuple[str, ...]:
         ("gravity",)
         + tuple(f"{n} actuator" for n in structure.actuator_names)
         + tuple(f"{n} damping" for n in structure.torsion_names)
+        + tuple(f"{n} damping" for n in structure.stop_names)
         + tuple(f"{n} contact damping" for n in structure.contact_names)
         + tuple(f"{n} friction" for n in structure.contact_names)
     )
@@ -76,11 +83,16 @@ def powers(model: Model, y, gates):
         vx, vy = kin.velocity(p)
         p_grav = p_grav + m * (gx * vx + gy * vy)
     out = [p_grav]
-    for k, (a, b) in enumerate(st.actuator_pairs):
-        rate = (qd[2 + a] if a >= 0 else 0.0) - (qd[2 + b] if b >= 0 else 0.0)
-        out.append(gates.actuator[k] * model.actuator_torque[k] * rate)
+    taus = actuator_torques(kin, gates)
+    for tau, (_, thd) in zip(taus, _pair_angles(kin, st.actuator_pairs)):
+        out.append(tau * thd)
     for k, (_, thd) in enumerate(_pair_angles(kin, st.torsion_pairs)):
         out.append(model.torsion_c[k] * thd * thd)
+    stops = stop_state(kin)
+    if stops is not None:
+        d = smooth_relu(stops.depth, model.law.smooth_depth)
+        damping = (stops.force - model.stop_k * d * jnp.sqrt(d)) * stops.depth_rate
+        out.extend([damping[i] for i in range(st.n_stops)])
     _, info = _contacts(kin, gates)
     if info is not None:
         law = model.law
@@ -104,12 +116,12 @@ def contact_elastic(model: Model, y, gates):
 
 
 def stored_energy(model: Model, y, gates):
-    """Kinetic energy + torsional springs + elastic energy of the contacts that
-    `gates` switches on (gravity apart: its work is a source)."""
+    """Kinetic energy + torsional springs + joint stops + elastic energy of the
+    contacts that `gates` switches on (gravity apart: its work is a source)."""
     st = model.structure
     n = st.n_q
     kin = Kinematics(model, y[:n], y[n:])
-    v = kinetic_energy(model, y)
+    v = kinetic_energy(model, y) + stop_elastic(kin)
     for k, (th, _) in enumerate(_pair_angles(kin, st.torsion_pairs)):
         v = v + 0.5 * model.torsion_k[k] * (th - model.torsion_theta0[k]) ** 2
     return v + jnp.sum(contact_elastic(model, y, gates))
@@ -120,6 +132,8 @@ class EnergyAccounting(Strategy):
     """Integrates the source powers along the rollout; memory (all `(n_sources,)`
     unless noted): `energy` cumulative since the start, `energy_sections (2, ns)`
     the cumulative energy at the previous and at the latest Poincare section,
+    `positive_work (na,)` and `positive_sections (2, na)` the same for the
+    positive part of each actuator's power,
     `energy_steps` the step count they belong to, `t_single` the time at which the
     walker first entered single support. Put it after the phase bookkeeping."""
 
@@ -127,8 +141,10 @@ class EnergyAccounting(Strategy):
 
     def init_memory(self, model):
         ns = len(source_names(model.structure))
+        na = len(model.structure.actuator_pairs)
         return {
             "energy": jnp.zeros(ns), "energy_sections": jnp.zeros((2, ns)),
+            "positive_work": jnp.zeros(na), "positive_sections": jnp.zeros((2, na)),
             "energy_steps": jnp.asarray(0, dtype=jnp.int32),
             "t_single": jnp.asarray(jnp.nan),
         }
@@ -144,10 +160,13 @@ class EnergyAccounting(Strategy):
         pm = powers(model, y_mid, g)
         p1 = powers(model, step.obs.y, g)
         gained = h / 6.0 * (p0 + 4.0 * pm + p1)
+        n_in = n_inputs(st)
+        pos = lambda p: jnp.maximum(p[1:n_in], 0.0)  # noqa: E731
+        gained_pos = h / 6.0 * (pos(p0) + 4.0 * pos(pm) + pos(p1))
         # Elastic energy lost (or gained) when the contacts were switched.
         new = Gates(contact=sw.contact_on.astype(float), actuator=sw.actuator)
         jump = contact_elastic(model, step.obs.y, g) - contact_elastic(model, step.obs.y, new)
-        i_cd = n_inputs(st) + len(st.torsion_pairs)
+        i_cd = n_in + len(st.torsion_pairs) + st.n_stops
         gained = gained.at[i_cd: i_cd + st.n_contacts].add(jnp.where(h > 0, jump, 0.0))
         before = mem["energy"]
         after = before + gained
@@ -156,9 +175,16 @@ class EnergyAccounting(Strategy):
         at_section = before + jnp.clip(frac, 0.0, 1.0) * gained
         sections = jnp.where(new_section, jnp.stack([mem["energy_sections"][1], at_section]),
                              mem["energy_sections"])
+        pos_before = mem["positive_work"]
+        pos_at = pos_before + jnp.clip(frac, 0.0, 1.0) * gained_pos
+        pos_sections = jnp.where(
+            new_section, jnp.stack([mem["positive_sections"][1], pos_at]),
+            mem["positive_sections"])
         single = (sw.phase == 1) | (sw.phase == 3)
         t_single = jnp.where(jnp.isnan(mem["t_single"]) & single, t1, mem["t_single"])
         memory = {**mem, "energy": after, "energy_sections": sections,
+                  "positive_work": pos_before + gained_pos,
+                  "positive_sections": pos_sections,
                   "energy_steps": sw.n_steps, "t_single": t_single}
         return eqx.tree_at(lambda s: s.memory, sw, memory)
 

@@ -10,7 +10,6 @@ import threading
 
 import numpy as np
 
-
 # Set by the command line's Ctrl-C handler. Long runs check it between chunks and
 # before writing, so that an interrupt never ends in a results file even if a
 # library call in progress swallowed the KeyboardInterrupt.

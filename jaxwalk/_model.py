@@ -53,6 +53,10 @@ class Structure:
     - `torsion_pairs`: (a, b) body pairs of the torsional spring-dampers; the element
       acts on the relative angle $\varphi_a - \varphi_b$.
     - `actuator_pairs`: (a, b) body pairs of the actuator torques.
+    - `actuator_laws`: torque law of each actuator (see [`ACTUATOR_LAWS`][]).
+    - `actuator_powered`: whether an actuator is a power source of the walker (its
+      work counts in the cost of transport) or a passive device (a knee lock).
+    - `stop_pairs`: (a, b) body pairs of the joint stops (b hangs from a).
     - `guard_bodies`: body of each guard point (parts that must stay off the ground).
     - `strategies`: the event strategies, applied in order after every step.
     - `contact_names`, `torsion_names`, `actuator_names`: names of the contacts and
@@ -73,6 +77,10 @@ class Structure:
     contact_names: tuple[str, ...] = ()
     torsion_names: tuple[str, ...] = ()
     actuator_names: tuple[str, ...] = ()
+    actuator_laws: tuple[str, ...] = ()
+    actuator_powered: tuple[bool, ...] = ()
+    stop_pairs: tuple[tuple[int, int], ...] = ()
+    stop_names: tuple[str, ...] = ()
 
     @property
     def n_bodies(self) -> int:
@@ -89,6 +97,23 @@ class Structure:
     @property
     def n_contacts(self) -> int:
         return len(self.contact_bodies)
+
+    @property
+    def n_stops(self) -> int:
+        return len(self.stop_pairs)
+
+
+# Torque laws of actuators, on the relative angle theta = phi_a - phi_b of the pair
+# (T = torque, r = rate, theta0 of the actuator), times the actuator's gate:
+ACTUATOR_LAWS = {
+    "constant": "tau = T",
+    "exp_lock": "tau = -T exp(-r (theta - theta0)): opens the joint towards theta <= "
+                "theta0, strongest there and fading exponentially as theta grows",
+    "push_spring": "tau = max(-r (theta - theta0), 0): a one-sided spring pushing a "
+                   "towards theta0 from below",
+    "push_spring_abs": "tau = max(-r (phi_a - theta0), 0): the same on body a's own "
+                       "angle from the slope normal (the reaction still on b)",
+}
 
 
 class Model(eqx.Module):
@@ -107,7 +132,12 @@ class Model(eqx.Module):
       contact arc, in its body's frame, and the arc radius (0 = point contact).
     - `torsion_k`, `torsion_c`, `torsion_theta0 (nt,)`: spring stiffness (N m/rad),
       damping (N m s/rad) and rest angle of each torsional element.
-    - `actuator_torque (na,)`: torque magnitude (N m) of each actuator when switched on.
+    - `actuator_torque`, `actuator_rate`, `actuator_theta0 (na,)`: parameters T, r
+      and theta0 of each actuator's law ([`ACTUATOR_LAWS`][]).
+    - `stop_pos (ns, 2)`, `stop_normal (ns, 2)`, `stop_k`, `stop_c (ns,)`: joint
+      stops: a point of body b (its frame) that must stay behind the plane through
+      b's joint with unit normal `stop_normal` (body a's frame); Hunt-Crossley law
+      with stiffness `stop_k` and damping `stop_c` on the depth past the plane.
     - `guard_pos (ng, 2)`: guard points in their body frames.
     - `law`: [`ContactLaw`][]; `ground`: [`Ground`][].
     - `ref_length`: leg length (m), the scale of fall detection.
@@ -126,6 +156,12 @@ class Model(eqx.Module):
     torsion_c: Float[Array, " nt"]
     torsion_theta0: Float[Array, " nt"]
     actuator_torque: Float[Array, " na"]
+    actuator_rate: Float[Array, " na"]
+    actuator_theta0: Float[Array, " na"]
+    stop_pos: Float[Array, "ns 2"]
+    stop_normal: Float[Array, "ns 2"]
+    stop_k: Float[Array, " ns"]
+    stop_c: Float[Array, " ns"]
     guard_pos: Float[Array, "ng 2"]
     law: ContactLaw
     ground: Ground
@@ -171,6 +207,7 @@ class ModelBuilder:
         self._torsion: list[tuple] = []
         self._actuators: list[tuple] = []
         self._guards: list[tuple] = []
+        self._stops: list[tuple] = []
 
     def _check_body(self, body: int, what: str):
         if not (body == HIP or 0 <= body < len(self._bodies)):
@@ -205,11 +242,31 @@ class ModelBuilder:
         self._check_body(b, "torsion")
         self._torsion.append(((a, b), k, c, theta0, name or f"torsion {len(self._torsion)}"))
 
-    def actuator(self, a, b, *, torque=0.0, name: str | None = None) -> int:
-        """Add an actuator applying `gate * torque` to `a` and the reaction to `b`;
-        the gate (in [-1, 1]) is set by a strategy. Returns its index."""
-        self._actuators.append(((a, b), torque, name or f"actuator {len(self._actuators)}"))
+    def actuator(self, a, b, *, torque=0.0, rate=0.0, theta0=0.0, law="constant",
+                 powered=True, name: str | None = None) -> int:
+        """Add an actuator applying `gate * tau` to `a` and the reaction to `b`, tau
+        from its `law` ([`ACTUATOR_LAWS`][]); the gate (in [-1, 1]) is set by a
+        strategy. `powered=False` marks a passive device. Returns its index."""
+        self._check_body(a, "actuator")
+        self._check_body(b, "actuator")
+        if law not in ACTUATOR_LAWS:
+            raise ValueError(f"actuator law {law!r}: unknown; allowed: "
+                             f"{', '.join(ACTUATOR_LAWS)}")
+        self._actuators.append(((a, b), torque, name or f"actuator {len(self._actuators)}",
+                                rate, theta0, law, bool(powered)))
         return len(self._actuators) - 1
+
+    def stop(self, a, b, *, pos, normal=(1.0, 0.0), k, c=0.0, name: str | None = None):
+        """Add a joint stop between body `b` and its parent `a`: the point `pos` of
+        `b` (b's frame) meets the plane through b's joint with unit normal `normal`
+        (a's frame) and is pushed back by a Hunt-Crossley force (stiffness `k`,
+        damping `c`) once past it. The force pair acts at coincident points, so it
+        is a pure torque on the joint."""
+        self._check_body(a, "stop")
+        self._check_body(b, "stop")
+        if b == HIP or self._bodies[b][1] != a:
+            raise ValueError(f"stop: body {b} must hang from body {a}")
+        self._stops.append(((a, b), pos, normal, k, c, name or f"stop {len(self._stops)}"))
 
     def guard(self, body, *, pos=(0.0, 0.0)):
         """Add a guard point: the walker has fallen if it goes below the ground."""
@@ -236,6 +293,10 @@ class ModelBuilder:
             contact_names=tuple(c[4] for c in self._contacts),
             torsion_names=tuple(t[4] for t in self._torsion),
             actuator_names=tuple(a[2] for a in self._actuators),
+            actuator_laws=tuple(a[5] for a in self._actuators),
+            actuator_powered=tuple(a[6] for a in self._actuators),
+            stop_pairs=tuple(x[0] for x in self._stops),
+            stop_names=tuple(x[5] for x in self._stops),
         )
         return Model(
             structure=structure,
@@ -251,6 +312,12 @@ class ModelBuilder:
             torsion_c=_stack([t[2] for t in self._torsion], ()),
             torsion_theta0=_stack([t[3] for t in self._torsion], ()),
             actuator_torque=_stack([a[1] for a in self._actuators], ()),
+            actuator_rate=_stack([a[3] for a in self._actuators], ()),
+            actuator_theta0=_stack([a[4] for a in self._actuators], ()),
+            stop_pos=_stack([x[1] for x in self._stops], (2,)),
+            stop_normal=_stack([x[2] for x in self._stops], (2,)),
+            stop_k=_stack([x[3] for x in self._stops], ()),
+            stop_c=_stack([x[4] for x in self._stops], ()),
             guard_pos=_stack([g[1] for g in self._guards], (2,)),
             law=law,
             ground=ground,

@@ -9,10 +9,16 @@ EnergyAccounting] and reads:
 - `mcot`: mechanical cost of transport, input work over weight times distance
   (the hip's displacement along the ground); for a passive walker the input is the
   gravity work and the value must equal sin(gamma) (`mcot_expected`); for a
-  powered walker it is the actuators' work;
+  powered walker it is the positive work of its powered actuators (ankle and hip;
+  the knee locks are passive devices, their work is an input of the balance but
+  not of the cost);
 - `froude`: v / sqrt(g l), l = the walker's leg length (`Model.ref_length`);
 - `double_support`: fraction of the step spent in double support;
-- `inputs`: work of gravity and of each actuator (J) and their shares of the total;
+- `inputs`: net work of gravity and of each actuator (J) and their shares of the
+  total;
+- `actuators`: per powered actuator its net and positive work and its share of the
+  positive work; `actuator_shares`: the shares summed over both legs (for the
+  kneed walker: `ankle push-off` and `hip`);
 - `losses`: dissipation by source (J) and shares;
 - `balance`: input work, dissipation, change of stored energy and the residual
   `input - dissipation - change` (J), and the residual relative to the input.
@@ -50,6 +56,7 @@ def step_report(cfg, section_state, lead: int = 0, *, period_hint: float | None 
     names = source_names(st)
     n_in = n_inputs(st)
     e = np.asarray(res.memory["energy_sections"][1])
+    pos = np.asarray(res.memory["positive_sections"][1])
     on = Gates(contact=jnp.ones(st.n_feet), actuator=jnp.zeros(len(st.actuator_pairs)))
     y1 = jnp.asarray(res.section_y[1])
     change = float(stored_energy(model, y1, on) - stored_energy(model, y0, on))
@@ -59,14 +66,23 @@ def step_report(cfg, section_state, lead: int = 0, *, period_hint: float | None 
     speed = float(res.step_speed[1])
     distance = speed * period
     weight = float(model.total_mass) * float(model.ground.gravity)
-    passive = len(st.actuator_pairs) == 0
-    work = w_in if passive else float(np.sum(e[1:n_in]))
+    powered = [k for k, p in enumerate(st.actuator_powered) if p]
+    passive = not powered
+    work = w_in if passive else float(np.sum(pos[powered]))
     t_single = float(res.memory["t_single"])
     ds = t_single / period if math.isfinite(t_single) else float("nan")  # step starts at t = 0
 
     def shares(vals, total):
         return {n: {"joules": float(v), "share": float(v / total) if total else None}
                 for n, v in vals}
+
+    actuators, groups = {}, {}
+    for k in powered:
+        name = st.actuator_names[k]
+        actuators[name] = {"net_joules": float(e[1 + k]), "positive_joules": float(pos[k]),
+                           "share": float(pos[k] / work) if work else None}
+        group = name.removeprefix("left ").removeprefix("right ")
+        groups[group] = groups.get(group, 0.0) + float(pos[k])
 
     return {
         "walker": cfg.walker.name,
@@ -78,6 +94,8 @@ def step_report(cfg, section_state, lead: int = 0, *, period_hint: float | None 
         "froude": speed / math.sqrt(float(model.ground.gravity) * float(model.ref_length)),
         "double_support": ds,
         "inputs": shares(zip(names[:n_in], e[:n_in]), w_in),
+        "actuators": actuators,
+        "actuator_shares": {g: (v / work if work else None) for g, v in groups.items()},
         "losses": shares(zip(names[n_in:], e[n_in:]), loss),
         "balance": {"input": w_in, "dissipation": loss, "stored_change": change,
                     "residual": w_in - loss - change,
@@ -123,6 +141,12 @@ def format_report(reports: list) -> str:
         lines.append(f"  {'input':<28} {'J':>10} {'share':>7}")
         for n, v in r["inputs"].items():
             lines.append(f"  {n:<28} {v['joules']:>10.4f} {_pct(v['share'])}")
+        if r["actuators"]:
+            lines.append(f"  {'actuator (positive work)':<28} {'J':>10} {'share':>7}")
+            for n, v in r["actuators"].items():
+                lines.append(f"  {n:<28} {v['positive_joules']:>10.4f} {_pct(v['share'])}")
+            lines.append("  " + ", ".join(f"{g} {_pct(v).strip()}"
+                                          for g, v in r["actuator_shares"].items()))
         lines.append(f"  {'loss':<28} {'J':>10} {'share':>7}")
         for n, v in r["losses"].items():
             lines.append(f"  {n:<28} {v['joules']:>10.4f} {_pct(v['share'])}")

@@ -64,7 +64,8 @@ class Trajectory(eqx.Module):
     """Samples of a rollout every `save_dt` (unused rows are NaN / -1).
 
     - `t (n_save,)`, `y (n_save, ny)`: time and state;
-    - `phase (n_save,)`, `contact_on (n_save, nf)`: switches in force.
+    - `phase (n_save,)`, `contact_on (n_save, nf)`, `actuator (n_save, na)`: switches
+      in force (after the strategies of the step that reached the sample).
     - `energy (n_save, ns)`: cumulative energy by source when the model has the
       energy accounting strategy (ns = 0 otherwise).
     - `count`: number of rows filled.
@@ -74,6 +75,7 @@ class Trajectory(eqx.Module):
     y: Float[Array, "n ny"]
     phase: Int[Array, " n"]
     contact_on: Bool[Array, "n nf"]
+    actuator: Float[Array, "n na"]
     energy: Float[Array, "n ns"]
     count: Int[Array, ""]
 
@@ -168,6 +170,7 @@ def _save_sample(traj, due, ts, step, sw, n_save, sw_before=None):
         y=put(traj.y, ys),
         phase=put(traj.phase, sw.phase),
         contact_on=put(traj.contact_on, sw.contact_on),
+        actuator=put(traj.actuator, sw.actuator),
         energy=energy,
         count=jnp.where(due, i + 1, i),
     )
@@ -229,6 +232,7 @@ def init_state(model: Model, y0, opts: RolloutOptions, phase0: int = DSLF, t0=0.
     gates0 = Gates(contact=jnp.ones(st.n_feet), actuator=jnp.zeros(len(st.actuator_pairs)))
     obs0 = observe(model, t0, y0, gates0, opts)
     sw = initial_switches(model, opts, obs0, phase0)
+    gates0 = gates_of(sw)
     sstate = solver.init(terms, t0, t0 + opts.dt0, y0, gates0)
     t1, cstate = controller.init(
         terms, t0, t0 + opts.t_max, y0, opts.dt0, gates0, solver.func,
@@ -250,6 +254,7 @@ def init_state(model: Model, y0, opts: RolloutOptions, phase0: int = DSLF, t0=0.
         y=jnp.full((ns, ny), jnp.nan).at[0].set(y0),
         phase=jnp.full((ns,), -1, dtype=jnp.int32).at[0].set(sw.phase),
         contact_on=jnp.zeros((ns, st.n_feet), dtype=bool).at[0].set(sw.contact_on),
+        actuator=jnp.zeros((ns, len(st.actuator_pairs))).at[0].set(sw.actuator),
         energy=jnp.zeros((ns, jnp.shape(sw.memory.get("energy", jnp.zeros(0)))[0])),
         count=jnp.asarray(1 if opts.n_save > 0 else 0, dtype=jnp.int32),
     )

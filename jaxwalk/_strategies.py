@@ -205,7 +205,7 @@ class Switches(eqx.Module):
 def initial_switches(model, opts: RolloutOptions, obs: Observation, phase) -> Switches:
     st = model.structure
     ny = obs.y.shape[0]
-    return Switches(
+    sw = Switches(
         contact_on=jnp.ones(st.n_feet, dtype=bool),
         actuator=jnp.zeros(len(st.actuator_pairs)),
         phase=jnp.asarray(phase, dtype=jnp.int32),
@@ -224,6 +224,9 @@ def initial_switches(model, opts: RolloutOptions, obs: Observation, phase) -> Sw
         reason=jnp.asarray(R_NONE, dtype=jnp.int32),
         memory={k: v for s in st.strategies for k, v in s.init_memory(model).items()},
     )
+    for s in st.strategies:
+        sw = s.initial(model, opts, obs, sw)
+    return sw
 
 
 def conditions(foot_force, foot_depth, foot_x, force_threshold):
@@ -289,6 +292,11 @@ class Strategy:
     def init_memory(self, model) -> dict:
         """Entries this strategy keeps in `Switches.memory` (initial values)."""
         return {}
+
+    def initial(self, model, opts: RolloutOptions, obs: Observation, sw: Switches):
+        """The switches at the start of a rollout (after every strategy's
+        `init_memory`; `obs` is the initial state seen with all contacts on)."""
+        return sw
 
     def update(self, model, opts: RolloutOptions, step: StepInfo, sw: Switches):
         raise NotImplementedError
@@ -432,5 +440,8 @@ class Periodicity(Strategy):
         return _decide(sw, ok, PERIODIC, R_PERIODIC)
 
 
-def default_strategies():
-    return (GroundClearance(), PhaseBookkeeping(), FailureDetection(), Periodicity())
+def default_strategies(ground_clearance: bool = True):
+    """The strategies of a passive walker: ground clearance (optional), phases,
+    failure detection, periodicity."""
+    first = (GroundClearance(),) if ground_clearance else ()
+    return first + (PhaseBookkeeping(), FailureDetection(), Periodicity())

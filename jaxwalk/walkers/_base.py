@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
-from typing import Callable
+from collections.abc import Callable
 
 import jax.numpy as jnp
 
@@ -58,6 +58,9 @@ class Walker:
     prepare: Callable = lambda p: p  # fills derived values (e.g. a Table III case)
     headline: tuple = ()  # parameters named in the titles of pictures
     angles: Callable = None  # q (T, n_q) -> {name: angles (T,)} for time histories
+    strategies: dict = dataclasses.field(
+        default_factory=lambda: {"ground_clearance": True}
+    )  # the [strategies] keys this walker has, with their defaults
 
     def __post_init__(self):
         if self.angles is None:
@@ -71,6 +74,39 @@ class Walker:
                 [jnp.asarray(init["q"], float), jnp.asarray(init["qd"], float)]
             )
         return self.initial_state(p, init)
+
+
+STRATEGY_KEYS = {
+    "ground_clearance": Param(
+        True, "-", "a foot's contact off from its foot-off to its foot-above event",
+        kind=bool),
+    "knee_lock": Param(
+        "events", "-", "knee-locking torque: on at knee-stop contact in single support "
+        "and off at that foot's foot-off (events), on throughout (always) or never",
+        check=lambda v: v in ("events", "always", "never"),
+        allowed="events | always | never", kind=str),
+    "ankle_actuation": Param(
+        True, "-", "ankle torque from the ankle's largest compression to toe-off",
+        kind=bool),
+    "hip_actuation": Param(
+        True, "-", "hip torque from the end of double support until the swing knee "
+        "locks", kind=bool),
+}
+
+# What a walker lacks when it has no such strategy (for the error message).
+STRATEGY_NEEDS = {
+    "ground_clearance": "ground-clearance switch",
+    "knee_lock": "knees",
+    "ankle_actuation": "ankle actuators",
+    "hip_actuation": "hip actuators",
+}
+
+
+def strategy_choice(defaults: dict, given: dict | None) -> dict:
+    """The walker's strategy defaults updated by `given` (keys already checked)."""
+    out = dict(defaults)
+    out.update(given or {})
+    return out
 
 
 def hip_angle(q):

@@ -77,7 +77,7 @@ def params_with_case(p):
     return p
 
 
-def build(p):
+def build(p, strategies: dict | None = None):
     """The compass-walker [`Model`][jaxwalk.Model] for parameter dict `p`."""
     bld = ModelBuilder("compass")
     l, rho, m, b, rg = p["l"], p["rho"], p["m"], p["b"], p["r_g"]
@@ -92,7 +92,7 @@ def build(p):
     bld.lumped(HIP, mass=p["M"])
     return bld.build(
         law=contact_law(p), ground=ground(p), ref_length=l,
-        strategies=default_strategies(),
+        strategies=default_strategies((strategies or {}).get("ground_clearance", True)),
     )
 
 

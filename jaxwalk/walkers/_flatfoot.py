@@ -102,7 +102,7 @@ def foot_points(p):
     return heel, toe, com
 
 
-def build(p):
+def build(p, strategies: dict | None = None):
     """The flat-foot walker [`Model`][jaxwalk.Model] for parameter dict `p`."""
     bld = ModelBuilder("flatfoot")
     ll = jnp.asarray(p["l_l"], dtype=float)
@@ -126,39 +126,48 @@ def build(p):
     bld.lumped(HIP, mass=p["m_a"])
     bld.guard(HIP)
     return bld.build(law=contact_law(p), ground=ground(p), ref_length=ll + p["h_f"],
-                     strategies=default_strategies())
+                     strategies=default_strategies((strategies or {}).get("ground_clearance", True)))
 
 
 def total_mass(p):
     return p["m_a"] + 2 * (p["m_l"] + p["m_f"])
 
 
-def initial_state(p, init):
-    """Full state y0 = (q, qd) from the reduced initial state (module doc)."""
-    ll = jnp.asarray(p["l_l"], dtype=float)
+def _rot(a, v):
+    c, s = jnp.cos(a), jnp.sin(a)
+    return jnp.stack([c * v[0] - s * v[1], s * v[0] + c * v[1]])
+
+
+def footfall_state(p, init, leg_vector, shank_offset=0.0):
+    """The reduced initial state of a two-legged flat-foot walker (module doc),
+    for any leg: `leg_vector(phi)` is the vector from the hip to the ankle of a leg
+    whose top segment is at angle `phi` (the leg keeps its shape and turns as one
+    body), and `shank_offset` the angle of its lowest segment relative to the top
+    one (the ankle angle is measured on the lowest segment).
+
+    Returns (phi_L, phi_R, phi_fL, phi_fR, x_hip, y_hip, v_hip (2,), omega_L,
+    omega_R, omega_fL, omega_fR): the top-segment and foot angles, the hip, and the
+    angular velocities."""
     heel, toe, _ = foot_points(p)
     th = jnp.asarray(init["theta_h"], dtype=float)
     ta_r = jnp.deg2rad(jnp.asarray(init["theta_a_right_deg"], dtype=float))
     ta0 = jnp.deg2rad(jnp.asarray(p["theta_a0_deg"], dtype=float))
     k_c = jnp.asarray(p["k_c"], dtype=float)
-    weight = total_mass(p) * p["g"] * jnp.cos(jnp.deg2rad(p["slope_deg"]))
-
-    def rot(a, v):
-        c, s = jnp.cos(a), jnp.sin(a)
-        return jnp.stack([c * v[0] - s * v[1], s * v[0] + c * v[1]])
+    weight = p["total_mass"] * p["g"] * jnp.cos(jnp.deg2rad(p["slope_deg"]))
 
     def angles(phi_r):
         phi_l = phi_r + th
-        return phi_l, phi_r, phi_l + jnp.pi / 2 - ta0, phi_r + jnp.pi / 2 - ta_r
+        return (phi_l, phi_r, phi_l + shank_offset + jnp.pi / 2 - ta0,
+                phi_r + shank_offset + jnp.pi / 2 - ta_r)
 
     def heights(u):
         # u = (phi_R, y_hip); hip x = 0 here (shifted at the end)
         phi_l, phi_r, phi_fl, phi_fr = angles(u[0])
         hip = jnp.stack([0.0 * u[1], u[1]])
-        ankle_l = hip + rot(phi_l, jnp.stack([0.0 * ll, -ll]))
-        ankle_r = hip + rot(phi_r, jnp.stack([0.0 * ll, -ll]))
-        heel_l = ankle_l + rot(phi_fl, heel)
-        r_pts = jnp.stack([ankle_r + rot(phi_fr, heel), ankle_r + rot(phi_fr, toe)])
+        ankle_l = hip + leg_vector(phi_l)
+        ankle_r = hip + leg_vector(phi_r)
+        heel_l = ankle_l + _rot(phi_fl, heel)
+        r_pts = jnp.stack([ankle_r + _rot(phi_fr, heel), ankle_r + _rot(phi_fr, toe)])
         return heel_l[1], r_pts
 
     def residual(u):
@@ -171,7 +180,7 @@ def initial_state(p, init):
     dw = (weight / k_c) ** (2.0 / 3.0)
     phi0 = -th / 2
     # start with the lower right point at depth dw
-    u0 = jnp.stack([phi0, ll + p["h_f"]])
+    u0 = jnp.stack([phi0, -leg_vector(phi0)[1] + p["h_f"]])
     _, r0 = heights(u0)
     u0 = u0.at[1].add(-jnp.min(r0[:, 1]) - dw)
 
@@ -192,16 +201,24 @@ def initial_state(p, init):
     w_l = jnp.asarray(init["omega_left_leg"], dtype=float)
     # the right foot's lowest point at rest: v_hip + w_R x (ankle - hip)
     # + w_fR x (point - ankle) = 0
-    ankle_r = jnp.stack([0.0, u[1]]) + rot(phi_r, jnp.stack([0.0 * ll, -ll]))
-    a = ankle_r - jnp.stack([0.0, u[1]])
-    b = contact - ankle_r
+    a = leg_vector(phi_r)
+    b = contact - (jnp.stack([0.0, u[1]]) + a)
 
     def cross(w, r):
         return jnp.stack([-w * r[1], w * r[0]])
 
     v_hip = -(cross(w_r, a) + cross(w_fr, b))
-    q = jnp.stack([x_hip, u[1], phi_l, phi_r, phi_fl, phi_fr])
-    qd = jnp.stack([v_hip[0], v_hip[1], w_l, w_r, w_l, w_fr])
+    return phi_l, phi_r, phi_fl, phi_fr, x_hip, u[1], v_hip, w_l, w_r, w_l, w_fr
+
+
+def initial_state(p, init):
+    """Full state y0 = (q, qd) from the reduced initial state (module doc)."""
+    ll = jnp.asarray(p["l_l"], dtype=float)
+    p = {**p, "total_mass": total_mass(p)}
+    phi_l, phi_r, phi_fl, phi_fr, x, y, v, w_l, w_r, w_fl, w_fr = footfall_state(
+        p, init, lambda phi: _rot(phi, jnp.stack([0.0 * ll, -ll])))
+    q = jnp.stack([x, y, phi_l, phi_r, phi_fl, phi_fr])
+    qd = jnp.stack([v[0], v[1], w_l, w_r, w_fl, w_fr])
     return jnp.concatenate([q, qd])
 
 

@@ -1,0 +1,151 @@
+r"""Event strategies of a powered walker with knees (spec 4.3): knee locking, ankle
+push-off and hip actuation, as rules of the general strategy mechanism (see
+`jaxwalk._strategies`). They read the walker's elements by index (set by the walker
+that uses them) and switch actuator gates; each gate change makes the force law
+jump, so the solver re-evaluates its first stage after it.
+
+Per leg `i` (leg i carries foot i; 0 = left):
+
+- [`KneeLock`][]: the knee-locking torque of leg i goes on when its knee stop makes
+  contact (the stop's depth turns positive) while the walker is in single support,
+  and off at foot i's foot-off event, so the knee is free for the next swing.
+  Both knees start locked (a rollout starts at a footfall, both legs straight).
+- [`AnkleActuation`][]: the ankle torque of foot i is armed when foot i becomes the
+  only support (the other foot's foot-off), goes on at the first moment after that
+  when the ankle is compressed ($\theta_a < \theta_{a0}$) and no longer being
+  compressed further ($\dot\theta_a \ge 0$: the largest compression), and off at
+  foot i's foot-off ("just after toe-off"). The trailing foot of the initial
+  double support starts armed (a rollout starts at a footfall, DSLF or DSRF).
+- [`HipActuation`][]: the hip torque that swings leg i forward goes on at the end
+  of the double support in which leg i is the trailing leg (its foot-off, the
+  start of the other foot's single support) and off once leg i's knee locks.
+
+The order matters and is the walker's: phases, knee lock, ankle, hip, failure,
+periodicity.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import equinox as eqx
+import jax.numpy as jnp
+
+from ._dynamics import Kinematics, _pair_angles, stop_state
+from ._strategies import DSRF, LFS, RFS, Strategy
+
+_SINGLE_OF = (LFS, RFS)  # single-support phase of foot i
+
+
+def _set_gates(sw, idx, values):
+    act = sw.actuator
+    for k, v in zip(idx, values):
+        act = act.at[k].set(jnp.asarray(v, dtype=act.dtype))
+    return eqx.tree_at(lambda s: s.actuator, sw, act)
+
+
+def _gates(sw, idx):
+    return [sw.actuator[k] > 0.5 for k in idx]
+
+
+@dataclasses.dataclass(frozen=True)
+class KneeLock(Strategy):
+    """Knee-locking torques (module doc). `stops[i]`, `locks[i]`: the knee stop and
+    the lock actuator of leg i; `mode`: "events", "always" (locked throughout) or
+    "never"."""
+
+    stops: tuple[int, ...]
+    locks: tuple[int, ...]
+    mode: str = "events"
+
+    def init_memory(self, model):
+        return {"knee_contact": jnp.ones(len(self.stops), dtype=bool)}
+
+    def initial(self, model, opts, obs, sw):
+        on = 0.0 if self.mode == "never" else 1.0
+        return _set_gates(sw, self.locks, [on] * len(self.locks))
+
+    def update(self, model, opts, step, sw):
+        if self.mode != "events":
+            return sw
+        st = model.structure
+        n = st.n_q
+        y = step.obs.y
+        stops = stop_state(Kinematics(model, y[:n], y[n:]))
+        contact = jnp.stack([stops.depth[s] > 0 for s in self.stops])
+        before = sw.memory["knee_contact"]
+        single = (sw.phase == LFS) | (sw.phase == RFS)
+        locked = _gates(sw, self.locks)
+        new = []
+        for i in range(len(self.locks)):
+            lock = jnp.where(step.events.off[i], False, locked[i])
+            lock = jnp.where(single & contact[i] & ~before[i], True, lock)
+            new.append(jnp.where(lock, 1.0, 0.0))
+        sw = _set_gates(sw, self.locks, new)
+        return eqx.tree_at(lambda s: s.memory, sw, {**sw.memory, "knee_contact": contact})
+
+
+@dataclasses.dataclass(frozen=True)
+class AnkleActuation(Strategy):
+    """Ankle push-off torques (module doc). `ankles[i]`: the actuator of foot i;
+    `springs[i]`: the torsional element of that ankle (its rest angle is the
+    equilibrium theta_a0)."""
+
+    ankles: tuple[int, ...]
+    springs: tuple[int, ...]
+
+    def init_memory(self, model):
+        return {"ankle_armed": jnp.zeros(len(self.ankles), dtype=bool)}
+
+    def initial(self, model, opts, obs, sw):
+        # A rollout starts at a footfall: the trailing foot's ankle is armed (the
+        # right one at a left footfall, DSLF; the left one at DSRF).
+        trailing = jnp.where(sw.phase == DSRF, 0, 1)
+        armed = jnp.arange(len(self.ankles)) == trailing
+        return eqx.tree_at(lambda s: s.memory, sw, {**sw.memory, "ankle_armed": armed})
+
+    def update(self, model, opts, step, sw):
+        st = model.structure
+        n = st.n_q
+        y = step.obs.y
+        kin = Kinematics(model, y[:n], y[n:])
+        pairs = [st.torsion_pairs[k] for k in self.springs]
+        angles = _pair_angles(kin, pairs)
+        armed = sw.memory["ankle_armed"]
+        on = _gates(sw, self.ankles)
+        ev = step.events
+        new_on, new_armed = [], []
+        for i in range(len(self.ankles)):
+            other = 1 - i
+            th, thd = angles[i]
+            arm = armed[i] | ((sw.phase == _SINGLE_OF[i]) & ev.off[other])
+            fire = arm & (thd >= 0) & (th < model.torsion_theta0[self.springs[i]])
+            o = on[i] | fire
+            o = jnp.where(ev.off[i], False, o)
+            arm = jnp.where(fire | ev.off[i], False, arm)
+            new_on.append(jnp.where(o, 1.0, 0.0))
+            new_armed.append(arm)
+        sw = _set_gates(sw, self.ankles, new_on)
+        return eqx.tree_at(lambda s: s.memory, sw,
+                           {**sw.memory, "ankle_armed": jnp.stack(new_armed)})
+
+
+@dataclasses.dataclass(frozen=True)
+class HipActuation(Strategy):
+    """Hip torques (module doc). `hips[i]`: the actuator that swings leg i forward;
+    `locks[i]`: leg i's knee-lock actuator. Put it after [`KneeLock`][]."""
+
+    hips: tuple[int, ...]
+    locks: tuple[int, ...]
+
+    def update(self, model, opts, step, sw):
+        ev = step.events
+        on = _gates(sw, self.hips)
+        locked = _gates(sw, self.locks)
+        new = []
+        for i in range(len(self.hips)):
+            other = 1 - i
+            start = (sw.phase == _SINGLE_OF[other]) & ev.off[i]
+            o = (on[i] | start) & ~locked[i]
+            new.append(jnp.where(o, 1.0, 0.0))
+        return _set_gates(sw, self.hips, new)

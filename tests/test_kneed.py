@@ -1,0 +1,184 @@
+"""The kneed walker (spec 4.3): knee stop geometry, the strategies' switch order,
+the knee never hyperextending far, the energy balance of the powered gait, the
+locked-knee limit against the flat-foot walker, and bad input."""
+
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxwalk as jw
+from jaxwalk._cli import main
+from jaxwalk._config import load_config
+from jaxwalk._dynamics import Kinematics, stop_elastic, stop_state
+from jaxwalk._report import config_report
+from jaxwalk._strategies import DSRF, LFS, RFS
+from jaxwalk.walkers._kneed import lock_equilibrium
+
+WALK = "configs/kneed_walking.toml"  # on its gait; periodicity.eps = 5e-4 (see there)
+LEFT_LOCK, RIGHT_LOCK, LEFT_ANKLE, RIGHT_ANKLE, LEFT_HIP, RIGHT_HIP = range(6)
+
+
+@pytest.fixture(scope="module")
+def recorded():
+    """Two steps of the gait, sampled every millisecond."""
+    cfg = load_config(WALK, ["output.n_save=1700", "output.save_dt=0.001",
+                                    "integrate.t_max=1.65",
+                                    "periodicity.stop_when_periodic=false"])
+    r = jax.device_get(jw.simulate(cfg.model(), cfg.initial_state(), cfg.options))
+    c = int(r.trajectory.count)
+    tr = r.trajectory
+    return cfg, r, np.asarray(tr.t[:c]), np.asarray(tr.y[:c]), np.asarray(tr.phase[:c]), \
+        np.asarray(tr.actuator[:c])
+
+
+def _first(mask, start=0):
+    idx = np.nonzero(mask[start:])[0]
+    assert idx.size, "event not reached"
+    return start + int(idx[0])
+
+
+def test_strategies_switch_at_their_events_in_order(recorded):
+    cfg, r, t, y, phase, act = recorded
+    assert int(r.n_steps) == 2
+    on = act > 0.5
+    # start: both knees locked, the trailing (right) ankle armed, no hip torque
+    assert on[0, LEFT_LOCK] and on[0, RIGHT_LOCK] and not on[0, [LEFT_HIP, RIGHT_HIP]].any()
+    i_off_r = _first(phase == LFS)  # right foot-off: double support ends
+    assert not on[i_off_r, RIGHT_LOCK] and on[i_off_r - 1, RIGHT_LOCK]  # knee unlocks
+    assert on[i_off_r, RIGHT_HIP] and not on[i_off_r - 1, RIGHT_HIP]  # hip torque on
+    assert not on[i_off_r, RIGHT_ANKLE]  # push-off ends just after toe-off
+    i_lock_r = _first(on[:, RIGHT_LOCK], i_off_r)  # swing knee locks ...
+    assert phase[i_lock_r] == LFS  # ... in single support
+    knee_r = y[:, 3] - y[:, 5]
+    assert knee_r[i_off_r:i_lock_r].max() > 0.3  # after flexing in the swing
+    assert abs(knee_r[i_lock_r]) < 2e-3  # at the stop (straight)
+    assert not on[i_lock_r, RIGHT_HIP] and on[i_lock_r - 1, RIGHT_HIP]  # hip off with it
+    i_on_r = _first(phase == DSRF, i_lock_r)  # right heel lands after the lock
+    # left ankle: armed at right foot-off, on at its largest compression, off at
+    # left foot-off
+    i_ank = _first(on[:, LEFT_ANKLE], i_off_r)
+    i_off_l = _first(phase == RFS, i_on_r)
+    assert i_off_r < i_ank < i_off_l and not on[i_off_l, LEFT_ANKLE]
+    ankle_l = np.pi / 2 + y[:, 4] - y[:, 6]
+    window = ankle_l[i_off_r:i_off_l]
+    # 1 ms samples around a minimum whose rate turns at the switch: within 2e-3 rad
+    assert ankle_l[i_ank] == pytest.approx(window.min(), abs=2e-3)
+    assert ankle_l[i_ank] < np.deg2rad(cfg.params["theta_a0_deg"])  # compressed
+    assert not on[i_off_l, LEFT_LOCK] and on[i_off_l, LEFT_HIP]  # and the left swing
+    assert on[i_off_l, RIGHT_LOCK]  # the new stance knee stays locked
+
+
+def test_knee_never_hyperextends_far(recorded):
+    _, _, _, y, _, _ = recorded
+    knees = np.stack([y[:, 2] - y[:, 4], y[:, 3] - y[:, 5]])
+    # The lock pressed against the stop rests 0.03 deg past straight; the knee
+    # strike overshoots that: bound it by 0.5 deg, a stiff stop's "never".
+    assert np.rad2deg(-knees.min()) < 0.5
+    assert -knees.min() > 0  # the stop, not the lock, is what holds it
+
+
+def test_powered_energy_balance_closes():
+    cfg = load_config(WALK)
+    r = config_report(cfg)[0]
+    b = r["balance"]
+    # d(stored)/dt = input power - losses, integrated by the rollout and by
+    # Simpson's rule. The knee strike is stiff (the stop: ~3e6 N m/rad), and at
+    # the config's rtol = atol = 1e-5 the rollout's error there is ~2e-3 of the
+    # step's input work (at 1e-7 it is 2e-5: the residual is integration error).
+    assert abs(b["relative_residual"]) < 5e-3, b
+    # periodic to 5e-4 m/s: the stored energy returns to within 1 % of the input
+    assert abs(b["stored_change"]) < 1e-2 * b["input"]
+    # level ground: gravity does no net work over a step (to the same 1 %)
+    assert abs(r["inputs"]["gravity"]["joules"]) < 1e-2 * b["input"]
+    assert r["mcot_expected"] is None and r["mcot"] > 0
+    shares = r["actuator_shares"]
+    assert set(shares) == {"ankle push-off", "hip"}
+    assert sum(shares.values()) == pytest.approx(1.0)
+    assert r["losses"]["left knee stop damping"]["joules"] > 0
+    assert all(v["joules"] >= -1e-9 for v in r["losses"].values())
+
+
+def test_stop_torque_is_the_gradient_of_its_energy():
+    # Reference: the stop's elastic energy as a function of the angles; without
+    # damping its torques are minus the energy's derivatives (autodiff).
+    cfg = load_config("configs/kneed.toml", ["params.c_stop=0"])
+    model = cfg.model()
+    y = np.asarray(cfg.initial_state())
+    q, qd = jnp.asarray(y[:8]), jnp.zeros(8)
+    q = q.at[4].add(0.004)  # left shank further past straight
+    energy = jax.grad(lambda q: stop_elastic(Kinematics(model, q, qd)))(q)
+    tau = stop_state(Kinematics(model, q, qd)).torque
+    np.testing.assert_allclose(tau[0], -energy[4], rtol=1e-10)  # on the shank
+    np.testing.assert_allclose(-tau[0], -energy[2], rtol=1e-10)  # reaction on the thigh
+
+
+def test_lock_and_stop_balance_at_the_initial_knee():
+    cfg = load_config("configs/kneed.toml")
+    p = cfg.params
+    psi = float(lock_equilibrium(p))
+    lock = p["c_k1"] * np.exp(p["c_k2"] * psi)
+    r = p["r_stop"]
+    stop = p["k_stop"] * (r * np.sin(psi)) ** 1.5 * r * np.cos(psi)
+    assert 0 < psi < np.deg2rad(0.1)
+    assert stop == pytest.approx(lock, rel=1e-10)
+
+
+def test_locked_unpowered_kneed_walker_is_the_flatfoot_walker():
+    # Knees locked throughout, no actuation, a ground-clearance switch: the
+    # thigh and shank move as one leg with the flat-foot walker's length, mass,
+    # centre of mass and inertia (the study's values agree), so with the hip
+    # spring off both walkers follow the same motion down the same slope.
+    ff = load_config("configs/flatfoot.toml", ["params.k_h=0", "integrate.t_max=0.6",
+                                               "output.n_save=61"])
+    kn = load_config("configs/kneed.toml", [
+        "params.k_a=364.73", "ground.slope_deg=1.567", "integrate.t_max=0.6",
+        "output.n_save=61", "strategies.knee_lock='always'",
+        "strategies.ankle_actuation=false", "strategies.hip_actuation=false",
+        "strategies.ground_clearance=true",
+        *[f"initial.{k}={v}" for k, v in ff.initial.items() if v is not None]])
+    a = jax.device_get(jw.simulate(ff.model(), ff.initial_state(), ff.options)).trajectory
+    b = jax.device_get(jw.simulate(kn.model(), kn.initial_state(), kn.options)).trajectory
+    n = min(int(a.count), int(b.count))
+    assert n == 61
+    ya, yb = np.asarray(a.y[:n]), np.asarray(b.y[:n])
+    # The locked knee rests 0.03 deg past straight (a 0.2 mm shorter leg) and
+    # gives by 1e-5 rad under load: hip and leg motions agree to 1 mm and 2 mrad.
+    np.testing.assert_allclose(yb[:, :2], ya[:, :2], atol=1e-3)
+    np.testing.assert_allclose(yb[:, 2:4], ya[:, 2:4], atol=2e-3)  # thighs vs legs
+    np.testing.assert_allclose(yb[:, 6:8], ya[:, 4:6], atol=2e-3)  # feet
+
+
+@pytest.mark.parametrize("config, sets, key", [
+    ("configs/kneed.toml", ["params.c_k2=0"], "params.c_k2"),
+    ("configs/kneed.toml", ["params.tau_a=-30"], "params.tau_a"),
+    ("configs/kneed.toml", ["params.k_h=-25"], "params.k_h"),
+    ("configs/kneed.toml", ["params.c_k1=-1"], "params.c_k1"),
+    ("configs/kneed.toml", ["params.k_stop=1e6"], "params.k_stop"),
+    ("configs/kneed.toml", ["strategies.knee_lock='sometimes'"], "strategies.knee_lock"),
+    ("configs/flatfoot.toml", ["strategies.knee_lock='events'"], "strategies.knee_lock"),
+    ("configs/compass.toml", ["strategies.hip_actuation=true"], "strategies.hip_actuation"),
+])
+def test_bad_actuation_input(capsys, tmp_path, config, sets, key):
+    argv = ["cellmap", config, "--out", str(tmp_path / "out"), "--json"]
+    for s in sets:
+        argv += ["--set", s]
+    code = main(argv)
+    out, err = capsys.readouterr()
+    assert code == 2 and out == ""
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and key in lines[0], err
+    assert not (tmp_path / "out").exists()
+
+
+def test_keys_and_report_json(capsys):
+    assert main(["keys", "kneed"]) == 0
+    out, _ = capsys.readouterr()
+    assert "strategies.knee_lock" in out and "params.c_k2" in out
+    assert main(["report", WALK, "--json"]) == 0
+    out, _ = capsys.readouterr()
+    r = json.loads(out)["gaits"][0]
+    assert {"speed", "mcot", "froude", "double_support", "actuator_shares",
+            "losses"} <= set(r)
