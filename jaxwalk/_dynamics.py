@@ -246,8 +246,6 @@ def actuator_torques(kin: Kinematics, gates: Gates):
             tau = -big_t * jnp.exp(-r * (th - th0))
         elif law == "push_spring":
             tau = jnp.maximum(-r * (th - th0), 0.0)
-        elif law == "push_spring_abs":
-            tau = jnp.maximum(-r * (kin.q[2 + st.actuator_pairs[k][0]] - th0), 0.0)
         else:  # pragma: no cover - the builder checks the law names
             raise ValueError(f"unknown actuator law {law!r}")
         out.append(gates.actuator[k] * tau)

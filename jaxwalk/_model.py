@@ -111,8 +111,6 @@ ACTUATOR_LAWS = {
                 "theta0, strongest there and fading exponentially as theta grows",
     "push_spring": "tau = max(-r (theta - theta0), 0): a one-sided spring pushing a "
                    "towards theta0 from below",
-    "push_spring_abs": "tau = max(-r (phi_a - theta0), 0): the same on body a's own "
-                       "angle from the slope normal (the reaction still on b)",
 }
 
 

@@ -98,7 +98,8 @@ PARAMS = {
     "c_k2": Param(100.0, "1/rad", "knee lock decay with flexion", **positive()),
     "r_stop": Param(0.05, "m", "knee stop point below the knee on the shank",
                     **positive()),
-    "k_stop": Param(2e11, "N m^-1.5", "knee stop Hunt-Crossley stiffness", **positive()),
+    "k_stop": Param(2e11, "N m^-1.5", "knee stop Hunt-Crossley stiffness",
+                    **positive()),
     "c_stop": Param(1e12, "N s m^-2.5", "knee stop Hunt-Crossley damping",
                     **nonnegative()),
 }
@@ -157,7 +158,8 @@ def build(p, strategies: dict | None = None):
                        inertia=p["J_s"]) for s, t in zip(SIDES, thighs)]
     feet = []
     for s, sh in zip(SIDES, shanks):
-        foot = bld.body(f"{s}_foot", parent=sh, attach=jnp.stack([zero, -p["l_s"] + zero]),
+        foot = bld.body(f"{s}_foot", parent=sh,
+                        attach=jnp.stack([zero, -p["l_s"] + zero]),
                         mass=p["m_f"], com=fcom, inertia=p["J_f"])
         bld.contact(foot, pos=heel, foot=s, name=f"{s} heel")
         bld.contact(foot, pos=toe, foot=s, name=f"{s} toe")
@@ -173,7 +175,7 @@ def build(p, strategies: dict | None = None):
                            name=f"{s} ankle push-off")
               for s, sh, f in zip(SIDES, shanks, feet)]
     hips = [bld.actuator(thighs[i], thighs[1 - i], rate=p["k_h"], theta0=p["theta_h0"],
-                         law="push_spring_abs" if p.get("hip_abs") else "push_spring", name=f"{SIDES[i]} hip")
+                         law="push_spring", name=f"{SIDES[i]} hip")
             for i in range(2)]
     bld.lumped(HIP, mass=p["m_a"])
     bld.guard(HIP)
@@ -202,7 +204,8 @@ def initial_state(p, init):
     psi = lock_equilibrium(p)
 
     def leg(phi):
-        return _rot(phi, jnp.stack([0.0 * lt, -lt])) + _rot(phi + psi, jnp.stack([0.0 * ls, -ls]))
+        thigh = _rot(phi, jnp.stack([0.0 * lt, -lt]))
+        return thigh + _rot(phi + psi, jnp.stack([0.0 * ls, -ls]))
 
     p = {**p, "total_mass": total_mass(p)}
     phi_l, phi_r, phi_fl, phi_fr, x, y, v, w_l, w_r, w_fl, w_fr = footfall_state(
@@ -231,7 +234,8 @@ def cross_checks(p):
         # log(lock) - log(stop torque) below zero
         psi = np.linspace(1e-7, min(0.5, 3.0 / p["c_k2"]), 20001)
         f = (math.log(p["c_k1"]) + p["c_k2"] * psi - math.log(p["k_stop"])
-             - 2.5 * math.log(p["r_stop"]) - 1.5 * np.log(np.sin(psi)) - np.log(np.cos(psi)))
+             - 2.5 * math.log(p["r_stop"]) - 1.5 * np.log(np.sin(psi))
+             - np.log(np.cos(psi)))
         if np.min(f) >= 0:
             out.append(("params.k_stop", p["k_stop"],
                         f"too soft to hold the knee lock (c_k1 = {p['c_k1']}, c_k2 = "
