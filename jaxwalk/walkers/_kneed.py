@@ -256,7 +256,7 @@ KNEED = Walker(
     initial_state=initial_state,
     cross_checks=cross_checks,
     n_q=8,
-    headline=("tau_a", "k_h"),
+    headline=("tau_a", "k_h", "theta_h0"),
     angles=angles,
     strategies=KNEED_STRATEGIES,
 )
