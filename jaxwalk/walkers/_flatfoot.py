@@ -102,31 +102,45 @@ def foot_points(p):
     return heel, toe, com
 
 
-def build(p, strategies: dict | None = None):
-    """The flat-foot walker [`Model`][jaxwalk.Model] for parameter dict `p`."""
-    bld = ModelBuilder("flatfoot")
-    ll = jnp.asarray(p["l_l"], dtype=float)
-    zero = jnp.zeros_like(ll)
+def add_feet(bld, p, legs, ankle_depth):
+    """Add a flat foot below each of `legs` (the lowest segment of each leg, left
+    then right; the ankle `ankle_depth` below the segment's joint): the foot body,
+    its heel and toe contacts and the ankle spring-damper (module doc). Returns the
+    foot bodies."""
+    zero = jnp.zeros_like(jnp.asarray(ankle_depth, dtype=float))
     heel, toe, fcom = foot_points(p)
     j_fa = p["J_f"] + p["m_f"] * jnp.sum(fcom**2)
     c_a = jnp.sqrt(j_fa * p["k_a"])
     theta0 = jnp.deg2rad(p["theta_a0_deg"]) - jnp.pi / 2
-    legs = []
-    for side in ("left", "right"):
-        legs.append(bld.body(f"{side}_leg", parent=HIP, mass=p["m_l"],
-                             com=jnp.stack([zero, -p["c_l"] + zero]), inertia=p["J_l"]))
+    feet = []
     for side, leg in zip(("left", "right"), legs):
-        foot = bld.body(f"{side}_foot", parent=leg, attach=jnp.stack([zero, -ll]),
+        foot = bld.body(f"{side}_foot", parent=leg,
+                        attach=jnp.stack([zero, -ankle_depth + zero]),
                         mass=p["m_f"], com=fcom, inertia=p["J_f"])
         bld.contact(foot, pos=heel, foot=side, name=f"{side} heel")
         bld.contact(foot, pos=toe, foot=side, name=f"{side} toe")
         # ankle: theta_a - pi/2 = phi_leg - phi_foot, rest at theta_a0 - pi/2
         bld.torsion(leg, foot, k=p["k_a"], c=c_a, theta0=theta0, name=f"{side} ankle")
+        feet.append(foot)
+    return feet
+
+
+def build(p, strategies: dict | None = None):
+    """The flat-foot walker [`Model`][jaxwalk.Model] for parameter dict `p`."""
+    bld = ModelBuilder("flatfoot")
+    ll = jnp.asarray(p["l_l"], dtype=float)
+    zero = jnp.zeros_like(ll)
+    legs = []
+    for side in ("left", "right"):
+        legs.append(bld.body(f"{side}_leg", parent=HIP, mass=p["m_l"],
+                             com=jnp.stack([zero, -p["c_l"] + zero]), inertia=p["J_l"]))
+    add_feet(bld, p, legs, ll)
     bld.torsion(legs[0], legs[1], k=p["k_h"], c=0.0, theta0=0.0, name="hip spring")
     bld.lumped(HIP, mass=p["m_a"])
     bld.guard(HIP)
+    clearance = (strategies or {}).get("ground_clearance", True)
     return bld.build(law=contact_law(p), ground=ground(p), ref_length=ll + p["h_f"],
-                     strategies=default_strategies((strategies or {}).get("ground_clearance", True)))
+                     strategies=default_strategies(clearance))
 
 
 def total_mass(p):

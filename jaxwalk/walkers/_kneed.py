@@ -74,7 +74,7 @@ from ._base import (
 )
 from ._flatfoot import INITIAL as FLAT_INITIAL
 from ._flatfoot import PARAMS as FLAT
-from ._flatfoot import _rot, foot_points, footfall_state
+from ._flatfoot import _rot, add_feet, footfall_state
 
 PARAMS = {
     "l_t": Param(0.3976, "m", "thigh length, hip to knee", **positive()),
@@ -146,25 +146,13 @@ def build(p, strategies: dict | None = None):
     bld = ModelBuilder("kneed")
     lt = jnp.asarray(p["l_t"], dtype=float)
     zero = jnp.zeros_like(lt)
-    heel, toe, fcom = foot_points(p)
-    j_fa = p["J_f"] + p["m_f"] * jnp.sum(fcom**2)
-    c_a = jnp.sqrt(j_fa * p["k_a"])
-    theta0 = jnp.deg2rad(p["theta_a0_deg"]) - jnp.pi / 2
     thighs = [bld.body(f"{s}_thigh", parent=HIP, mass=p["m_t"],
                        com=jnp.stack([zero, -p["c_t"] + zero]), inertia=p["J_t"])
               for s in SIDES]
     shanks = [bld.body(f"{s}_shank", parent=t, attach=jnp.stack([zero, -lt]),
                        mass=p["m_s"], com=jnp.stack([zero, -p["c_s"] + zero]),
                        inertia=p["J_s"]) for s, t in zip(SIDES, thighs)]
-    feet = []
-    for s, sh in zip(SIDES, shanks):
-        foot = bld.body(f"{s}_foot", parent=sh,
-                        attach=jnp.stack([zero, -p["l_s"] + zero]),
-                        mass=p["m_f"], com=fcom, inertia=p["J_f"])
-        bld.contact(foot, pos=heel, foot=s, name=f"{s} heel")
-        bld.contact(foot, pos=toe, foot=s, name=f"{s} toe")
-        bld.torsion(sh, foot, k=p["k_a"], c=c_a, theta0=theta0, name=f"{s} ankle")
-        feet.append(foot)
+    feet = add_feet(bld, p, shanks, jnp.asarray(p["l_s"], dtype=float))
     for s, t, sh in zip(SIDES, thighs, shanks):
         bld.stop(t, sh, pos=jnp.stack([zero, -p["r_stop"] + zero]), normal=(1.0, 0.0),
                  k=p["k_stop"], c=p["c_stop"], name=f"{s} knee stop")
