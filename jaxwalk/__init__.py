@@ -28,6 +28,8 @@ from ._rollout import RolloutResult as RolloutResult
 from ._rollout import Trajectory as Trajectory
 from ._rollout import rollout as rollout
 from ._rollout import simulate as simulate
+from ._stepmap import refine as refine
+from ._stepmap import section_map as section_map
 from ._strategies import OUTCOME_NAMES as OUTCOME_NAMES
 from ._strategies import PHASE_NAMES as PHASE_NAMES
 from ._strategies import REASON_NAMES as REASON_NAMES

@@ -295,6 +295,31 @@ def cmd_report(args) -> int:
     return 0
 
 
+def cmd_refine(args) -> int:
+    from ._config import ConfigError, load_config, resolve_path
+    from ._stepmap import config_fixed_point
+
+    if not 1 <= args.iterations <= 50:
+        raise ConfigError(f"--iterations = {args.iterations}: must be in 1..50")
+    cfg = load_config(resolve_path(args.config), args.set)
+    _log(f"{cfg.walker.name}: walking to the gait, then Newton on the step map "
+         "(derivatives by forward-mode autodiff) ...")
+    r = config_fixed_point(cfg, iterations=args.iterations)
+    if args.json:
+        print(json.dumps(r))
+        return 0
+    print(f"walker: {r['walker']}   fixed point of the step map (left footfall)")
+    print("Newton |P(u) - u|: " + ", ".join(f"{v:.2e}" for v in r["residual"]))
+    print(f"gait: step length {r['step_length']:.6f} m, step period "
+          f"{r['step_period']:.6f} s, speed {r['speed']:.6f} m/s")
+    print("Floquet multipliers (modulus): " + ", ".join(
+        f"{complex(*z):.4g} ({m:.3g})" for z, m in zip(r["multipliers"], r["moduli"])))
+    print(f"stable: {'yes' if r['stable'] else 'no'} (all multipliers but the flow's "
+          f"inside the unit circle); the rollout's periodicity test had std "
+          f"{r['periodicity_std']:.1e} m/s")
+    return 0
+
+
 def cmd_robustness(args) -> int:
     from ._config import load_config, resolve_path
     from ._robustness import robustness
@@ -394,6 +419,13 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--steps-after", type=int, default=6,
                     help="steps to complete after the block to survive (default 6)")
     sp.set_defaults(func=cmd_robustness)
+
+    sp = sub.add_parser("refine", help="Newton refinement of the config's gait and its "
+                        "Floquet multipliers")
+    common(sp)
+    sp.add_argument("--iterations", type=int, default=6,
+                    help="Newton iterations (default 6)")
+    sp.set_defaults(func=cmd_refine)
 
     sp = sub.add_parser("keys", help="list every config key of a walker")
     sp.add_argument("walker")

@@ -101,11 +101,18 @@ def normal_force(delta, delta_dot, law: ContactLaw):
                          law.smooth_rate)
 
 
+def safe_sqrt(d):
+    """sqrt(d) for d >= 0 whose derivative is finite (zero) at d = 0, so that
+    forward-mode derivatives through a contact that is not touching stay finite."""
+    pos = d > 0
+    return jnp.where(pos, jnp.sqrt(jnp.where(pos, d, 1.0)), 0.0)
+
+
 def hunt_crossley(delta, delta_dot, k, c, smooth_depth, smooth_rate):
     """The Hunt-Crossley force of [`normal_force`][] for stiffness `k` and damping
     `c` (also used by the joint stops, which have their own k and c)."""
     d = smooth_relu(delta, smooth_depth)
-    dn = d * jnp.sqrt(d)  # d ** 1.5, without a pow
+    dn = d * safe_sqrt(d)  # d ** 1.5, without a pow
     # max(k + c*dd, 0) = c * max(k/c + dd, 0) for c > 0; exact max when c == 0.
     has_c = c > 0
     c_safe = jnp.where(has_c, c, 1.0)

@@ -1,0 +1,149 @@
+r"""The step-to-step map, its derivatives, fixed points and Floquet multipliers.
+
+The Poincare section is the start of a double support: a foot has just landed. A
+symmetric two-legged walker's period-one gait maps a left footfall to a right
+footfall that is its mirror image (left and right bodies swapped), so the map
+studied here is
+
+$$P(u) = \mathrm{drop}_x\big(M\, S((0, u))\big),$$
+
+$S$ one step of a rollout from a left footfall (the state `(x, u)` with the hip at
+x = 0) to the next footfall, located inside the integration step as the rollout
+does; $M$ the mirror (swap every `left_*` body with its `right_*` twin); the hip's
+x is dropped because the motion does not depend on it. A gait is a fixed point
+$P(u^*) = u^*$; derivatives come from `jax.jacfwd` through the rollout (forward
+mode through its loops). The map inherits the rollout's discretisation: its
+step sequence changes with the state, so S is smooth only to the integration
+tolerance, and the derivatives agree with finite differences to about that.
+
+[`refine`][] runs Newton's method on $P(u) - u$ (the Jacobian from autodiff),
+batched over any number of candidates at once. The **Floquet multipliers** are
+the eigenvalues of $\partial P / \partial u$ at the fixed point: one is about 0
+(the direction along the flow, which the section removes), and the gait is
+stable when all others lie inside the unit circle.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._rollout import rollout
+from ._strategies import DSLF, RolloutOptions
+
+
+def mirror_permutation(structure) -> np.ndarray:
+    """Index permutation of the state (q, qd) that swaps every `left_*` body with
+    its `right_*` twin (a ValueError if a body has no twin)."""
+    names = structure.body_names
+    perm = list(range(structure.n_q))
+    for b, name in enumerate(names):
+        for a, c in (("left", "right"), ("right", "left")):
+            if name.startswith(a):
+                twin = c + name[len(a):]
+                if twin not in names:
+                    raise ValueError(f"{structure.name}: body {name!r} has no mirror "
+                                     f"twin {twin!r}")
+                perm[2 + b] = 2 + names.index(twin)
+    n = structure.n_q
+    return np.array(perm + [n + i for i in perm])
+
+
+def step_options(opts: RolloutOptions, period: float) -> RolloutOptions:
+    """Rollout options for one step of a gait of about `period` seconds."""
+    return dataclasses.replace(opts, max_steps=1, stop_when_periodic=False,
+                               t_max=4.0 * period, n_save=0)
+
+
+def section_map(model, opts: RolloutOptions):
+    """P(u) of the module doc, for `opts` from [`step_options`][]."""
+    perm = jnp.asarray(mirror_permutation(model.structure))
+
+    def p(u):
+        y0 = jnp.concatenate([jnp.zeros(1, dtype=u.dtype), u])
+        res = rollout(model, y0, opts, DSLF)
+        y1 = res.section_y[1][perm]
+        return y1[1:]
+
+    return p
+
+
+@eqx.filter_jit
+def _refine_batch(model, u0, opts: RolloutOptions, iterations: int):
+    p = section_map(model, opts)
+
+    def newton(u, _):
+        pu, jac = p(u), jax.jacfwd(p)(u)
+        f = pu - u
+        du = jnp.linalg.solve(jac - jnp.eye(u.shape[0]), -f)
+        return u + du, jnp.linalg.norm(f)
+
+    def run(u):
+        u, norms = jax.lax.scan(newton, u, None, length=iterations)
+        pu, jac = p(u), jax.jacfwd(p)(u)
+        return u, jnp.concatenate([norms, jnp.linalg.norm(pu - u)[None]]), jac
+
+    return jax.vmap(run)(u0)
+
+
+def refine(model, opts: RolloutOptions, u0, *, iterations: int = 8):
+    """Newton's method on P(u) - u from the candidates `u0 (k, 2 n_q - 1)` (left
+    footfalls without the hip's x), all at once.
+
+    Returns a dict of numpy arrays: `u (k, n)` the last iterate, `residual (k,
+    iterations + 1)` the norm of P(u) - u before each update and after the last,
+    `jacobian (k, n, n)` dP/du at the last iterate, `multipliers (k, n)` its
+    eigenvalues (largest modulus first), `stable (k,)` all but the flow multiplier
+    inside the unit circle."""
+    u, res, jac = jax.device_get(
+        _refine_batch(model, jnp.asarray(u0, dtype=float), opts, iterations))
+    mult = np.linalg.eigvals(jac)
+    order = np.argsort(-np.abs(mult), axis=1)
+    mult = np.take_along_axis(mult, order, 1)
+    # the flow multiplier is the smallest: stability asks the others inside
+    stable = np.all(np.abs(mult[:, :-1]) < 1.0, axis=1)
+    return {"u": u, "residual": res, "jacobian": jac, "multipliers": mult,
+            "stable": stable}
+
+
+def config_fixed_point(cfg, *, iterations: int = 6) -> dict:
+    """Walk the config's initial state into its gait, refine the gait's fixed point
+    by Newton's method and report it (a dict, JSON-ready): `residual` per
+    iteration, `speed`, `step_length`, `step_period` of one step from the fixed
+    point, `section_state` (a left footfall, hip at x = 0), `multipliers` as
+    [re, im] pairs, `moduli`, `stable`, and the rollout's own periodicity residual
+    for comparison (`periodicity_std`, the speeds' standard deviation over its last
+    N_c steps)."""
+    from ._report import gait_section
+    from ._rollout import simulate
+
+    model = cfg.model()
+    y_s, lead, _, period = gait_section(cfg, "refine a state that reaches a gait")
+    y_s = np.asarray(y_s)
+    if lead == 1:
+        y_s = y_s[mirror_permutation(model.structure)]
+    opts = step_options(cfg.options, period)
+    r = refine(model, opts, y_s[None, 1:], iterations=iterations)
+    y_star = np.concatenate([[0.0], r["u"][0]])
+    one = jax.device_get(simulate(model, jnp.asarray(y_star), opts, DSLF))
+    mult = r["multipliers"][0]
+    walk = jax.device_get(simulate(model, cfg.initial_state(), cfg.options))
+    n = int(walk.n_steps)
+    k = cfg.options.n_check
+    speeds = np.asarray(walk.step_speed[max(1, n - k + 1): n + 1])
+    return {
+        "walker": cfg.walker.name,
+        "residual": [float(v) for v in r["residual"][0]],
+        "speed": float(one.step_speed[1]),
+        "step_length": float(one.step_length[1]),
+        "step_period": float(one.step_period[1]),
+        "section_state": [float(v) for v in y_star],
+        "multipliers": [[float(z.real), float(z.imag)] for z in mult],
+        "moduli": [float(abs(z)) for z in mult],
+        "stable": bool(r["stable"][0]),
+        "periodicity_std": float(np.std(speeds)),
+    }

@@ -1,0 +1,102 @@
+"""The step map: forward-mode derivatives against finite differences, Newton
+refinement of the compass gait, Floquet multipliers, the refine command."""
+
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxwalk._cli import main
+from jaxwalk._config import load_config
+from jaxwalk._report import gait_section
+from jaxwalk._stepmap import mirror_permutation, refine, section_map, step_options
+
+
+@pytest.fixture(scope="module")
+def compass_refined():
+    cfg = load_config("configs/compass.toml")
+    model = cfg.model()
+    y_s, lead, _, period = gait_section(cfg, "test")
+    y_s = np.asarray(y_s)
+    if lead == 1:
+        y_s = y_s[mirror_permutation(model.structure)]
+    opts = step_options(cfg.options, period)
+    return cfg, model, opts, y_s[1:], refine(model, opts, y_s[None, 1:], iterations=5)
+
+
+def test_mirror_swaps_left_and_right():
+    cfg = load_config("configs/kneed.toml")
+    perm = mirror_permutation(cfg.model().structure)
+    # (x, y, thighs L R, shanks L R, feet L R) and the same for the rates
+    assert list(perm[:8]) == [0, 1, 3, 2, 5, 4, 7, 6]
+    assert list(perm[8:]) == [8 + i for i in perm[:8]]
+
+
+def test_newton_converges_far_below_the_periodicity_test(compass_refined):
+    _, _, _, u0, r = compass_refined
+    res = r["residual"][0]
+    # The rollout's step sizes are constants to its derivatives (diffrax), so the
+    # Jacobian is the flow's to about the integration tolerance (1e-3 relative,
+    # see the finite-difference test) and Newton gains about that factor per
+    # iteration, down to round-off of the map (~1e-13).
+    assert res[0] < 1e-3  # the cell map's gait is already close
+    for a, b in zip(res[:3], res[1:4]):
+        assert b < 1e-2 * a
+    assert res[-1] < 1e-12
+    assert np.abs(r["u"][0] - u0).max() < 1e-3  # the same gait, sharpened
+
+
+def test_floquet_multipliers_of_the_stable_compass_gait(compass_refined):
+    _, _, _, _, r = compass_refined
+    mod = np.abs(r["multipliers"][0])
+    # The cell map calls this gait stable: every multiplier inside the unit circle.
+    assert r["stable"][0] and mod.max() < 1.0
+    # The section removes the direction along the flow: a multiplier at 0 (the
+    # stiff contact directions decay within the step: more near 0).
+    assert mod.min() < 1e-8
+    # complex pairs come with their conjugates
+    m = r["multipliers"][0]
+    assert np.allclose(np.sort_complex(m), np.sort_complex(np.conj(m)))
+
+
+def test_jacobian_matches_central_differences(compass_refined):
+    _, model, opts, _, r = compass_refined
+    u = jnp.asarray(r["u"][0])
+    p = jax.jit(section_map(model, opts))
+    jac = r["jacobian"][0]
+    n = u.shape[0]
+    h = 1e-6  # m, rad, m/s, rad/s: well above round-off, below the nonlinearity
+    fd = np.stack([(np.asarray(p(u + h * e)) - np.asarray(p(u - h * e))) / (2 * h)
+                   for e in np.eye(n)], axis=1)
+    # The map follows the adaptive step sequence, which finite differences see
+    # change and autodiff holds fixed: columns agree to 1 % of their size (about
+    # 0.3 % measured; the y column, the stiff contact's, differs most).
+    for k in range(n):
+        scale = np.linalg.norm(fd[:, k]) + 1e-6
+        assert np.linalg.norm(jac[:, k] - fd[:, k]) < 1e-2 * scale, k
+
+
+def test_refine_command(capsys):
+    # five iterations, as the fixture: the compiled refinement is reused
+    assert main(["refine", "configs/compass.toml", "--json", "--iterations", "5"]) == 0
+    out, err = capsys.readouterr()
+    r = json.loads(out)
+    assert r["stable"] and r["residual"][-1] < 1e-11
+    assert r["periodicity_std"] < 5e-5  # the rollout's test, for comparison
+    assert len(r["multipliers"]) == len(r["section_state"]) - 1 == 7
+    assert r["step_period"] == pytest.approx(0.489, abs=1e-3)
+    assert "Newton" in err
+
+
+@pytest.mark.parametrize("argv, key", [
+    (["--iterations", "0"], "--iterations"),
+    (["--set", "initial.omega_left_leg=3.0"], "reaches no periodic gait"),
+])
+def test_refine_bad_input(capsys, argv, key):
+    code = main(["refine", "configs/compass.toml", *argv])
+    out, err = capsys.readouterr()
+    assert code == 2 and out == ""
+    errors = [line for line in err.splitlines() if "error" in line]
+    assert len(errors) == 1 and key in errors[0], err
