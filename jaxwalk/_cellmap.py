@@ -277,6 +277,34 @@ def group_gaits(res, tol: float):
     return ids, gaits
 
 
+def load_result(src: str, overrides=()):
+    """(config, arrays, summary) of a `jaxwalk cellmap` results folder (or its
+    `results.npz`): the config it ran (with `overrides`), the per-cell arrays (flat,
+    C order of the grid) and `summary.json`; a ConfigError when it is not one."""
+    import json
+
+    from ._config import apply_overrides, config_from_dict
+
+    folder = src if os.path.isdir(src) else os.path.dirname(src)
+    npz = os.path.join(folder, "results.npz")
+    summ = os.path.join(folder, "summary.json")
+    if not (os.path.isfile(npz) and os.path.isfile(summ)):
+        raise ConfigError(f"{src}: not a cell map result (no results.npz and summary.json)")
+    with np.load(npz) as f:
+        meta = json.loads(str(f["meta_json"])) if "meta_json" in f.files else {}
+        arrays = {k: f[k] for k in f.files if k != "meta_json"}
+    if meta.get("kind") != "jaxwalk.cellmap" or not meta.get("config"):
+        raise ConfigError(f"{src}: not a cell map result of this jaxwalk version")
+    cfg = config_from_dict(apply_overrides(meta["config"], overrides), path=npz)
+    with open(summ) as f:
+        summary = json.load(f)
+    n = arrays["outcome"].size
+    flat = {k: (v.reshape((n,) + v.shape[len(arrays["outcome"].shape):])
+                if v.shape[:len(arrays["outcome"].shape)] == arrays["outcome"].shape else v)
+            for k, v in arrays.items()}
+    return cfg, flat, summary
+
+
 def cellmap(cfg: Config, *, first=False, progress=None) -> CellMapResult:
     """Cell map of a config: its walker, parameters, `[grid]` and options.
 

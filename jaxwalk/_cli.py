@@ -258,27 +258,15 @@ def cmd_plot(args) -> int:
 def cmd_report(args) -> int:
     import os
 
-    from ._config import ConfigError, config_from_dict, load_config, resolve_path
+    from ._config import ConfigError, load_config, resolve_path
     from ._report import cellmap_report, config_report, format_report
 
     src = args.config
-    folder = src if os.path.isdir(src) else (os.path.dirname(src) if src.endswith(".npz")
-                                             else None)
-    if folder is not None:
-        npz = os.path.join(folder, "results.npz")
-        summ = os.path.join(folder, "summary.json")
-        if not (os.path.isfile(npz) and os.path.isfile(summ)):
-            raise ConfigError(f"{src}: not a cell map result (no results.npz and "
-                              "summary.json)")
-        with np.load(npz) as f:
-            meta = json.loads(str(f["meta_json"])) if "meta_json" in f.files else {}
-        if meta.get("kind") != "jaxwalk.cellmap" or not meta.get("config"):
-            raise ConfigError(f"{src}: not a cell map result of this jaxwalk version")
-        from ._config import apply_overrides
+    if os.path.isdir(src) or src.endswith(".npz"):
+        from ._cellmap import load_result
 
-        cfg = config_from_dict(apply_overrides(meta["config"], args.set), path=npz)
-        with open(summ) as f:
-            gaits = json.load(f)["gaits"]
+        cfg, _, summary = load_result(src, args.set)
+        gaits = summary["gaits"]
         if not gaits:
             raise ConfigError(f"{src}: the cell map found no periodic gait")
         _log(f"{cfg.walker.name}: energy of one step of each of {len(gaits)} gaits ...")
@@ -295,13 +283,41 @@ def cmd_report(args) -> int:
     return 0
 
 
+def _print_multipliers(r):
+    print("  Floquet multipliers (modulus): " + ", ".join(
+        f"{complex(*z):.4g} ({m:.3g})" for z, m in zip(r["multipliers"], r["moduli"])))
+    print(f"  stable: {'yes' if r['stable'] else 'no'} (all multipliers but the flow's "
+          "inside the unit circle)")
+
+
 def cmd_refine(args) -> int:
+    import os
+
     from ._config import ConfigError, load_config, resolve_path
-    from ._stepmap import config_fixed_point
+    from ._stepmap import cellmap_fixed_points, config_fixed_point
 
     if not 1 <= args.iterations <= 50:
         raise ConfigError(f"--iterations = {args.iterations}: must be in 1..50")
-    cfg = load_config(resolve_path(args.config), args.set)
+    src = args.config
+    if os.path.isdir(src) or src.endswith(".npz"):
+        from ._cellmap import load_result
+
+        cfg, arrays, _ = load_result(src, args.set)
+        _log(f"{cfg.walker.name}: Newton on the step map from every periodic cell at "
+             "once (derivatives by forward-mode autodiff) ...")
+        r = cellmap_fixed_points(cfg, arrays, iterations=args.iterations)
+        if args.json:
+            print(json.dumps(r))
+            return 0
+        print(f"walker: {r['walker']}   {r['candidates']} periodic cells refined, "
+              f"{r['converged']} converged, {len(r['gaits'])} distinct fixed points")
+        for k, g in enumerate(r["gaits"]):
+            print(f"gait {k}: {g['cells']} cells, residual {g['residual']:.1e}; step "
+                  f"{g['step_length']:.6f} m in {g['step_period']:.6f} s, speed "
+                  f"{g['speed']:.6f} m/s")
+            _print_multipliers(g)
+        return 0
+    cfg = load_config(resolve_path(src), args.set)
     _log(f"{cfg.walker.name}: walking to the gait, then Newton on the step map "
          "(derivatives by forward-mode autodiff) ...")
     r = config_fixed_point(cfg, iterations=args.iterations)
@@ -312,11 +328,8 @@ def cmd_refine(args) -> int:
     print("Newton |P(u) - u|: " + ", ".join(f"{v:.2e}" for v in r["residual"]))
     print(f"gait: step length {r['step_length']:.6f} m, step period "
           f"{r['step_period']:.6f} s, speed {r['speed']:.6f} m/s")
-    print("Floquet multipliers (modulus): " + ", ".join(
-        f"{complex(*z):.4g} ({m:.3g})" for z, m in zip(r["multipliers"], r["moduli"])))
-    print(f"stable: {'yes' if r['stable'] else 'no'} (all multipliers but the flow's "
-          f"inside the unit circle); the rollout's periodicity test had std "
-          f"{r['periodicity_std']:.1e} m/s")
+    _print_multipliers(r)
+    print(f"  the rollout's periodicity test had std {r['periodicity_std']:.1e} m/s")
     return 0
 
 
@@ -420,9 +433,13 @@ def build_parser() -> argparse.ArgumentParser:
                     help="steps to complete after the block to survive (default 6)")
     sp.set_defaults(func=cmd_robustness)
 
-    sp = sub.add_parser("refine", help="Newton refinement of the config's gait and its "
-                        "Floquet multipliers")
-    common(sp)
+    sp = sub.add_parser("refine", help="Newton refinement of a gait (a config's, or every "
+                        "periodic cell of a cell map) and its Floquet multipliers")
+    sp.add_argument("config", metavar="INPUT",
+                    help="a config (walked to its gait) or a cellmap results folder")
+    sp.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                    help="override a config value (repeatable)")
+    sp.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     sp.add_argument("--iterations", type=int, default=6,
                     help="Newton iterations (default 6)")
     sp.set_defaults(func=cmd_refine)

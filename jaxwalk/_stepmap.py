@@ -112,27 +112,33 @@ def refine(model, opts: RolloutOptions, u0, *, iterations: int = 8):
 
 def config_fixed_point(cfg, *, iterations: int = 6) -> dict:
     """Walk the config's initial state into its gait, refine the gait's fixed point
-    by Newton's method and report it (a dict, JSON-ready): `residual` per
-    iteration, `speed`, `step_length`, `step_period` of one step from the fixed
-    point, `section_state` (a left footfall, hip at x = 0), `multipliers` as
-    [re, im] pairs, `moduli`, `stable`, and the rollout's own periodicity residual
-    for comparison (`periodicity_std`, the speeds' standard deviation over its last
-    N_c steps)."""
-    from ._report import gait_section
+    from its last two footfalls (one mirrored) by Newton's method and report it (a
+    dict, JSON-ready): `residual` per iteration, `speed`, `step_length`,
+    `step_period` of one step from the fixed point, `section_state` (a left
+    footfall, hip at x = 0), `multipliers` as [re, im] pairs, `moduli`, `stable`,
+    `footfalls_agree` (both footfalls refined to the same point, to 1e-9), and the
+    rollout's own periodicity residual for comparison (`periodicity_std`, the
+    speeds' standard deviation over its last N_c steps)."""
+    from ._config import ConfigError
     from ._rollout import simulate
+    from ._strategies import OUTCOME_NAMES, PERIODIC
 
     model = cfg.model()
-    y_s, lead, _, period = gait_section(cfg, "refine a state that reaches a gait")
-    y_s = np.asarray(y_s)
-    if lead == 1:
-        y_s = y_s[mirror_permutation(model.structure)]
-    opts = step_options(cfg.options, period)
-    r = refine(model, opts, y_s[None, 1:], iterations=iterations)
+    walk = jax.device_get(simulate(model, cfg.initial_state(), cfg.options))
+    n = int(walk.n_steps)
+    if int(walk.outcome) != PERIODIC:
+        raise ConfigError(f"{cfg.path}: the initial state reaches no periodic gait "
+                          f"({OUTCOME_NAMES[int(walk.outcome)]} after {n} steps); "
+                          "refine a state that reaches a gait")
+    perm = mirror_permutation(model.structure)
+    secs = np.asarray(walk.section_y[n - 1: n + 1])
+    leads = np.asarray(walk.section_lead[n - 1: n + 1])
+    left = np.where(leads[:, None] == 1, secs[:, perm], secs)
+    opts = step_options(cfg.options, float(walk.gait_period))
+    r = refine(model, opts, left[:, 1:], iterations=iterations)
     y_star = np.concatenate([[0.0], r["u"][0]])
     one = jax.device_get(simulate(model, jnp.asarray(y_star), opts, DSLF))
     mult = r["multipliers"][0]
-    walk = jax.device_get(simulate(model, cfg.initial_state(), cfg.options))
-    n = int(walk.n_steps)
     k = cfg.options.n_check
     speeds = np.asarray(walk.step_speed[max(1, n - k + 1): n + 1])
     return {
@@ -145,5 +151,58 @@ def config_fixed_point(cfg, *, iterations: int = 6) -> dict:
         "multipliers": [[float(z.real), float(z.imag)] for z in mult],
         "moduli": [float(abs(z)) for z in mult],
         "stable": bool(r["stable"][0]),
+        "footfalls_agree": bool(np.abs(r["u"][0] - r["u"][1]).max() < 1e-9),
         "periodicity_std": float(np.std(speeds)),
     }
+
+
+def cellmap_fixed_points(cfg, arrays: dict, *, iterations: int = 6,
+                         tol: float = 1e-6) -> dict:
+    """Refine every periodic cell of a cell map at once (`arrays` as
+    `jaxwalk._cellmap.load_result` gives them) and merge the fixed points that
+    agree to `tol` (max-norm, relative to 1 + |u|). Returns a dict: `candidates`,
+    `converged` (final residual below 1e-9), and `gaits`: one dict per distinct
+    fixed point (`cells`, `residual`, `section_state`, `multipliers`, `moduli`,
+    `stable`, `speed`, `step_length`, `step_period`), most cells first."""
+    from ._config import ConfigError
+    from ._rollout import simulate
+    from ._strategies import PERIODIC
+
+    model = cfg.model()
+    perm = mirror_permutation(model.structure)
+    cells = np.flatnonzero(arrays["outcome"] == PERIODIC)
+    if cells.size == 0:
+        raise ConfigError("the cell map has no periodic cell to refine")
+    ys = np.asarray(arrays["section_state"])[cells]
+    lead = np.asarray(arrays["n_steps"])[cells] % 2  # sections alternate, 0 = DSLF
+    ys = np.where(lead[:, None] == 1, ys[:, perm], ys)
+    opts = step_options(cfg.options, float(np.nanmax(arrays["gait_period"][cells])))
+    r = refine(model, opts, ys[:, 1:], iterations=iterations)
+    final = r["residual"][:, -1]
+    ok = np.isfinite(final) & (final < 1e-9)
+    groups: list[list[int]] = []
+    for i in np.flatnonzero(ok):
+        for g in groups:
+            ref = r["u"][g[0]]
+            if np.all(np.abs(r["u"][i] - ref) <= tol * (1.0 + np.abs(ref))):
+                g.append(i)
+                break
+        else:
+            groups.append([i])
+    groups.sort(key=len, reverse=True)
+    gaits = []
+    for g in groups:
+        i = g[0]
+        y_star = np.concatenate([[0.0], r["u"][i]])
+        one = jax.device_get(simulate(model, jnp.asarray(y_star), opts, DSLF))
+        mult = r["multipliers"][i]
+        gaits.append({
+            "cells": len(g), "residual": float(final[i]),
+            "section_state": [float(v) for v in y_star],
+            "multipliers": [[float(z.real), float(z.imag)] for z in mult],
+            "moduli": [float(abs(z)) for z in mult], "stable": bool(r["stable"][i]),
+            "speed": float(one.step_speed[1]), "step_length": float(one.step_length[1]),
+            "step_period": float(one.step_period[1]),
+        })
+    return {"walker": cfg.walker.name, "candidates": int(cells.size),
+            "converged": int(ok.sum()), "gaits": gaits}

@@ -8,22 +8,34 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import jaxwalk as jw
 from jaxwalk._cli import main
 from jaxwalk._config import load_config
-from jaxwalk._report import gait_section
-from jaxwalk._stepmap import mirror_permutation, refine, section_map, step_options
+from jaxwalk._stepmap import (
+    cellmap_fixed_points,
+    mirror_permutation,
+    refine,
+    section_map,
+    step_options,
+)
+from jaxwalk._strategies import FELL, PERIODIC
 
 
 @pytest.fixture(scope="module")
 def compass_refined():
+    """The last two footfalls of the compass walk into its gait (a left one, and a
+    right one seen through the mirror), refined at once (as `jaxwalk refine`)."""
     cfg = load_config("configs/compass.toml")
     model = cfg.model()
-    y_s, lead, _, period = gait_section(cfg, "test")
-    y_s = np.asarray(y_s)
-    if lead == 1:
-        y_s = y_s[mirror_permutation(model.structure)]
-    opts = step_options(cfg.options, period)
-    return cfg, model, opts, y_s[1:], refine(model, opts, y_s[None, 1:], iterations=5)
+    walk = jax.device_get(jw.simulate(model, cfg.initial_state(), cfg.options))
+    n = int(walk.n_steps)
+    sections = np.asarray(walk.section_y[n - 1: n + 1])
+    leads = np.asarray(walk.section_lead[n - 1: n + 1])
+    perm = mirror_permutation(model.structure)
+    left = np.where(leads[:, None] == 1, sections[:, perm], sections)
+    opts = step_options(cfg.options, float(walk.gait_period))
+    r = refine(model, opts, left[:, 1:], iterations=5)
+    return cfg, model, opts, left[:, 1:], r, sections, leads, float(walk.gait_period)
 
 
 def test_mirror_swaps_left_and_right():
@@ -35,21 +47,25 @@ def test_mirror_swaps_left_and_right():
 
 
 def test_newton_converges_far_below_the_periodicity_test(compass_refined):
-    _, _, _, u0, r = compass_refined
+    _, _, _, u0, r, _, _, _ = compass_refined
     res = r["residual"][0]
     # The rollout's step sizes are constants to its derivatives (diffrax), so the
     # Jacobian is the flow's to about the integration tolerance (1e-3 relative,
     # see the finite-difference test) and Newton gains about that factor per
     # iteration, down to round-off of the map (~1e-13).
     assert res[0] < 1e-3  # the cell map's gait is already close
-    for a, b in zip(res[:3], res[1:4]):
-        assert b < 1e-2 * a
-    assert res[-1] < 1e-12
-    assert np.abs(r["u"][0] - u0).max() < 1e-3  # the same gait, sharpened
+    for row in r["residual"]:
+        for a, b in zip(row[:-1], row[1:]):
+            if a > 1e-11:  # above the round-off floor
+                assert b < 1e-2 * a, row
+        assert row[-1] < 1e-12
+    assert np.abs(r["u"][0] - u0[0]).max() < 1e-3  # the same gait, sharpened
+    # both footfalls refine to one fixed point
+    assert np.abs(r["u"][0] - r["u"][1]).max() < 1e-9
 
 
 def test_floquet_multipliers_of_the_stable_compass_gait(compass_refined):
-    _, _, _, _, r = compass_refined
+    _, _, _, _, r, _, _, _ = compass_refined
     mod = np.abs(r["multipliers"][0])
     # The cell map calls this gait stable: every multiplier inside the unit circle.
     assert r["stable"][0] and mod.max() < 1.0
@@ -62,7 +78,7 @@ def test_floquet_multipliers_of_the_stable_compass_gait(compass_refined):
 
 
 def test_jacobian_matches_central_differences(compass_refined):
-    _, model, opts, _, r = compass_refined
+    _, model, opts, _, r, _, _, _ = compass_refined
     u = jnp.asarray(r["u"][0])
     p = jax.jit(section_map(model, opts))
     jac = r["jacobian"][0]
@@ -78,12 +94,26 @@ def test_jacobian_matches_central_differences(compass_refined):
         assert np.linalg.norm(jac[:, k] - fd[:, k]) < 1e-2 * scale, k
 
 
+def test_cell_map_candidates_merge_into_one_gait(compass_refined):
+    cfg, _, _, _, _, sections, leads, period = compass_refined
+    # two periodic cells of a cell map whose last sections are the two footfalls
+    arrays = {"outcome": np.array([PERIODIC, PERIODIC, FELL]),
+              "section_state": np.concatenate([sections, sections[:1]]),
+              "n_steps": np.array([6 + leads[0], 6 + leads[1], 1]),
+              "gait_period": np.array([period, period - 1e-4, np.nan])}
+    r = cellmap_fixed_points(cfg, arrays, iterations=5)
+    assert r["candidates"] == r["converged"] == 2
+    assert len(r["gaits"]) == 1 and r["gaits"][0]["cells"] == 2
+    g = r["gaits"][0]
+    assert g["stable"] and g["step_period"] == pytest.approx(0.489, abs=1e-3)
+
+
 def test_refine_command(capsys):
     # five iterations, as the fixture: the compiled refinement is reused
     assert main(["refine", "configs/compass.toml", "--json", "--iterations", "5"]) == 0
     out, err = capsys.readouterr()
     r = json.loads(out)
-    assert r["stable"] and r["residual"][-1] < 1e-11
+    assert r["stable"] and r["residual"][-1] < 1e-11 and r["footfalls_agree"]
     assert r["periodicity_std"] < 5e-5  # the rollout's test, for comparison
     assert len(r["multipliers"]) == len(r["section_state"]) - 1 == 7
     assert r["step_period"] == pytest.approx(0.489, abs=1e-3)
@@ -100,3 +130,11 @@ def test_refine_bad_input(capsys, argv, key):
     assert code == 2 and out == ""
     errors = [line for line in err.splitlines() if "error" in line]
     assert len(errors) == 1 and key in errors[0], err
+
+
+def test_refine_refuses_a_folder_that_is_no_cell_map(capsys, tmp_path):
+    code = main(["refine", str(tmp_path)])
+    out, err = capsys.readouterr()
+    assert code == 2 and out == ""
+    errors = [line for line in err.splitlines() if "error" in line]
+    assert len(errors) == 1 and "not a cell map result" in errors[0], err
