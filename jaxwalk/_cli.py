@@ -372,12 +372,15 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(EXIT_USAGE)
 
 
+INPUT_HELP = "a config (walked to its gait) or a cellmap results folder"
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="jaxwalk", description="Periodic gaits of planar walkers in JAX.")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
-    def common(sp):
-        sp.add_argument("config", help="config file, or a bundled config name")
+    def common(sp, what="config file, or a bundled config name", metavar=None):
+        sp.add_argument("config", help=what, metavar=metavar)
         sp.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                         help="override a config value (repeatable)")
         sp.add_argument("--json", action="store_true",
@@ -415,11 +418,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     sp = sub.add_parser("report", help="gait metrics and the energy balance of one step "
                         "by source")
-    sp.add_argument("config", metavar="INPUT",
-                    help="a config (walked to its gait) or a cellmap results folder")
-    sp.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                    help="override a config value (repeatable)")
-    sp.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    common(sp, INPUT_HELP, "INPUT")
     sp.set_defaults(func=cmd_report)
 
     sp = sub.add_parser("robustness", help="largest step-up and deepest step-down the "
@@ -435,11 +434,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     sp = sub.add_parser("refine", help="Newton refinement of a gait (a config's, or every "
                         "periodic cell of a cell map) and its Floquet multipliers")
-    sp.add_argument("config", metavar="INPUT",
-                    help="a config (walked to its gait) or a cellmap results folder")
-    sp.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                    help="override a config value (repeatable)")
-    sp.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    common(sp, INPUT_HELP, "INPUT")
     sp.add_argument("--iterations", type=int, default=6,
                     help="Newton iterations (default 6)")
     sp.set_defaults(func=cmd_refine)
