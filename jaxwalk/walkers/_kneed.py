@@ -48,8 +48,6 @@ with that leg's angular velocity.
 
 from __future__ import annotations
 
-import math
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -116,10 +114,20 @@ INITIAL = {
 SIDES = ("left", "right")
 
 
+def lock_balance(p, psi, lock=None):
+    r"""$\log$ of the knee lock's torque minus $\log$ of the stop's at the
+    hyperextension `psi` (rad): $\log c_{k1} + c_{k2}\psi - \log(k_s (r
+    \sin\psi)^{1.5} r\cos\psi)$; zero where they balance. `lock` replaces c_k1."""
+    lock = p["c_k1"] if lock is None else lock
+    return (jnp.log(lock) + p["c_k2"] * psi - jnp.log(p["k_stop"])
+            - 2.5 * jnp.log(p["r_stop"]) - 1.5 * jnp.log(jnp.sin(psi))
+            - jnp.log(jnp.cos(psi)))
+
+
 def lock_equilibrium(p):
     r"""The hyperextension $\psi_e$ (rad) at which the knee lock and the stop
-    balance, $c_{k1} e^{c_{k2}\psi} = k_s (r \sin\psi)^{1.5} r\cos\psi$, the smaller
-    root (Newton on the logarithms); 0 when the lock torque is 0."""
+    balance ([`lock_balance`][] = 0), the smaller root (Newton); 0 when the lock
+    torque is 0."""
     t = jnp.asarray(p["c_k1"], dtype=float)
     c2 = jnp.asarray(p["c_k2"], dtype=float)
     k = jnp.asarray(p["k_stop"], dtype=float)
@@ -129,8 +137,7 @@ def lock_equilibrium(p):
     psi0 = jnp.minimum((t_safe / (k * r**2.5)) ** (2.0 / 3.0), 0.5 / c2)
 
     def f(psi):
-        return (jnp.log(t_safe) + c2 * psi - jnp.log(k) - 2.5 * jnp.log(r)
-                - 1.5 * jnp.log(jnp.sin(psi)) - jnp.log(jnp.cos(psi)))
+        return lock_balance(p, psi, t_safe)
 
     def newton(psi, _):
         step = f(psi) / jax.grad(f)(psi)
@@ -221,10 +228,7 @@ def cross_checks(p):
         # lock and stop must balance somewhere: min over psi of
         # log(lock) - log(stop torque) below zero
         psi = np.linspace(1e-7, min(0.5, 3.0 / p["c_k2"]), 20001)
-        f = (math.log(p["c_k1"]) + p["c_k2"] * psi - math.log(p["k_stop"])
-             - 2.5 * math.log(p["r_stop"]) - 1.5 * np.log(np.sin(psi))
-             - np.log(np.cos(psi)))
-        if np.min(f) >= 0:
+        if np.min(np.asarray(lock_balance(p, psi))) >= 0:
             out.append(("params.k_stop", p["k_stop"],
                         f"too soft to hold the knee lock (c_k1 = {p['c_k1']}, c_k2 = "
                         f"{p['c_k2']}): the stop never balances it; raise k_stop or "
