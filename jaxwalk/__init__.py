@@ -13,6 +13,8 @@ from ._contact import ContactLaw as ContactLaw
 from ._contact import Ground as Ground
 from ._contact import friction_coefficient as friction_coefficient
 from ._contact import normal_force as normal_force
+from ._continuation import arclength_continuation as arclength_continuation
+from ._continuation import study_continuation as study_continuation
 from ._dynamics import Gates as Gates
 from ._dynamics import accelerations as accelerations
 from ._dynamics import kinetic_energy as kinetic_energy
@@ -28,6 +30,7 @@ from ._rollout import RolloutResult as RolloutResult
 from ._rollout import Trajectory as Trajectory
 from ._rollout import rollout as rollout
 from ._rollout import simulate as simulate
+from ._stepmap import config_fixed_point as config_fixed_point
 from ._stepmap import refine as refine
 from ._stepmap import section_map as section_map
 from ._strategies import OUTCOME_NAMES as OUTCOME_NAMES

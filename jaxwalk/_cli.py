@@ -5,6 +5,9 @@
     jaxwalk plot KIND INPUT [--out FILE] [--set section.key=value ...]
     jaxwalk report INPUT [--set section.key=value ...] [--json]
     jaxwalk robustness CONFIG [--set section.key=value ...] [--json] [--resolution M]
+    jaxwalk refine INPUT [--set section.key=value ...] [--json] [--iterations N]
+    jaxwalk continue CONFIG --param NAME --to VALUE [--method arclength|study] [--json]
+    jaxwalk optimize CONFIG [--method nelder-mead|gradient|both] [--json] [--out DIR]
     jaxwalk keys WALKER
 
 Results go to stdout (a table, or one JSON object with `--json`); logs and progress
@@ -151,15 +154,7 @@ def cmd_cellmap(args) -> int:
     cfg = load_config(args.config, args.set)
     axes = parse_grid(cfg)  # grid errors before any work
     n_cells = int(np.prod([len(a.values) for a in axes]))
-    out = args.out or os.path.join(
-        "results", os.path.splitext(os.path.basename(cfg.path))[0] or "cellmap"
-    )
-    try:
-        os.makedirs(out, exist_ok=True)
-    except OSError as e:
-        raise OSError(f"output folder {out!r} cannot be created ({e.strerror})") from None
-    if not os.access(out, os.W_OK):
-        raise OSError(f"output folder {out!r} is not writable")
+    out = _results_dir(cfg, args.out)
     _log(f"{cfg.walker.name}: cell map of {n_cells} cells over "
          + " x ".join(f"{a.name}[{len(a.values)}]" for a in axes)
          + (" (stopping at the first gait)" if args.first else ""))
@@ -354,6 +349,121 @@ def cmd_robustness(args) -> int:
     return 0
 
 
+def _results_dir(cfg, out) -> str:
+    """The results folder (default results/CONFIG_NAME), created and writable."""
+    import os
+
+    out = out or os.path.join(
+        "results", os.path.splitext(os.path.basename(cfg.path))[0] or "results")
+    try:
+        os.makedirs(out, exist_ok=True)
+    except OSError as e:
+        raise OSError(f"output folder {out!r} cannot be created ({e.strerror})") from None
+    if not os.access(out, os.W_OK):
+        raise OSError(f"output folder {out!r} is not writable")
+    return out
+
+
+def cmd_continue(args) -> int:
+    import os
+
+    from ._config import load_config, resolve_path
+    from ._continuation import (
+        arclength_continuation,
+        parameter_target,
+        save_branch,
+        study_continuation,
+    )
+
+    cfg = load_config(resolve_path(args.config), args.set)
+    target = parameter_target(cfg, args.param, args.to)  # bad input before any work
+    out = _results_dir(cfg, args.out)
+    _log(f"{cfg.walker.name}: walking to the gait, then continuing {target.name} from "
+         f"{target.start:g} to {target.to:g} ({args.method}) ...")
+    if args.method == "study":
+        r = study_continuation(cfg, args.param, args.to,
+                               sensitivity_value=args.sensitivity, progress=_log)
+    else:
+        r = arclength_continuation(cfg, args.param, args.to, ds=args.step,
+                                   max_points=args.max_points, progress=_log)
+    stem = os.path.join(out, f"continue_{args.method}_{target.key}")
+    save_branch(r, stem)
+    _log(f"wrote {stem}.csv, {stem}.json and {stem}.png")
+    if args.json:
+        print(json.dumps(r))
+        return 0
+    print_branch(r)
+    return 0
+
+
+def print_branch(r: dict) -> None:
+    """The table of a continuation result (see `jaxwalk continue`)."""
+    from ._continuation import branch_table
+
+    name = r["param"]
+    print(f"walker: {r['walker']}   {name}: {r['start']:g} -> {r['to']:g}   "
+          f"method: {r['method']}")
+    print(f"{'#':>3} {name:>18} {'speed':>9} {'length':>9} {'period':>9} "
+          f"{'max|m|':>7}  note")
+
+    def num(x, f=".5f"):
+        return format(x, f) if x is not None else "-"
+
+    for k, (lam, v, sl, per, mm, stable, event) in enumerate(branch_table(r)):
+        note = event or ("" if stable else "unstable" if mm is not None else "no gait")
+        print(f"{k + 1:>3} {lam:>18.6g} {num(v):>9} {num(sl):>9} {num(per):>9} "
+              f"{num(mm, '.3f'):>7}  {note}")
+    if r["method"] == "study":
+        print("reached the target" if r["reached"] else
+              f"no stable periodic gait at {name} = {r['failed_at']:g}: the target is "
+              "declared to have none")
+    else:
+        print(f"branch: {r['end']}" + "".join(
+            f"; {e['kind']} at {e['param']:.6g}" for e in r["events"]))
+
+
+def cmd_optimize(args) -> int:
+    import os
+
+    from . import _io
+    from ._config import load_config, resolve_path
+    from ._design import design_problem, gradient_design, nelder_mead, save_design
+
+    cfg = load_config(resolve_path(args.config), args.set)
+    prob = design_problem(cfg)  # bad input before any work
+    out = _results_dir(cfg, args.out)
+    methods = ("nelder-mead", "gradient") if args.method == "both" else (args.method,)
+    results = {}
+    for method in methods:
+        _log(f"{cfg.walker.name}: {method} over " + ", ".join(
+            f"{n} in [{a:g}, {b:g}]" for n, a, b in zip(prob.names, prob.lo, prob.hi))
+            + f"; target step {prob.step_length:g} m in {prob.step_period:g} s ...")
+        run = nelder_mead if method == "nelder-mead" else gradient_design
+        results[method] = r = run(cfg, prob, progress=_log)
+        stem = os.path.join(out, f"optimize_{method.replace('-', '_')}")
+        save_design(r, stem)
+        _log(f"wrote {stem}.csv and {stem}.json")
+        _io.check_interrupt()
+    if args.json:
+        print(json.dumps(results if len(results) > 1 else results[methods[0]]))
+        return 0
+    for method, r in results.items():
+        print(f"{method}: {r['evaluations']} evaluations, {r['rollouts']} rollouts, "
+              f"{r['wall_s']:.1f} s")
+        for k, p in enumerate(r["path"]):
+            gait = ("no gait" if p["step_length"] is None else
+                    f"step {p['step_length']:.5f} m in {p['step_period']:.5f} s")
+            print(f"  {k:>3}  f = {p['objective']:<12.6g} " + ", ".join(
+                f"{n} = {v:.6g}" for n, v in p["x"].items()) + f"   {gait}"
+                f"   (after {p['evaluations']} evaluations)")
+        best = r["optimum"]
+        print("  optimum: f = {:.6g} at {}".format(best["objective"], ", ".join(
+            f"{n} = {v:.6g}" for n, v in best["x"].items()))
+            + ("" if "stable" not in r else
+               f"; gait {'stable' if r['stable'] else 'unstable'} (Floquet multipliers)"))
+    return 0
+
+
 def cmd_keys(args) -> int:
     from ._config import ConfigError, describe_keys
     from .walkers import WALKERS
@@ -438,6 +548,37 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--iterations", type=int, default=6,
                     help="Newton iterations (default 6)")
     sp.set_defaults(func=cmd_refine)
+
+    sp = sub.add_parser("continue", help="follow the config's gait in one parameter "
+                        "(pseudo-arclength through folds, or the study's scheme)")
+    common(sp)
+    sp.add_argument("--param", required=True, metavar="NAME",
+                    help="the parameter: KEY or SECTION.KEY (e.g. ground.slope_deg)")
+    sp.add_argument("--to", type=float, required=True, metavar="VALUE",
+                    help="the target value")
+    sp.add_argument("--method", choices=("arclength", "study"), default="arclength",
+                    help="pseudo-arclength on the step map (default), or the study's "
+                    "scaled steps of rollouts")
+    sp.add_argument("--step", type=float, default=0.1,
+                    help="arclength: first step in (section state, scaled parameter) "
+                    "(default 0.1; it adapts within [0.001, 0.3])")
+    sp.add_argument("--max-points", type=int, default=100,
+                    help="arclength: most points on the branch (default 100)")
+    sp.add_argument("--sensitivity", type=float, default=None,
+                    help="study: the parameter's R (default: the study's value, else "
+                    "10 / |start value|)")
+    sp.add_argument("--out", help="results folder (default results/CONFIG_NAME)")
+    sp.set_defaults(func=cmd_continue)
+
+    sp = sub.add_parser("optimize", help="gait design: minimise the config's [optimize] "
+                        "objective over its design variables")
+    common(sp)
+    sp.add_argument("--method", choices=("nelder-mead", "gradient", "both"),
+                    default="both", help="Nelder-Mead over the study's walks, the "
+                    "gradient method through the differentiable fixed point, or both "
+                    "(default)")
+    sp.add_argument("--out", help="results folder (default results/CONFIG_NAME)")
+    sp.set_defaults(func=cmd_optimize)
 
     sp = sub.add_parser("keys", help="list every config key of a walker")
     sp.add_argument("walker")

@@ -100,9 +100,26 @@ CELLMAP_KEYS = {
                       **positive()),
 }
 
+OPTIMIZE_KEYS = {
+    "variables": Param({}, "-", "design variables: a table of { lo, hi } bounds by "
+                       "parameter name (key or section.key), started at the config's "
+                       "values", check=lambda v: isinstance(v, dict),
+                       allowed="a table of { lo, hi }", kind=dict),
+    "step_length": Param(1.25, "m", "target step length", **positive()),
+    "step_period": Param(1.0, "s", "target step period", **positive()),
+    "slope_weight": Param(1e-4, "1/deg", "weight of the slope (deg) in the objective",
+                          check=lambda v: v >= 0, allowed=">= 0"),
+    "penalty": Param(100.0, "-", "objective where no periodic gait is found",
+                     **positive()),
+    "max_evals": Param(200, "-", "Nelder-Mead: most objective evaluations",
+                       check=lambda v: v >= 1, allowed=">= 1", kind=int),
+    "iterations": Param(20, "-", "gradient method: most iterations",
+                        check=lambda v: v >= 1, allowed=">= 1", kind=int),
+}
+
 # Sections of the studies, read by their commands: [grid] is checked against the
 # walker by `jaxwalk cellmap` (its keys are the walker's initial variables).
-STUDY_SECTIONS = {"grid": None, "cellmap": CELLMAP_KEYS}
+STUDY_SECTIONS = {"grid": None, "cellmap": CELLMAP_KEYS, "optimize": OPTIMIZE_KEYS}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -400,6 +417,7 @@ def describe_keys(walker_name: str) -> str:
         **OPTION_KEYS,
     }
     sections["cellmap"] = CELLMAP_KEYS
+    sections["optimize"] = OPTIMIZE_KEYS
     for sec, spec in sections.items():
         for key, p in spec.items():
             default = "required" if p.default is None and p.kind is not list else p.default

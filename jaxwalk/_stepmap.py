@@ -10,11 +10,15 @@ $$P(u) = \mathrm{drop}_x\big(M\, S((0, u))\big),$$
 $S$ one step of a rollout from a left footfall (the state `(x, u)` with the hip at
 x = 0) to the next footfall, located inside the integration step as the rollout
 does; $M$ the mirror (swap every `left_*` body with its `right_*` twin); the hip's
-x is dropped because the motion does not depend on it. A gait is a fixed point
-$P(u^*) = u^*$; derivatives come from `jax.jacfwd` through the rollout (forward
-mode through its loops). The map inherits the rollout's discretisation: its
-step sequence changes with the state, so S is smooth only to the integration
-tolerance, and the derivatives agree with finite differences to about that.
+x is dropped because the motion does not depend on it. The section is located
+by root finding: Newton's method on the landing foot's depth along the solver's
+dense output within the step where it crosses zero (`exact_sections`), so that
+the section state lies on the section to round-off and its derivatives are
+those of the root. A gait is a fixed point $P(u^*) = u^*$; derivatives come
+from `jax.jacfwd` through the rollout (forward mode through its loops). The map
+inherits the rollout's discretisation: its step sequence changes with the
+state, so S is smooth only to the integration tolerance, and the derivatives
+agree with finite differences to about that.
 
 [`refine`][] runs Newton's method on $P(u) - u$ (the Jacobian from autodiff),
 batched over any number of candidates at once. The **Floquet multipliers** are
@@ -56,7 +60,7 @@ def mirror_permutation(structure) -> np.ndarray:
 def step_options(opts: RolloutOptions, period: float) -> RolloutOptions:
     """Rollout options for one step of a gait of about `period` seconds."""
     return dataclasses.replace(opts, max_steps=1, stop_when_periodic=False,
-                               t_max=4.0 * period, n_save=0)
+                               t_max=4.0 * period, n_save=0, exact_sections=True)
 
 
 def section_map(model, opts: RolloutOptions):

@@ -31,6 +31,7 @@ from __future__ import annotations
 import dataclasses
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
@@ -93,6 +94,12 @@ class RolloutOptions:
 
     **Chunks.** `chunk`: integration steps between two copies of the pending
     sections into the per-step record (a cost knob; results do not depend on it).
+
+    **Sections.** `exact_sections`: locate each Poincare section by Newton's method
+    on the landing foot's depth along the solver's dense output (the step map's
+    setting, see [`jaxwalk._stepmap`][]) instead of the linear interpolation of
+    the depth between the step's ends (the cell map's: cheaper, and as accurate as
+    the periodicity test needs).
     """
 
     solver: str = "dopri5"
@@ -113,6 +120,7 @@ class RolloutOptions:
     n_save: int = 0
     save_dt: float = 0.01
     chunk: int = 256
+    exact_sections: bool = False
 
 
 class Observation(eqx.Module):
@@ -319,6 +327,30 @@ class GroundClearance(Strategy):
         return eqx.tree_at(lambda s: s.contact_on, sw, on)
 
 
+def _depth_root(model, step, lead, t_lin, iterations: int = 4):
+    """The time in the step where the landing foot's depth on the solver's dense
+    output is 0: Newton's method from the linear estimate `t_lin` (the depth's
+    time derivative by forward-mode autodiff), kept inside the step. Derivatives
+    of the result with respect to the state are those of the root (the implicit
+    function), to the convergence of the iteration."""
+    from ._dynamics import contact_state, foot_max
+
+    n = model.structure.n_q
+
+    def depth(t):
+        y = step.interpolation.evaluate(t)
+        return foot_max(model, contact_state(model, y[:n], y[n:], step.gates).depth)[lead]
+
+    def newton(t, _):
+        d, dd = jax.jvp(depth, (t,), (jnp.ones_like(t),))
+        dd_safe = jnp.where(dd > 0, dd, 1.0)
+        t_new = jnp.where(dd > 0, t - d / dd_safe, t)
+        return jnp.clip(t_new, step.t0, step.obs.t), None
+
+    t, _ = jax.lax.scan(newton, t_lin, None, length=iterations)
+    return t
+
+
 @dataclasses.dataclass(frozen=True)
 class PhaseBookkeeping(Strategy):
     """Phases DSLF -> LFS -> DSRF -> RFS -> DSLF for a two-footed walker.
@@ -359,6 +391,9 @@ class PhaseBookkeeping(Strategy):
         denom = jnp.where(d1 - d0 > 0, d1 - d0, 1.0)
         frac = jnp.clip(jnp.where(d1 - d0 > 0, -d0 / denom, 1.0), 0.0, 1.0)
         t_s = step.t0 + frac * (step.obs.t - step.t0)
+        if opts.exact_sections:
+            t_s = _depth_root(model, step, lead, t_s)
+            frac = (t_s - step.t0) / jnp.maximum(step.obs.t - step.t0, 1e-300)
         y_s = step.interpolation.evaluate(t_s)
         x_feet = step.prev.foot_x + frac * (step.obs.foot_x - step.prev.foot_x)
         period = t_s - sw.last_t

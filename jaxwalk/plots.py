@@ -705,3 +705,42 @@ def energy(breakdown: dict, out: str, *, title: str = "") -> str:
     ax.legend(loc="upper left")
     fig.tight_layout()
     return _save(fig, out)
+
+
+def branch(result: dict, out: str) -> str:
+    """A continuation in one parameter (`jaxwalk continue`): speed and step period
+    along the branch, and the largest Floquet multiplier's modulus (arclength;
+    stable points solid, unstable hollow, folds and other crossings marked), or the
+    study's points with the failed one crossed out."""
+    plt = _plt()
+    pts = result["points"]
+    lam = np.array([p["param"] for p in pts], float)
+    num = lambda k: np.array([np.nan if p.get(k) is None else p[k] for p in pts], float)  # noqa: E731
+    arclength = result["method"] == "arclength"
+    rows = 3 if arclength else 2
+    fig, axes = plt.subplots(rows, 1, figsize=(8, 2.6 * rows + 0.6), sharex=True)
+    stable = np.array([bool(p.get("stable", p.get("outcome") == "periodic")) for p in pts])
+    for ax, key, label in zip(axes, ("speed", "step_period", "max_modulus"),
+                              ("speed (m/s)", "step period (s)", "max |multiplier|")):
+        y = num(key)
+        ax.plot(lam, y, color=NEUTRAL, lw=1.2)
+        ax.plot(lam[stable], y[stable], "o", color=GAIT_COLOURS[0], ms=5, label="stable")
+        if arclength and (~stable).any():
+            ax.plot(lam[~stable], y[~stable], "o", mfc="none", color=GAIT_COLOURS[1],
+                    ms=6, label="unstable")
+        for v in lam[~stable] if not arclength else ():
+            ax.axvline(v, color=GAIT_COLOURS[2], lw=1.2, ls=":", label="no periodic gait")
+        for e in result.get("events", []):
+            ax.axvline(e["param"], color=GAIT_COLOURS[2], lw=1, ls="--")
+        ax.set_ylabel(label)
+    if arclength:
+        axes[2].axhline(1.0, color="0.5", lw=1)
+        for e in result.get("events", []):
+            axes[2].annotate(e["kind"], (e["param"], 1.0), textcoords="offset points",
+                             xytext=(3, 4), fontsize=9)
+    axes[0].legend(loc="best")
+    axes[-1].set_xlabel(result["param"])
+    how = "pseudo-arclength" if arclength else "the study's scheme"
+    fig.suptitle(f"{result['walker']} walker: gait continued in {result['param']} ({how})")
+    fig.tight_layout()
+    return _save(fig, out)

@@ -11,6 +11,7 @@ from scipy.optimize import fsolve
 
 import jaxwalk as jw
 from jaxwalk._config import config_from_dict
+from jaxwalk._stepmap import config_fixed_point
 
 L, M_HIP, M_LEG, B, GAMMA = 1.0, 10.0, 5.0, 0.5, np.radians(3.0)
 G = 9.81
@@ -85,9 +86,9 @@ def rigid_gait():
     return x, period, pre
 
 
-def stiff_gait(pre, k_c):
-    """The jaxwalk point-foot compass gait on contact stiffness k_c, started from
-    the rigid gait's pre-impact state; (period, length)."""
+def stiff_config(pre, k_c):
+    """The jaxwalk point-foot compass on contact stiffness k_c, started from the
+    rigid gait's pre-impact state."""
     p1, p2, w1, w2 = pre  # just before heel strike: jaxwalk's section (foot-on)
     weight = (M_HIP + 2 * M_LEG) * G * np.cos(GAMMA)
     delta_w = (weight / k_c) ** (2 / 3)
@@ -107,6 +108,12 @@ def stiff_gait(pre, k_c):
         "integrate": {"t_max": 12.0, "rtol": 1e-7, "atol": 1e-7, "dt_max": 1e-3},
         "periodicity": {"eps": 1e-5},
     })
+    return cfg
+
+
+def stiff_gait(pre, k_c):
+    """The stiff gait's (period, length) from a rollout."""
+    cfg = stiff_config(pre, k_c)
     res = jw.simulate(cfg.model(), cfg.initial_state(), cfg.options)
     assert jw.OUTCOME_NAMES[int(res.outcome)] == "periodic"
     return float(res.gait_period), float(res.gait_length)
@@ -125,3 +132,36 @@ def test_stiff_point_foot_compass_approaches_rigid_gait(rigid_gait):
     # And the gap closes as the contact stiffens (tenfold here).
     assert abs(stiff[0] - period) < abs(soft[0] - period)
     assert abs(stiff[1] - length) < abs(soft[1] - length)
+
+
+@pytest.mark.slow
+def test_floquet_multipliers_approach_the_impact_maps(rigid_gait):
+    # The rigid gait's multipliers: eigenvalues of the impact-to-impact map's
+    # Jacobian (3 x 3: phi1, w1, w2 after impact) by central differences of the
+    # scipy integration (rtol 1e-12: differences of 1e-6 are exact to ~1e-6).
+    # Measured: -0.200 +- 0.544j (modulus 0.580) and 0.132.
+    x, _, pre = rigid_gait
+    h = 1e-6
+    jac = np.stack([(stride(x + h * e)[0] - stride(x - h * e)[0]) / (2 * h)
+                    for e in np.eye(3)], axis=1)
+    rigid = np.linalg.eigvals(jac)
+    pair = rigid[np.argmax(rigid.imag)]
+    assert abs(pair.imag) > 0.1  # a complex pair dominates
+    # jaxwalk's: the refined fixed point of its 7-D step map on stiff contact (the
+    # section is foot-on, not post-impact: multipliers do not depend on it).
+    gaps = []
+    for k_c in (1e7, 1e8):
+        r = config_fixed_point(stiff_config(pre, k_c), iterations=4)
+        m = np.array([complex(*z) for z in r["multipliers"]])
+        # the flow direction and the contact's stiff, damped motion die within
+        # the step: four multipliers near 0
+        assert np.abs(m[3:]).max() < 1e-3
+        soft = m[np.argmax(m.imag)]
+        gaps.append(abs(soft - pair))
+    # The dominant pair approaches the rigid one as the contact stiffens
+    # (measured: -0.182 +- 0.401j at 1e7, -0.182 +- 0.441j at 1e8, gaps 0.14 and
+    # 0.10). The approach is slow: the soft gait's period stays ~0.4 % longer
+    # than the rigid one's from k_c = 1e6 to 1e8 (a contact effect that does not
+    # vanish with the stiffness at this damping ratio); bound: 0.15.
+    assert gaps[1] < gaps[0]
+    assert gaps[1] < 0.15

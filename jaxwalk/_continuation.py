@@ -1,0 +1,438 @@
+r"""Continuation of a gait in one model parameter.
+
+Two methods, both started from the config's own gait (its initial state walked to
+periodicity):
+
+- **The study's scheme** ([`study_continuation`][], spec section 7). Parameters are
+  scaled by sensitivities, $x' = \mathrm{diag}(R)\, x$. From the known solution
+  $x_{src}$ nearest the target $x_{dst}$ in the scaled space (distance $d$), a
+  target with $d \le 1$ is rolled out from $x_{src}$'s periodic state at the left
+  footfall; otherwise $n_x = \lceil d \rceil + 1$ evenly spaced points from
+  $x_{src}$ to $x_{dst}$ are rolled out in turn, each from the previous point's
+  periodic state. A point whose rollout does not become periodic ends the walk:
+  the target is declared to have no stable periodic gait. Each point is a rollout
+  of the same compiled program (the parameter is a traced value).
+- **Pseudo-arclength continuation** ([`arclength_continuation`][]): the branch of
+  fixed points $F(u, w) = P(u; \lambda(w)) - u = 0$ of the step map of
+  [`jaxwalk._stepmap`][], $\lambda = \lambda_0 + (\lambda_{dst} - \lambda_0)\, w$
+  (so that the target is $w = 1$), followed as a curve in $(u, w)$: the predictor
+  steps by `ds` along the tangent $t$ (the null vector of $\partial F / \partial
+  (u, w)$, oriented as the previous one), the corrector runs Newton's method on
+  $F = 0$ and $t \cdot (z - z_{pred}) = 0$, which stays well posed where the branch
+  turns back in $\lambda$ (a fold). Derivatives come from `jax.jacfwd` through the
+  rollout, parameter column included. The step length adapts (grows after an easy
+  correction, halves after a failed one). At every point the Floquet multipliers
+  (eigenvalues of $\partial P / \partial u$) are recorded; a change in the number
+  of multipliers outside the unit circle is flagged as a **fold** (the multiplier
+  crossing at +1; the tangent's $\lambda$ component also changes sign there), a
+  **period doubling** (at -1) or a **torus** (Neimark-Sacker, a complex pair). The
+  branch ends at the target (a last corrector at $w = 1$ exactly), or when it
+  turns back past its start, leaves the parameter's physical range, or cannot be
+  corrected at the smallest step.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._config import (
+    CONTACT_PARAMS,
+    GROUND_PARAMS,
+    ConfigError,
+    apply_overrides,
+    config_from_dict,
+)
+from ._rollout import rollout, simulate
+from ._stepmap import mirror_permutation, step_options
+from ._strategies import DSLF, OUTCOME_NAMES, PERIODIC
+
+# The study's sensitivities for the flat-foot walker (spec section 7; the slope in
+# degrees). Parameters without a listed value get 10 / |x0|: a 10 % change of the
+# start value is one unit of scaled distance.
+SENSITIVITY = {
+    "flatfoot": {"slope_deg": 20.0, "k_h": 0.2, "k_a": 0.1, "k_c": 1e-5, "c_c": 5e-6,
+                 "mu_s": 20.0},
+}
+ANGLE_SENSITIVITY = 20.0  # per degree of slope, for every walker (as the study's)
+
+COLUMNS = ("param", "speed", "step_length", "step_period", "max_modulus", "stable",
+           "event")
+
+
+@dataclasses.dataclass(frozen=True)
+class Target:
+    """A continuation target, checked against the walker: `section.key` of the
+    parameter, its `key` in the flat parameter dict, start and target values."""
+
+    name: str
+    key: str
+    start: float
+    to: float
+    spec: object
+
+
+def resolve_param(cfg, name: str, what: str = "--param"):
+    """(section, key, Param spec) of a continuous model parameter `name` (`key` or
+    `section.key`) of the config's walker; a ConfigError naming `what` if none."""
+    sections = {"params": cfg.walker.params, "contact": CONTACT_PARAMS,
+                "ground": GROUND_PARAMS}
+    sec, _, key = name.rpartition(".")
+    found = [s for s, spec in sections.items() if key in spec and sec in ("", s)]
+    if not found:
+        allowed = sorted(f"{s}.{k}" for s, spec in sections.items() for k, p in spec.items()
+                         if p.kind is float)
+        raise ConfigError(f"{what} {name}: the {cfg.walker.name} walker has no such "
+                          f"parameter; allowed: {', '.join(allowed)}")
+    sec = found[0]
+    spec = sections[sec][key]
+    if spec.kind is not float:
+        raise ConfigError(f"{what} {sec}.{key}: not a continuous parameter "
+                          f"({spec.allowed or spec.kind.__name__})")
+    return sec, key, spec
+
+
+def check_values(cfg, values: dict, what: str) -> None:
+    """Raise a ConfigError unless the config with `values` ({"section.key": v})
+    passes every check of a config (ranges, cross checks) and keeps them (no
+    value derived from others in this config)."""
+    for name, v in values.items():
+        if not math.isfinite(v):
+            raise ConfigError(f"{what} {name} = {v}: must be a finite number")
+    doc = apply_overrides(copy.deepcopy(cfg.raw), [f"{k}={v!r}" for k, v in values.items()])
+    new = config_from_dict(doc, path=cfg.path)
+    for name, v in values.items():
+        key = name.rpartition(".")[2]
+        if float(new.params[key]) != float(v):
+            raise ConfigError(f"{what} {name}: its value is derived from other "
+                              f"parameters in this config (now {new.params[key]})")
+
+
+def parameter_target(cfg, name: str, to: float) -> Target:
+    """Check that `name` (`key` or `section.key`) is a continuous parameter of the
+    config's walker and that `to` is a valid value of it (every check of the config
+    loader applies); a [`ConfigError`][jaxwalk.ConfigError] says what is wrong."""
+    sec, key, spec = resolve_param(cfg, name)
+    if not math.isfinite(to):
+        raise ConfigError(f"--to {to}: must be a finite number")
+    start = float(cfg.params[key])
+    check_values(cfg, {f"{sec}.{key}": float(to)}, "--param")
+    if to == start:
+        raise ConfigError(f"--to {to}: equals the config's {sec}.{key}; nothing to "
+                          "continue")
+    return Target(name=f"{sec}.{key}", key=key, start=start, to=float(to), spec=spec)
+
+
+def _valid(target: Target, value: float) -> bool:
+    check = target.spec.check
+    return bool(check(value)) if check is not None else True
+
+
+def _gait_start(cfg):
+    """The config's gait: (left-footfall state with hip x = 0, step period)."""
+    model = cfg.model()
+    walk = jax.device_get(simulate(model, cfg.initial_state(), cfg.options))
+    n = int(walk.n_steps)
+    if int(walk.outcome) != PERIODIC:
+        raise ConfigError(f"{cfg.path}: the initial state reaches no periodic gait "
+                          f"({OUTCOME_NAMES[int(walk.outcome)]} after {n} steps); "
+                          "continuation starts from a known gait")
+    return _left_footfall(model, walk), float(walk.gait_period)
+
+
+def _left_footfall(model, walk):
+    n = int(walk.n_steps)
+    y = np.asarray(walk.section_y[n])
+    if int(walk.section_lead[n]) == 1:
+        y = y[mirror_permutation(model.structure)]
+    y = y.copy()
+    y[0] = 0.0
+    return y
+
+
+def _with(cfg, values: dict):
+    """The model with `values` ({key: value}, traced or not) in place."""
+    p = dict(cfg.params)
+    p.update(values)
+    return cfg.walker.build(p, cfg.strategies)
+
+
+# -- the study's scheme ----------------------------------------------------------------
+
+
+def sensitivity(cfg, key: str, start: float, given: float | None = None) -> float:
+    """R of the parameter `key` (config value `start`): `given`, else the study's
+    value, else 10 / |start|."""
+    if given is not None:
+        if not (math.isfinite(given) and given > 0):
+            raise ConfigError(f"--sensitivity {given}: must be > 0")
+        return float(given)
+    table = SENSITIVITY.get(cfg.walker.name, {})
+    if key in table:
+        return table[key]
+    if key == "slope_deg":
+        return ANGLE_SENSITIVITY
+    return 10.0 / max(abs(start), 1e-12)
+
+
+def study_walk(cfg, keys, x_src, y_src, x_dst, r, progress=None) -> list[dict]:
+    """The study's walk from a solved point (`x_src`, its left-footfall state
+    `y_src`) to `x_dst` (values of the parameters `keys`, scaled by `r`): one
+    rollout at `x_dst` when the scaled distance is at most 1, else ceil(d) + 1
+    evenly spaced points, each rolled out from the previous gait's state; it stops
+    at the first point that is not periodic. One dict per point rolled out: `x`,
+    `outcome`, `steps`, `speed`, `step_length`, `step_period` (None without a
+    gait), `y` (its left footfall)."""
+    x_src, x_dst = np.asarray(x_src, float), np.asarray(x_dst, float)
+    d = float(np.linalg.norm(np.asarray(r) * (x_dst - x_src)))
+    n_x = 1 if d <= 1 else math.ceil(d) + 1
+    xs = [x_dst] if n_x == 1 else list(np.linspace(x_src, x_dst, n_x)[1:])
+    model = cfg.model()  # for its structure (the mirror): the same at every value
+    y, points = np.asarray(y_src, float), []
+    for k, x in enumerate(xs):
+        walk = jax.device_get(simulate(_with(cfg, dict(zip(keys, map(float, x)))),
+                                       jnp.asarray(y), cfg.options, DSLF))
+        ok = int(walk.outcome) == PERIODIC
+        y = _left_footfall(model, walk)
+        pt = {"x": [float(v) for v in x], "outcome": OUTCOME_NAMES[int(walk.outcome)],
+              "steps": int(walk.n_steps),
+              "speed": float(walk.gait_speed) if ok else None,
+              "step_length": float(walk.gait_length) if ok else None,
+              "step_period": float(walk.gait_period) if ok else None, "y": y}
+        points.append(pt)
+        if progress:
+            progress(f"point {k + 1}/{len(xs)}: "
+                     + ", ".join(f"{kk} = {v:.6g}" for kk, v in zip(keys, x))
+                     + f": {pt['outcome']} after {pt['steps']} steps"
+                     + (f", speed {pt['speed']:.4f} m/s" if ok else ""))
+        if not ok:
+            break
+    return points
+
+
+def study_continuation(cfg, name: str, to: float, *, sensitivity_value=None,
+                       progress=None) -> dict:
+    """The study's scheme from the config's gait to `name = to` (module doc).
+    Returns a dict: `param`, `start`, `to`, `sensitivity`, `distance` (scaled),
+    `points` (one dict per point: `param`, `outcome`, `steps`, `speed`,
+    `step_length`, `step_period`), `reached` (the target has a stable periodic
+    gait) and `failed_at` (the first point without one, or None)."""
+    target = parameter_target(cfg, name, to)
+    r = sensitivity(cfg, target.key, target.start, sensitivity_value)
+    y, _ = _gait_start(cfg)
+    walk = study_walk(cfg, [target.key], [target.start], y, [target.to], [r],
+                      progress=progress)
+    points = [{"param": p["x"][0], **{k: p[k] for k in (
+        "outcome", "steps", "speed", "step_length", "step_period")}} for p in walk]
+    ok = walk[-1]["outcome"] == "periodic"
+    reached = ok and points[-1]["param"] == target.to
+    return {"walker": cfg.walker.name, "method": "study", "param": target.name,
+            "start": target.start, "to": target.to, "sensitivity": r,
+            "distance": abs(r * (target.to - target.start)), "points": points,
+            "reached": reached, "failed_at": None if ok else points[-1]["param"]}
+
+
+# -- pseudo-arclength ------------------------------------------------------------------
+
+
+def _evaluator(cfg, target: Target, opts):
+    """jit of z = (u, w) -> (F, dF/dz, metrics): F = P(u; lambda(w)) - u, metrics
+    (speed, step length, step period) of that step."""
+    perm = jnp.asarray(mirror_permutation(cfg.model().structure))
+    span = target.to - target.start
+
+    def f(z):
+        u, w = z[:-1], z[-1]
+        model = _with(cfg, {target.key: target.start + span * w})
+        res = rollout(model, jnp.concatenate([jnp.zeros(1, z.dtype), u]), opts, DSLF)
+        fz = res.section_y[1][perm][1:] - u
+        metrics = jnp.stack([res.step_speed[1], res.step_length[1], res.step_period[1]])
+        return fz, (fz, metrics)
+
+    @jax.jit
+    def ev(z):
+        jac, (fz, metrics) = jax.jacfwd(f, has_aux=True)(z)
+        return fz, jac, metrics
+
+    return lambda z: jax.device_get(ev(jnp.asarray(z, dtype=float)))
+
+
+def _null(jac, previous=None):
+    """Unit null vector of the n x (n + 1) matrix, oriented along `previous` (or
+    towards the target, w increasing)."""
+    t = np.linalg.svd(jac)[2][-1]
+    ref = previous if previous is not None else np.eye(jac.shape[1])[-1]
+    return -t if float(t @ ref) < 0 else t
+
+
+def _multipliers(jf_u):
+    """Eigenvalues of dP/du from dF/du = dP/du - I, largest modulus first."""
+    m = np.linalg.eigvals(jf_u + np.eye(jf_u.shape[0]))
+    return m[np.argsort(-np.abs(m))]
+
+
+def _unstable(m) -> int:
+    return int(np.sum(np.abs(m[:-1]) > 1.0))  # the smallest is the flow's
+
+
+def _crossing(m) -> str:
+    z = m[np.argmin(np.abs(np.abs(m[:-1]) - 1.0))]
+    if abs(z.imag) > 1e-6 * max(abs(z), 1e-300):
+        return "torus"
+    return "fold" if z.real > 0 else "period doubling"
+
+
+def arclength_continuation(cfg, name: str, to: float, *, ds: float = 0.1,
+                           ds_min: float = 1e-3, ds_max: float = 0.3,
+                           max_points: int = 100, tol: float = 1e-9,
+                           newton_max: int = 6, progress=None) -> dict:
+    """Pseudo-arclength continuation of the config's gait to `name = to` (module
+    doc). `ds` is the step in (u, w), w the parameter scaled to 0 at the start and 1
+    at the target; Newton converges when |F| < `tol`.
+
+    Returns a dict: `param`, `start`, `to`, `points` (one dict per point: `param`,
+    `speed`, `step_length`, `step_period`, `residual`, `multipliers` as [re, im]
+    pairs, `max_modulus` (the flow multiplier left out), `stable`, `event` (fold,
+    period doubling, torus, or None: the change between the previous point and
+    this one), `section_state`), `reached`, `end` (why the branch ended) and
+    `events` (parameter values and kinds)."""
+    target = parameter_target(cfg, name, to)
+    if not (0 < ds_min <= ds <= ds_max):
+        raise ConfigError(f"--step {ds}: must be in [{ds_min}, {ds_max}]")
+    if max_points < 1:
+        raise ConfigError(f"--max-points {max_points}: must be >= 1")
+    y, period = _gait_start(cfg)
+    opts = step_options(cfg.options, period)
+    ev = _evaluator(cfg, target, opts)
+    span = target.to - target.start
+
+    def correct(zp, t):
+        z = zp.copy()
+        for k in range(newton_max + 1):
+            fz, jac, metrics = ev(z)
+            res = float(np.linalg.norm(fz))
+            if not np.all(np.isfinite(jac)) or not math.isfinite(res):
+                return None
+            if res < tol:
+                return z, fz, jac, metrics, res, k
+            if k == newton_max:
+                return None
+            a = np.vstack([jac, t[None]])
+            b = np.concatenate([-fz, [-(t @ (z - zp))]])
+            try:
+                z = z + np.linalg.solve(a, b)
+            except np.linalg.LinAlgError:
+                return None
+        return None
+
+    e_w = np.eye(y.size)[-1]  # y has n + 1 entries: (x, u); z = (u, w) the same
+    first = correct(np.concatenate([y[1:], [0.0]]), e_w)
+    if first is None:
+        raise ConfigError(f"{cfg.path}: Newton on the step map does not converge from "
+                          "the config's gait")
+    points, events = [], []
+
+    def record(sol, event):
+        z, _, jac, metrics, res, _ = sol
+        m = _multipliers(jac[:, :-1])
+        lam = target.start + span * z[-1]
+        pt = {"param": float(lam), "speed": float(metrics[0]),
+              "step_length": float(metrics[1]), "step_period": float(metrics[2]),
+              "residual": res, "multipliers": [[float(v.real), float(v.imag)] for v in m],
+              "max_modulus": float(np.abs(m[:-1]).max()),
+              "stable": _unstable(m) == 0, "event": event,
+              "section_state": [0.0, *map(float, z[:-1])]}
+        points.append(pt)
+        if event:
+            events.append({"param": pt["param"], "kind": event})
+        if progress:
+            progress(f"point {len(points)}: {target.name} = {lam:.6g}, speed "
+                     f"{pt['speed']:.4f} m/s, max |multiplier| {pt['max_modulus']:.3f}"
+                     + (f"  <- {event}" if event else ""))
+        return m
+
+    sol = first
+    m_prev = record(sol, None)
+    t = _null(sol[2])
+    end, reached = "max_points", False
+    while len(points) < max_points:
+        z = sol[0]
+        new = correct(z + ds * t, t)
+        if new is None:
+            ds *= 0.5
+            if ds < ds_min:
+                end = "the corrector failed at the smallest step"
+                break
+            continue
+        t_new = _null(new[2], t)
+        w0, w1 = z[-1], new[0][-1]
+        if w1 >= 1.0:  # past the target: correct at w = 1 exactly
+            zl = z + (1.0 - w0) / (w1 - w0) * (new[0] - z)
+            zl[-1] = 1.0
+            last = correct(zl, e_w)
+            if last is None:
+                ds *= 0.5
+                if ds < ds_min:
+                    end = "the corrector failed at the target"
+                    break
+                continue
+            new = last
+        m = _multipliers(new[2][:, :-1])
+        event = None
+        if np.sign(t_new[-1]) != np.sign(t[-1]) and new[0][-1] < 1.0:
+            event = "fold"
+        elif _unstable(m) != _unstable(m_prev):
+            event = _crossing(m)
+        m_prev = record(new, event)
+        sol, t = new, t_new
+        if new[0][-1] >= 1.0:
+            end, reached = "reached the target", True
+            break
+        if new[0][-1] < 0.0 and t[-1] < 0:
+            end = "the branch turned back past its start"
+            break
+        if not _valid(target, target.start + span * new[0][-1]):
+            end = "the branch left the parameter's physical range"
+            break
+        if new[5] <= 2:
+            ds = min(1.5 * ds, ds_max)
+    return {"walker": cfg.walker.name, "method": "arclength", "param": target.name,
+            "start": target.start, "to": target.to, "points": points,
+            "reached": reached, "end": end, "events": events}
+
+
+def branch_table(result: dict) -> list[list]:
+    """Rows of the CSV: the columns of `COLUMNS` (the study's scheme has no
+    multipliers: empty cells)."""
+    rows = []
+    for p in result["points"]:
+        rows.append([p["param"], p.get("speed"), p.get("step_length"),
+                     p.get("step_period"), p.get("max_modulus"),
+                     p.get("stable", p.get("outcome") == "periodic"), p.get("event")])
+    return rows
+
+
+def save_branch(result: dict, stem: str) -> list[str]:
+    """Write a continuation result as `stem.csv` (the columns of `COLUMNS`, the
+    parameter's column named after it), `stem.json` (the whole result) and
+    `stem.png` (its picture), each whole or not at all; returns the paths."""
+    import csv
+    import io
+
+    from . import _io, plots
+
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow([result["param"] if c == "param" else c for c in COLUMNS])
+    w.writerows(["" if v is None else v for v in row] for row in branch_table(result))
+    with _io.atomic_path(stem + ".csv") as tmp:
+        with open(tmp, "w") as f:
+            f.write(buf.getvalue())
+    _io.write_json(stem + ".json", result)
+    plots.branch(result, stem + ".png")
+    return [stem + ".csv", stem + ".json", stem + ".png"]

@@ -1,0 +1,335 @@
+r"""Gait design by optimisation (spec section 8).
+
+The objective of the study, for design variables x (for the flat-foot walker
+gamma, k_a, k_h):
+
+$$f(x) = (l_{step} - l^*)^2 + (T_{step} - T^*)^2 + w\, \gamma_{deg},$$
+
+$f$ = the penalty (100) where no stable periodic gait is found. The targets,
+weight, penalty and the variables with their bounds are the config's
+`[optimize]` section.
+
+- **Nelder-Mead** ([`nelder_mead`][], scipy's, with the bounds): each evaluation
+  finds the gait at x as the study does, by its continuation scheme from the
+  nearest solved point (rollouts; [`jaxwalk._continuation.study_walk`][]); every
+  point solved on the way joins the known solutions.
+- **Gradient** ([`gradient_design`][]): the gait at x is the fixed point
+  $u^*(x)$ of the step map, found by Newton's method from the previous one. Its
+  metrics $g = (l, T)$ depend on x directly and through $u^*$; the derivative
+  follows from the implicit function theorem,
+  $\mathrm{d}u^*/\mathrm{d}x = -(\partial_u P - I)^{-1}\, \partial_x P$, with every
+  partial derivative from one `jax.jacfwd` through the rollout. The objective is
+  a sum of squares plus a linear term, so the step is Levenberg-Marquardt's
+  (Gauss-Newton with an adaptive damping, in variables scaled to the bounds,
+  projected onto them): a handful of iterations where a first-order method
+  would need hundreds, each of which costs a fixed-point solve. A fixed point
+  that Newton cannot reach from the previous one (a large step) is approached by
+  the study's walk first. The optimum's Floquet multipliers say whether its gait
+  is stable.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._config import ConfigError
+from ._continuation import (
+    _gait_start,
+    _multipliers,
+    _unstable,
+    _with,
+    check_values,
+    resolve_param,
+    sensitivity,
+    study_walk,
+)
+from ._rollout import rollout
+from ._stepmap import mirror_permutation, step_options
+from ._strategies import DSLF
+
+
+@dataclasses.dataclass(frozen=True)
+class Problem:
+    """The `[optimize]` section, checked: parameter `names` (section.key),
+    `keys`, bounds `lo`, `hi`, start `x0`, targets and weights."""
+
+    names: tuple
+    keys: tuple
+    lo: np.ndarray
+    hi: np.ndarray
+    x0: np.ndarray
+    step_length: float
+    step_period: float
+    slope_weight: float
+    penalty: float
+    max_evals: int
+    iterations: int
+
+    def objective(self, x, length, period) -> float:
+        slope = dict(zip(self.keys, x)).get("slope_deg", 0.0)
+        return float((length - self.step_length) ** 2 + (period - self.step_period) ** 2
+                     + self.slope_weight * slope)
+
+
+def design_problem(cfg) -> Problem:
+    """Read and check the config's `[optimize]` section."""
+    opt = cfg.extra.get("optimize", {})
+    variables = opt.get("variables") or {}
+    if not variables:
+        raise ConfigError("optimize.variables: no design variables; give a table "
+                          "such as { slope_deg = { lo = 1.0, hi = 3.0 } }")
+    names, keys, lo, hi = [], [], [], []
+    for name, b in variables.items():
+        where = f"optimize.variables.{name}"
+        sec, key, _ = resolve_param(cfg, name, where + ":")
+        if not isinstance(b, dict) or set(b) != {"lo", "hi"}:
+            raise ConfigError(f"{where} = {b!r}: must be {{ lo = ..., hi = ... }}")
+        a, c = b["lo"], b["hi"]
+        for v in (a, c):
+            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+                raise ConfigError(f"{where} = {b!r}: lo and hi must be finite numbers")
+        if a >= c:
+            raise ConfigError(f"{where}: lo = {a} must be < hi = {c}")
+        x0 = float(cfg.params[key])
+        if not a <= x0 <= c:
+            raise ConfigError(f"{where}: the config's {sec}.{key} = {x0} is outside "
+                              f"[{a}, {c}]")
+        if f"{sec}.{key}" in names:
+            raise ConfigError(f"{where}: {sec}.{key} given twice")
+        names.append(f"{sec}.{key}")
+        keys.append(key)
+        lo.append(float(a))
+        hi.append(float(c))
+    # every corner of the box must be a valid config (ranges are intervals, the
+    # cross checks linear: the whole box is then valid)
+    for corner in np.array(np.meshgrid(*zip(lo, hi))).reshape(len(keys), -1).T:
+        check_values(cfg, dict(zip(names, map(float, corner))), "optimize.variables:")
+    return Problem(
+        names=tuple(names), keys=tuple(keys), lo=np.array(lo), hi=np.array(hi),
+        x0=np.array([float(cfg.params[k]) for k in keys]),
+        step_length=float(opt["step_length"]), step_period=float(opt["step_period"]),
+        slope_weight=float(opt["slope_weight"]), penalty=float(opt["penalty"]),
+        max_evals=int(opt["max_evals"]), iterations=int(opt["iterations"]),
+    )
+
+
+def _entry(prob, x, f, length, period, evals, t0, **more):
+    return {"x": dict(zip(prob.names, map(float, x))), "objective": float(f),
+            "step_length": length, "step_period": period, "evaluations": evals,
+            "wall_s": time.perf_counter() - t0, **more}
+
+
+# -- Nelder-Mead over the study's walks ------------------------------------------------
+
+
+def nelder_mead(cfg, prob: Problem | None = None, *, progress=None) -> dict:
+    """Minimise the objective with Nelder-Mead (scipy, bounded), each evaluation a
+    study walk from the nearest known gait. Returns a dict: `method`, `path` (every
+    new best point: `x`, `objective`, `step_length`, `step_period`,
+    `evaluations`, `wall_s`), `optimum` (the best), `evaluations`, `rollouts`,
+    `wall_s`, `found` (a gait at the optimum)."""
+    from scipy.optimize import minimize
+
+    prob = prob or design_problem(cfg)
+    t0 = time.perf_counter()
+    r = np.array([sensitivity(cfg, k, x) for k, x in zip(prob.keys, prob.x0)])
+    y0, _ = _gait_start(cfg)
+    known = [(prob.x0.copy(), y0)]
+    state = {"evals": 0, "rollouts": 0, "best": math.inf}
+    path = []
+
+    def f(x):
+        x = np.clip(np.asarray(x, float), prob.lo, prob.hi)
+        state["evals"] += 1
+        near = min(known, key=lambda k: float(np.linalg.norm(r * (k[0] - x))))
+        walk = study_walk(cfg, prob.keys, near[0], near[1], x, r)
+        state["rollouts"] += len(walk)
+        for p in walk:
+            if p["outcome"] == "periodic":
+                known.append((np.asarray(p["x"]), p["y"]))
+        last = walk[-1]
+        if last["outcome"] != "periodic":
+            val, length, period = prob.penalty, None, None
+        else:
+            length, period = last["step_length"], last["step_period"]
+            val = prob.objective(x, length, period)
+        if val < state["best"]:
+            state["best"] = val
+            path.append(_entry(prob, x, val, length, period, state["evals"], t0))
+            if progress:
+                progress(f"evaluation {state['evals']}: f = {val:.6g} at "
+                         + ", ".join(f"{n} = {v:.6g}" for n, v in zip(prob.names, x)))
+        return val
+
+    span = prob.hi - prob.lo
+    simplex = [prob.x0]
+    for i in range(len(prob.x0)):  # 5 % of the range along each variable, inwards
+        x = prob.x0.copy()
+        step = 0.05 * span[i]
+        x[i] = x[i] + step if x[i] + step <= prob.hi[i] else x[i] - step
+        simplex.append(x)
+    minimize(f, prob.x0, method="Nelder-Mead", bounds=list(zip(prob.lo, prob.hi)),
+             options={"maxfev": prob.max_evals, "initial_simplex": np.array(simplex),
+                      "xatol": 1e-4 * float(span.min()), "fatol": 1e-10})
+    best = path[-1]
+    return {"walker": cfg.walker.name, "method": "nelder-mead", "path": path,
+            "optimum": best, "evaluations": state["evals"],
+            "rollouts": state["rollouts"], "wall_s": time.perf_counter() - t0,
+            "found": best["step_length"] is not None}
+
+
+# -- gradient through the differentiable fixed point -----------------------------------
+
+
+def _evaluator(cfg, prob: Problem, opts):
+    """jit of (u, s) -> (F, dF/d(u, s), g, dg/d(u, s)); s the variables scaled to
+    [0, 1] over their bounds, g = (step length, step period)."""
+    perm = jnp.asarray(mirror_permutation(cfg.model().structure))
+    lo, span = jnp.asarray(prob.lo), jnp.asarray(prob.hi - prob.lo)
+    n = cfg.walker.n_q * 2 - 1
+
+    def fg(z):
+        u, s = z[:n], z[n:]
+        x = lo + span * s
+        model = _with(cfg, dict(zip(prob.keys, x)))
+        res = rollout(model, jnp.concatenate([jnp.zeros(1, z.dtype), u]), opts, DSLF)
+        out = jnp.concatenate([res.section_y[1][perm][1:] - u,
+                               jnp.stack([res.step_length[1], res.step_period[1]])])
+        return out, out
+
+    @jax.jit
+    def ev(z):
+        jac, out = jax.jacfwd(fg, has_aux=True)(z)
+        return out[:n], jac[:n], out[n:], jac[n:]
+
+    return lambda u, s: jax.device_get(ev(jnp.concatenate([jnp.asarray(u, float),
+                                                          jnp.asarray(s, float)])))
+
+
+def gradient_design(cfg, prob: Problem | None = None, *, tol: float = 1e-10,
+                    newton_max: int = 8, progress=None) -> dict:
+    """Minimise the objective by Levenberg-Marquardt on the fixed point's
+    metrics with implicit-function derivatives (module doc). Returns the dict of
+    [`nelder_mead`][] (`evaluations` counts step-map evaluations with their
+    Jacobians, `rollouts` the study walks' rollouts) plus `gradient` (df/dx at
+    the optimum), `multipliers` and `stable` of the optimum's gait."""
+    prob = prob or design_problem(cfg)
+    t0 = time.perf_counter()
+    y0, period = _gait_start(cfg)
+    ev = _evaluator(cfg, prob, step_options(cfg.options, period))
+    n = y0.size - 1
+    span = prob.hi - prob.lo
+    r = np.array([sensitivity(cfg, k, x) for k, x in zip(prob.keys, prob.x0)])
+    state = {"evals": 0, "rollouts": 0}
+    w = np.array([prob.slope_weight * span[i] if k == "slope_deg" else 0.0
+                  for i, k in enumerate(prob.keys)])  # d(w gamma)/ds
+
+    def solve(u, s):
+        """Newton on P(u; s) = u from u; (u*, the evaluation there) or None."""
+        for _ in range(newton_max + 1):
+            fz, jf, g, jg = ev(u, s)
+            state["evals"] += 1
+            if not (np.all(np.isfinite(jf)) and np.all(np.isfinite(jg))):
+                return None
+            if np.linalg.norm(fz) < tol:
+                return u, (fz, jf, g, jg)
+            try:
+                u = u - np.linalg.solve(jf[:, :n], fz)  # dF/du = dP/du - I
+            except np.linalg.LinAlgError:
+                return None
+        return None
+
+    def at(s, u_from, x_from):
+        sol = solve(u_from, s)
+        if sol is None:  # too far for Newton: the study's walk, then Newton
+            x = prob.lo + span * s
+            walk = study_walk(cfg, prob.keys, x_from, np.concatenate([[0.0], u_from]),
+                              x, r)
+            state["rollouts"] += len(walk)
+            if walk[-1]["outcome"] != "periodic":
+                return None
+            sol = solve(walk[-1]["y"][1:], s)
+        if sol is None:
+            return None
+        u, (fz, jf, g, jg) = sol
+        du_ds = -np.linalg.solve(jf[:, :n], jf[:, n:])  # (dP/du - I)^-1 dP/ds
+        dg_ds = jg[:, n:] + jg[:, :n] @ du_ds  # total derivative (implicit function)
+        res = g - np.array([prob.step_length, prob.step_period])
+        x = prob.lo + span * s
+        f = prob.objective(x, g[0], g[1])
+        grad = 2.0 * dg_ds.T @ res + w
+        return {"u": u, "s": s, "x": x, "f": f, "g": g, "res": res, "jr": dg_ds,
+                "grad": grad, "jac": jf}
+
+    s = (prob.x0 - prob.lo) / span
+    cur = at(s, y0[1:], prob.x0)
+    if cur is None:
+        raise ConfigError(f"{cfg.path}: Newton on the step map does not converge from "
+                          "the config's gait")
+    path = [_entry(prob, cur["x"], cur["f"], float(cur["g"][0]), float(cur["g"][1]),
+                   state["evals"], t0)]
+    mu = 1e-3 * float(np.trace(2 * cur["jr"].T @ cur["jr"])) + 1e-12
+    for it in range(prob.iterations):
+        h = 2.0 * cur["jr"].T @ cur["jr"]
+        step = None
+        for _ in range(12):
+            ds = -np.linalg.solve(h + mu * np.eye(h.shape[0]), cur["grad"])
+            s_new = np.clip(cur["s"] + ds, 0.0, 1.0)
+            if np.linalg.norm(s_new - cur["s"]) < 1e-12:
+                break
+            new = at(s_new, cur["u"], cur["x"])
+            if new is not None and new["f"] < cur["f"]:
+                step = new
+                mu = max(mu / 3.0, 1e-15)
+                break
+            mu *= 4.0
+        if step is None:
+            break
+        cur = step
+        path.append(_entry(prob, cur["x"], cur["f"], float(cur["g"][0]),
+                           float(cur["g"][1]), state["evals"], t0))
+        if progress:
+            progress(f"iteration {it + 1}: f = {cur['f']:.6g} at "
+                     + ", ".join(f"{nm} = {v:.6g}" for nm, v in zip(prob.names, cur["x"])))
+        free = ~(((cur["s"] <= 0) & (cur["grad"] > 0)) | ((cur["s"] >= 1) & (cur["grad"] < 0)))
+        if np.linalg.norm(cur["grad"][free]) < 1e-9 or abs(path[-2]["objective"]
+                                                            - cur["f"]) < 1e-14:
+            break
+    m = _multipliers(cur["jac"][:, :n])
+    return {"walker": cfg.walker.name, "method": "gradient", "path": path,
+            "optimum": path[-1], "evaluations": state["evals"],
+            "rollouts": state["rollouts"], "wall_s": time.perf_counter() - t0,
+            "found": True,
+            "gradient": dict(zip(prob.names, map(float, cur["grad"] / span))),
+            "multipliers": [[float(v.real), float(v.imag)] for v in m],
+            "stable": _unstable(m) == 0}
+
+
+def save_design(result: dict, stem: str) -> list[str]:
+    """Write an optimisation result as `stem.json` (all of it) and `stem.csv` (the
+    path: one row per new best point), each whole or not at all."""
+    import csv
+    import io
+
+    from . import _io
+
+    names = list(result["path"][0]["x"])
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["evaluations", *names, "objective", "step_length", "step_period",
+                "wall_s"])
+    for p in result["path"]:
+        w.writerow([p["evaluations"], *p["x"].values(), p["objective"],
+                    "" if p["step_length"] is None else p["step_length"],
+                    "" if p["step_period"] is None else p["step_period"], p["wall_s"]])
+    with _io.atomic_path(stem + ".csv") as tmp:
+        with open(tmp, "w") as f:
+            f.write(buf.getvalue())
+    _io.write_json(stem + ".json", result)
+    return [stem + ".csv", stem + ".json"]

@@ -1,0 +1,119 @@
+"""Continuation in a parameter: the branch reproduces the gaits that rollouts find
+at intermediate values, the study's scheme walks its scaled steps and declares a
+failure, the command writes its table, and bad input is refused."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+import jaxwalk as jw
+from jaxwalk._cli import main, print_branch
+from jaxwalk._config import load_config
+from jaxwalk._continuation import save_branch
+
+TARGET = 2.6  # deg: the compass config's slope is 2.05
+
+
+@pytest.fixture(scope="module")
+def branch():
+    cfg = load_config("configs/compass.toml")
+    return cfg, jw.arclength_continuation(cfg, "slope_deg", TARGET)
+
+
+def test_branch_reaches_the_target_with_converged_stable_points(branch):
+    _, r = branch
+    assert r["reached"] and r["param"] == "ground.slope_deg"
+    lam = [p["param"] for p in r["points"]]
+    assert lam[0] == pytest.approx(2.05) and lam[-1] == pytest.approx(TARGET, abs=1e-12)
+    assert np.all(np.diff(lam) > 0)  # no fold on this stretch
+    assert len(lam) >= 4  # steps of at most 0.3 in (u, w), w in [0, 1]
+    for p in r["points"]:
+        assert p["residual"] < 1e-9 and p["stable"] and p["max_modulus"] < 1
+    assert r["events"] == []
+
+
+def test_branch_reproduces_the_rollout_gait_at_an_intermediate_slope(branch):
+    cfg, r = branch
+    mid = r["points"][len(r["points"]) // 2]
+    assert 2.05 < mid["param"] < TARGET
+    # The gait a rollout from the config's own initial state walks into at that
+    # slope (what a cell map finds), periodic by the study's test (std of the
+    # speed < 5e-5 m/s over 5 steps): the branch's fixed point is its limit, so
+    # they agree to a few times that test's tolerance.
+    sim = load_config("configs/compass.toml", [f"ground.slope_deg={mid['param']!r}"])
+    walk = jw.simulate(sim.model(), sim.initial_state(), sim.options)
+    assert jw.OUTCOME_NAMES[int(walk.outcome)] == "periodic"
+    assert float(walk.gait_speed) == pytest.approx(mid["speed"], abs=2e-4)
+    assert float(walk.gait_period) == pytest.approx(mid["step_period"], abs=2e-4)
+
+
+def test_study_scheme_declares_a_failure(branch):
+    cfg, _ = branch
+    # A passive walker cannot walk on level ground: the walk to 0 deg stops at
+    # the first point whose rollout is not periodic, and the target has no gait.
+    s = jw.study_continuation(cfg, "slope_deg", 0.0, sensitivity_value=1.0)
+    assert not s["reached"] and s["failed_at"] is not None
+    outcomes = [p["outcome"] for p in s["points"]]
+    assert outcomes[-1] != "periodic" and set(outcomes[:-1]) <= {"periodic"}
+    assert s["failed_at"] == s["points"][-1]["param"]
+
+
+def test_continue_command_runs_the_study_scheme(branch, tmp_path, capsys):
+    _, r = branch
+    code = main(["continue", "configs/compass.toml", "--param", "slope_deg", "--to",
+                 str(TARGET), "--method", "study", "--sensitivity", "4",
+                 "--out", str(tmp_path)])
+    out, err = capsys.readouterr()
+    assert code == 0, err
+    assert "reached the target" in out and "ground.slope_deg" in out
+    s = json.loads((tmp_path / "continue_study_slope_deg.json").read_text())
+    # d = 4 * 0.55 = 2.2 > 1: ceil(d) + 1 = 4 points from the start, the start
+    # itself known: 3 rollouts, evenly spaced, the last at the target.
+    assert s["distance"] == pytest.approx(2.2)
+    assert [p["param"] for p in s["points"]] == pytest.approx(
+        list(np.linspace(2.05, TARGET, 4)[1:]))
+    assert s["reached"] and s["failed_at"] is None
+    # its gait at the target is the branch's end (periodicity argument above)
+    assert s["points"][-1]["speed"] == pytest.approx(r["points"][-1]["speed"], abs=2e-4)
+    with open(tmp_path / "continue_study_slope_deg.csv") as f:
+        rows = list(csv.reader(f))
+    assert rows[0][0] == "ground.slope_deg" and len(rows) == 4
+    assert float(rows[-1][0]) == pytest.approx(TARGET)
+    assert (tmp_path / "continue_study_slope_deg.png").stat().st_size > 0
+    assert not list(tmp_path.glob(".*"))  # no temporary files left
+
+
+def test_branch_files_and_table(branch, tmp_path, capsys):
+    _, r = branch
+    paths = save_branch(r, str(tmp_path / "b"))
+    assert [p.rsplit(".", 1)[1] for p in paths] == ["csv", "json", "png"]
+    with open(paths[0]) as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == len(r["points"])
+    assert float(rows[-1]["max_modulus"]) == pytest.approx(r["points"][-1]["max_modulus"])
+    print_branch(r)
+    out = capsys.readouterr().out
+    assert "branch: reached the target" in out
+    assert len(out.splitlines()) == 3 + len(r["points"])
+
+
+@pytest.mark.parametrize("argv, key", [
+    (["--param", "spring", "--to", "1"], "no such parameter"),
+    (["--param", "case", "--to", "2"], "not a continuous parameter"),
+    (["--param", "slope_deg", "--to", "60"], "ground.slope_deg = 60.0"),
+    (["--param", "params.rho", "--to", "0.5"], "must be < params.l"),
+    (["--param", "params.b", "--to", "0.2", "--set", "params.case=2"], "derived"),
+    (["--param", "slope_deg", "--to", "2.05"], "nothing to continue"),
+    (["--param", "slope_deg", "--to", "3", "--step", "5"], "--step"),
+    (["--param", "slope_deg", "--to", "3", "--set", "initial.omega_left_leg=3.0"],
+     "reaches no periodic gait"),
+])
+def test_continue_bad_input(tmp_path, capsys, argv, key):
+    code = main(["continue", "configs/compass.toml", *argv, "--out", str(tmp_path)])
+    out, err = capsys.readouterr()
+    assert code == 2 and out == ""
+    errors = [line for line in err.splitlines() if "error" in line]
+    assert len(errors) == 1 and key in errors[0], err
+    assert not list(tmp_path.iterdir())  # nothing written

@@ -1,0 +1,67 @@
+"""Gait design: Nelder-Mead over the study's walks and the gradient method through
+the differentiable fixed point reach the same optimum; bad [optimize] sections
+are refused."""
+
+import json
+
+import pytest
+
+from jaxwalk._cli import main
+from jaxwalk._config import load_config
+from jaxwalk._design import design_problem
+
+SLOPE = 2.6  # deg: the compass config's [optimize] targets are its gait there
+
+
+@pytest.mark.slow
+def test_both_methods_find_the_slope_of_the_target_gait(tmp_path, capsys):
+    code = main(["optimize", "configs/compass.toml", "--json", "--out", str(tmp_path)])
+    out, err = capsys.readouterr()
+    assert code == 0, err
+    r = json.loads(out)
+    nm, gr = r["nelder-mead"], r["gradient"]
+    # The targets are the gait at 2.6 deg rounded to 1e-4 m and 1e-4 s: the
+    # optimum lies within 2e-3 deg of 2.6 (the metrics change by ~4e-3 m and
+    # 1e-3 s per degree) for both methods.
+    for res in (nm, gr):
+        assert res["found"]
+        assert res["optimum"]["x"]["ground.slope_deg"] == pytest.approx(SLOPE, abs=2e-3)
+        assert res["optimum"]["objective"] < 1e-8
+        objectives = [p["objective"] for p in res["path"]]
+        assert all(b < a for a, b in zip(objectives, objectives[1:]))  # new bests only
+    assert gr["stable"] and gr["rollouts"] == 0  # Newton from point to point
+    # the gradient method needs far fewer step-map evaluations than Nelder-Mead
+    # needs rollouts (measured 16 against 30)
+    assert gr["evaluations"] < nm["rollouts"]
+    assert (tmp_path / "optimize_gradient.csv").read_text().count("\n") == len(gr["path"]) + 1
+    assert json.loads((tmp_path / "optimize_nelder_mead.json").read_text()) == nm
+
+
+def test_the_flat_foot_config_states_the_studys_objective():
+    prob = design_problem(load_config("configs/flatfoot.toml"))
+    assert prob.names == ("ground.slope_deg", "params.k_a", "params.k_h")
+    assert (prob.step_length, prob.step_period, prob.slope_weight, prob.penalty) == (
+        1.25, 1.0, 1e-4, 100.0)
+    assert list(prob.x0) == [1.567, 364.73, 109.15]
+    # f = (l - 1.25)^2 + (T - 1)^2 + 1e-4 gamma_deg
+    assert prob.objective(prob.x0, 1.30, 0.9) == pytest.approx(
+        0.05**2 + 0.1**2 + 1e-4 * 1.567)
+
+
+@pytest.mark.parametrize("variables, key", [
+    ("{ spring = { lo = 1.0, hi = 2.0 } }", "no such parameter"),
+    ("{ slope_deg = { lo = 3.0, hi = 1.0 } }", "lo = 3.0 must be < hi = 1.0"),
+    ("{ slope_deg = { lo = 2.5, hi = 3.0 } }", "outside [2.5, 3.0]"),
+    ("{ slope_deg = { lo = 1.0, hi = 60.0 } }", "ground.slope_deg = 60.0"),
+    ("{ slope_deg = { lo = 1.0 } }", "must be { lo = ..., hi = ... }"),
+    ("{ case = { lo = 0, hi = 2 } }", "not a continuous parameter"),
+    ("{}", "no design variables"),
+])
+def test_optimize_bad_input(tmp_path, capsys, variables, key):
+    code = main(["optimize", "configs/compass.toml", "--set",
+                 f"optimize.variables={variables}", "--out", str(tmp_path)])
+    out, err = capsys.readouterr()
+    assert code == 2 and out == ""
+    errors = [line for line in err.splitlines() if "error" in line]
+    assert len(errors) == 1 and key in errors[0], err
+    assert not list(tmp_path.iterdir())  # nothing written
