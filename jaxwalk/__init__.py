@@ -15,6 +15,9 @@ from ._contact import friction_coefficient as friction_coefficient
 from ._contact import normal_force as normal_force
 from ._continuation import arclength_continuation as arclength_continuation
 from ._continuation import study_continuation as study_continuation
+from ._design import design_problem as design_problem
+from ._design import gradient_design as gradient_design
+from ._design import nelder_mead as nelder_mead
 from ._dynamics import Gates as Gates
 from ._dynamics import accelerations as accelerations
 from ._dynamics import kinetic_energy as kinetic_energy

@@ -8,6 +8,7 @@
     jaxwalk refine INPUT [--set section.key=value ...] [--json] [--iterations N]
     jaxwalk continue CONFIG --param NAME --to VALUE [--method arclength|study] [--json]
     jaxwalk optimize CONFIG [--method nelder-mead|gradient|both] [--json] [--out DIR]
+    jaxwalk sweep CONFIG [--set section.key=value ...] [--json] [--out DIR]
     jaxwalk keys WALKER
 
 Results go to stdout (a table, or one JSON object with `--json`); logs and progress
@@ -464,6 +465,39 @@ def cmd_optimize(args) -> int:
     return 0
 
 
+def cmd_sweep(args) -> int:
+    import os
+
+    from ._config import load_config, resolve_path
+    from ._sweep import save_sweep, sweep, sweep_points
+
+    cfg = load_config(resolve_path(args.config), args.set)
+    name, values, start, _ = sweep_points(cfg)  # bad input before any work
+    out = _results_dir(cfg, args.out)
+    _log(f"{cfg.walker.name}: sweep of {name} over {len(values)} values (each from the "
+         f"{'previous gait' if start == 'previous' else 'initial state'}) ...")
+    r = sweep(cfg, progress=_log)
+    stem = os.path.join(out, f"sweep_{name.rpartition('.')[2]}")
+    save_sweep(r, stem)
+    _log(f"wrote {stem}.csv, {stem}.json and {stem}.png")
+    if args.json:
+        print(json.dumps(r))
+        return 0
+    heads = list(cfg.walker.headline)
+    print(f"walker: {r['walker']}   sweep of {name}")
+    print(f"{name:>18} {'outcome':>9} {'speed':>8} {'length':>8} {'period':>8} "
+          f"{'mCOT':>8} {'Froude':>7} " + " ".join(f"{h:>8}" for h in heads))
+    for p in r["points"]:
+        def num(k, f=".4f"):
+            return format(p[k], f) if p.get(k) is not None else "-"
+        print(f"{p['value']!s:>18} {p['outcome']:>9} {num('speed'):>8} "
+              f"{num('step_length'):>8} {num('step_period'):>8} {num('mcot'):>8} "
+              f"{num('froude', '.3f'):>7} " + " ".join(f"{num(h):>8}" for h in heads))
+    if r["length_exponent"] is not None:
+        print(f"step length ~ speed^{r['length_exponent']:.3f} over the gaits")
+    return 0
+
+
 def cmd_keys(args) -> int:
     from ._config import ConfigError, describe_keys
     from .walkers import WALKERS
@@ -579,6 +613,12 @@ def build_parser() -> argparse.ArgumentParser:
                     "(default)")
     sp.add_argument("--out", help="results folder (default results/CONFIG_NAME)")
     sp.set_defaults(func=cmd_optimize)
+
+    sp = sub.add_parser("sweep", help="the gait, mCOT and Froude number at each value of "
+                        "the config's [sweep] parameter")
+    common(sp)
+    sp.add_argument("--out", help="results folder (default results/CONFIG_NAME)")
+    sp.set_defaults(func=cmd_sweep)
 
     sp = sub.add_parser("keys", help="list every config key of a walker")
     sp.add_argument("walker")

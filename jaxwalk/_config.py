@@ -117,9 +117,20 @@ OPTIMIZE_KEYS = {
                         check=lambda v: v >= 1, allowed=">= 1", kind=int),
 }
 
+SWEEP_KEYS = {
+    "param": Param("", "-", "the parameter to sweep (key or section.key)", kind=str),
+    "values": Param([], "-", "its values, in order", kind=list),
+    "start": Param("nearest", "-", "each value's rollout starts from the gait of the "
+                   "nearest value solved so far (nearest), of the previous value "
+                   "(previous), or from the config's initial state (config)",
+                   check=lambda v: v in ("nearest", "previous", "config"),
+                   allowed="nearest | previous | config", kind=str),
+}
+
 # Sections of the studies, read by their commands: [grid] is checked against the
 # walker by `jaxwalk cellmap` (its keys are the walker's initial variables).
-STUDY_SECTIONS = {"grid": None, "cellmap": CELLMAP_KEYS, "optimize": OPTIMIZE_KEYS}
+STUDY_SECTIONS = {"grid": None, "cellmap": CELLMAP_KEYS, "optimize": OPTIMIZE_KEYS,
+                  "sweep": SWEEP_KEYS}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -418,6 +429,7 @@ def describe_keys(walker_name: str) -> str:
     }
     sections["cellmap"] = CELLMAP_KEYS
     sections["optimize"] = OPTIMIZE_KEYS
+    sections["sweep"] = SWEEP_KEYS
     for sec, spec in sections.items():
         for key, p in spec.items():
             default = "required" if p.default is None and p.kind is not list else p.default

@@ -744,3 +744,43 @@ def branch(result: dict, out: str) -> str:
     fig.suptitle(f"{result['walker']} walker: gait continued in {result['param']} ({how})")
     fig.tight_layout()
     return _save(fig, out)
+
+
+def sweep(result: dict, out: str) -> str:
+    """A parameter sweep (`jaxwalk sweep`): speed and step period against the
+    swept value (values without a gait marked on the axis), and mCOT against
+    Froude number over the gaits."""
+    plt = _plt()
+    pts = result["points"]
+    if all(isinstance(p["value"], int | float) for p in pts):
+        pts = sorted(pts, key=lambda p: p["value"])
+    gaits = [p for p in pts if p["outcome"] == "periodic"]
+    fig, axes = plt.subplots(1, 3, figsize=(13, 4))
+    labels = [str(p["value"]) for p in pts]
+    numeric = all(isinstance(p["value"], int | float) for p in pts)
+    xs = [p["value"] for p in pts] if numeric else list(range(len(pts)))
+    xg = [x for x, p in zip(xs, pts) if p["outcome"] == "periodic"]
+    for ax, key, label in zip(axes[:2], ("speed", "step_period"),
+                              ("speed (m/s)", "step period (s)")):
+        ax.plot(xg, [p[key] for p in gaits], "o-", color=GAIT_COLOURS[0])
+        for x, p in zip(xs, pts):
+            if p["outcome"] != "periodic":
+                ax.axvline(x, color=GAIT_COLOURS[2], ls=":", lw=1.2)
+        ax.set_xlabel(result["param"])
+        ax.set_ylabel(label)
+        if not numeric:
+            ax.set_xticks(xs, labels)
+    ax = axes[2]
+    ax.plot([p["froude"] for p in gaits], [p["mcot"] for p in gaits], "o",
+            color=GAIT_COLOURS[1])
+    ax.ticklabel_format(useOffset=False)
+    for p in gaits:
+        ax.annotate(str(p["value"]), (p["froude"], p["mcot"]), textcoords="offset points",
+                    xytext=(4, 3), fontsize=8)
+    ax.set_xlabel("Froude number v / sqrt(g l)")
+    ax.set_ylabel("mCOT")
+    fig.suptitle(f"{result['walker']} walker: sweep of {result['param']}"
+                 + (f" (step length ~ v^{result['length_exponent']:.2f})"
+                    if result.get("length_exponent") is not None else ""))
+    fig.tight_layout()
+    return _save(fig, out)
