@@ -240,26 +240,56 @@ def study_continuation(cfg, name: str, to: float, *, sensitivity_value=None,
 # -- pseudo-arclength ------------------------------------------------------------------
 
 
-def _evaluator(cfg, target: Target, opts):
-    """jit of z = (u, w) -> (F, dF/dz, metrics): F = P(u; lambda(w)) - u, metrics
-    (speed, step length, step period) of that step."""
+def parametric_map(cfg, keys, lo, span, opts):
+    """The step map with parameters: a function of z = (u, s), u the left
+    footfall without the hip's x, s the parameters `keys` scaled as
+    x = lo + span * s, returning (F, dF/dz, g, dg/dz) as numpy arrays, F = P(u; x)
+    - u and g = (speed, step length, step period) of that step; one `jax.jacfwd`
+    through the rollout gives both Jacobians (compiled once per call of this
+    function)."""
     perm = jnp.asarray(mirror_permutation(cfg.model().structure))
-    span = target.to - target.start
+    lo, span = jnp.asarray(lo, dtype=float), jnp.asarray(span, dtype=float)
+    n = 2 * cfg.walker.n_q - 1
 
-    def f(z):
-        u, w = z[:-1], z[-1]
-        model = _with(cfg, {target.key: target.start + span * w})
+    def fg(z):
+        u, x = z[:n], lo + span * z[n:]
+        model = _with(cfg, dict(zip(keys, x)))
         res = rollout(model, jnp.concatenate([jnp.zeros(1, z.dtype), u]), opts, DSLF)
-        fz = res.section_y[1][perm][1:] - u
-        metrics = jnp.stack([res.step_speed[1], res.step_length[1], res.step_period[1]])
-        return fz, (fz, metrics)
+        out = jnp.concatenate([
+            res.section_y[1][perm][1:] - u,
+            jnp.stack([res.step_speed[1], res.step_length[1], res.step_period[1]])])
+        return out, out
 
     @jax.jit
     def ev(z):
-        jac, (fz, metrics) = jax.jacfwd(f, has_aux=True)(z)
-        return fz, jac, metrics
+        jac, out = jax.jacfwd(fg, has_aux=True)(z)
+        return out[:n], jac[:n], out[n:], jac[n:]
 
     return lambda z: jax.device_get(ev(jnp.asarray(z, dtype=float)))
+
+
+NOISE_MAX = 1e-3  # a residual floor above this is no fixed point at all
+
+
+def noisy_tolerance(cfg, floor: float, progress=None) -> float:
+    """Newton's tolerance on a step map that is smooth only to `floor` (its
+    residual stalls there: the integration tolerance's doing), 3 x the floor."""
+    tol = 3.0 * floor
+    if progress:
+        progress(f"the step map is smooth to about {floor:.1e} at integrate.rtol = "
+                 f"{cfg.options.rtol:g}: Newton stops at |P(u) - u| < {tol:.1e} (tighten "
+                 "integrate.rtol and integrate.atol for sharper fixed points)")
+    return tol
+
+
+def no_convergence(cfg, residual: float, tol: float) -> str:
+    """The error of a fixed point that Newton cannot sharpen from the config's
+    gait: the step map is smooth only to the integration tolerance."""
+    return (f"{cfg.path}: Newton on the step map does not converge from the config's "
+            f"gait (|P(u) - u| = {residual:.1e} after the last iteration, {tol:g} "
+            "needed); the map is smooth only to the integration tolerance: tighten "
+            f"integrate.rtol and integrate.atol (now {cfg.options.rtol:g}, "
+            f"{cfg.options.atol:g})")
 
 
 def _null(jac, previous=None):
@@ -308,14 +338,22 @@ def arclength_continuation(cfg, name: str, to: float, *, ds: float = 0.1,
         raise ConfigError(f"--max-points {max_points}: must be >= 1")
     y, period = _gait_start(cfg)
     opts = step_options(cfg.options, period)
-    ev = _evaluator(cfg, target, opts)
+    step_map = parametric_map(cfg, [target.key], [target.start],
+                              [target.to - target.start], opts)
+
+    def ev(z):
+        fz, jac, metrics, _ = step_map(z)
+        return fz, jac, metrics
     span = target.to - target.start
+
+    last = {"residual": math.nan, "best": math.inf}
 
     def correct(zp, t):
         z = zp.copy()
         for k in range(newton_max + 1):
             fz, jac, metrics = ev(z)
-            res = float(np.linalg.norm(fz))
+            res = last["residual"] = float(np.linalg.norm(fz))
+            last["best"] = min(last["best"], res)
             if not np.all(np.isfinite(jac)) or not math.isfinite(res):
                 return None
             if res < tol:
@@ -332,9 +370,11 @@ def arclength_continuation(cfg, name: str, to: float, *, ds: float = 0.1,
 
     e_w = np.eye(y.size)[-1]  # y has n + 1 entries: (x, u); z = (u, w) the same
     first = correct(np.concatenate([y[1:], [0.0]]), e_w)
+    if first is None and last["best"] < NOISE_MAX:
+        tol = noisy_tolerance(cfg, last["best"], progress)
+        first = correct(np.concatenate([y[1:], [0.0]]), e_w)
     if first is None:
-        raise ConfigError(f"{cfg.path}: Newton on the step map does not converge from "
-                          "the config's gait")
+        raise ConfigError(no_convergence(cfg, last["residual"], tol))
     points, events = [], []
 
     def record(sol, event):
@@ -403,7 +443,7 @@ def arclength_continuation(cfg, name: str, to: float, *, ds: float = 0.1,
             ds = min(1.5 * ds, ds_max)
     return {"walker": cfg.walker.name, "method": "arclength", "param": target.name,
             "start": target.start, "to": target.to, "points": points,
-            "reached": reached, "end": end, "events": events}
+            "reached": reached, "end": end, "events": events, "tol": tol}
 
 
 def branch_table(result: dict) -> list[list]:

@@ -34,24 +34,23 @@ import dataclasses
 import math
 import time
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
 from ._config import ConfigError
 from ._continuation import (
+    NOISE_MAX,
     _gait_start,
     _multipliers,
     _unstable,
-    _with,
     check_values,
+    no_convergence,
+    noisy_tolerance,
+    parametric_map,
     resolve_param,
     sensitivity,
     study_walk,
 )
-from ._rollout import rollout
-from ._stepmap import mirror_permutation, step_options
-from ._strategies import DSLF
+from ._stepmap import step_options
 
 
 @dataclasses.dataclass(frozen=True)
@@ -187,31 +186,6 @@ def nelder_mead(cfg, prob: Problem | None = None, *, progress=None) -> dict:
 # -- gradient through the differentiable fixed point -----------------------------------
 
 
-def _evaluator(cfg, prob: Problem, opts):
-    """jit of (u, s) -> (F, dF/d(u, s), g, dg/d(u, s)); s the variables scaled to
-    [0, 1] over their bounds, g = (step length, step period)."""
-    perm = jnp.asarray(mirror_permutation(cfg.model().structure))
-    lo, span = jnp.asarray(prob.lo), jnp.asarray(prob.hi - prob.lo)
-    n = cfg.walker.n_q * 2 - 1
-
-    def fg(z):
-        u, s = z[:n], z[n:]
-        x = lo + span * s
-        model = _with(cfg, dict(zip(prob.keys, x)))
-        res = rollout(model, jnp.concatenate([jnp.zeros(1, z.dtype), u]), opts, DSLF)
-        out = jnp.concatenate([res.section_y[1][perm][1:] - u,
-                               jnp.stack([res.step_length[1], res.step_period[1]])])
-        return out, out
-
-    @jax.jit
-    def ev(z):
-        jac, out = jax.jacfwd(fg, has_aux=True)(z)
-        return out[:n], jac[:n], out[n:], jac[n:]
-
-    return lambda u, s: jax.device_get(ev(jnp.concatenate([jnp.asarray(u, float),
-                                                          jnp.asarray(s, float)])))
-
-
 def gradient_design(cfg, prob: Problem | None = None, *, tol: float = 1e-10,
                     newton_max: int = 8, progress=None) -> dict:
     """Minimise the objective by Levenberg-Marquardt on the fixed point's
@@ -222,11 +196,17 @@ def gradient_design(cfg, prob: Problem | None = None, *, tol: float = 1e-10,
     prob = prob or design_problem(cfg)
     t0 = time.perf_counter()
     y0, period = _gait_start(cfg)
-    ev = _evaluator(cfg, prob, step_options(cfg.options, period))
+    step_map = parametric_map(cfg, prob.keys, prob.lo, prob.hi - prob.lo,
+                              step_options(cfg.options, period))
+
+    def ev(u, s):  # metrics g = (step length, step period)
+        fz, jf, g, jg = step_map(np.concatenate([u, s]))
+        return fz, jf, g[1:], jg[1:]
     n = y0.size - 1
     span = prob.hi - prob.lo
     r = np.array([sensitivity(cfg, k, x) for k, x in zip(prob.keys, prob.x0)])
-    state = {"evals": 0, "rollouts": 0}
+    state = {"evals": 0, "rollouts": 0, "residual": math.nan, "best": math.inf,
+             "tol": tol}
     w = np.array([prob.slope_weight * span[i] if k == "slope_deg" else 0.0
                   for i, k in enumerate(prob.keys)])  # d(w gamma)/ds
 
@@ -235,9 +215,11 @@ def gradient_design(cfg, prob: Problem | None = None, *, tol: float = 1e-10,
         for _ in range(newton_max + 1):
             fz, jf, g, jg = ev(u, s)
             state["evals"] += 1
+            state["residual"] = float(np.linalg.norm(fz))
+            state["best"] = min(state["best"], state["residual"])
             if not (np.all(np.isfinite(jf)) and np.all(np.isfinite(jg))):
                 return None
-            if np.linalg.norm(fz) < tol:
+            if np.linalg.norm(fz) < state["tol"]:
                 return u, (fz, jf, g, jg)
             try:
                 u = u - np.linalg.solve(jf[:, :n], fz)  # dF/du = dP/du - I
@@ -269,9 +251,11 @@ def gradient_design(cfg, prob: Problem | None = None, *, tol: float = 1e-10,
 
     s = (prob.x0 - prob.lo) / span
     cur = at(s, y0[1:], prob.x0)
+    if cur is None and state["best"] < NOISE_MAX:
+        state["tol"] = noisy_tolerance(cfg, state["best"], progress)
+        cur = at(s, y0[1:], prob.x0)
     if cur is None:
-        raise ConfigError(f"{cfg.path}: Newton on the step map does not converge from "
-                          "the config's gait")
+        raise ConfigError(no_convergence(cfg, state["residual"], state["tol"]))
     path = [_entry(prob, cur["x"], cur["f"], float(cur["g"][0]), float(cur["g"][1]),
                    state["evals"], t0)]
     mu = 1e-3 * float(np.trace(2 * cur["jr"].T @ cur["jr"])) + 1e-12
@@ -308,7 +292,7 @@ def gradient_design(cfg, prob: Problem | None = None, *, tol: float = 1e-10,
             "found": True,
             "gradient": dict(zip(prob.names, map(float, cur["grad"] / span))),
             "multipliers": [[float(v.real), float(v.imag)] for v in m],
-            "stable": _unstable(m) == 0}
+            "stable": _unstable(m) == 0, "tol": state["tol"]}
 
 
 def save_design(result: dict, stem: str) -> list[str]:
