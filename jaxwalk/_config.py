@@ -107,6 +107,8 @@ OPTIMIZE_KEYS = {
                        allowed="a table of { lo, hi }", kind=dict),
     "step_length": Param(1.25, "m", "target step length", **positive()),
     "step_period": Param(1.0, "s", "target step period", **positive()),
+    "stride": Param(False, "-", "the targets are a stride's (two steps, a left footfall "
+                    "to the next), as the study's 1.25 m in 1 s", kind=bool),
     "slope_weight": Param(1e-4, "1/deg", "weight of the slope (deg) in the objective",
                           check=lambda v: v >= 0, allowed=">= 0"),
     "penalty": Param(100.0, "-", "objective where no periodic gait is found",

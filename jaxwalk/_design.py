@@ -65,15 +65,19 @@ class Problem:
     x0: np.ndarray
     step_length: float
     step_period: float
+    stride: bool
     slope_weight: float
     penalty: float
     max_evals: int
     iterations: int
 
     def objective(self, x, length, period) -> float:
+        """f at x for a gait of one step's `length` and `period` (doubled when the
+        targets are a stride's: a period-one gait's two steps are alike)."""
+        k = 2.0 if self.stride else 1.0
         slope = dict(zip(self.keys, x)).get("slope_deg", 0.0)
-        return float((length - self.step_length) ** 2 + (period - self.step_period) ** 2
-                     + self.slope_weight * slope)
+        return float((k * length - self.step_length) ** 2
+                     + (k * period - self.step_period) ** 2 + self.slope_weight * slope)
 
 
 def design_problem(cfg) -> Problem:
@@ -113,6 +117,7 @@ def design_problem(cfg) -> Problem:
         names=tuple(names), keys=tuple(keys), lo=np.array(lo), hi=np.array(hi),
         x0=np.array([float(cfg.params[k]) for k in keys]),
         step_length=float(opt["step_length"]), step_period=float(opt["step_period"]),
+        stride=bool(opt["stride"]),
         slope_weight=float(opt["slope_weight"]), penalty=float(opt["penalty"]),
         max_evals=int(opt["max_evals"]), iterations=int(opt["iterations"]),
     )
@@ -242,9 +247,11 @@ def gradient_design(cfg, prob: Problem | None = None, *, tol: float = 1e-10,
         u, (fz, jf, g, jg) = sol
         du_ds = -np.linalg.solve(jf[:, :n], jf[:, n:])  # (dP/du - I)^-1 dP/ds
         dg_ds = jg[:, n:] + jg[:, :n] @ du_ds  # total derivative (implicit function)
-        res = g - np.array([prob.step_length, prob.step_period])
+        k = 2.0 if prob.stride else 1.0
+        res = k * g - np.array([prob.step_length, prob.step_period])
         x = prob.lo + span * s
         f = prob.objective(x, g[0], g[1])
+        dg_ds = k * dg_ds
         grad = 2.0 * dg_ds.T @ res + w
         return {"u": u, "s": s, "x": x, "f": f, "g": g, "res": res, "jr": dg_ds,
                 "grad": grad, "jac": jf}

@@ -42,9 +42,11 @@ def test_the_flat_foot_config_states_the_studys_objective():
     assert prob.names == ("ground.slope_deg", "params.k_a", "params.k_h")
     assert (prob.step_length, prob.step_period, prob.slope_weight, prob.penalty) == (
         1.25, 1.0, 1e-4, 100.0)
+    assert prob.stride  # the study's 1.25 m in 1 s is two steps
     assert list(prob.x0) == [1.567, 364.73, 109.15]
-    # f = (l - 1.25)^2 + (T - 1)^2 + 1e-4 gamma_deg
-    assert prob.objective(prob.x0, 1.30, 0.9) == pytest.approx(
+    # f = (l - 1.25)^2 + (T - 1)^2 + 1e-4 gamma_deg, l and T a stride's: steps of
+    # 0.65 m in 0.45 s make a 1.3 m stride in 0.9 s
+    assert prob.objective(prob.x0, 0.65, 0.45) == pytest.approx(
         0.05**2 + 0.1**2 + 1e-4 * 1.567)
 
 
