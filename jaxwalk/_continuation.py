@@ -49,7 +49,7 @@ from ._config import (
     config_from_dict,
 )
 from ._rollout import rollout, simulate
-from ._stepmap import mirror_permutation, step_options
+from ._stepmap import mirror_permutation, step_options, walk_to_gait
 from ._strategies import DSLF, OUTCOME_NAMES, PERIODIC
 
 # The study's sensitivities for the flat-foot walker (spec section 7; the slope in
@@ -135,13 +135,7 @@ def _valid(target: Target, value: float) -> bool:
 
 def _gait_start(cfg):
     """The config's gait: (left-footfall state with hip x = 0, step period)."""
-    model = cfg.model()
-    walk = jax.device_get(simulate(model, cfg.initial_state(), cfg.options))
-    n = int(walk.n_steps)
-    if int(walk.outcome) != PERIODIC:
-        raise ConfigError(f"{cfg.path}: the initial state reaches no periodic gait "
-                          f"({OUTCOME_NAMES[int(walk.outcome)]} after {n} steps); "
-                          "continuation starts from a known gait")
+    model, walk = walk_to_gait(cfg, "continuation starts from a known gait")
     return _left_footfall(model, walk), float(walk.gait_period)
 
 
@@ -461,18 +455,11 @@ def save_branch(result: dict, stem: str) -> list[str]:
     """Write a continuation result as `stem.csv` (the columns of `COLUMNS`, the
     parameter's column named after it), `stem.json` (the whole result) and
     `stem.png` (its picture), each whole or not at all; returns the paths."""
-    import csv
-    import io
-
     from . import _io, plots
 
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow([result["param"] if c == "param" else c for c in COLUMNS])
-    w.writerows(["" if v is None else v for v in row] for row in branch_table(result))
-    with _io.atomic_path(stem + ".csv") as tmp:
-        with open(tmp, "w") as f:
-            f.write(buf.getvalue())
+    _io.write_csv(stem + ".csv",
+                  [result["param"] if c == "param" else c for c in COLUMNS],
+                  branch_table(result))
     _io.write_json(stem + ".json", result)
     plots.branch(result, stem + ".png")
     return [stem + ".csv", stem + ".json", stem + ".png"]

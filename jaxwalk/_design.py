@@ -305,22 +305,12 @@ def gradient_design(cfg, prob: Problem | None = None, *, tol: float = 1e-10,
 def save_design(result: dict, stem: str) -> list[str]:
     """Write an optimisation result as `stem.json` (all of it) and `stem.csv` (the
     path: one row per new best point), each whole or not at all."""
-    import csv
-    import io
-
     from . import _io
 
     names = list(result["path"][0]["x"])
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["evaluations", *names, "objective", "step_length", "step_period",
-                "wall_s"])
-    for p in result["path"]:
-        w.writerow([p["evaluations"], *p["x"].values(), p["objective"],
-                    "" if p["step_length"] is None else p["step_length"],
-                    "" if p["step_period"] is None else p["step_period"], p["wall_s"]])
-    with _io.atomic_path(stem + ".csv") as tmp:
-        with open(tmp, "w") as f:
-            f.write(buf.getvalue())
+    _io.write_csv(stem + ".csv", ["evaluations", *names, "objective", "step_length",
+                                  "step_period", "wall_s"],
+                  [[p["evaluations"], *p["x"].values(), p["objective"], p["step_length"],
+                    p["step_period"], p["wall_s"]] for p in result["path"]])
     _io.write_json(stem + ".json", result)
     return [stem + ".csv", stem + ".json"]

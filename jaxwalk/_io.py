@@ -49,6 +49,20 @@ def write_json(path: str, obj) -> None:
             f.write("\n")
 
 
+def write_csv(path: str, header, rows) -> None:
+    """Write a CSV table (None written as an empty cell), atomically."""
+    import csv
+    import io
+
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(header)
+    w.writerows(["" if v is None else v for v in row] for row in rows)
+    with atomic_path(path) as tmp:
+        with open(tmp, "w") as f:
+            f.write(buf.getvalue())
+
+
 def write_npz(path: str, arrays: dict, meta: dict | None = None) -> None:
     """Write arrays (and a JSON `meta` string) as .npz, atomically."""
     data = {k: np.asarray(v) for k, v in arrays.items()}

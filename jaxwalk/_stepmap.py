@@ -114,6 +114,22 @@ def refine(model, opts: RolloutOptions, u0, *, iterations: int = 8):
             "stable": stable}
 
 
+def walk_to_gait(cfg, needed_for: str):
+    """(model, rollout) of the config's initial state walked into its gait; a
+    ConfigError saying what it was `needed_for` when it reaches none."""
+    from ._config import ConfigError
+    from ._rollout import simulate
+    from ._strategies import OUTCOME_NAMES, PERIODIC
+
+    model = cfg.model()
+    walk = jax.device_get(simulate(model, cfg.initial_state(), cfg.options))
+    if int(walk.outcome) != PERIODIC:
+        raise ConfigError(f"{cfg.path}: the initial state reaches no periodic gait "
+                          f"({OUTCOME_NAMES[int(walk.outcome)]} after "
+                          f"{int(walk.n_steps)} steps); {needed_for}")
+    return model, walk
+
+
 def config_fixed_point(cfg, *, iterations: int = 6) -> dict:
     """Walk the config's initial state into its gait, refine the gait's fixed point
     from its last two footfalls (one mirrored) by Newton's method and report it (a
@@ -123,17 +139,10 @@ def config_fixed_point(cfg, *, iterations: int = 6) -> dict:
     `footfalls_agree` (both footfalls refined to the same point, to 1e-9), and the
     rollout's own periodicity residual for comparison (`periodicity_std`, the
     speeds' standard deviation over its last N_c steps)."""
-    from ._config import ConfigError
     from ._rollout import simulate
-    from ._strategies import OUTCOME_NAMES, PERIODIC
 
-    model = cfg.model()
-    walk = jax.device_get(simulate(model, cfg.initial_state(), cfg.options))
+    model, walk = walk_to_gait(cfg, "refine a state that reaches a gait")
     n = int(walk.n_steps)
-    if int(walk.outcome) != PERIODIC:
-        raise ConfigError(f"{cfg.path}: the initial state reaches no periodic gait "
-                          f"({OUTCOME_NAMES[int(walk.outcome)]} after {n} steps); "
-                          "refine a state that reaches a gait")
     perm = mirror_permutation(model.structure)
     secs = np.asarray(walk.section_y[n - 1: n + 1])
     leads = np.asarray(walk.section_lead[n - 1: n + 1])

@@ -121,20 +121,11 @@ def sweep(cfg, *, progress=None) -> dict:
 def save_sweep(result: dict, stem: str) -> list[str]:
     """Write a sweep as `stem.csv` (one row per value), `stem.json` and `stem.png`
     (speed and step period against the value, mCOT against Froude number)."""
-    import csv
-    import io
-
     from . import _io, plots
 
     extra = [k for k in result["points"][0] if k not in COLUMNS]
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow([result["param"], *COLUMNS[1:], *extra])
-    for p in result["points"]:
-        w.writerow(["" if p.get(k) is None else p.get(k, "") for k in (*COLUMNS, *extra)])
-    with _io.atomic_path(stem + ".csv") as tmp:
-        with open(tmp, "w") as f:
-            f.write(buf.getvalue())
+    _io.write_csv(stem + ".csv", [result["param"], *COLUMNS[1:], *extra],
+                  [[p.get(k) for k in (*COLUMNS, *extra)] for p in result["points"]])
     _io.write_json(stem + ".json", result)
     plots.sweep(result, stem + ".png")
     return [stem + ".csv", stem + ".json", stem + ".png"]
