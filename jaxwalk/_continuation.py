@@ -338,6 +338,7 @@ def arclength_continuation(cfg, name: str, to: float, *, ds: float = 0.1,
     def ev(z):
         fz, jac, metrics, _ = step_map(z)
         return fz, jac, metrics
+
     span = target.to - target.start
 
     last = {"residual": math.nan, "best": math.inf}
@@ -393,7 +394,7 @@ def arclength_continuation(cfg, name: str, to: float, *, ds: float = 0.1,
     sol = first
     m_prev = record(sol, None)
     t = _null(sol[2])
-    end, reached = "max_points", False
+    end, reached = "the most points (max_points) before the target", False
     while len(points) < max_points:
         z = sol[0]
         new = correct(z + ds * t, t)
@@ -408,14 +409,14 @@ def arclength_continuation(cfg, name: str, to: float, *, ds: float = 0.1,
         if w1 >= 1.0:  # past the target: correct at w = 1 exactly
             zl = z + (1.0 - w0) / (w1 - w0) * (new[0] - z)
             zl[-1] = 1.0
-            last = correct(zl, e_w)
-            if last is None:
+            final = correct(zl, e_w)
+            if final is None:
                 ds *= 0.5
                 if ds < ds_min:
                     end = "the corrector failed at the target"
                     break
                 continue
-            new = last
+            new = final
         m = _multipliers(new[2][:, :-1])
         event = None
         if np.sign(t_new[-1]) != np.sign(t[-1]) and new[0][-1] < 1.0:
