@@ -282,6 +282,7 @@ def gradient_design(cfg, prob: Problem | None = None, *, tol: float = 1e-10,
             mu *= 4.0
         if step is None:
             break
+        moved = float(np.linalg.norm(step["s"] - cur["s"]))
         cur = step
         path.append(_entry(prob, cur["x"], cur["f"], float(cur["g"][0]),
                            float(cur["g"][1]), state["evals"], t0))
@@ -289,8 +290,9 @@ def gradient_design(cfg, prob: Problem | None = None, *, tol: float = 1e-10,
             progress(f"iteration {it + 1}: f = {cur['f']:.6g} at "
                      + ", ".join(f"{nm} = {v:.6g}" for nm, v in zip(prob.names, cur["x"])))
         free = ~(((cur["s"] <= 0) & (cur["grad"] > 0)) | ((cur["s"] >= 1) & (cur["grad"] < 0)))
-        if np.linalg.norm(cur["grad"][free]) < 1e-9 or abs(path[-2]["objective"]
-                                                            - cur["f"]) < 1e-14:
+        # converged: no free gradient, or a step below 1e-5 of the bounds' width
+        # (the fixed points are only as smooth as the integration tolerance)
+        if np.linalg.norm(cur["grad"][free]) < 1e-9 or moved < 1e-5:
             break
     m = _multipliers(cur["jac"][:, :n])
     return {"walker": cfg.walker.name, "method": "gradient", "path": path,
