@@ -11,6 +11,7 @@ import pytest
 import jaxwalk as jw
 from jaxwalk._cli import main
 from jaxwalk._config import load_config
+from jaxwalk._dynamics import contact_state, foot_max
 from jaxwalk._stepmap import (
     cellmap_fixed_points,
     mirror_permutation,
@@ -77,10 +78,32 @@ def test_floquet_multipliers_of_the_stable_compass_gait(compass_refined):
     assert np.allclose(np.sort_complex(m), np.sort_complex(np.conj(m)))
 
 
-def test_jacobian_matches_central_differences(compass_refined):
+@pytest.fixture(scope="module")
+def compass_map(compass_refined):
+    """P(u) of the compass gait, compiled once for the tests below."""
+    _, model, opts, _, _, _, _, _ = compass_refined
+    return jax.jit(section_map(model, opts))
+
+
+def test_section_lies_on_the_landing_foot_touchdown(compass_refined, compass_map):
+    # The section is located by Newton's method on the landing foot's depth along
+    # the dense output: the state P returns has that foot (left, after the
+    # mirror) at depth 0 to round-off (1e-12 m: ten thousand times the round-off
+    # of positions of order 1 m; measured 3e-17, where the linear estimate alone
+    # leaves 4e-9 m).
+    _, model, _, _, r, _, _, _ = compass_refined
+    y = np.concatenate([[0.0], np.asarray(compass_map(jnp.asarray(r["u"][0])))])
+    n = model.structure.n_q
+    gates = jw.Gates(contact=jnp.ones(model.structure.n_feet),
+                     actuator=jnp.zeros(len(model.structure.actuator_pairs)))
+    depth = contact_state(model, jnp.asarray(y[:n]), jnp.asarray(y[n:]), gates).depth
+    assert abs(float(foot_max(model, depth)[0])) < 1e-12  # foot 0: the left
+
+
+def test_jacobian_matches_central_differences(compass_refined, compass_map):
     _, model, opts, _, r, _, _, _ = compass_refined
     u = jnp.asarray(r["u"][0])
-    p = jax.jit(section_map(model, opts))
+    p = compass_map
     jac = r["jacobian"][0]
     n = u.shape[0]
     h = 1e-6  # m, rad, m/s, rad/s: well above round-off, below the nonlinearity
