@@ -474,8 +474,10 @@ def cmd_sweep(args) -> int:
     cfg = load_config(resolve_path(args.config), args.set)
     name, values, start, _ = sweep_points(cfg)  # bad input before any work
     out = _results_dir(cfg, args.out)
-    _log(f"{cfg.walker.name}: sweep of {name} over {len(values)} values (each from the "
-         f"{'previous gait' if start == 'previous' else 'initial state'}) ...")
+    origin = {"nearest": "the gait of the nearest value solved", "previous":
+              "the previous value's gait", "config": "the config's initial state"}
+    _log(f"{cfg.walker.name}: sweep of {name} over {len(values)} values (each from "
+         f"{origin[start]}) ...")
     r = sweep(cfg, progress=_log)
     stem = os.path.join(out, f"sweep_{name.rpartition('.')[2]}")
     save_sweep(r, stem)
