@@ -121,42 +121,142 @@ def _put(tree, idx, sub):
     return jax.tree.map(put, tree, sub)
 
 
+class Chunks:
+    """How [`run_cells`][] meets the world between chunks; the default is a
+    single process that keeps nothing. A multi-process or checkpointed run passes
+    its own (see `jaxwalk._cellmap.cellmap`).
+
+    - `restore(states)`: (states, t_until, chunks) to carry on from, or None.
+    - `save(states, t_until, chunks)`: after each chunk.
+    - `totals(counts)`: the counts of every process summed (here: unchanged).
+    """
+
+    def restore(self, states):
+        return None
+
+    def save(self, states, t_until, chunks):
+        pass
+
+    def totals(self, counts):
+        return counts
+
+
+def _counts(states, opts, real):
+    """[cells still running, then cells per outcome code] over the `real` cells."""
+    oc = np.asarray(states.sw.outcome)[real]
+    act = _running(states, opts)[real]
+    return np.array([int(act.sum())] + [int(np.sum(oc == c)) for c in range(len(OUTCOME_NAMES))])
+
+
 def run_cells(model, y0s, opts: RolloutOptions, *, model_batched=False, chunk_time=2.0,
-              block=256, first=False, progress=None):
+              block=256, first=False, progress=None, chunks_io: Chunks | None = None,
+              real=None):
     """Roll out all cells with retirement between chunks of `chunk_time` simulated
     seconds; returns (result, info). With `first`, stop after the chunk in which a
     cell first becomes periodic (other cells keep the outcome they had then:
-    still-walking ones end as `walking`)."""
+    still-walking ones end as `walking`). `chunks_io` ([`Chunks`][]) restores,
+    saves and sums across processes; `real` masks the cells that count (a process
+    with no cells of its own runs a stand-in)."""
+    io = chunks_io or Chunks()
     n = len(y0s)
+    real = np.ones(n, bool) if real is None else np.asarray(real)
     runner = BlockRunner(model, opts, model_batched=model_batched, block=block)
     rows = np.arange(n)
     t0 = time.perf_counter()
     states = runner.map("start", rows, np.asarray(y0s))
+    t_until, chunks = 0.0, 0
+    restored = io.restore(states)
+    if restored is not None:
+        states, t_until, chunks = restored
     big = round_block(n, block)
     small = max(8, big // 8)
-    t_until = 0.0
-    chunks = 0
     while True:
         _io.check_interrupt()
         active = np.flatnonzero(_running(states, opts))
-        periodic = int(np.sum(np.asarray(states.sw.outcome) == PERIODIC))
+        counts = io.totals(_counts(states, opts, real))
         if progress is not None:
-            progress(t_until, len(active), states, time.perf_counter() - t0 - runner.compile_s)
-        if len(active) == 0 or (first and periodic > 0):
+            progress(t_until, int(counts[0]), counts[1:],
+                     time.perf_counter() - t0 - runner.compile_s)
+        if counts[0] == 0 or (first and counts[1 + PERIODIC] > 0):
             break
         # Chunks grow from chunk_time / 4 to chunk_time: most cells that fall do
-        # so early, and are retired sooner.
+        # so early, and are retired sooner. The schedule depends on the chunk
+        # count alone, so every process (and a resumed run) keeps the same one.
         t_until += min(chunk_time, chunk_time / 4 * 2**chunks)
-        # Few cells left: small blocks, so that every device gets some and few
-        # lanes idle; two block sizes only, to bound the compilations.
-        blk = big if len(active) > 4 * small * len(runner.devs) else small
-        sub = runner.map("resume", rows[active], _take(states, active),
-                         extra=(np.float64(t_until),), blk=blk)
-        states = _put(states, active, sub)
+        if len(active):
+            # Few cells left: small blocks, so that every device gets some and few
+            # lanes idle; two block sizes only, to bound the compilations.
+            blk = big if len(active) > 4 * small * len(runner.devs) else small
+            sub = runner.map("resume", rows[active], _take(states, active),
+                             extra=(np.float64(t_until),), blk=blk)
+            states = _put(states, active, sub)
         chunks += 1
+        io.save(states, t_until, chunks)
     wall = time.perf_counter() - t0 - runner.compile_s  # compilation reported apart
     res = jax.device_get(jax.jit(jax.vmap(lambda s: finalize(s, opts)))(states))
     return res, {"wall_s": wall, "compile_s": runner.compile_s, "chunks": chunks}
+
+
+class RunChunks(Chunks):
+    """Checkpoints in a results folder ([`jaxwalk._runs.RunFolder`][], or None for
+    none) and sums across the processes of a multi-process run. This process owns
+    the grid's cells `mine` (of `n`) and runs the cells `ran` (`mine`, or one
+    stand-in cell when it owns none)."""
+
+    def __init__(self, run, mine, ran, n, resume, log=None):
+        from . import _distributed
+
+        self.run, self.n, self.resume = run, n, resume
+        self.mine, self.ran = np.asarray(mine, np.int64), np.asarray(ran, np.int64)
+        self.dist = _distributed
+        self.me, self.procs = _distributed.process_index(), _distributed.process_count()
+        self.resumed_at = None
+        self.log = log
+
+    def restore(self, states):
+        if not self.resume or self.run is None:
+            return None
+        got = self.run.load_parts()
+        if got is None:
+            if self.log:
+                self.log(f"{self.run.folder}: no chunk was finished; starting from the grid")
+            return None
+        chunk, parts = got
+        leaves, treedef = jax.tree.flatten(states)
+        full = [np.zeros((self.n,) + np.shape(a)[1:], np.asarray(a).dtype) for a in leaves]
+        have = np.zeros(self.n, bool)
+        for part in parts:
+            cells = part["cells"]
+            have[cells] = True
+            for i, a in enumerate(full):
+                if part[f"s{i}"].shape[1:] != a.shape[1:]:
+                    raise ConfigError(f"{self.run.ckpt}: checkpoint array {i} has cells "
+                                      f"of shape {part[f's{i}'].shape[1:]}, the run needs "
+                                      f"{a.shape[1:]}")
+                a[cells] = part[f"s{i}"]
+        if not have.all():
+            raise ConfigError(f"{self.run.ckpt}: the checkpoints hold {int(have.sum())} of "
+                              f"the {self.n} cells")
+        t_until = float(parts[0]["meta"]["t_until"])
+        self.resumed_at = (chunk, t_until)
+        if self.log:
+            self.log(f"{self.run.folder}: resuming after chunk {chunk} (t = {t_until:g} s "
+                     "simulated)")
+        return jax.tree.unflatten(treedef, [a[self.ran] for a in full]), t_until, int(chunk)
+
+    def save(self, states, t_until, chunks):
+        if self.run is None:
+            return
+        keep = len(self.mine)  # the stand-in of a process without cells is not kept
+        arrays = {f"s{i}": np.asarray(a)[:keep] for i, a in enumerate(jax.tree.leaves(states))}
+        arrays["cells"] = self.mine
+        self.run.save_part(self.me, chunks, arrays,
+                           {"t_until": float(t_until), "processes": self.procs})
+
+    def totals(self, counts):
+        if self.procs == 1:
+            return counts
+        return self.dist.allgather(np.asarray(counts, np.int64)).sum(0)
 
 
 @dataclasses.dataclass
@@ -305,7 +405,8 @@ def load_result(src: str, overrides=()):
     return cfg, flat, summary
 
 
-def cellmap(cfg: Config, *, first=False, progress=None) -> CellMapResult:
+def cellmap(cfg: Config, *, first=False, progress=None, run=None, resume=False,
+            log=None) -> CellMapResult:
     """Cell map of a config: its walker, parameters, `[grid]` and options.
 
     **Arguments:**
@@ -313,19 +414,36 @@ def cellmap(cfg: Config, *, first=False, progress=None) -> CellMapResult:
     - `cfg`: a [`Config`][jaxwalk._config.Config] (from `load_config`) whose
       `[grid]` section defines the axes.
     - `first`: stop at the first stable gait found.
-    - `progress`: called as `progress(t_sim, n_active, states, wall_s)` after
-      every chunk.
+    - `progress`: called as `progress(t_sim, n_active, counts, wall_s)` after
+      every chunk (`counts`: cells per outcome code, over every process).
+    - `run`: a [`jaxwalk._runs.RunFolder`][] to write checkpoints into (None:
+      none); with `resume`, carry on from its checkpoints.
+    - `log`: called with a line of text when the run resumes.
+
+    In a multi-process run (`jaxwalk._distributed.start`) every process calls this
+    with the same config; the cells are dealt out over the processes' devices and
+    every process returns the whole result.
 
     **Returns:** a [`CellMapResult`][].
     """
+    from . import _distributed
+
     axes = parse_grid(cfg)
     opts_cm = cfg.extra.get("cellmap") or {k: p.default for k, p in CELLMAP_KEYS.items()}
     pts, ys = grid_states(cfg, axes)
     bad = ~np.all(np.isfinite(ys), axis=1)
     if bad.all():
         raise ConfigError("[grid]: no cell has a valid initial state (check the ranges)")
-    res, info = run_cells(cfg.model(), ys, cfg.options, chunk_time=opts_cm["chunk_time"],
-                          block=opts_cm["block"], first=first, progress=progress)
+    n = len(ys)
+    shares = _distributed.deal(n, _distributed.local_devices_all())
+    mine = shares[_distributed.process_index()]
+    ran = mine if len(mine) else np.zeros(1, np.int64)
+    io = RunChunks(run, mine, ran, n, resume, log)
+    res, info = run_cells(cfg.model(), ys[ran], cfg.options, chunk_time=opts_cm["chunk_time"],
+                          block=opts_cm["block"], first=first, progress=progress,
+                          chunks_io=io, real=np.arange(len(ran)) < len(mine))
+    res = _distributed.gather_cells(jax.tree.map(lambda a: np.asarray(a)[: len(mine)], res),
+                                    mine, shares, n)
     ids, gaits = group_gaits(res, opts_cm["gait_tol"])
     shape = tuple(len(a.values) for a in axes)
     last = np.asarray(res.n_steps)
@@ -349,9 +467,8 @@ def cellmap(cfg: Config, *, first=False, progress=None) -> CellMapResult:
 
 
 def stderr_progress(n_cells):
-    def show(t_sim, n_active, states, wall):
-        oc = np.asarray(states.sw.outcome)
-        counts = {OUTCOME_NAMES[c]: int(np.sum(oc == c)) for c in range(1, 5)}
+    def show(t_sim, n_active, per_code, wall):
+        counts = {OUTCOME_NAMES[c]: int(per_code[c]) for c in range(1, 5)}
         done = n_cells - n_active
         print(f"jaxwalk: cellmap t = {t_sim:5.1f} s simulated | {done}/{n_cells} cells "
               f"decided | periodic {counts['periodic']}, fell {counts['fell']}, timeout "

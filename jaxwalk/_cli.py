@@ -2,13 +2,15 @@
 
     jaxwalk simulate CONFIG [--set section.key=value ...] [--json] [--out FILE.npz]
     jaxwalk cellmap CONFIG [--set section.key=value ...] [--json] [--out DIR] [--first]
+                   [--resume DIR] [--coordinator HOST:PORT --num-processes N --process-id I]
     jaxwalk plot KIND INPUT [--out FILE] [--set section.key=value ...]
     jaxwalk report INPUT [--set section.key=value ...] [--json]
     jaxwalk robustness CONFIG [--set section.key=value ...] [--json] [--resolution M]
     jaxwalk refine INPUT [--set section.key=value ...] [--json] [--iterations N]
     jaxwalk continue CONFIG --param NAME --to VALUE [--method arclength|study] [--json]
     jaxwalk optimize CONFIG [--method nelder-mead|gradient|both] [--json] [--out DIR]
-    jaxwalk sweep CONFIG [--set section.key=value ...] [--json] [--out DIR]
+    jaxwalk sweep CONFIG [--set section.key=value ...] [--json] [--out DIR] [--resume DIR]
+                 [--coordinator HOST:PORT --num-processes N --process-id I]
     jaxwalk keys WALKER
 
 Results go to stdout (a table, or one JSON object with `--json`); logs and progress
@@ -18,6 +20,7 @@ go to stderr. Bad input exits with status 2 and one line saying what was wrong.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import sys
@@ -146,22 +149,109 @@ def cmd_simulate(args) -> int:
     return 0
 
 
+def _run_config(args, command):
+    """(config, results folder, RunFolder) of a resumable command: from CONFIG, or
+    with `--resume DIR` (and no CONFIG) from the run's own record."""
+    import os
+
+    from ._config import ConfigError, apply_overrides, config_from_dict, load_config
+    from ._runs import MANIFEST, read_manifest
+
+    if args.resume:
+        if args.out and os.path.abspath(args.out) != os.path.abspath(args.resume):
+            raise ConfigError(f"--out {args.out} and --resume {args.resume}: a resumed run "
+                              "writes into the folder it resumes; give one of them")
+        if args.config is None:
+            man = read_manifest(args.resume) if os.path.isdir(args.resume) else None
+            if man is None:
+                raise ConfigError(f"--resume {args.resume}: not a jaxwalk results folder "
+                                  f"(no {MANIFEST})")
+            cfg = config_from_dict(apply_overrides(man.get("config") or {}, args.set),
+                                   path=os.path.join(args.resume, MANIFEST))
+        else:
+            cfg = load_config(args.config, args.set)
+        out = args.resume
+    else:
+        if args.config is None:
+            raise ConfigError(f"jaxwalk {command}: give a CONFIG (or --resume DIR)")
+        cfg = load_config(args.config, args.set)
+        out = None
+    return cfg, out
+
+
+def _open_run(args, command, cfg, out, options):
+    """The checked RunFolder of this run, its manifest written (by process 0)."""
+    from . import _distributed as dist
+    from ._runs import RunFolder
+
+    run = RunFolder(out, command, cfg.raw, options)
+    if args.resume:
+        run.check_resume()
+    else:
+        run.check_fresh()
+    dist.barrier(f"{command}/checked")  # every process checked before the manifest changes
+    if not args.resume:
+        run.begin(dist.process_count(), write=dist.process_index() == 0)
+    dist.barrier(f"{command}/begun")
+    return run
+
+
+@contextlib.contextmanager
+def _resumable(command, out):
+    """On Ctrl-C, say how to carry on with the stopped run."""
+    try:
+        yield
+    except KeyboardInterrupt:
+        _log(f"the run in {out} stopped; carry on with: jaxwalk {command} --resume {out}")
+        raise
+
+
+def _print_cellmap(summary, as_json) -> None:
+    if as_json:
+        print(json.dumps(summary))
+        return
+    print(f"walker: {summary['walker']}   cells: {summary['cells']}   "
+          + ", ".join(f"{k} {v}" for k, v in summary["outcomes"].items()))
+    if not summary["gaits"]:
+        print("no stable periodic gait found")
+    for k, g in enumerate(summary["gaits"]):
+        print(f"gait {k}: speed {g['speed']:.4f} m/s, step length {g['step_length']:.4f} m, "
+              f"step period {g['step_period']:.4f} s, {g['cells']} cells")
+
+
 def cmd_cellmap(args) -> int:
     import os
 
+    from . import _distributed as dist
     from ._cellmap import cellmap, parse_grid, stderr_progress
-    from ._config import load_config
 
-    cfg = load_config(args.config, args.set)
+    cfg, out = _run_config(args, "cellmap")
     axes = parse_grid(cfg)  # grid errors before any work
     n_cells = int(np.prod([len(a.values) for a in axes]))
-    out = _results_dir(cfg, args.out)
+    out = out or _results_dir(cfg, args.out)
+    run = _open_run(args, "cellmap", cfg, out, {"first": bool(args.first)})
+    me, procs = dist.process_index(), dist.process_count()
+    if run.manifest.get("status") == "complete":
+        with open(os.path.join(out, "summary.json")) as f:
+            summary = json.load(f)
+        _log(f"{out}: the run is complete; nothing to resume")
+        if me == 0:
+            _print_cellmap(summary, args.json)
+        return 0
     _log(f"{cfg.walker.name}: cell map of {n_cells} cells over "
          + " x ".join(f"{a.name}[{len(a.values)}]" for a in axes)
-         + (" (stopping at the first gait)" if args.first else ""))
-    res = cellmap(cfg, first=args.first, progress=stderr_progress(n_cells))
-    res.save(out)
+         + (" (stopping at the first gait)" if args.first else "")
+         + (f" on {procs} processes (this is process {me})" if procs > 1 else ""))
+    with _resumable("cellmap", out):
+        res = cellmap(cfg, first=args.first,
+                      progress=stderr_progress(n_cells) if me == 0 else None,
+                      run=run, resume=bool(args.resume), log=_log)
     summary = res.summary()
+    if me != 0:
+        _log(f"process {me}: done; process 0 writes the results")
+        return 0
+    res.save(out)
+    files = [os.path.join(out, "results.npz"), os.path.join(out, "summary.json")]
     _log(f"wrote {out}/results.npz and {out}/summary.json "
          f"({res.wall_s:.1f} s run, {res.compile_s:.1f} s compile)")
     if not args.no_plot:
@@ -169,17 +259,10 @@ def cmd_cellmap(args) -> int:
 
         for by in ("outcome", "gait"):
             plots.cellmap_image(res, os.path.join(out, f"cellmap_{by}.png"), by=by)
+            files.append(os.path.join(out, f"cellmap_{by}.png"))
         _log(f"wrote {out}/cellmap_outcome.png and {out}/cellmap_gait.png")
-    if args.json:
-        print(json.dumps(summary))
-        return 0
-    print(f"walker: {cfg.walker.name}   cells: {res.cells}   "
-          + ", ".join(f"{k} {v}" for k, v in summary["outcomes"].items()))
-    if not res.gaits:
-        print("no stable periodic gait found")
-    for k, g in enumerate(res.gaits):
-        print(f"gait {k}: speed {g['speed']:.4f} m/s, step length {g['step_length']:.4f} m, "
-              f"step period {g['step_period']:.4f} s, {g['cells']} cells")
+    run.complete(files)
+    _print_cellmap(summary, args.json)
     return 0
 
 
@@ -468,20 +551,35 @@ def cmd_optimize(args) -> int:
 def cmd_sweep(args) -> int:
     import os
 
-    from ._config import load_config, resolve_path
+    from . import _distributed as dist
     from ._sweep import save_sweep, sweep, sweep_points
 
-    cfg = load_config(resolve_path(args.config), args.set)
+    cfg, out = _run_config(args, "sweep")
     name, values, start, _ = sweep_points(cfg)  # bad input before any work
-    out = _results_dir(cfg, args.out)
-    origin = {"nearest": "the gait of the nearest value solved", "previous":
-              "the previous value's gait", "config": "the config's initial state"}
-    _log(f"{cfg.walker.name}: sweep of {name} over {len(values)} values (each from "
-         f"{origin[start]}) ...")
-    r = sweep(cfg, progress=_log)
+    out = out or _results_dir(cfg, args.out)
+    run = _open_run(args, "sweep", cfg, out, {})
+    me, procs = dist.process_index(), dist.process_count()
     stem = os.path.join(out, f"sweep_{name.rpartition('.')[2]}")
-    save_sweep(r, stem)
-    _log(f"wrote {stem}.csv, {stem}.json and {stem}.png")
+    if run.manifest.get("status") == "complete":
+        with open(stem + ".json") as f:
+            r = json.load(f)
+        _log(f"{out}: the run is complete; nothing to resume")
+    else:
+        origin = {"nearest": "the gait of the nearest value solved", "previous":
+                  "the previous value's gait", "config": "the config's initial state"}
+        _log(f"{cfg.walker.name}: sweep of {name} over {len(values)} values (each from "
+             f"{origin[start]})" + (f" on {procs} processes (this is process {me})"
+                                   if procs > 1 else "") + " ...")
+        with _resumable("sweep", out):
+            r = sweep(cfg, progress=_log, run=run, resume=bool(args.resume))
+        if me != 0:
+            _log(f"process {me}: done; process 0 writes the results")
+            return 0
+        files = save_sweep(r, stem)
+        run.complete(files)
+        _log(f"wrote {stem}.csv, {stem}.json and {stem}.png")
+    if me != 0:
+        return 0
     if args.json:
         print(json.dumps(r))
         return 0
@@ -525,12 +623,25 @@ def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="jaxwalk", description="Periodic gaits of planar walkers in JAX.")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
-    def common(sp, what="config file, or a bundled config name", metavar=None):
-        sp.add_argument("config", help=what, metavar=metavar)
+    def common(sp, what="config file, or a bundled config name", metavar=None,
+               optional=False):
+        sp.add_argument("config", help=what, metavar=metavar, nargs="?" if optional else None)
         sp.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                         help="override a config value (repeatable)")
         sp.add_argument("--json", action="store_true",
                         help="print one JSON object on stdout")
+
+    def scale(sp):
+        sp.add_argument("--resume", metavar="DIR",
+                        help="carry on with the killed or interrupted run in results folder "
+                        "DIR (CONFIG, if given, must match the run's)")
+        sp.add_argument("--coordinator", metavar="HOST:PORT",
+                        help="multi-process run: the address of process 0's coordinator "
+                        "(or 'auto': from SLURM / Open MPI; default: JAX_COORDINATOR_ADDRESS)")
+        sp.add_argument("--num-processes", type=int, metavar="N",
+                        help="multi-process run: number of processes (JAX_NUM_PROCESSES)")
+        sp.add_argument("--process-id", type=int, metavar="I",
+                        help="multi-process run: this process, 0..N-1 (JAX_PROCESS_ID)")
 
     sp = sub.add_parser("simulate", help="one rollout from the config's initial state")
     common(sp)
@@ -538,8 +649,10 @@ def build_parser() -> argparse.ArgumentParser:
     sp.set_defaults(func=cmd_simulate)
 
     sp = sub.add_parser("cellmap", help="roll out every cell of the config's [grid]")
-    common(sp)
+    common(sp, what="config file, or a bundled config name (optional with --resume)",
+           optional=True)
     sp.add_argument("--out", help="results folder (default results/CONFIG_NAME)")
+    scale(sp)
     sp.add_argument("--first", action="store_true", help="stop at the first stable gait")
     sp.add_argument("--no-plot", action="store_true",
                     help="do not write the cell-map images into the results folder")
@@ -618,8 +731,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     sp = sub.add_parser("sweep", help="the gait, mCOT and Froude number at each value of "
                         "the config's [sweep] parameter")
-    common(sp)
+    common(sp, what="config file, or a bundled config name (optional with --resume)",
+           optional=True)
     sp.add_argument("--out", help="results folder (default results/CONFIG_NAME)")
+    scale(sp)
     sp.set_defaults(func=cmd_sweep)
 
     sp = sub.add_parser("keys", help="list every config key of a walker")
@@ -661,16 +776,46 @@ def _on_sigint(signum, frame):
     raise KeyboardInterrupt
 
 
+def _join(args) -> int:
+    """Join a multi-process run when the command asks for one (before any other
+    JAX work); returns 0, or the exit status of a failure (printed)."""
+    import os
+
+    from . import _distributed as dist
+
+    if not hasattr(args, "coordinator"):
+        return 0  # a single-process command
+    try:
+        cluster = dist.cluster_from(args.coordinator, args.num_processes, args.process_id)
+    except dist.ClusterError as e:
+        print(f"jaxwalk: error: {e}", file=sys.stderr)
+        return EXIT_USAGE
+    if cluster is None:
+        return 0
+    try:
+        dist.start(cluster, init_timeout_s=float(os.environ.get("JAXWALK_JOIN_TIMEOUT", 120)),
+                   stall_s=float(os.environ.get("JAXWALK_STALL_TIMEOUT", 30)))
+    except ConnectionError as e:
+        print(f"jaxwalk: error: {e}", file=sys.stderr)
+        return dist.EXIT_LOST_PEER
+    return 0
+
+
 def main(argv=None) -> int:
+    import os
     import signal
     import threading
 
     args = build_parser().parse_args(argv)
     _configure_jax()
+    status = _join(args)
+    if status:
+        return status
     # After the backend is up (it may install handlers of its own).
     import jax
 
     jax.devices()
+    from . import _distributed as dist
     from ._config import ConfigError
     from ._io import INTERRUPT
 
@@ -678,20 +823,41 @@ def main(argv=None) -> int:
     previous = None
     if threading.current_thread() is threading.main_thread():
         previous = signal.signal(signal.SIGINT, _on_sigint)
+    status = 1
     try:
-        return args.func(args)
+        done = args.func(args)
+        dist.finish()
+        return done
     except ConfigError as e:
         print(f"jaxwalk: error: {e}", file=sys.stderr)
-        return EXIT_USAGE
+        status = EXIT_USAGE
     except OSError as e:
         print(f"jaxwalk: error: {e}", file=sys.stderr)
-        return EXIT_USAGE
+        status = EXIT_USAGE
     except KeyboardInterrupt:
         print("jaxwalk: interrupted", file=sys.stderr)
-        return 130
+        status = 130
+    except dist.LostPeer as e:
+        print(f"jaxwalk: error: {e}", file=sys.stderr)
+        status = dist.EXIT_LOST_PEER
+    except Exception:
+        if not dist.active():
+            raise
+        import traceback
+
+        traceback.print_exc()  # then leave at once, below
+        status = 1
     finally:
         if previous is not None:
             signal.signal(signal.SIGINT, previous)
+        if dist.active():
+            # This process failed: leave at once (JAX's shutdown would wait for the
+            # others); their watchdogs report it.
+            dist.abandon()
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(status)
+    return status
 
 
 if __name__ == "__main__":

@@ -78,7 +78,11 @@ def test_cli_cellmap_outputs(capsys, tmp_path):
         "periodic", "fell", "timeout", "diverged"}
     assert "cells decided" in stderr  # progress on stderr
     assert sorted(os.listdir(out)) == ["cellmap_gait.png", "cellmap_outcome.png",
-                                       "results.npz", "summary.json"]
+                                       "results.npz", "run.json", "summary.json"]
+    run = json.loads((out / "run.json").read_text())  # the record of a complete run
+    assert run["status"] == "complete" and run["command"] == "cellmap"
+    assert sorted(run["files"]) == ["cellmap_gait.png", "cellmap_outcome.png", "results.npz",
+                                    "summary.json"]
     with np.load(out / "results.npz") as f:
         assert f["outcome"].shape == (2, 2, 2)
         assert list(f["axis_theta_h"]) == [0.5, 0.52]
@@ -161,4 +165,7 @@ def test_interrupted_cellmap_writes_nothing(tmp_path):
     _, err = p.communicate(timeout=120)
     err = "".join(seen) + err
     assert p.returncode == 130 and "interrupted" in err, err
-    assert not out.exists() or not any(out.iterdir())
+    # no results, only the record of the unfinished run and how to carry on
+    assert sorted(f.name for f in out.iterdir()) in (["run.json"], ["checkpoint", "run.json"])
+    assert json.loads((out / "run.json").read_text())["status"] == "running"
+    assert f"--resume {out}" in err

@@ -1,0 +1,235 @@
+"""Multi-process runs, checkpoints and resume: a 2-process cell map on loopback
+equals a 1-process one; a run killed with SIGKILL resumes to the same results bit
+for bit; a changed config is refused; a process that dies ends the others.
+
+The runs are real `python -m jaxwalk` processes. They share one persistent
+compilation cache (in the test's temporary folder), so that only the first of
+them compiles. The grid is small (32 compass cells, one of them periodic, the
+last decided at 7.5 s simulated) so that each run takes seconds.
+"""
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from jaxwalk._cli import main
+
+GRID = ["--set", "grid.theta_h.count=2", "--set", "grid.omega_right_leg.count=4",
+        "--set", "grid.omega_left_leg.count=4", "--no-plot"]
+# Every bound below is generous for this 2-core machine under load: a run of
+# this grid takes 10..40 s including compilation; a hang would take forever.
+RUN_S = 240
+
+
+def _port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def env(tmp_path_factory):
+    e = dict(os.environ)
+    e.update(JAXWALK_CPU_DEVICES="1", JAXWALK_STALL_TIMEOUT="10", JAXWALK_JOIN_TIMEOUT="120",
+             JAXWALK_CACHE_DIR=str(tmp_path_factory.mktemp("jit-cache")))
+    return e
+
+
+def _start(args, env, log):
+    return subprocess.Popen([sys.executable, "-m", "jaxwalk", *args], env=env,
+                            stdout=subprocess.PIPE, stderr=open(log, "w"), text=True)
+
+
+def _arrays(folder):
+    with np.load(os.path.join(folder, "results.npz")) as f:
+        return {k: f[k] for k in f.files if k != "meta_json"}
+
+
+def _same(a, b):
+    assert sorted(a) == sorted(b)
+    for k in a:
+        assert a[k].shape == b[k].shape, k
+        assert np.array_equal(a[k], b[k], equal_nan=a[k].dtype.kind == "f"), k
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory, env):
+    """The grid mapped by one uninterrupted single-process run."""
+    out = str(tmp_path_factory.mktemp("one") / "run")
+    p = _start(["cellmap", "compass", *GRID, "--out", out], env, out + ".log")
+    assert p.wait(RUN_S) == 0, open(out + ".log").read()
+    summary = json.load(open(os.path.join(out, "summary.json")))
+    assert summary["outcomes"]["periodic"] >= 1  # the grid exercises a gait
+    man = json.load(open(os.path.join(out, "run.json")))
+    assert man["status"] == "complete" and not os.path.exists(os.path.join(out, "checkpoint"))
+    return out
+
+
+def _two(args, env, tmp_path, name):
+    addr = f"127.0.0.1:{_port()}"
+    return [_start([*args, "--coordinator", addr, "--num-processes", "2", "--process-id",
+                    str(i)], env, tmp_path / f"{name}{i}.log") for i in (0, 1)]
+
+
+def test_two_processes_equal_one(reference, env, tmp_path):
+    out = str(tmp_path / "two")
+    procs = _two(["cellmap", "compass", *GRID, "--out", out, "--json"], env, tmp_path, "p")
+    codes = [p.wait(RUN_S) for p in procs]
+    assert codes == [0, 0], [open(tmp_path / f"p{i}.log").read()[-2000:] for i in (0, 1)]
+    summary = json.loads(procs[0].stdout.read())
+    assert procs[1].stdout.read() == ""  # process 0 alone reports
+    assert "on 2 processes" in open(tmp_path / "p1.log").read()
+    _same(_arrays(out), _arrays(reference))
+    ref = json.load(open(os.path.join(reference, "summary.json")))
+    assert summary["outcomes"] == ref["outcomes"] and summary["gaits"] == ref["gaits"]
+
+
+def test_sigkill_resume_is_bit_identical(reference, env, tmp_path):
+    out = str(tmp_path / "killed")
+    p = _start(["cellmap", "compass", *GRID, "--out", out], env, tmp_path / "k.log")
+    part = os.path.join(out, "checkpoint", "part-0.0.npz")  # chunk 2 written
+    t0 = time.monotonic()
+    while not os.path.exists(part):
+        assert p.poll() is None, open(tmp_path / "k.log").read()
+        assert time.monotonic() - t0 < RUN_S
+        time.sleep(0.05)
+    p.send_signal(signal.SIGKILL)
+    p.wait(30)
+    assert not os.path.exists(os.path.join(out, "results.npz"))
+    # a fresh run may not overwrite the unfinished one
+    q = subprocess.run([sys.executable, "-m", "jaxwalk", "cellmap", "compass", *GRID,
+                        "--out", out], env=env, capture_output=True, text=True, timeout=RUN_S)
+    assert q.returncode == 2 and "--resume" in q.stderr and q.stderr.count("\n") == 1
+    # resume from the folder alone (the config comes from the run's record)
+    r = subprocess.run([sys.executable, "-m", "jaxwalk", "cellmap", "--resume", out,
+                        "--no-plot"], env=env, capture_output=True, text=True, timeout=RUN_S)
+    assert r.returncode == 0, r.stderr
+    assert "resuming after chunk" in r.stderr
+    _same(_arrays(out), _arrays(reference))
+    assert json.load(open(os.path.join(out, "run.json")))["status"] == "complete"
+    assert not [f for f in os.listdir(out) if f.endswith(".part")]
+
+
+def test_resume_with_changed_config_is_refused(reference, capsys):
+    assert main(["cellmap", "compass", *GRID, "--set", "cellmap.chunk_time=1.0",
+                 "--resume", reference]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "cellmap.chunk_time = 1.0 here, 2.0 in the run" in err
+    # the grid too: a different config, whatever key
+    assert main(["cellmap", "compass", "--resume", reference]) == 2
+    assert "grid.theta_h.count" in capsys.readouterr().err
+    # the same config resumes a complete run to its results, untouched
+    before = os.stat(os.path.join(reference, "results.npz")).st_mtime_ns
+    assert main(["cellmap", "compass", *GRID, "--resume", reference, "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["cells"] == 32
+    assert os.stat(os.path.join(reference, "results.npz")).st_mtime_ns == before
+
+
+def test_dead_process_stops_the_others(env, tmp_path):
+    out = str(tmp_path / "dead")
+    procs = _two(["cellmap", "compass", *GRID, "--out", out], env, tmp_path, "d")
+    log0 = tmp_path / "d0.log"
+    t0 = time.monotonic()
+    while "cells decided" not in open(log0).read():  # both are at work
+        assert all(p.poll() is None for p in procs), open(log0).read()
+        assert time.monotonic() - t0 < RUN_S
+        time.sleep(0.1)
+    procs[1].send_signal(signal.SIGKILL)
+    t_kill = time.monotonic()
+    code = procs[0].wait(60)  # bounded: the collective fails, or the watchdog fires
+    assert code == 3 and time.monotonic() - t_kill < 60
+    assert "another process of the run stopped" in open(log0).read() or \
+        "has stopped" in open(log0).read()
+    assert not os.path.exists(os.path.join(out, "results.npz"))
+
+
+@pytest.mark.parametrize("args, says", [
+    (["--coordinator", "localhost", "--num-processes", "2", "--process-id", "0"],
+     "must be HOST:PORT"),
+    (["--coordinator", "127.0.0.1:70000", "--num-processes", "2", "--process-id", "0"],
+     "port in 1..65535"),
+    (["--coordinator", "127.0.0.1:7171", "--num-processes", "2", "--process-id", "2"],
+     "--process-id = 2: must be in 0..1"),
+    (["--coordinator", "127.0.0.1:7171", "--num-processes", "0", "--process-id", "0"],
+     "--num-processes = 0"),
+    (["--coordinator", "127.0.0.1:7171"], "needs --num-processes"),
+    (["--coordinator", "auto", "--process-id", "1"], "drop --num-processes"),
+])
+def test_bad_cluster_settings(args, says, tmp_path, capsys):
+    assert main(["cellmap", "compass", "--out", str(tmp_path / "x"), *args]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and says in err
+    assert not os.path.exists(tmp_path / "x")
+
+
+def test_bad_resume_folders(tmp_path, capsys):
+    assert main(["cellmap", "--resume", str(tmp_path)]) == 2
+    assert "not a jaxwalk results folder" in capsys.readouterr().err
+    (tmp_path / "run.json").write_text("{\"kind\": \"something else\"}")
+    assert main(["cellmap", "--resume", str(tmp_path)]) == 2
+    assert "not a jaxwalk run manifest" in capsys.readouterr().err
+    assert main(["cellmap", "--resume", str(tmp_path / "nowhere")]) == 2
+    assert "not a jaxwalk results folder" in capsys.readouterr().err
+    assert main(["cellmap", "compass", "--out", str(tmp_path / "a"), "--resume",
+                 str(tmp_path)]) == 2
+    assert "give one of them" in capsys.readouterr().err
+
+
+def test_environment_variables_are_checked(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("JAX_COORDINATOR_ADDRESS", "127.0.0.1:7171")
+    monkeypatch.setenv("JAX_NUM_PROCESSES", "two")
+    monkeypatch.setenv("JAX_PROCESS_ID", "0")
+    assert main(["cellmap", "compass", "--out", str(tmp_path / "x")]) == 2
+    assert "JAX_NUM_PROCESSES = 'two'" in capsys.readouterr().err
+
+
+def test_unreachable_coordinator_is_one_line(env, tmp_path):
+    e = dict(env, JAXWALK_JOIN_TIMEOUT="2")
+    r = subprocess.run([sys.executable, "-m", "jaxwalk", "cellmap", "compass", "--out",
+                        str(tmp_path / "x"), "--coordinator", f"127.0.0.1:{_port()}",
+                        "--num-processes", "2", "--process-id", "1"], env=e,
+                       capture_output=True, text=True, timeout=RUN_S)
+    assert r.returncode == 3 and "no coordinator at" in r.stderr
+
+
+@pytest.mark.slow
+def test_sweep_resume_and_two_processes(env, tmp_path):
+    """A sweep killed after its first value resumes to the uninterrupted points;
+    a 2-process sweep (start = "config") equals a 1-process one."""
+    sets = ["--set", "sweep.values=[4,3,2]"]
+
+    def run(args, name):
+        r = subprocess.run([sys.executable, "-m", "jaxwalk", "sweep", "compass", *sets,
+                            "--json", *args], env=env, capture_output=True, text=True,
+                           timeout=RUN_S * 2)
+        assert r.returncode == 0, r.stderr
+        return json.loads(r.stdout)
+
+    whole = run(["--out", str(tmp_path / "whole")], "whole")
+    out = str(tmp_path / "killed")
+    p = _start(["sweep", "compass", *sets, "--out", out], env, tmp_path / "s.log")
+    record = os.path.join(out, "checkpoint", "record-0.json")
+    while not os.path.exists(record):
+        assert p.poll() is None, open(tmp_path / "s.log").read()
+        time.sleep(0.05)
+    p.send_signal(signal.SIGKILL)
+    p.wait(30)
+    r = subprocess.run([sys.executable, "-m", "jaxwalk", "sweep", "--resume", out, "--json"],
+                       env=env, capture_output=True, text=True, timeout=RUN_S * 2)
+    assert r.returncode == 0, r.stderr
+    assert "resuming with 1 of the 3 values finished" in r.stderr
+    assert json.loads(r.stdout)["points"] == whole["points"]
+
+    sets += ["--set", 'sweep.start="config"']
+    one = run(["--out", str(tmp_path / "one")], "one")
+    procs = _two(["sweep", "compass", *sets, "--json", "--out", str(tmp_path / "two")], env,
+                 tmp_path, "w")
+    assert [q.wait(RUN_S * 2) for q in procs] == [0, 0]
+    assert json.loads(procs[0].stdout.read())["points"] == one["points"]
