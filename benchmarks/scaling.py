@@ -13,8 +13,9 @@ The same grid (CONFIG, default the bundled compass walker's 384-cell map;
 
 The figure is cells per second of the run (the whole grid over the wall time of
 process 0's rollouts, compilation apart; every run shares one persistent
-compilation cache, filled by a warm-up run first), and the ratio of each to the
-baseline. The end-to-end time of each command (start-up, joining, loading the
+compilation cache, filled by a warm-up run first), the fastest of `--repeat`
+runs of each way (default 2, the ways interleaved: the machine's CPU is shared),
+and the ratio of each to the baseline. The end-to-end time of each command (start-up, joining, loading the
 cached programs, writing the results) is printed beside it. Every run's
 `results.npz` must equal the baseline's bit for bit.
 """
@@ -82,6 +83,8 @@ def main():
                                                               "compass.toml"))
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--quick", action="store_true", help="32 cells of the compass grid")
+    ap.add_argument("--repeat", type=int, default=2,
+                    help="runs of each way; the fastest counts (the machine is shared)")
     ap.add_argument("--json", action="store_true", help="print the figures as JSON")
     args = ap.parse_args()
     sets = list(args.set)
@@ -97,15 +100,26 @@ def main():
         for _, dev, procs in ways:  # every program shape each way compiles
             run(args.config, sets, os.path.join(tmp, "warm"), dev, procs, cache)
         rows = []
-        for name, dev, procs in ways:
-            out = os.path.join(tmp, f"d{dev}p{procs}")
-            summ, wall = run(args.config, sets, out, dev, procs, cache)
-            rows.append({"way": name, "devices": dev, "processes": procs,
-                         "cells": summ["cells"], "run_s": summ["wall_s"],
-                         "cells_per_s": summ["cells"] / summ["wall_s"], "end_to_end_s": wall,
-                         "identical": same(out, os.path.join(tmp, "d1p1"))})
-            print(f"scaling: {name}: {rows[-1]['cells_per_s']:.1f} cells/s", file=sys.stderr,
-                  flush=True)
+        rows = {name: None for name, _, _ in ways}
+        for rep in range(max(1, args.repeat)):  # the ways interleaved, so that a slow
+            for name, dev, procs in ways:       # spell of the machine hits all of them
+                out = os.path.join(tmp, f"d{dev}p{procs}r{rep}")
+                summ, wall = run(args.config, sets, out, dev, procs, cache)
+                row = {"way": name, "devices": dev, "processes": procs,
+                       "cells": summ["cells"], "run_s": summ["wall_s"],
+                       "cells_per_s": summ["cells"] / summ["wall_s"], "end_to_end_s": wall,
+                       "identical": same(out, os.path.join(tmp, "d1p1r0")),
+                       "runs_s": [summ["wall_s"]]}
+                if rows[name] is not None:
+                    row["runs_s"] = rows[name]["runs_s"] + row["runs_s"]
+                    row["identical"] = row["identical"] and rows[name]["identical"]
+                    if rows[name]["run_s"] < row["run_s"]:
+                        row = {**rows[name], "runs_s": row["runs_s"],
+                               "identical": row["identical"]}
+                rows[name] = row
+                print(f"scaling: {name} (run {rep + 1}): {summ['cells'] / summ['wall_s']:.1f} "
+                      "cells/s", file=sys.stderr, flush=True)
+        rows = list(rows.values())
     base = rows[0]["cells_per_s"]
     for r in rows:
         r["ratio"] = r["cells_per_s"] / base
@@ -113,10 +127,12 @@ def main():
         print(json.dumps({"config": args.config, "set": sets, "runs": rows}))
         return
     print(f"{'way':<26} {'cells':>6} {'run s':>8} {'cells/s':>9} {'ratio':>6} "
-          f"{'end-to-end s':>13} identical")
+          f"{'end-to-end s':>13} identical  all runs (s)")
     for r in rows:
         print(f"{r['way']:<26} {r['cells']:>6} {r['run_s']:>8.2f} {r['cells_per_s']:>9.1f} "
-              f"{r['ratio']:>6.2f} {r['end_to_end_s']:>13.1f} {'yes' if r['identical'] else 'NO'}")
+              f"{r['ratio']:>6.2f} {r['end_to_end_s']:>13.1f} "
+              f"{'yes' if r['identical'] else 'NO':>9}  "
+              + ", ".join(f"{t:.1f}" for t in r["runs_s"]))
 
 
 if __name__ == "__main__":

@@ -583,6 +583,24 @@ def cmd_sweep(args) -> int:
     if args.json:
         print(json.dumps(r))
         return 0
+    if r.get("redesign"):
+        names = [c for c in r["columns"] if "." in c]
+        print(f"walker: {r['walker']}   sweep of {name}, the design re-optimised at each value")
+        print(f"{name:>18} {'outcome':>9} " + " ".join(f"{n.rpartition('.')[2]:>10}"
+                                                     for n in names)
+              + f" {'objective':>10} {'length':>7} {'period':>7} {'step-up':>8} "
+              f"{'step-down':>9}")
+        for p in r["points"]:
+            if p["outcome"] != "periodic":
+                print(f"{p['value']!s:>18} {p['outcome']:>9}")
+                continue
+            def lim(k, w):
+                return format(p[k], f">+{w}.4f") if p[k] is not None else f"{'-':>{w}}"
+            print(f"{p['value']!s:>18} {p['outcome']:>9} "
+                  + " ".join(f"{p[n]:>10.5g}" for n in names)
+                  + f" {p['objective']:>10.3e} {p['step_length']:>7.4f} "
+                  f"{p['step_period']:>7.4f} {lim('step_up', 8)} {lim('step_down', 9)}")
+        return 0
     heads = list(cfg.walker.headline)
     print(f"walker: {r['walker']}   sweep of {name}")
     print(f"{name:>18} {'outcome':>9} {'speed':>8} {'length':>8} {'period':>8} "

@@ -127,6 +127,15 @@ SWEEP_KEYS = {
                    "(previous), or from the config's initial state (config)",
                    check=lambda v: v in ("nearest", "previous", "config"),
                    allowed="nearest | previous | config", kind=str),
+    "follow": Param({}, "-", "parameters that follow the swept value at a fixed offset, "
+                    "e.g. { mu_d = -0.1 } for mu_d = mu_s - 0.1",
+                    check=lambda v: isinstance(v, dict) and all(
+                        isinstance(x, int | float) and not isinstance(x, bool)
+                        for x in v.values()),
+                    allowed="a table of numbers by parameter name", kind=dict),
+    "redesign": Param(False, "-", "at each value, re-optimise the [optimize] variables "
+                      "(gradient method, from the start's design) and report the "
+                      "optimum's largest step-up and step-down", kind=bool),
 }
 
 # Sections of the studies, read by their commands: [grid] is checked against the
@@ -264,15 +273,35 @@ def resolve_path(path: str) -> str:
     raise ConfigError(f"config {path!r}: no such file (nor a bundled config of that name)")
 
 
-def read_toml(path: str) -> dict:
+def read_toml(path: str, _seen=()) -> dict:
+    """A config document. A top-level `base = "OTHER.toml"` (a path relative to
+    this file, or a bundled config's name) reads OTHER first and lays this file's
+    keys over it, section by section: a study config names its walker's config
+    and gives only what it changes."""
     path = resolve_path(path)
     try:
         with open(path, "rb") as f:
-            return tomllib.load(f)
+            doc = tomllib.load(f)
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"config {path!r}: not valid TOML ({e})") from None
     except OSError as e:
         raise ConfigError(f"config {path!r}: cannot be read ({e.strerror})") from None
+    if "base" not in doc:
+        return doc
+    base = doc.pop("base")
+    if not isinstance(base, str) or not base:
+        raise ConfigError(f"{path}: base = {base!r}: must be the name or path of a config")
+    near = os.path.join(os.path.dirname(os.path.abspath(path)), base)
+    base_path = near if os.path.exists(near) else base
+    if os.path.abspath(resolve_path(base_path)) in _seen or len(_seen) > 8:
+        raise ConfigError(f"{path}: base = {base!r}: the configs name each other in a loop")
+    merged = read_toml(base_path, (*_seen, os.path.abspath(path)))
+    for sec, value in doc.items():
+        if isinstance(value, dict) and isinstance(merged.get(sec), dict):
+            merged[sec] = {**merged[sec], **value}
+        else:
+            merged[sec] = value
+    return merged
 
 
 def load_config(path: str, overrides=(), *, extra_sections: dict | None = None) -> Config:

@@ -77,9 +77,10 @@ class Target:
     spec: object
 
 
-def resolve_param(cfg, name: str, what: str = "--param"):
-    """(section, key, Param spec) of a continuous model parameter `name` (`key` or
-    `section.key`) of the config's walker; a ConfigError naming `what` if none."""
+def resolve_param(cfg, name: str, what: str = "--param", continuous: bool = True):
+    """(section, key, Param spec) of a model parameter `name` (`key` or
+    `section.key`) of the config's walker, continuous unless `continuous` is
+    false; a ConfigError naming `what` if none."""
     sections = {"params": cfg.walker.params, "contact": CONTACT_PARAMS,
                 "ground": GROUND_PARAMS}
     sec, _, key = name.rpartition(".")
@@ -91,7 +92,7 @@ def resolve_param(cfg, name: str, what: str = "--param"):
                           f"parameter; allowed: {', '.join(allowed)}")
     sec = found[0]
     spec = sections[sec][key]
-    if spec.kind is not float:
+    if continuous and spec.kind is not float:
         raise ConfigError(f"{what} {sec}.{key}: not a continuous parameter "
                           f"({spec.allowed or spec.kind.__name__})")
     return sec, key, spec

@@ -301,7 +301,8 @@ def gradient_design(cfg, prob: Problem | None = None, *, tol: float = 1e-10,
             "found": True,
             "gradient": dict(zip(prob.names, map(float, cur["grad"] / span))),
             "multipliers": [[float(v.real), float(v.imag)] for v in m],
-            "stable": _unstable(m) == 0, "tol": state["tol"]}
+            "stable": _unstable(m) == 0, "tol": state["tol"],
+            "section_state": [0.0, *map(float, cur["u"])]}
 
 
 def save_design(result: dict, stem: str) -> list[str]:

@@ -19,7 +19,6 @@ collective that will not complete.
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import os
 import re
@@ -124,6 +123,7 @@ def start(cluster: Cluster, *, init_timeout_s: int = 120, stall_s: float = 30.0)
         _reach(cluster, init_timeout_s)
         kwargs = {"coordinator_address": cluster.coordinator,
                   "num_processes": cluster.num_processes, "process_id": cluster.process_id}
+    _native_stdout_to_stderr()
     try:
         # JAX's own heartbeat is kept well above the watchdog's, so that a lost
         # process is reported by the watchdog's line rather than by an abort.
@@ -296,25 +296,20 @@ def allgather(tree):
     from jax.experimental import multihost_utils
 
     try:
-        with _stdout_to_stderr():
-            out = jax.tree.map(np.asarray, multihost_utils.process_allgather(tree, tiled=False))
+        out = jax.tree.map(np.asarray, multihost_utils.process_allgather(tree, tiled=False))
     except Exception as e:  # noqa: BLE001 - a collective fails only on a lost process
         raise _lost(e) from None
     return out
 
 
-@contextlib.contextmanager
-def _stdout_to_stderr():
-    """Send what native code prints on stdout (gloo announces its connections
-    there) to stderr, so that stdout stays the command's result."""
+def _native_stdout_to_stderr() -> None:
+    """Send what native code prints on file descriptor 1 (gloo announces its
+    connections there, from its own threads) to stderr, and keep Python's
+    `sys.stdout` on the real stdout: stdout stays the command's result."""
     sys.stdout.flush()
-    saved = os.dup(1)
-    try:
-        os.dup2(2, 1)
-        yield
-    finally:
-        os.dup2(saved, 1)
-        os.close(saved)
+    real = os.dup(1)
+    os.dup2(2, 1)
+    sys.stdout = os.fdopen(real, "w", buffering=1, encoding=sys.stdout.encoding or "utf-8")
 
 
 def local_devices_all() -> list[int]:

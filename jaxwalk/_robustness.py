@@ -38,8 +38,11 @@ def _gait_start(cfg):
 
 
 def robustness(cfg, *, resolution: float = 1e-3, per_round: int = 16,
-               steps_after: int = 6, max_fraction: float = 0.3, progress=None) -> dict:
-    """Largest step-up and deepest step-down (m) the config's gait survives.
+               steps_after: int = 6, max_fraction: float = 0.3, progress=None,
+               section=None) -> dict:
+    """Largest step-up and deepest step-down (m) the config's gait survives:
+    the gait its initial state walks into, or the one whose left footfall is
+    `section` (a state on the start of DSLF, its step length and period).
 
     **Returns** a dict: `step_up`, `step_down` (negative), `leg_length`,
     `resolution`, `step_up_fraction`, `step_down_fraction` (of the leg length),
@@ -49,7 +52,11 @@ def robustness(cfg, *, resolution: float = 1e-3, per_round: int = 16,
         raise ConfigError(f"resolution = {resolution}: must be > 0")
     if per_round < 3:
         raise ConfigError(f"per_round = {per_round}: must be >= 3")
-    y_s, phase0, lead, length, period = _gait_start(cfg)
+    if section is None:
+        y_s, phase0, lead, length, period = _gait_start(cfg)
+    else:
+        y_s, length, period = section
+        y_s, phase0, lead = np.asarray(y_s, float), DSLF, 0
     model = cfg.model()
     st = model.structure
     n = st.n_q

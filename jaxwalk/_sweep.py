@@ -24,14 +24,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._config import (
-    CONTACT_PARAMS,
-    GROUND_PARAMS,
-    ConfigError,
-    apply_overrides,
-    config_from_dict,
-)
-from ._continuation import _left_footfall
+from ._config import ConfigError, apply_overrides, config_from_dict
+from ._continuation import _left_footfall, resolve_param
 from ._report import step_report
 from ._rollout import simulate
 from ._strategies import OUTCOME_NAMES, PERIODIC
@@ -41,40 +35,49 @@ COLUMNS = ("value", "outcome", "steps", "speed", "step_length", "step_period", "
 
 
 def sweep_points(cfg):
-    """(section.key, values, start) of the config's `[sweep]`, checked: every value
-    must make a valid config (a ConfigError naming it if not)."""
+    """(section.key, values, start, configs) of the config's `[sweep]`, checked:
+    every value must make a valid config (a ConfigError naming it if not)."""
     sw = cfg.extra.get("sweep", {})
     name, values, start = sw["param"], sw["values"], sw["start"]
     if not name:
         raise ConfigError("sweep.param: missing; the parameter to sweep (key or "
                           "section.key)")
-    sections = {"params": cfg.walker.params, "contact": CONTACT_PARAMS,
-                "ground": GROUND_PARAMS}
-    sec, _, key = str(name).rpartition(".")
-    found = [s for s, spec in sections.items() if key in spec and sec in ("", s)]
-    if not found:
-        raise ConfigError(f"sweep.param = {name!r}: the {cfg.walker.name} walker has no "
-                          "such parameter")
-    full = f"{found[0]}.{key}"
+    sec, key, spec = resolve_param(cfg, str(name), "sweep.param =", continuous=False)
+    full = f"{sec}.{key}"
     if not values:
         raise ConfigError("sweep.values: empty; give the values to sweep")
-    if sections[found[0]][key].kind is int:  # the list arrives as floats
+    if spec.kind is int:  # the list arrives as floats
         if not all(float(v).is_integer() for v in values):
             raise ConfigError(f"sweep.values = {values}: {full} takes integers")
         values = [int(v) for v in values]
+    follow = {}
+    for other, offset in (sw.get("follow") or {}).items():
+        s2, k2, spec2 = resolve_param(cfg, str(other), "sweep.follow:")
+        if f"{s2}.{k2}" == full:
+            raise ConfigError(f"sweep.follow: {full} is the swept parameter itself")
+        follow[f"{s2}.{k2}"] = float(offset)
+    if sw.get("redesign"):
+        from ._design import design_problem
+
+        prob = design_problem(cfg)  # the [optimize] section, checked
+        if full in prob.names:
+            raise ConfigError(f"sweep.param = {full}: also an optimize variable; sweep "
+                              "a parameter the design does not set")
     from . import _distributed
 
     if _distributed.process_count() > 1 and start != "config":
         raise ConfigError(f"sweep.start = {start!r} chains each value to the gaits solved "
                           "before it, so its values cannot be split over processes; use "
                           "sweep.start = \"config\" for a multi-process sweep")
-    cfgs = [point_config(cfg, full, v) for v in values]
+    cfgs = [point_config(cfg, {full: v, **{k: v + d for k, d in follow.items()}})
+            for v in values]
     return full, list(values), start, cfgs
 
 
-def point_config(cfg, name: str, value):
-    """The config with `name = value`, validated (a ConfigError naming the sweep)."""
-    doc = apply_overrides(copy.deepcopy(cfg.raw), [f"{name}={value!r}"])
+def point_config(cfg, values: dict):
+    """The config with `values` ({section.key: value}) in place, validated (a
+    ConfigError naming the sweep)."""
+    doc = apply_overrides(copy.deepcopy(cfg.raw), [f"{k}={v!r}" for k, v in values.items()])
     try:
         return config_from_dict(doc, path=cfg.path)
     except ConfigError as e:
@@ -95,6 +98,11 @@ def sweep(cfg, *, progress=None, run=None, resume=False) -> dict:
     from . import _distributed
 
     name, values, start, cfgs = sweep_points(cfg)
+    sw_redesign = bool(cfg.extra.get("sweep", {}).get("redesign"))
+    if sw_redesign:
+        from ._design import design_problem
+
+        design_names = list(design_problem(cfg).names)
     me, procs = _distributed.process_index(), _distributed.process_count()
     mine = _distributed.deal(len(values), [1] * procs)[me]
     t0 = time.perf_counter()
@@ -108,7 +116,8 @@ def sweep(cfg, *, progress=None, run=None, resume=False) -> dict:
             if y is not None:
                 solved.append((v, y))
             continue
-        pt, y = _point(cfg, c, v, start, y_prev, solved)
+        one = _design_point if sw_redesign else _point
+        pt, y = one(cfg, c, v, start, y_prev, solved)
         y_prev = y
         if y is not None:
             solved.append((v, y))
@@ -119,9 +128,16 @@ def sweep(cfg, *, progress=None, run=None, resume=False) -> dict:
                 for i, (p, yy) in done.items() if i in set(mine.tolist())}})
         if progress:
             ok = pt["outcome"] == "periodic"
-            progress(f"{k + 1}/{len(values)}: {name} = {v}: {pt['outcome']} after "
-                     f"{pt['steps']} steps" + (f", speed {pt['speed']:.4f} m/s, "
-                                               f"mCOT {pt['mcot']:.4f}" if ok else ""))
+            if sw_redesign:
+                design = ", ".join(f"{n} = {pt[n]:.5g}" for n in design_names) if ok else ""
+                limits = (f"step-up {pt['step_up']:+.4f} m, step-down {pt['step_down']:+.4f} m"
+                          if ok and pt["step_up"] is not None else pt.get("note", ""))
+                progress(f"{k + 1}/{len(values)}: {name} = {v}: " + (
+                    f"{design}; {limits}" if ok else f"no gait ({pt.get('note')})"))
+            else:
+                progress(f"{k + 1}/{len(values)}: {name} = {v}: {pt['outcome']} after "
+                         f"{pt['steps']} steps" + (f", speed {pt['speed']:.4f} m/s, "
+                                                   f"mCOT {pt['mcot']:.4f}" if ok else ""))
     if procs > 1:
         shares = _distributed.exchange({str(k): done[k][0] for k in mine})
         points = [None] * len(values)
@@ -136,8 +152,11 @@ def sweep(cfg, *, progress=None, run=None, resume=False) -> dict:
         v = np.log([p["speed"] for p in gaits])
         if np.ptp(v) > 0:
             exponent = float(np.polyfit(v, np.log([p["step_length"] for p in gaits]), 1)[0])
+    columns = (DESIGN_COLUMNS[:3] + tuple(design_names) + DESIGN_COLUMNS[3:]
+               if sw_redesign else COLUMNS)
     return {"walker": cfg.walker.name, "param": name, "start": start, "points": points,
-            "length_exponent": exponent, "wall_s": time.perf_counter() - t0}
+            "length_exponent": exponent, "redesign": sw_redesign, "columns": list(columns),
+            "wall_s": time.perf_counter() - t0}
 
 
 def _point(cfg, c, v, start, y_prev, solved):
@@ -162,6 +181,54 @@ def _point(cfg, c, v, start, y_prev, solved):
     return pt, y
 
 
+DESIGN_COLUMNS = ("value", "outcome", "objective", "step_length", "step_period", "speed",
+                  "mcot", "froude", "step_up", "step_down", "step_up_fraction",
+                  "step_down_fraction", "stable", "evaluations")
+
+
+def _design_point(cfg, c, v, start, x_prev, solved):
+    """The redesign sweep's point at value `v`: the [optimize] design re-optimised
+    by the gradient method from the start's design (the previous or nearest
+    value's optimum, or the config's), its gait's report and step-height limits;
+    (point dict, the optimum's design vector or None)."""
+    from ._design import design_problem, gradient_design
+    from ._robustness import robustness
+
+    prob = design_problem(c)
+    x0 = None
+    if start == "previous" and x_prev is not None:
+        x0 = x_prev
+    elif start == "nearest" and solved:
+        x0 = min(solved, key=lambda s: abs(s[0] - v))[1]
+    if x0 is not None:
+        c = point_config(c, dict(zip(prob.names, map(float, x0))))
+    pt = {"value": v, "outcome": "no gait", "steps": 0}
+    try:
+        d = gradient_design(c, design_problem(c))
+    except ConfigError as e:  # no gait to start from, or no converged fixed point
+        pt["note"] = str(e)
+        return pt, None
+    best = d["optimum"]
+    c_opt = point_config(c, best["x"])
+    y = np.asarray(d["section_state"], float)
+    rep = step_report(c_opt, y, 0, period_hint=best["step_period"])
+    try:
+        rob = robustness(c_opt, section=(y, best["step_length"], best["step_period"]))
+    except ConfigError as e:  # the optimum's gait does not survive even flat ground
+        rob = dict.fromkeys(("step_up", "step_down", "step_up_fraction",
+                             "step_down_fraction"))
+        pt["note"] = str(e)
+    pt.update(outcome="periodic", steps=None, objective=best["objective"],
+              step_length=best["step_length"], step_period=best["step_period"],
+              speed=rep["speed"], mcot=rep["mcot"], froude=rep["froude"],
+              step_up=rob["step_up"], step_down=rob["step_down"],
+              step_up_fraction=rob["step_up_fraction"],
+              step_down_fraction=rob["step_down_fraction"], stable=bool(d["stable"]),
+              evaluations=d["evaluations"], **best["x"])
+    pt["double_support"] = rep["double_support"]
+    return pt, np.array([best["x"][n] for n in prob.names])
+
+
 def _restore(run, n, progress) -> dict:
     """{value index: (point, state or None)} of the values a stopped sweep finished."""
     done = {}
@@ -177,12 +244,16 @@ def _restore(run, n, progress) -> dict:
 
 def save_sweep(result: dict, stem: str) -> list[str]:
     """Write a sweep as `stem.csv` (one row per value), `stem.json` and `stem.png`
-    (speed and step period against the value, mCOT against Froude number)."""
+    (speed and step period against the value, mCOT against Froude number; for a
+    redesign sweep the design and its step-height limits against the value)."""
     from . import _io, plots
 
-    extra = [k for k in result["points"][0] if k not in COLUMNS]
-    _io.write_csv(stem + ".csv", [result["param"], *COLUMNS[1:], *extra],
-                  [[p.get(k) for k in (*COLUMNS, *extra)] for p in result["points"]])
+    columns = list(result.get("columns") or COLUMNS)
+    extra = []
+    for p in result["points"]:
+        extra += [k for k in p if k not in columns and k not in extra]
+    _io.write_csv(stem + ".csv", [result["param"], *columns[1:], *extra],
+                  [[p.get(k) for k in (*columns, *extra)] for p in result["points"]])
     _io.write_json(stem + ".json", result)
     plots.sweep(result, stem + ".png")
     return [stem + ".csv", stem + ".json", stem + ".png"]

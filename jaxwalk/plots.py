@@ -770,6 +770,23 @@ def sweep(result: dict, out: str) -> str:
         ax.set_ylabel(label)
         if not numeric:
             ax.set_xticks(xs, labels)
+    if result.get("redesign"):
+        names = [c for c in result["columns"] if "." in c]  # the design variables
+        ax = axes[0]
+        ax.clear()
+        ax.plot(xg, [p[names[0]] for p in gaits], "o-", color=GAIT_COLOURS[0])
+        ax.set_xlabel(result["param"])
+        ax.set_ylabel(f"optimum {names[0]}")
+        ax = axes[1]
+        ax.clear()
+        for key, mark, colour, label in (("step_up", "^-", 0, "largest step-up"),
+                                          ("step_down", "v-", 1, "deepest step-down")):
+            ax.plot(xg, [np.nan if p[key] is None else p[key] for p in gaits], mark,
+                    color=GAIT_COLOURS[colour], label=label)
+        ax.axhline(0.0, color="0.6", lw=0.8)
+        ax.set_xlabel(result["param"])
+        ax.set_ylabel("step height (m)")
+        ax.legend(fontsize=8)
     ax = axes[2]
     ax.plot([p["froude"] for p in gaits], [p["mcot"] for p in gaits], "o",
             color=GAIT_COLOURS[1])

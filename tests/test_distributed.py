@@ -132,7 +132,11 @@ def test_resume_with_changed_config_is_refused(reference, capsys):
     assert os.stat(os.path.join(reference, "results.npz")).st_mtime_ns == before
 
 
-def test_dead_process_stops_the_others(env, tmp_path):
+@pytest.mark.parametrize("victim", [1, 0])
+def test_dead_process_stops_the_others(env, tmp_path, victim):
+    """Killing process 1 fails process 0's next collective (one line, status 3);
+    killing process 0, the coordinator, makes JAX's runtime end process 1 (its
+    own line: another task died). Either way within a bounded time."""
     out = str(tmp_path / "dead")
     procs = _two(["cellmap", "compass", *GRID, "--out", out], env, tmp_path, "d")
     log0 = tmp_path / "d0.log"
@@ -141,12 +145,19 @@ def test_dead_process_stops_the_others(env, tmp_path):
         assert all(p.poll() is None for p in procs), open(log0).read()
         assert time.monotonic() - t0 < RUN_S
         time.sleep(0.1)
-    procs[1].send_signal(signal.SIGKILL)
+    procs[victim].send_signal(signal.SIGKILL)
     t_kill = time.monotonic()
-    code = procs[0].wait(60)  # bounded: the collective fails, or the watchdog fires
-    assert code == 3 and time.monotonic() - t_kill < 60
-    assert "another process of the run stopped" in open(log0).read() or \
-        "has stopped" in open(log0).read()
+    other = 1 - victim
+    code = procs[other].wait(60)  # bounded: a collective fails, or the watchdog fires
+    assert time.monotonic() - t_kill < 60
+    log = open(tmp_path / f"d{other}.log").read()
+    if victim == 1:
+        assert code == 3
+        assert "another process of the run stopped" in log or "has stopped" in log
+    else:
+        assert code != 0
+        assert ("another task died" in log or "lost the coordinator" in log
+                or "another process of the run stopped" in log), log[-3000:]
     assert not os.path.exists(os.path.join(out, "results.npz"))
 
 

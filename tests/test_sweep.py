@@ -47,6 +47,13 @@ def test_compass_cases_sweep(tmp_path, capsys):
     (["sweep.values=[1, 9]"], "params.case = 9"),
     (["sweep.start=random"], "sweep.start"),
     (["sweep.param=slope_deg", "sweep.values=[2.0, 60.0]"], "ground.slope_deg = 60.0"),
+    (["sweep.follow={ spring = 1.0 }"], "sweep.follow: spring"),
+    (["sweep.follow={ case = 1.0 }"], "the swept parameter itself"),
+    (["sweep.follow={ mu_d = 0.2 }", "sweep.param=mu_s", "sweep.values=[0.5, 0.3]"],
+     "mu_d"),  # mu_d = 0.5 at mu_s = 0.3: beyond mu_s
+    (["sweep.param=slope_deg", "sweep.values=[2.0, 3.0]", "sweep.redesign=true"],
+     "also an optimize variable"),
+    (["sweep.redesign=yes"], "sweep.redesign"),
 ])
 def test_sweep_bad_input(tmp_path, capsys, sets, key):
     argv = ["sweep", "configs/compass.toml", "--out", str(tmp_path)]
@@ -58,3 +65,63 @@ def test_sweep_bad_input(tmp_path, capsys, sets, key):
     errors = [line for line in err.splitlines() if "error" in line]
     assert len(errors) == 1 and key in errors[0], err
     assert not list(tmp_path.iterdir())
+
+
+def test_study_configs_build_on_their_walker(tmp_path):
+    """The study configs name their walker's config as `base` and change only
+    their [sweep]; a `base` loop is refused."""
+    from jaxwalk._config import ConfigError, load_config, read_toml
+
+    ff = read_toml("configs/flatfoot.toml")
+    for name, param in (("flatfoot_stiffness", "contact.k_c"),
+                        ("flatfoot_damping", "contact.c_c"),
+                        ("flatfoot_friction", "contact.mu_s"),
+                        ("flatfoot_froude", "ground.slope_deg")):
+        doc = read_toml(f"configs/{name}.toml")
+        assert doc["sweep"]["param"] == param
+        assert {k: v for k, v in doc.items() if k != "sweep"} == {
+            k: v for k, v in ff.items() if k != "sweep"}
+    kneed = load_config("configs/kneed_froude.toml")
+    assert kneed.walker.name == "kneed" and kneed.extra["sweep"]["param"] == "params.tau_a"
+    fr = load_config("configs/flatfoot_friction.toml")
+    assert fr.extra["sweep"]["follow"] == {"mu_d": -0.1}
+    (tmp_path / "a.toml").write_text('base = "b.toml"\n')
+    (tmp_path / "b.toml").write_text('base = "a.toml"\n')
+    with pytest.raises(ConfigError, match="in a loop"):
+        read_toml(str(tmp_path / "a.toml"))
+    # a key given over the base replaces the base's, the others stay
+    (tmp_path / "c.toml").write_text('base = "compass"\n[ground]\nslope_deg = 3.0\n')
+    c = load_config(str(tmp_path / "c.toml"))
+    assert c.params["slope_deg"] == 3.0 and c.params["k_c"] == 9.392e5
+
+
+def test_follow_sets_the_offset_parameter():
+    from jaxwalk._config import load_config
+    from jaxwalk._sweep import sweep_points
+
+    _, values, _, cfgs = sweep_points(load_config("configs/flatfoot_friction.toml"))
+    assert [c.params["mu_s"] for c in cfgs] == values
+    assert [c.params["mu_d"] for c in cfgs] == pytest.approx([v - 0.1 for v in values],
+                                                             abs=1e-15)
+
+
+@pytest.mark.slow
+def test_redesign_sweep(tmp_path, capsys):
+    """A redesign sweep of the compass walker's contact stiffness: at each value
+    the slope is re-optimised to the [optimize] targets; the optimum's gait meets
+    them, and its step-height limits bracket zero."""
+    argv = ["sweep", "configs/compass.toml", "--set", "sweep.param=contact.k_c",
+            "--set", "sweep.values=[9.392e5, 1.2e6]", "--set", "sweep.redesign=true",
+            "--json", "--out", str(tmp_path)]
+    assert main(argv) == 0
+    r = json.loads(capsys.readouterr().out)
+    assert r["redesign"] and "ground.slope_deg" in r["columns"]
+    for p in r["points"]:
+        assert p["outcome"] == "periodic"
+        # slope_weight = 0 in compass.toml: the objective is the squared miss of
+        # the targets alone, small at an optimum inside the bounds
+        assert p["objective"] < 1e-4
+        assert p["step_up"] > 0 > p["step_down"]
+    with open(tmp_path / "sweep_k_c.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [float(r["contact.k_c"]) for r in rows] == [9.392e5, 1.2e6]
