@@ -116,8 +116,13 @@ def sweep(cfg, *, progress=None, run=None, resume=False) -> dict:
             if y is not None:
                 solved.append((v, y))
             continue
-        one = _design_point if sw_redesign else _point
-        pt, y = one(cfg, c, v, start, y_prev, solved)
+        if sw_redesign:
+            def say(msg, v=v):
+                if progress:
+                    progress(f"{name} = {v}: {msg}")
+            pt, y = _design_point(cfg, c, v, start, y_prev, solved, say)
+        else:
+            pt, y = _point(cfg, c, v, start, y_prev, solved)
         y_prev = y
         if y is not None:
             solved.append((v, y))
@@ -186,7 +191,7 @@ DESIGN_COLUMNS = ("value", "outcome", "objective", "step_length", "step_period",
                   "step_down_fraction", "stable", "evaluations")
 
 
-def _design_point(cfg, c, v, start, x_prev, solved):
+def _design_point(cfg, c, v, start, x_prev, solved, progress=None):
     """The redesign sweep's point at value `v`: the [optimize] design re-optimised
     by the gradient method from the start's design (the previous or nearest
     value's optimum, or the config's), its gait's report and step-height limits;
@@ -204,7 +209,7 @@ def _design_point(cfg, c, v, start, x_prev, solved):
         c = point_config(c, dict(zip(prob.names, map(float, x0))))
     pt = {"value": v, "outcome": "no gait", "steps": 0}
     try:
-        d = gradient_design(c, design_problem(c))
+        d = gradient_design(c, design_problem(c), progress=progress)
     except ConfigError as e:  # no gait to start from, or no converged fixed point
         pt["note"] = str(e)
         return pt, None
@@ -213,7 +218,8 @@ def _design_point(cfg, c, v, start, x_prev, solved):
     y = np.asarray(d["section_state"], float)
     rep = step_report(c_opt, y, 0, period_hint=best["step_period"])
     try:
-        rob = robustness(c_opt, section=(y, best["step_length"], best["step_period"]))
+        rob = robustness(c_opt, section=(y, best["step_length"], best["step_period"]),
+                         progress=progress)
     except ConfigError as e:  # the optimum's gait does not survive even flat ground
         rob = dict.fromkeys(("step_up", "step_down", "step_up_fraction",
                              "step_down_fraction"))

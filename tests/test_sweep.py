@@ -48,7 +48,9 @@ def test_compass_cases_sweep(tmp_path, capsys):
     (["sweep.start=random"], "sweep.start"),
     (["sweep.param=slope_deg", "sweep.values=[2.0, 60.0]"], "ground.slope_deg = 60.0"),
     (["sweep.follow={ spring = 1.0 }"], "sweep.follow: spring"),
-    (["sweep.follow={ case = 1.0 }"], "the swept parameter itself"),
+    (["sweep.follow={ case = 1.0 }"], "params.case: not a continuous parameter"),
+    (["sweep.param=slope_deg", "sweep.values=[2.0, 3.0]", "sweep.follow={ slope_deg = 1.0 }"],
+     "the swept parameter itself"),
     (["sweep.follow={ mu_d = 0.2 }", "sweep.param=mu_s", "sweep.values=[0.5, 0.3]"],
      "mu_d"),  # mu_d = 0.5 at mu_s = 0.3: beyond mu_s
     (["sweep.param=slope_deg", "sweep.values=[2.0, 3.0]", "sweep.redesign=true"],
