@@ -268,8 +268,13 @@ def resolve_path(path: str) -> str:
         bundled = importlib.resources.files("jaxwalk.configs") / os.path.basename(name)
         if bundled.is_file():
             return str(bundled)
-    except ModuleNotFoundError:  # pragma: no cover - running from a bare source tree
-        pass
+    except ModuleNotFoundError:
+        # the source tree itself (`python -m jaxwalk` from the repository's root
+        # imports it ahead of the installed package): configs/ beside jaxwalk/
+        tree = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                            "configs", os.path.basename(name))
+        if os.path.isfile(tree):
+            return tree
     raise ConfigError(f"config {path!r}: no such file (nor a bundled config of that name)")
 
 

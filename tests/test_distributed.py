@@ -21,6 +21,7 @@ import pytest
 
 from jaxwalk._cli import main
 
+CONFIG = "configs/compass.toml"
 GRID = ["--set", "grid.theta_h.count=2", "--set", "grid.omega_right_leg.count=4",
         "--set", "grid.omega_left_leg.count=4", "--no-plot"]
 # Every bound below is generous for this 2-core machine under load: a run of
@@ -63,7 +64,7 @@ def _same(a, b):
 def reference(tmp_path_factory, env):
     """The grid mapped by one uninterrupted single-process run."""
     out = str(tmp_path_factory.mktemp("one") / "run")
-    p = _start(["cellmap", "compass", *GRID, "--out", out], env, out + ".log")
+    p = _start(["cellmap", CONFIG, *GRID, "--out", out], env, out + ".log")
     assert p.wait(RUN_S) == 0, open(out + ".log").read()
     summary = json.load(open(os.path.join(out, "summary.json")))
     assert summary["outcomes"]["periodic"] >= 1  # the grid exercises a gait
@@ -80,7 +81,7 @@ def _two(args, env, tmp_path, name):
 
 def test_two_processes_equal_one(reference, env, tmp_path):
     out = str(tmp_path / "two")
-    procs = _two(["cellmap", "compass", *GRID, "--out", out, "--json"], env, tmp_path, "p")
+    procs = _two(["cellmap", CONFIG, *GRID, "--out", out, "--json"], env, tmp_path, "p")
     codes = [p.wait(RUN_S) for p in procs]
     assert codes == [0, 0], [open(tmp_path / f"p{i}.log").read()[-2000:] for i in (0, 1)]
     summary = json.loads(procs[0].stdout.read())
@@ -93,7 +94,7 @@ def test_two_processes_equal_one(reference, env, tmp_path):
 
 def test_sigkill_resume_is_bit_identical(reference, env, tmp_path):
     out = str(tmp_path / "killed")
-    p = _start(["cellmap", "compass", *GRID, "--out", out], env, tmp_path / "k.log")
+    p = _start(["cellmap", CONFIG, *GRID, "--out", out], env, tmp_path / "k.log")
     part = os.path.join(out, "checkpoint", "part-0.0.npz")  # chunk 2 written
     t0 = time.monotonic()
     while not os.path.exists(part):
@@ -104,7 +105,7 @@ def test_sigkill_resume_is_bit_identical(reference, env, tmp_path):
     p.wait(30)
     assert not os.path.exists(os.path.join(out, "results.npz"))
     # a fresh run may not overwrite the unfinished one
-    q = subprocess.run([sys.executable, "-m", "jaxwalk", "cellmap", "compass", *GRID,
+    q = subprocess.run([sys.executable, "-m", "jaxwalk", "cellmap", CONFIG, *GRID,
                         "--out", out], env=env, capture_output=True, text=True, timeout=RUN_S)
     assert q.returncode == 2 and "--resume" in q.stderr and q.stderr.count("\n") == 1
     # resume from the folder alone (the config comes from the run's record)
@@ -118,16 +119,16 @@ def test_sigkill_resume_is_bit_identical(reference, env, tmp_path):
 
 
 def test_resume_with_changed_config_is_refused(reference, capsys):
-    assert main(["cellmap", "compass", *GRID, "--set", "cellmap.chunk_time=1.0",
+    assert main(["cellmap", CONFIG, *GRID, "--set", "cellmap.chunk_time=1.0",
                  "--resume", reference]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "cellmap.chunk_time = 1.0 here, 2.0 in the run" in err
     # the grid too: a different config, whatever key
-    assert main(["cellmap", "compass", "--resume", reference]) == 2
+    assert main(["cellmap", CONFIG, "--resume", reference]) == 2
     assert "grid.theta_h.count" in capsys.readouterr().err
     # the same config resumes a complete run to its results, untouched
     before = os.stat(os.path.join(reference, "results.npz")).st_mtime_ns
-    assert main(["cellmap", "compass", *GRID, "--resume", reference, "--json"]) == 0
+    assert main(["cellmap", CONFIG, *GRID, "--resume", reference, "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["cells"] == 32
     assert os.stat(os.path.join(reference, "results.npz")).st_mtime_ns == before
 
@@ -138,7 +139,7 @@ def test_dead_process_stops_the_others(env, tmp_path, victim):
     killing process 0, the coordinator, makes JAX's runtime end process 1 (its
     own line: another task died). Either way within a bounded time."""
     out = str(tmp_path / "dead")
-    procs = _two(["cellmap", "compass", *GRID, "--out", out], env, tmp_path, "d")
+    procs = _two(["cellmap", CONFIG, *GRID, "--out", out], env, tmp_path, "d")
     log0 = tmp_path / "d0.log"
     t0 = time.monotonic()
     while "cells decided" not in open(log0).read():  # both are at work
@@ -174,7 +175,7 @@ def test_dead_process_stops_the_others(env, tmp_path, victim):
     (["--coordinator", "auto", "--process-id", "1"], "drop --num-processes"),
 ])
 def test_bad_cluster_settings(args, says, tmp_path, capsys):
-    assert main(["cellmap", "compass", "--out", str(tmp_path / "x"), *args]) == 2
+    assert main(["cellmap", CONFIG, "--out", str(tmp_path / "x"), *args]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and says in err
     assert not os.path.exists(tmp_path / "x")
@@ -188,7 +189,7 @@ def test_bad_resume_folders(tmp_path, capsys):
     assert "not a jaxwalk run manifest" in capsys.readouterr().err
     assert main(["cellmap", "--resume", str(tmp_path / "nowhere")]) == 2
     assert "not a jaxwalk results folder" in capsys.readouterr().err
-    assert main(["cellmap", "compass", "--out", str(tmp_path / "a"), "--resume",
+    assert main(["cellmap", CONFIG, "--out", str(tmp_path / "a"), "--resume",
                  str(tmp_path)]) == 2
     assert "give one of them" in capsys.readouterr().err
 
@@ -197,13 +198,13 @@ def test_environment_variables_are_checked(tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("JAX_COORDINATOR_ADDRESS", "127.0.0.1:7171")
     monkeypatch.setenv("JAX_NUM_PROCESSES", "two")
     monkeypatch.setenv("JAX_PROCESS_ID", "0")
-    assert main(["cellmap", "compass", "--out", str(tmp_path / "x")]) == 2
+    assert main(["cellmap", CONFIG, "--out", str(tmp_path / "x")]) == 2
     assert "JAX_NUM_PROCESSES = 'two'" in capsys.readouterr().err
 
 
 def test_unreachable_coordinator_is_one_line(env, tmp_path):
     e = dict(env, JAXWALK_JOIN_TIMEOUT="2")
-    r = subprocess.run([sys.executable, "-m", "jaxwalk", "cellmap", "compass", "--out",
+    r = subprocess.run([sys.executable, "-m", "jaxwalk", "cellmap", CONFIG, "--out",
                         str(tmp_path / "x"), "--coordinator", f"127.0.0.1:{_port()}",
                         "--num-processes", "2", "--process-id", "1"], env=e,
                        capture_output=True, text=True, timeout=RUN_S)
@@ -217,7 +218,7 @@ def test_sweep_resume_and_two_processes(env, tmp_path):
     sets = ["--set", "sweep.values=[4,3,2]"]
 
     def run(args, name):
-        r = subprocess.run([sys.executable, "-m", "jaxwalk", "sweep", "compass", *sets,
+        r = subprocess.run([sys.executable, "-m", "jaxwalk", "sweep", CONFIG, *sets,
                             "--json", *args], env=env, capture_output=True, text=True,
                            timeout=RUN_S * 2)
         assert r.returncode == 0, r.stderr
@@ -225,7 +226,7 @@ def test_sweep_resume_and_two_processes(env, tmp_path):
 
     whole = run(["--out", str(tmp_path / "whole")], "whole")
     out = str(tmp_path / "killed")
-    p = _start(["sweep", "compass", *sets, "--out", out], env, tmp_path / "s.log")
+    p = _start(["sweep", CONFIG, *sets, "--out", out], env, tmp_path / "s.log")
     record = os.path.join(out, "checkpoint", "record-0.json")
     while not os.path.exists(record):
         assert p.poll() is None, open(tmp_path / "s.log").read()
@@ -240,7 +241,7 @@ def test_sweep_resume_and_two_processes(env, tmp_path):
 
     sets += ["--set", 'sweep.start="config"']
     one = run(["--out", str(tmp_path / "one")], "one")
-    procs = _two(["sweep", "compass", *sets, "--json", "--out", str(tmp_path / "two")], env,
+    procs = _two(["sweep", CONFIG, *sets, "--json", "--out", str(tmp_path / "two")], env,
                  tmp_path, "w")
     assert [q.wait(RUN_S * 2) for q in procs] == [0, 0]
     assert json.loads(procs[0].stdout.read())["points"] == one["points"]
