@@ -210,7 +210,6 @@ class RunChunks(Chunks):
         self.mine, self.ran = np.asarray(mine, np.int64), np.asarray(ran, np.int64)
         self.dist = _distributed
         self.me, self.procs = _distributed.process_index(), _distributed.process_count()
-        self.resumed_at = None
         self.log = log
 
     def restore(self, states):
@@ -238,7 +237,6 @@ class RunChunks(Chunks):
             raise ConfigError(f"{self.run.ckpt}: the checkpoints hold {int(have.sum())} of "
                               f"the {self.n} cells")
         t_until = float(parts[0]["meta"]["t_until"])
-        self.resumed_at = (chunk, t_until)
         if self.log:
             self.log(f"{self.run.folder}: resuming after chunk {chunk} (t = {t_until:g} s "
                      "simulated)")

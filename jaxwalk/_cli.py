@@ -150,8 +150,8 @@ def cmd_simulate(args) -> int:
 
 
 def _run_config(args, command):
-    """(config, results folder, RunFolder) of a resumable command: from CONFIG, or
-    with `--resume DIR` (and no CONFIG) from the run's own record."""
+    """(config, results folder or None for the default) of a resumable command:
+    from CONFIG, or with `--resume DIR` (and no CONFIG) from the run's record."""
     import os
 
     from ._config import ConfigError, apply_overrides, config_from_dict, load_config

@@ -63,7 +63,8 @@ def _flat(doc, prefix=""):
 
 
 def config_difference(run: dict, now: dict) -> str:
-    """One line naming the keys where two config documents differ."""
+    """One line naming the keys where two documents (configs, options, versions)
+    differ."""
     a, b = _flat(run), _flat(now)
     keys = sorted(k for k in set(a) | set(b) if a.get(k, "<unset>") != b.get(k, "<unset>"))
     shown = [f"{k} = {b.get(k, '<unset>')!r} here, {a.get(k, '<unset>')!r} in the run"
@@ -114,18 +115,13 @@ class RunFolder:
             raise ConfigError(f"--resume {where}: the config differs from the run's: "
                               + config_difference(man.get("config") or {}, self.doc))
         if man.get("options") != self.options:
-            keys = sorted(k for k in set(self.options) | set(man.get("options") or {})
-                          if self.options.get(k) != (man.get("options") or {}).get(k))
             raise ConfigError(f"--resume {where}: the options differ from the run's: "
-                              + "; ".join(f"{k} = {self.options.get(k)!r} here, "
-                                          f"{(man.get('options') or {}).get(k)!r} in the run"
-                                          for k in keys))
+                              + config_difference(man.get("options") or {}, self.options))
         now = versions()
         if man.get("versions") != now:
-            diff = [f"{k} {now.get(k)} here, {man['versions'].get(k)} in the run"
-                    for k in sorted(now) if now.get(k) != (man.get("versions") or {}).get(k)]
-            raise ConfigError(f"--resume {where}: made by other versions ({'; '.join(diff)}); "
-                              "its results would not match; start a fresh run")
+            raise ConfigError(f"--resume {where}: made by other versions ("
+                              + config_difference(man.get("versions") or {}, now)
+                              + "); its results would not match; start a fresh run")
         self.manifest = man
         return man
 

@@ -118,7 +118,7 @@ def test_sigkill_resume_is_bit_identical(reference, env, tmp_path):
     assert not [f for f in os.listdir(out) if f.endswith(".part")]
 
 
-def test_resume_with_changed_config_is_refused(reference, capsys):
+def test_resume_with_changed_config_is_refused(reference, capsys, tmp_path):
     assert main(["cellmap", CONFIG, *GRID, "--set", "cellmap.chunk_time=1.0",
                  "--resume", reference]) == 2
     err = capsys.readouterr().err
@@ -126,6 +126,17 @@ def test_resume_with_changed_config_is_refused(reference, capsys):
     # the grid too: a different config, whatever key
     assert main(["cellmap", CONFIG, "--resume", reference]) == 2
     assert "grid.theta_h.count" in capsys.readouterr().err
+    # the options that fix the result, and the versions, too
+    assert main(["cellmap", CONFIG, *GRID, "--first", "--resume", reference]) == 2
+    assert "first = True here, False in the run" in capsys.readouterr().err
+    other = tmp_path / "other"
+    other.mkdir()
+    man = json.load(open(os.path.join(reference, "run.json")))
+    man["versions"]["jax"] = "0.0.1"
+    (other / "run.json").write_text(json.dumps(man))
+    assert main(["cellmap", "--resume", str(other)]) == 2
+    err = capsys.readouterr().err
+    assert "made by other versions" in err and "'0.0.1' in the run" in err
     # the same config resumes a complete run to its results, untouched
     before = os.stat(os.path.join(reference, "results.npz")).st_mtime_ns
     assert main(["cellmap", CONFIG, *GRID, "--resume", reference, "--json"]) == 0
