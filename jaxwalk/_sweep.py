@@ -108,29 +108,28 @@ def sweep(cfg, *, progress=None, run=None, resume=False) -> dict:
     t0 = time.perf_counter()
     done = _restore(run, len(values), progress) if (run is not None and resume) else {}
     y_prev, solved = None, []
+    owned = set(mine.tolist())
     for k in mine:
         v, c = values[k], cfgs[k]
-        if k in done:  # finished before the run was stopped
-            pt, y = done[k]
-            y_prev = y
-            if y is not None:
-                solved.append((v, y))
+        fresh = k not in done  # else finished before the run was stopped
+        if fresh:
+            origin = _origin(start, v, y_prev, solved)
+            if sw_redesign:
+                def say(msg, v=v):
+                    if progress:
+                        progress(f"{name} = {v}: {msg}")
+                done[k] = _design_point(cfg, c, v, origin, say)
+            else:
+                done[k] = _point(cfg, c, v, origin)
+        pt, y_prev = done[k]
+        if y_prev is not None:
+            solved.append((v, y_prev))
+        if not fresh:
             continue
-        if sw_redesign:
-            def say(msg, v=v):
-                if progress:
-                    progress(f"{name} = {v}: {msg}")
-            pt, y = _design_point(cfg, c, v, start, y_prev, solved, say)
-        else:
-            pt, y = _point(cfg, c, v, start, y_prev, solved)
-        y_prev = y
-        if y is not None:
-            solved.append((v, y))
-        done[k] = (pt, y)
         if run is not None:
             run.save_record(me, {"processes": procs, "points": {
                 str(i): {"point": p, "y": None if yy is None else [float(a) for a in yy]}
-                for i, (p, yy) in done.items() if i in set(mine.tolist())}})
+                for i, (p, yy) in done.items() if i in owned}})
         if progress:
             ok = pt["outcome"] == "periodic"
             if sw_redesign:
@@ -164,16 +163,23 @@ def sweep(cfg, *, progress=None, run=None, resume=False) -> dict:
             "wall_s": time.perf_counter() - t0}
 
 
-def _point(cfg, c, v, start, y_prev, solved):
-    """The sweep's point at value `v` (config `c`): (point dict, left-footfall
-    state of its gait or None)."""
+def _origin(start, v, prev, solved):
+    """What value `v` starts from: the previous value's result (`previous`), the
+    nearest solved value's (`nearest`), or None for the config's own."""
+    if start == "previous":
+        return prev
+    if start == "nearest" and solved:
+        return min(solved, key=lambda s: abs(s[0] - v))[1]
+    return None
+
+
+def _point(cfg, c, v, origin):
+    """The sweep's point at value `v` (config `c`), rolled out from the state
+    `origin` (None: the config's initial state): (point dict, left-footfall state
+    of its gait or None)."""
     model = c.model()
     # every start is a left footfall (the start of DSLF)
-    y0 = c.initial_state()
-    if start == "previous" and y_prev is not None:
-        y0 = jnp.asarray(y_prev)
-    elif start == "nearest" and solved:
-        y0 = jnp.asarray(min(solved, key=lambda s: abs(s[0] - v))[1])
+    y0 = c.initial_state() if origin is None else jnp.asarray(origin)
     walk = jax.device_get(simulate(model, y0, c.options))
     pt = {"value": v, "outcome": OUTCOME_NAMES[int(walk.outcome)],
           "steps": int(walk.n_steps),
@@ -191,22 +197,17 @@ DESIGN_COLUMNS = ("value", "outcome", "objective", "step_length", "step_period",
                   "step_down_fraction", "stable", "evaluations")
 
 
-def _design_point(cfg, c, v, start, x_prev, solved, progress=None):
+def _design_point(cfg, c, v, origin, progress=None):
     """The redesign sweep's point at value `v`: the [optimize] design re-optimised
-    by the gradient method from the start's design (the previous or nearest
-    value's optimum, or the config's), its gait's report and step-height limits;
+    by the gradient method from the design `origin` (another value's optimum;
+    None: the config's design), its gait's report and step-height limits;
     (point dict, the optimum's design vector or None)."""
     from ._design import design_problem, gradient_design
     from ._robustness import robustness
 
     prob = design_problem(c)
-    x0 = None
-    if start == "previous" and x_prev is not None:
-        x0 = x_prev
-    elif start == "nearest" and solved:
-        x0 = min(solved, key=lambda s: abs(s[0] - v))[1]
-    if x0 is not None:
-        c = point_config(c, dict(zip(prob.names, map(float, x0))))
+    if origin is not None:
+        c = point_config(c, dict(zip(prob.names, map(float, origin))))
     pt = {"value": v, "outcome": "no gait", "steps": 0}
     try:
         d = gradient_design(c, design_problem(c), progress=progress)
