@@ -4,7 +4,8 @@ integrated with scipy, one cell at a time: the baseline of benchmarks/cellmap.py
 This is what a researcher writes today: the equations of motion with numpy arrays
 (Jacobians of the five mass points and four contact points, M = sum m J^T J +
 diag(inertias), `numpy.linalg.solve`), scipy's RK45 (Dormand-Prince 5(4), the pair
-of jaxwalk's default solver) with the same rtol, atol and largest step, stepped in
+of jaxwalk's dopri5) or RK23 (Bogacki-Shampine 3(2), the pair of jaxwalk's bosh3)
+with the same rtol, atol and largest step, stepped in
 a Python loop with the event strategies applied after every accepted step: ground
 clearance, phases DSLF / LFS / DSRF / RFS with the section located inside the step
 (depth interpolation and the step's dense output), step statistics, the

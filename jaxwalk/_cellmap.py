@@ -148,7 +148,7 @@ def _counts(states, opts, real):
     return np.array([int(act.sum())] + [int(np.sum(oc == c)) for c in range(len(OUTCOME_NAMES))])
 
 
-def run_cells(model, y0s, opts: RolloutOptions, *, model_batched=False, chunk_time=2.0,
+def run_cells(model, y0s, opts: RolloutOptions, *, model_batched=False, chunk_time=0.5,
               block=256, first=False, progress=None, chunks_io: Chunks | None = None,
               real=None):
     """Roll out all cells with retirement between chunks of `chunk_time` simulated

@@ -92,7 +92,7 @@ OPTION_KEYS = {
 MODEL_SECTIONS = ("params", "contact", "ground", "initial")
 
 CELLMAP_KEYS = {
-    "chunk_time": Param(2.0, "s", "simulated time between two retirements of cells",
+    "chunk_time": Param(0.5, "s", "simulated time between two retirements of cells",
                         **positive()),
     "block": Param(256, "-", "cells per program call", check=lambda v: v >= 1,
                    allowed=">= 1", kind=int),

@@ -235,32 +235,49 @@ def study_continuation(cfg, name: str, to: float, *, sensitivity_value=None,
 # -- pseudo-arclength ------------------------------------------------------------------
 
 
+_MAPS: dict = {}
+
+
 def parametric_map(cfg, keys, lo, span, opts):
     """The step map with parameters: a function of z = (u, s), u the left
     footfall without the hip's x, s the parameters `keys` scaled as
     x = lo + span * s, returning (F, dF/dz, g, dg/dz) as numpy arrays, F = P(u; x)
     - u and g = (speed, step length, step period) of that step; one `jax.jacfwd`
-    through the rollout gives both Jacobians (compiled once per call of this
-    function)."""
-    perm = jnp.asarray(mirror_permutation(cfg.model().structure))
+    through the rollout gives both Jacobians. The config's real parameters, `lo`
+    and `span` are arguments of the compiled program, so that it is compiled once
+    per walker, strategies, `keys` and options (a sweep re-designing at every
+    value reuses it)."""
+    keys = tuple(keys)
+    traced = {k: float(v) for k, v in cfg.params.items()
+              if isinstance(v, float) and k not in keys}
+    fixed = tuple(sorted((k, v) for k, v in cfg.params.items()
+                         if k not in traced and k not in keys))
+    key = (cfg.walker.name, repr(sorted(cfg.strategies.items())), keys, fixed,
+           tuple(sorted(traced)), opts)
+    ev = _MAPS.get(key)
+    if ev is None:
+        walker, strategies = cfg.walker, dict(cfg.strategies)
+        perm = jnp.asarray(mirror_permutation(cfg.model().structure))
+        n = 2 * walker.n_q - 1
+
+        def fg(z, params, lo, span):
+            u, x = z[:n], lo + span * z[n:]
+            model = walker.build({**params, **dict(fixed), **dict(zip(keys, x))},
+                                 strategies)
+            res = rollout(model, jnp.concatenate([jnp.zeros(1, z.dtype), u]), opts, DSLF)
+            out = jnp.concatenate([
+                res.section_y[1][perm][1:] - u,
+                jnp.stack([res.step_speed[1], res.step_length[1], res.step_period[1]])])
+            return out, out
+
+        @jax.jit
+        def ev(z, params, lo, span):
+            jac, out = jax.jacfwd(fg, has_aux=True)(z, params, lo, span)
+            return out[:n], jac[:n], out[n:], jac[n:]
+
+        _MAPS[key] = ev
     lo, span = jnp.asarray(lo, dtype=float), jnp.asarray(span, dtype=float)
-    n = 2 * cfg.walker.n_q - 1
-
-    def fg(z):
-        u, x = z[:n], lo + span * z[n:]
-        model = _with(cfg, dict(zip(keys, x)))
-        res = rollout(model, jnp.concatenate([jnp.zeros(1, z.dtype), u]), opts, DSLF)
-        out = jnp.concatenate([
-            res.section_y[1][perm][1:] - u,
-            jnp.stack([res.step_speed[1], res.step_length[1], res.step_period[1]])])
-        return out, out
-
-    @jax.jit
-    def ev(z):
-        jac, out = jax.jacfwd(fg, has_aux=True)(z)
-        return out[:n], jac[:n], out[n:], jac[n:]
-
-    return lambda z: jax.device_get(ev(jnp.asarray(z, dtype=float)))
+    return lambda z: jax.device_get(ev(jnp.asarray(z, dtype=float), traced, lo, span))
 
 
 NOISE_MAX = 1e-3  # a residual floor above this is no fixed point at all

@@ -71,13 +71,23 @@ class Problem:
     max_evals: int
     iterations: int
 
+    @property
+    def steps(self) -> float:
+        """Steps per target length and period: 2 when the targets are a stride's (a
+        period-one gait's two steps are alike), else 1."""
+        return 2.0 if self.stride else 1.0
+
+    def residuals(self, length, period) -> np.ndarray:
+        """(length, period) of `steps` steps of one step's `length` and `period`,
+        less the targets."""
+        return self.steps * np.array([length, period]) - np.array(
+            [self.step_length, self.step_period])
+
     def objective(self, x, length, period) -> float:
-        """f at x for a gait of one step's `length` and `period` (doubled when the
-        targets are a stride's: a period-one gait's two steps are alike)."""
-        k = 2.0 if self.stride else 1.0
+        """f at x for a gait of one step's `length` and `period`."""
         slope = dict(zip(self.keys, x)).get("slope_deg", 0.0)
-        return float((k * length - self.step_length) ** 2
-                     + (k * period - self.step_period) ** 2 + self.slope_weight * slope)
+        return float(np.sum(self.residuals(length, period) ** 2)
+                     + self.slope_weight * slope)
 
 
 def design_problem(cfg) -> Problem:
@@ -217,15 +227,24 @@ def gradient_design(cfg, prob: Problem | None = None, *, tol: float = 1e-10,
 
     def solve(u, s):
         """Newton on P(u; s) = u from u; (u*, the evaluation there) or None."""
+        previous = math.inf
         for _ in range(newton_max + 1):
             fz, jf, g, jg = ev(u, s)
             state["evals"] += 1
-            state["residual"] = float(np.linalg.norm(fz))
-            state["best"] = min(state["best"], state["residual"])
+            res = float(np.linalg.norm(fz))
+            state["residual"] = res
+            state["best"] = min(state["best"], res)
             if not (np.all(np.isfinite(jf)) and np.all(np.isfinite(jg))):
                 return None
-            if np.linalg.norm(fz) < state["tol"]:
+            if (res > 0.5 * previous and state["tol"] == tol
+                    and state["best"] < NOISE_MAX):
+                # Newton stopped converging below NOISE_MAX: the map's noise floor
+                # (integration tolerance). Adopt its tolerance now rather than
+                # after a failed solve, a study walk and another failed solve.
+                state["tol"] = noisy_tolerance(cfg, state["best"], progress)
+            if res < state["tol"]:
                 return u, (fz, jf, g, jg)
+            previous = res
             try:
                 u = u - np.linalg.solve(jf[:, :n], fz)  # dF/du = dP/du - I
             except np.linalg.LinAlgError:
@@ -247,11 +266,10 @@ def gradient_design(cfg, prob: Problem | None = None, *, tol: float = 1e-10,
         u, (fz, jf, g, jg) = sol
         du_ds = -np.linalg.solve(jf[:, :n], jf[:, n:])  # (dP/du - I)^-1 dP/ds
         dg_ds = jg[:, n:] + jg[:, :n] @ du_ds  # total derivative (implicit function)
-        k = 2.0 if prob.stride else 1.0
-        res = k * g - np.array([prob.step_length, prob.step_period])
+        res = prob.residuals(g[0], g[1])
         x = prob.lo + span * s
         f = prob.objective(x, g[0], g[1])
-        dg_ds = k * dg_ds
+        dg_ds = prob.steps * dg_ds
         grad = 2.0 * dg_ds.T @ res + w
         return {"u": u, "s": s, "x": x, "f": f, "g": g, "res": res, "jr": dg_ds,
                 "grad": grad, "jac": jf}

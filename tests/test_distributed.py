@@ -122,7 +122,7 @@ def test_resume_with_changed_config_is_refused(reference, capsys, tmp_path):
     assert main(["cellmap", CONFIG, *GRID, "--set", "cellmap.chunk_time=1.0",
                  "--resume", reference]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "cellmap.chunk_time = 1.0 here, 2.0 in the run" in err
+    assert err.count("\n") == 1 and "cellmap.chunk_time = 1.0 here, 0.5 in the run" in err
     # the grid too: a different config, whatever key
     assert main(["cellmap", CONFIG, "--resume", reference]) == 2
     assert "grid.theta_h.count" in capsys.readouterr().err
