@@ -84,12 +84,25 @@ def point_config(cfg, values: dict):
         raise ConfigError(f"sweep.values: {e}") from None
 
 
+def length_exponent(gaits) -> float | None:
+    """a of the fit step length ~ speed^a over the gaits (dicts with `speed` and
+    `step_length`); None with fewer than 3 or speeds within 1 % of each other (a
+    redesign sweep holds the speed: a fit there says nothing)."""
+    if len(gaits) < 3:
+        return None
+    v = np.log([p["speed"] for p in gaits])
+    if np.ptp(v) <= 0.01:
+        return None
+    return float(np.polyfit(v, np.log([p["step_length"] for p in gaits]), 1)[0])
+
+
 def sweep(cfg, *, progress=None, run=None, resume=False) -> dict:
     """Run the config's `[sweep]` (module doc). Returns a dict: `param`, `start`,
     `points` (one dict per value: `value`, `outcome`, `steps`, and for a gait
     `speed`, `step_length`, `step_period`, `mcot`, `mcot_expected`, `froude`,
     `double_support`, plus the walker's headline parameters), `length_exponent`
-    (the fitted a of l ~ v^a over the gaits, None with fewer than 3) and `wall_s`.
+    (the fitted a of l ~ v^a over the gaits, None with fewer than 3 or speeds
+    within 1 % of each other) and `wall_s`.
 
     With `run` (a [`jaxwalk._runs.RunFolder`][]) every finished value is
     checkpointed; with `resume` the values finished before are taken from there.
@@ -151,11 +164,7 @@ def sweep(cfg, *, progress=None, run=None, resume=False) -> dict:
     else:
         points = [done[k][0] for k in range(len(values))]
     gaits = [p for p in points if p["outcome"] == "periodic"]
-    exponent = None
-    if len(gaits) >= 3:
-        v = np.log([p["speed"] for p in gaits])
-        if np.ptp(v) > 0:
-            exponent = float(np.polyfit(v, np.log([p["step_length"] for p in gaits]), 1)[0])
+    exponent = length_exponent(gaits)
     columns = (DESIGN_COLUMNS[:3] + tuple(design_names) + DESIGN_COLUMNS[3:]
                if sw_redesign else COLUMNS)
     return {"walker": cfg.walker.name, "param": name, "start": start, "points": points,

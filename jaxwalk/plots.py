@@ -749,7 +749,9 @@ def branch(result: dict, out: str) -> str:
 def sweep(result: dict, out: str) -> str:
     """A parameter sweep (`jaxwalk sweep`): speed and step period against the
     swept value (values without a gait marked on the axis), and mCOT against
-    Froude number over the gaits."""
+    Froude number over the gaits. A redesign sweep (speed and period held by the
+    design) shows the optimum's first design variable, its step-height limits and
+    its mCOT against the value instead."""
     plt = _plt()
     pts = result["points"]
     if all(isinstance(p["value"], int | float) for p in pts):
@@ -760,12 +762,15 @@ def sweep(result: dict, out: str) -> str:
     numeric = all(isinstance(p["value"], int | float) for p in pts)
     xs = [p["value"] for p in pts] if numeric else list(range(len(pts)))
     xg = [x for x, p in zip(xs, pts) if p["outcome"] == "periodic"]
-    for ax, key, label in zip(axes[:2], ("speed", "step_period"),
-                              ("speed (m/s)", "step period (s)")):
-        ax.plot(xg, [p[key] for p in gaits], "o-", color=GAIT_COLOURS[0])
+    def no_gait(ax):  # the values without a gait, marked on the value axis
         for x, p in zip(xs, pts):
             if p["outcome"] != "periodic":
                 ax.axvline(x, color=GAIT_COLOURS[2], ls=":", lw=1.2)
+
+    for ax, key, label in zip(axes[:2], ("speed", "step_period"),
+                              ("speed (m/s)", "step period (s)")):
+        ax.plot(xg, [p[key] for p in gaits], "o-", color=GAIT_COLOURS[0])
+        no_gait(ax)
         ax.set_xlabel(result["param"])
         ax.set_ylabel(label)
         if not numeric:
@@ -775,6 +780,7 @@ def sweep(result: dict, out: str) -> str:
         ax = axes[0]
         ax.clear()
         ax.plot(xg, [p[names[0]] for p in gaits], "o-", color=GAIT_COLOURS[0])
+        no_gait(ax)
         ax.set_xlabel(result["param"])
         ax.set_ylabel(f"optimum {names[0]}")
         ax = axes[1]
@@ -784,20 +790,26 @@ def sweep(result: dict, out: str) -> str:
             ax.plot(xg, [np.nan if p[key] is None else p[key] for p in gaits], mark,
                     color=GAIT_COLOURS[colour], label=label)
         ax.axhline(0.0, color="0.6", lw=0.8)
+        no_gait(ax)
         ax.set_xlabel(result["param"])
         ax.set_ylabel("step height (m)")
         ax.legend(fontsize=8)
     ax = axes[2]
-    ax.plot([p["froude"] for p in gaits], [p["mcot"] for p in gaits], "o",
-            color=GAIT_COLOURS[1])
-    ax.ticklabel_format(useOffset=False)
-    for p in gaits:
-        ax.annotate(str(p["value"]), (p["froude"], p["mcot"]), textcoords="offset points",
-                    xytext=(4, 3), fontsize=8)
-    ax.set_xlabel("Froude number v / sqrt(g l)")
+    if result.get("redesign"):
+        ax.plot(xg, [p["mcot"] for p in gaits], "o-", color=GAIT_COLOURS[1])
+        no_gait(ax)
+        ax.set_xlabel(result["param"])
+    else:
+        ax.plot([p["froude"] for p in gaits], [p["mcot"] for p in gaits], "o",
+                color=GAIT_COLOURS[1])
+        ax.ticklabel_format(useOffset=False)
+        for p in gaits:
+            ax.annotate(str(p["value"]), (p["froude"], p["mcot"]),
+                        textcoords="offset points", xytext=(4, 3), fontsize=8)
+        ax.set_xlabel("Froude number v / sqrt(g l)")
     ax.set_ylabel("mCOT")
+    exponent = None if result.get("redesign") else result.get("length_exponent")
     fig.suptitle(f"{result['walker']} walker: sweep of {result['param']}"
-                 + (f" (step length ~ v^{result['length_exponent']:.2f})"
-                    if result.get("length_exponent") is not None else ""))
+                 + (f" (step length ~ v^{exponent:.2f})" if exponent is not None else ""))
     fig.tight_layout()
     return _save(fig, out)

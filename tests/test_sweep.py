@@ -127,3 +127,43 @@ def test_redesign_sweep(tmp_path, capsys):
     with open(tmp_path / "sweep_k_c.csv") as f:
         rows = list(csv.DictReader(f))
     assert [float(r["contact.k_c"]) for r in rows] == [9.392e5, 1.2e6]
+
+
+def test_length_exponent_closed_form_and_redesign():
+    """l = c v^a exactly gives a back; speeds within 1 % (a redesign sweep holds
+    the speed) or fewer than 3 gaits give no fit."""
+    from jaxwalk._sweep import length_exponent
+
+    gaits = [{"speed": v, "step_length": 0.3 * v**0.42} for v in (0.5, 0.8, 1.1, 1.4)]
+    assert length_exponent(gaits) == pytest.approx(0.42, rel=1e-12)
+    assert length_exponent(gaits[:2]) is None
+    held = [{"speed": 1.25 * (1 + 1e-3 * k), "step_length": 0.62 + 1e-3 * k}
+            for k in range(4)]
+    assert length_exponent(held) is None
+
+
+def test_redesign_sweep_picture(monkeypatch):
+    """The picture of a redesign sweep plots against the swept value (its
+    Froude numbers are held by the design), marks the value without a gait and
+    claims no length fit."""
+    from jaxwalk import plots
+
+    pts = [{"value": v, "outcome": "periodic", "speed": 1.2497, "step_period": 0.5,
+            "step_length": 0.6249, "froude": 0.4259, "mcot": m, "step_up": 0.019,
+            "step_down": -0.011, "ground.slope_deg": s}
+           for v, m, s in ((5e5, 0.0378, 2.16), (1e6, 0.0274, 1.57), (1.5e6, 0.0256, 1.47))]
+    pts.append({"value": 2e5, "outcome": "no gait"})
+    res = {"walker": "flatfoot", "param": "contact.k_c", "points": pts,
+           "redesign": True, "columns": ["value", "outcome", "ground.slope_deg"],
+           "length_exponent": -0.36}
+    figs = []
+    monkeypatch.setattr(plots, "_save", lambda fig, out: figs.append(fig) or out)
+    plots.sweep(res, "unused.png")
+    (fig,) = figs
+    assert "v^" not in fig._suptitle.get_text()
+    assert [ax.get_xlabel() for ax in fig.axes] == ["contact.k_c"] * 3
+    assert list(fig.axes[2].lines[0].get_ydata()) == [0.0378, 0.0274, 0.0256]
+    assert list(fig.axes[0].lines[0].get_ydata()) == [2.16, 1.57, 1.47]
+    for ax in fig.axes:  # the value without a gait is marked on every panel
+        assert [list(ln.get_xdata()) for ln in ax.lines if ln.get_linestyle() == ":"] == [
+            [2e5, 2e5]]
