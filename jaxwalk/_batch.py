@@ -45,31 +45,33 @@ def round_block(n: int, block: int | None) -> int:
     return -(-block // LANES) * LANES
 
 
-def _programs(static, model_batched, opts, phase0):
-    """The per-block programs, all vmapped over the block: `whole` (dyn, y0s) ->
-    result; `start` (dyn, y0s) -> loop states; `resume` (dyn, states, t_until) ->
-    loop states run on to `t_until` (or their end)."""
+def _programs(static, model_batched, phase0):
+    """The per-block programs, all vmapped over the block: `whole` (dyn, y0s,
+    opts) -> result; `start` (dyn, y0s, opts) -> loop states; `resume` (dyn,
+    states, opts, t_until) -> loop states run on to `t_until` (or their end). The
+    options' floats are arguments (traced), their static fields part of the
+    program."""
     axes = 0 if model_batched else None
 
-    def whole(dyn, y0s):
+    def whole(dyn, y0s, opts):
         model = eqx.combine(dyn, static)
         return jax.vmap(lambda m, y: rollout(m, y, opts, phase0), in_axes=(axes, 0))(model, y0s)
 
-    def run_until(model, s, t_until):
+    def run_until(model, s, opts, t_until):
         def cond(s):
             return running(s, opts) & (s.t < t_until)
 
         return jax.lax.while_loop(cond, lambda s: advance(model, s, opts), s)
 
-    def start(dyn, y0s):
+    def start(dyn, y0s, opts):
         model = eqx.combine(dyn, static)
         return jax.vmap(lambda m, y: init_state(m, y, opts, phase0), in_axes=(axes, 0))(
             model, y0s
         )
 
-    def resume(dyn, states, t_until):
+    def resume(dyn, states, opts, t_until):
         model = eqx.combine(dyn, static)
-        return jax.vmap(lambda m, s: run_until(m, s, t_until), in_axes=(axes, 0))(
+        return jax.vmap(lambda m, s: run_until(m, s, opts, t_until), in_axes=(axes, 0))(
             model, states
         )
 
@@ -78,14 +80,15 @@ def _programs(static, model_batched, opts, phase0):
 
 def _executable(kind, static, args, model_batched, opts, phase0, device):
     """The compiled `kind` program for these argument shapes on `device` (cached),
-    and the seconds its compilation took (0 if cached)."""
+    and the seconds its compilation took (0 if cached). Only the static fields of
+    `opts` select the program."""
     shapes = jax.tree.map(lambda a: (np.shape(a), np.asarray(a).dtype.str), args)
-    key = (kind, static, str(jax.tree.structure(args)), str(shapes), model_batched, opts,
-           phase0, device.id, device.platform)
+    key = (kind, static, str(jax.tree.structure(args)), str(shapes), model_batched,
+           opts.static_key(), phase0, device.id, device.platform)
     if key in _CACHE:
         return _CACHE[key], 0.0
     t0 = time.perf_counter()
-    fn = _programs(static, model_batched, opts, phase0)[kind]
+    fn = _programs(static, model_batched, phase0)[kind]
     exe = jax.jit(fn).lower(*jax.device_put(args, device)).compile()
     _CACHE[key] = exe
     return exe, time.perf_counter() - t0
@@ -123,6 +126,8 @@ class BlockRunner:
                  block=None, devices=None):
         self.dyn, self.static = eqx.partition(model, eqx.is_array)
         self.opts, self.phase0 = opts, phase0
+        # the float options as arguments of every program call
+        self.opts_args = jax.tree.map(np.float64, opts)
         self.model_batched = model_batched
         self.block = block
         self.devs = _devices(devices)
@@ -160,7 +165,7 @@ class BlockRunner:
         for b in range(n_blocks):
             sl = slice(b * blk, (b + 1) * blk)
             args = (self._dyn_rows(rows_p[sl]), jax.tree.map(lambda a: a[sl], per_cell),
-                    *extra)
+                    self.opts_args, *extra)
             jobs.append(args)
         self.compile(kind, blk, jobs[0])
         n_dev = len(self.devs)
@@ -199,7 +204,8 @@ def batched_rollout(
       whose arrays carry a leading batch axis of the same length as `y0s` (for
       example from `jax.vmap(walker.build)(params)`).
     - `y0s`: initial states, shape `(n_cells, 2 n_q)`.
-    - `opts`: static [`RolloutOptions`][jaxwalk.RolloutOptions].
+    - `opts`: [`RolloutOptions`][jaxwalk.RolloutOptions] (floats traced: a new
+      `t_max` or tolerance reuses the compiled program).
     - `devices`: number of local devices to use (default: all).
     - `block`: cells per program call (default 256, rounded up to a multiple of 8;
       smaller batches make one block).
@@ -234,7 +240,8 @@ def _whole_runner(model, y0s, opts, model_batched, phase0, block, devices):
     runner = BlockRunner(model, opts, model_batched=model_batched, phase0=phase0,
                          block=block, devices=devices)
     blk = round_block(int(y0s.shape[0]), block)
-    sample = (runner._dyn_rows(np.zeros(blk, int)), y0s[:1].repeat(blk, 0))
+    sample = (runner._dyn_rows(np.zeros(blk, int)), y0s[:1].repeat(blk, 0),
+              runner.opts_args)
     runner.compile("whole", blk, sample)
     return runner, blk
 

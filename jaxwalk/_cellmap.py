@@ -20,7 +20,6 @@ the exact float64 values, and the JSON side is readable by anything.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import itertools
 import math
 import os
@@ -97,15 +96,20 @@ def grid_states(cfg: Config, axes: list[Axis]) -> tuple[np.ndarray, np.ndarray]:
     return pts, ys
 
 
-@functools.lru_cache(maxsize=16)
-def _running_fn(opts: RolloutOptions):
-    return jax.jit(jax.vmap(lambda s: running(s, opts)))
+@jax.jit
+def _running_all(states, opts: RolloutOptions):
+    return jax.vmap(lambda s: running(s, opts))(states)
+
+
+@jax.jit
+def _finalize_all(states, opts: RolloutOptions):
+    return jax.vmap(lambda s: finalize(s, opts))(states)
 
 
 def _running(states, opts: RolloutOptions) -> np.ndarray:
     """`jaxwalk._rollout.running` for every cell of a batch of loop states (one
-    compiled program per options)."""
-    return np.asarray(_running_fn(opts)(states))
+    compiled program per static options and shapes)."""
+    return np.asarray(_running_all(states, opts))
 
 
 def _take(tree, idx):
@@ -193,7 +197,7 @@ def run_cells(model, y0s, opts: RolloutOptions, *, model_batched=False, chunk_ti
         chunks += 1
         io.save(states, t_until, chunks)
     wall = time.perf_counter() - t0 - runner.compile_s  # compilation reported apart
-    res = jax.device_get(jax.jit(jax.vmap(lambda s: finalize(s, opts)))(states))
+    res = jax.device_get(_finalize_all(states, opts))
     return res, {"wall_s": wall, "compile_s": runner.compile_s, "chunks": chunks}
 
 

@@ -79,10 +79,10 @@ def result_summary(cfg, res) -> dict:
     }
 
 
-def compiled(fn, *args):
-    """(compiled callable, compile seconds) for an equinox-jitted `fn` at `args`."""
+def compiled(compile_fn, *args):
+    """(compiled callable, compile seconds) from an ahead-of-time `compile_fn`."""
     t0 = time.perf_counter()
-    comp = fn.lower(*args).compile()
+    comp = compile_fn(*args)
     return comp, time.perf_counter() - t0
 
 
@@ -92,7 +92,7 @@ def cmd_simulate(args) -> int:
 
     from . import _io
     from ._config import load_config
-    from ._rollout import simulate
+    from ._rollout import compile_simulate
 
     cfg = load_config(args.config, args.set)
     if args.out:
@@ -100,7 +100,7 @@ def cmd_simulate(args) -> int:
     model = cfg.model()
     y0 = cfg.initial_state()
     _log(f"{cfg.walker.name}: compiling the rollout ...")
-    run, compile_s = compiled(simulate, model, y0, cfg.options)
+    run, compile_s = compiled(compile_simulate, model, y0, cfg.options)
     _log(f"compiled in {compile_s:.1f} s; simulating up to {cfg.options.t_max:g} s ...")
     t0 = time.perf_counter()
     res = jax.block_until_ready(run(model, y0, cfg.options))

@@ -253,14 +253,14 @@ def parametric_map(cfg, keys, lo, span, opts):
     fixed = tuple(sorted((k, v) for k, v in cfg.params.items()
                          if k not in traced and k not in keys))
     key = (cfg.walker.name, repr(sorted(cfg.strategies.items())), keys, fixed,
-           tuple(sorted(traced)), opts)
+           tuple(sorted(traced)), opts.static_key())
     ev = _MAPS.get(key)
     if ev is None:
         walker, strategies = cfg.walker, dict(cfg.strategies)
         perm = jnp.asarray(mirror_permutation(cfg.model().structure))
         n = 2 * walker.n_q - 1
 
-        def fg(z, params, lo, span):
+        def fg(z, params, lo, span, opts):
             u, x = z[:n], lo + span * z[n:]
             model = walker.build({**params, **dict(fixed), **dict(zip(keys, x))},
                                  strategies)
@@ -271,13 +271,14 @@ def parametric_map(cfg, keys, lo, span, opts):
             return out, out
 
         @jax.jit
-        def ev(z, params, lo, span):
-            jac, out = jax.jacfwd(fg, has_aux=True)(z, params, lo, span)
+        def ev(z, params, lo, span, opts):
+            jac, out = jax.jacfwd(fg, has_aux=True)(z, params, lo, span, opts)
             return out[:n], jac[:n], out[n:], jac[n:]
 
         _MAPS[key] = ev
     lo, span = jnp.asarray(lo, dtype=float), jnp.asarray(span, dtype=float)
-    return lambda z: jax.device_get(ev(jnp.asarray(z, dtype=float), traced, lo, span))
+    return lambda z: jax.device_get(ev(jnp.asarray(z, dtype=float), traced, lo, span,
+                                       opts))
 
 
 NOISE_MAX = 1e-3  # a residual floor above this is no fixed point at all

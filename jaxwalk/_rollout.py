@@ -218,8 +218,9 @@ def _terms(model):
     return diffrax.ODETerm(lambda t, y, gates: vector_field(model, y, gates))
 
 
-def _max_iters(opts: RolloutOptions) -> int:
-    return int(50 * opts.t_max / opts.dt_max) + 10_000
+def _max_iters(opts: RolloutOptions):
+    """Integration steps (accepted or rejected) after which a rollout stops."""
+    return jnp.floor(50 * opts.t_max / opts.dt_max) + 10_000
 
 
 def init_state(model: Model, y0, opts: RolloutOptions, phase0: int = DSLF, t0=0.0):
@@ -428,7 +429,7 @@ def rollout(
     - `model`: the walker ([`Model`][jaxwalk.Model]); its arrays may be batched by
       an outer `jax.vmap`.
     - `y0`: initial state (q, qd), shape `(2 n_q,)`.
-    - `opts`: static [`RolloutOptions`][jaxwalk.RolloutOptions].
+    - `opts`: [`RolloutOptions`][jaxwalk.RolloutOptions] (its floats may be traced).
     - `phase0`: phase the initial state is in (default DSLF, the Poincare section).
 
     **Returns:** a [`RolloutResult`][jaxwalk.RolloutResult].
@@ -440,4 +441,33 @@ def rollout(
     return finalize(state, opts)
 
 
-simulate = eqx.filter_jit(rollout)
+_simulate = eqx.filter_jit(rollout)
+
+
+def simulate(
+    model: Model,
+    y0: Float[Array, " ny"],
+    opts: RolloutOptions = RolloutOptions(),
+    phase0: int = DSLF,
+    t0: float = 0.0,
+) -> RolloutResult:
+    """[`rollout`][] compiled: one program per walker structure, static options
+    and `phase0`; the model's parameters, `y0`, `t0` and the float options are
+    traced (a new gait's time budget runs the same program)."""
+    return _simulate(model, jnp.asarray(y0, dtype=float), opts.traced(), phase0,
+                     jnp.asarray(t0, dtype=float))
+
+
+def compile_simulate(model: Model, y0, opts: RolloutOptions = RolloutOptions(),
+                     phase0: int = DSLF):
+    """[`simulate`][]'s program compiled ahead of time for these arguments' shapes
+    and static options: returns `run(model, y0, opts)`, which runs it (for any
+    parameters, state and float options) without compiling."""
+    t0 = jnp.asarray(0.0)
+    comp = _simulate.lower(model, jnp.asarray(y0, dtype=float), opts.traced(), phase0,
+                           t0).compile()
+
+    def run(model, y0, opts):
+        return comp(model, jnp.asarray(y0, dtype=float), opts.traced(), phase0, t0)
+
+    return run

@@ -80,16 +80,22 @@ def section_map(model, opts: RolloutOptions):
 def _refine_batch(model, u0, opts: RolloutOptions, iterations: int):
     p = section_map(model, opts)
 
+    def p_twice(u):
+        pu = p(u)
+        return pu, pu
+
     def newton(u, _):
-        pu, jac = p(u), jax.jacfwd(p)(u)
+        # P(u) and dP/du from one forward-mode pass (the primal rides along)
+        jac, pu = jax.jacfwd(p_twice, has_aux=True)(u)
         f = pu - u
         du = jnp.linalg.solve(jac - jnp.eye(u.shape[0]), -f)
-        return u + du, jnp.linalg.norm(f)
+        return u + du, (u, jnp.linalg.norm(f), jac)
 
     def run(u):
-        u, norms = jax.lax.scan(newton, u, None, length=iterations)
-        pu, jac = p(u), jax.jacfwd(p)(u)
-        return u, jnp.concatenate([norms, jnp.linalg.norm(pu - u)[None]]), jac
+        # iterations + 1 passes: the last one only measures (its update is
+        # dropped), so the program holds one rollout, not four
+        _, (us, norms, jacs) = jax.lax.scan(newton, u, None, length=iterations + 1)
+        return us[-1], norms, jacs[-1]
 
     return jax.vmap(run)(u0)
 
@@ -104,7 +110,7 @@ def refine(model, opts: RolloutOptions, u0, *, iterations: int = 8):
     eigenvalues (largest modulus first), `stable (k,)` all but the flow multiplier
     inside the unit circle."""
     u, res, jac = jax.device_get(
-        _refine_batch(model, jnp.asarray(u0, dtype=float), opts, iterations))
+        _refine_batch(model, jnp.asarray(u0, dtype=float), opts.traced(), iterations))
     mult = np.linalg.eigvals(jac)
     order = np.argsort(-np.abs(mult), axis=1)
     mult = np.take_along_axis(mult, order, 1)

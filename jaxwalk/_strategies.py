@@ -29,6 +29,7 @@ Events (per foot, after the study):
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import equinox as eqx
 import jax
@@ -70,9 +71,26 @@ REASON_NAMES = (
 ) = range(len(REASON_NAMES))
 
 
+# The float options: traced, so that a new time budget, tolerance or threshold
+# (a gait's period sets `t_max` in a step map) runs the same compiled program.
+TRACED_OPTIONS = ("rtol", "atol", "dt_max", "dt0", "dt_min", "t_max", "force_threshold",
+                  "phase_timeout", "min_hip_height", "max_rate", "eps_check", "save_dt")
+# The shapes and solver choices: static, a change compiles a new program.
+STATIC_OPTIONS = ("solver", "n_check", "stop_when_periodic", "max_steps", "n_save",
+                  "chunk", "exact_sections")
+
+
+@functools.partial(jax.tree_util.register_dataclass, data_fields=list(TRACED_OPTIONS),
+                   meta_fields=list(STATIC_OPTIONS))
 @dataclasses.dataclass(frozen=True)
 class RolloutOptions:
-    """Static options of a rollout (changing one recompiles).
+    """Options of a rollout: a pytree whose float fields (`TRACED_OPTIONS`: the
+    tolerances, step sizes, `t_max`, thresholds, `eps_check`, `save_dt`) are its
+    leaves, traced by `jax.jit`, and whose shapes and solver choices (`solver`,
+    `n_check`, `stop_when_periodic`, `max_steps`, `n_save`, `chunk`,
+    `exact_sections`) are static: changing one of those compiles a new program,
+    changing a float does not. Under `eqx.filter_jit`, pass [`traced`][] options
+    (its leaves are arrays).
 
     **Integration.** `solver`: "dopri5" | "tsit5" | "bosh3" (diffrax explicit RK);
     `rtol`, `atol`: error tolerances of the PID step-size controller; `dt_max`:
@@ -121,6 +139,16 @@ class RolloutOptions:
     save_dt: float = 0.01
     chunk: int = 256
     exact_sections: bool = False
+
+    def static_key(self) -> tuple:
+        """The static fields: what a compiled program depends on."""
+        return tuple(getattr(self, k) for k in STATIC_OPTIONS)
+
+    def traced(self) -> RolloutOptions:
+        """These options with the float fields as float64 arrays (traced under
+        `eqx.filter_jit`, which keeps Python floats static)."""
+        return dataclasses.replace(
+            self, **{k: jnp.asarray(getattr(self, k), dtype=float) for k in TRACED_OPTIONS})
 
 
 class Observation(eqx.Module):

@@ -1,11 +1,33 @@
 """Test-suite settings: float64 everywhere and two CPU devices (so that sharding
-is exercised on any machine). Slow, exhaustive checks run with --runslow."""
+is exercised on any machine); compiled programs kept in a folder of the test
+run (never the user's `~/.cache/jaxwalk`), shared by the tests, the parallel
+workers (`-n 2`, set in pyproject.toml; `-n 0` runs in one process) and the
+subprocesses of the multi-process tests. Slow, exhaustive
+checks run with --runslow; the multi-process tests carry the `distributed`
+marker (`pytest -m distributed` runs them alone, `-m "not distributed"` skips
+them)."""
+
+import os
+import shutil
+import tempfile
 
 import jax
 import pytest
 
+# One folder for the whole run: made by the first process (the controller when
+# the tests run in parallel workers, which inherit it and share its compiled
+# programs), removed by that process at the end.
+_OWNER = "JAXWALK_TEST_DIR" not in os.environ
+if _OWNER:
+    os.environ["JAXWALK_TEST_DIR"] = tempfile.mkdtemp(prefix="jaxwalk-tests-")
+_CACHE = os.environ["JAXWALK_TEST_DIR"]
+os.environ["JAXWALK_CACHE_DIR"] = os.path.join(_CACHE, "jit")
+os.environ["MPLCONFIGDIR"] = os.path.join(_CACHE, "matplotlib")
+
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_num_cpu_devices", 2)
+jax.config.update("jax_compilation_cache_dir", os.environ["JAXWALK_CACHE_DIR"])
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
 
 def pytest_addoption(parser):
@@ -21,8 +43,23 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(skip)
 
 
+def pytest_unconfigure(config):
+    if _OWNER:
+        shutil.rmtree(_CACHE, ignore_errors=True)
+
+
 @pytest.fixture(scope="session")
 def compass_cfg():
     from jaxwalk._config import load_config
 
     return load_config("configs/compass.toml")
+
+
+@pytest.fixture(scope="session")
+def compass_walk(compass_cfg):
+    """The compass config's initial state walked into its periodic gait (one
+    rollout shared by every test that starts from the gait)."""
+    import jaxwalk as jw
+
+    return jax.device_get(jw.simulate(compass_cfg.model(), compass_cfg.initial_state(),
+                                      compass_cfg.options))

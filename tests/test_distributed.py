@@ -4,8 +4,12 @@ for bit; a changed config is refused; a process that dies ends the others.
 
 The runs are real `python -m jaxwalk` processes. They share one persistent
 compilation cache (in the test's temporary folder), so that only the first of
-them compiles. The grid is small (32 compass cells, one of them periodic, the
-last decided at 7.5 s simulated) so that each run takes seconds.
+them compiles. The grid is small (32 compass cells, the last decided at about
+7 s simulated) so that each run takes seconds. Its first cell is the config's
+initial state, which lies on the stable gait: it is periodic on any machine,
+whatever the cells at basin boundaries do there (XLA compiles for the host's
+instruction set, so those may decide differently on another CPU; every check
+below compares runs on one machine).
 """
 
 import json
@@ -22,11 +26,14 @@ import pytest
 from jaxwalk._cli import main
 
 CONFIG = "configs/compass.toml"
-GRID = ["--set", "grid.theta_h.count=2", "--set", "grid.omega_right_leg.count=4",
-        "--set", "grid.omega_left_leg.count=4", "--no-plot"]
+GRID = ["--set", "grid.theta_h={lo=0.51049, hi=0.7, count=2}",
+        "--set", "grid.omega_right_leg={lo=-2.30649, hi=-0.5, count=4}",
+        "--set", "grid.omega_left_leg={lo=-1.99915, hi=1.0, count=4}", "--no-plot"]
 # Every bound below is generous for this 2-core machine under load: a run of
 # this grid takes 10..40 s including compilation; a hang would take forever.
 RUN_S = 240
+
+pytestmark = pytest.mark.distributed
 
 
 def _port():
@@ -67,7 +74,10 @@ def reference(tmp_path_factory, env):
     p = _start(["cellmap", CONFIG, *GRID, "--out", out], env, out + ".log")
     assert p.wait(RUN_S) == 0, open(out + ".log").read()
     summary = json.load(open(os.path.join(out, "summary.json")))
-    assert summary["outcomes"]["periodic"] >= 1  # the grid exercises a gait
+    assert len(summary["gaits"]) >= 1
+    # the grid exercises a gait: its first cell starts on the stable gait
+    with np.load(os.path.join(out, "results.npz")) as f:
+        assert str(f["outcome_names"][f["outcome"].reshape(-1)[0]]) == "periodic"
     man = json.load(open(os.path.join(out, "run.json")))
     assert man["status"] == "complete" and not os.path.exists(os.path.join(out, "checkpoint"))
     return out
@@ -125,7 +135,7 @@ def test_resume_with_changed_config_is_refused(reference, capsys, tmp_path):
     assert err.count("\n") == 1 and "cellmap.chunk_time = 1.0 here, 0.5 in the run" in err
     # the grid too: a different config, whatever key
     assert main(["cellmap", CONFIG, "--resume", reference]) == 2
-    assert "grid.theta_h.count" in capsys.readouterr().err
+    assert "grid.omega_right_leg.count = 8 here, 4 in the run" in capsys.readouterr().err
     # the options that fix the result, and the versions, too
     assert main(["cellmap", CONFIG, *GRID, "--first", "--resume", reference]) == 2
     assert "first = True here, False in the run" in capsys.readouterr().err

@@ -24,8 +24,8 @@ def assert_same(a, b, rtol=1e-9, atol=1e-12, index=None):
         np.testing.assert_allclose(x, y, rtol=rtol, atol=atol, err_msg=f"mismatch: {name}")
 
 
-def test_compass_config_walks_to_a_periodic_gait(compass_cfg):
-    res = jw.simulate(compass_cfg.model(), compass_cfg.initial_state(), compass_cfg.options)
+def test_compass_config_walks_to_a_periodic_gait(compass_walk):
+    res = compass_walk
     assert jw.OUTCOME_NAMES[int(res.outcome)] == "periodic"
     length, period, speed = float(res.gait_length), float(res.gait_period), float(res.gait_speed)
     # A 0.41 m walker on 2 deg: steps of 0.1-0.3 m at 0.3-0.8 s.
@@ -81,7 +81,9 @@ def test_tolerance_convergence(compass_cfg):
 
 @pytest.fixture(scope="module")
 def short_opts(compass_cfg):
-    return dataclasses.replace(compass_cfg.options, t_max=0.7, max_steps=8)
+    # only the (traced) time budget differs from the config: the programs of
+    # `simulate` and `batched_rollout` are shared with the other compass tests
+    return dataclasses.replace(compass_cfg.options, t_max=0.7)
 
 
 def perturbed_states(cfg, n, seed=0):
@@ -96,10 +98,9 @@ def test_vmap_over_initial_states_equals_single_rollouts(compass_cfg, short_opts
     model = compass_cfg.model()
     ys = perturbed_states(compass_cfg, 64)
     batch = jax.jit(jax.vmap(lambda y: jw.rollout(model, y, short_opts)))(ys)
-    single = jax.jit(lambda y: jw.rollout(model, y, short_opts))
     outcomes = set()
     for i in range(64):
-        r = single(ys[i])
+        r = jw.simulate(model, ys[i], short_opts)
         outcomes.add(int(r.outcome))
         assert_same(batch, r, index=i)
     assert len(outcomes) >= 2  # the sample spans more than one outcome
@@ -117,10 +118,9 @@ def test_vmap_over_parameter_sets_equals_single_rollouts(compass_cfg, short_opts
     models = jax.vmap(walker.build)(params)
     y0 = compass_cfg.initial_state()
     batch = jax.jit(jax.vmap(lambda m: jw.rollout(m, y0, short_opts)))(models)
-    single = jax.jit(lambda m: jw.rollout(m, y0, short_opts))
     for i in range(8):
         p = {k: v[i] for k, v in params.items()}
-        assert_same(batch, single(walker.build(p)), index=i)
+        assert_same(batch, jw.simulate(walker.build(p), y0, short_opts), index=i)
     # One compiled program served all eight: the parameters were traced.
     assert len({float(x) for x in np.asarray(batch.step_period)[:, 1]}) == 8
 
@@ -149,7 +149,7 @@ def test_chunk_size_does_not_change_results(compass_cfg, short_opts):
 
 def test_blown_up_cell_diverges_and_leaves_neighbours_alone(compass_cfg, short_opts):
     model = compass_cfg.model()
-    ys = perturbed_states(compass_cfg, 4, seed=2)
+    ys = perturbed_states(compass_cfg, 13, seed=2)  # the block size of the test above
     bad = ys.at[2, 6].set(1e6)
     ref = jw.batched_rollout(model, ys, short_opts)
     got = jw.batched_rollout(model, bad, short_opts)
@@ -188,3 +188,41 @@ def test_point_feet_and_other_masses_run():
     r = jw.simulate(cfg.model(), cfg.initial_state(), cfg.options)
     assert np.isfinite(np.asarray(r.y_end)).all()
     assert int(r.n_accepted) > 100
+
+
+_EVENTS = []
+jax.monitoring.register_event_duration_secs_listener(
+    lambda event, duration, **kw: _EVENTS.append(event))
+
+
+def _compilations():
+    """Programs traced or compiled so far in this process."""
+    return sum(e.endswith(("jaxpr_trace_duration", "backend_compile_duration"))
+               for e in _EVENTS)
+
+
+def test_new_floats_compile_nothing(compass_cfg):
+    # A sweep of gaits sets t_max, tolerances and thresholds per gait: the float
+    # options are traced, so after the first call of each entry point no
+    # program is traced or compiled again (only static fields would).
+    model, y0 = compass_cfg.model(), compass_cfg.initial_state()
+    ys = np.tile(np.asarray(y0), (3, 1))
+    base = dataclasses.replace(compass_cfg.options, t_max=0.3)
+    jw.simulate(model, y0, base)
+    jw.batched_rollout(model, ys, base)
+    before = _compilations()
+    ends = set()
+    for t_max, rtol, timeout in ((0.2, 1e-5, 2.0), (0.25, 1e-6, 1.5), (0.35, 2e-5, 3.0)):
+        opts = dataclasses.replace(base, t_max=t_max, rtol=rtol, atol=rtol,
+                                   phase_timeout=timeout)
+        r = jw.simulate(model, y0, opts)
+        b = jw.batched_rollout(model, ys, opts)
+        ends.add(float(r.t_end))
+        # the new values took effect: the rollouts stop at the new budget
+        assert float(r.t_end) == pytest.approx(t_max, abs=1e-4)
+        np.testing.assert_allclose(np.asarray(b.t_end), float(r.t_end), rtol=0, atol=1e-12)
+    assert len(ends) == 3
+    assert _compilations() == before
+    # a static field does compile a new program (the counter sees compilations)
+    jw.simulate(model, y0, dataclasses.replace(base, max_steps=9))
+    assert _compilations() > before

@@ -23,12 +23,11 @@ from jaxwalk._strategies import FELL, PERIODIC
 
 
 @pytest.fixture(scope="module")
-def compass_refined():
+def compass_refined(compass_cfg, compass_walk):
     """The last two footfalls of the compass walk into its gait (a left one, and a
     right one seen through the mirror), refined at once (as `jaxwalk refine`)."""
-    cfg = load_config("configs/compass.toml")
+    cfg, walk = compass_cfg, compass_walk
     model = cfg.model()
-    walk = jax.device_get(jw.simulate(model, cfg.initial_state(), cfg.options))
     n = int(walk.n_steps)
     sections = np.asarray(walk.section_y[n - 1: n + 1])
     leads = np.asarray(walk.section_lead[n - 1: n + 1])
