@@ -94,7 +94,7 @@ def main():
         jy = jnp.asarray(cells[:b])
         if b == 1:
             t = time.perf_counter()
-            comp = jw.simulate.lower(model, jy[0], o).compile()
+            comp = jw.compile_simulate(model, jy[0], o)
             compile_s = time.perf_counter() - t
 
             def go():
