@@ -30,8 +30,8 @@ from ._model import Model as Model
 from ._model import ModelBuilder as ModelBuilder
 from ._model import Structure as Structure
 from ._rollout import RolloutResult as RolloutResult
-from ._rollout import compile_simulate as compile_simulate
 from ._rollout import Trajectory as Trajectory
+from ._rollout import compile_simulate as compile_simulate
 from ._rollout import rollout as rollout
 from ._rollout import simulate as simulate
 from ._stepmap import config_fixed_point as config_fixed_point
