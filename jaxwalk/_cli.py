@@ -79,13 +79,6 @@ def result_summary(cfg, res) -> dict:
     }
 
 
-def compiled(compile_fn, *args):
-    """(compiled callable, compile seconds) from an ahead-of-time `compile_fn`."""
-    t0 = time.perf_counter()
-    comp = compile_fn(*args)
-    return comp, time.perf_counter() - t0
-
-
 def cmd_simulate(args) -> int:
     import jax
     import numpy as np
@@ -100,7 +93,9 @@ def cmd_simulate(args) -> int:
     model = cfg.model()
     y0 = cfg.initial_state()
     _log(f"{cfg.walker.name}: compiling the rollout ...")
-    run, compile_s = compiled(compile_simulate, model, y0, cfg.options)
+    t0 = time.perf_counter()
+    run = compile_simulate(model, y0, cfg.options)
+    compile_s = time.perf_counter() - t0
     _log(f"compiled in {compile_s:.1f} s; simulating up to {cfg.options.t_max:g} s ...")
     t0 = time.perf_counter()
     res = jax.block_until_ready(run(model, y0, cfg.options))
