@@ -379,7 +379,7 @@ def cmd_refine(args) -> int:
         cfg, arrays, _ = load_result(src, args.set)
         _log(f"{cfg.walker.name}: Newton on the step map from every periodic cell at "
              "once (derivatives by forward-mode autodiff) ...")
-        r = cellmap_fixed_points(cfg, arrays, iterations=args.iterations)
+        r = cellmap_fixed_points(cfg, arrays, iterations=args.iterations, progress=_log)
         if args.json:
             print(json.dumps(r))
             return 0
@@ -394,7 +394,7 @@ def cmd_refine(args) -> int:
     cfg = load_config(resolve_path(src), args.set)
     _log(f"{cfg.walker.name}: walking to the gait, then Newton on the step map "
          "(derivatives by forward-mode autodiff) ...")
-    r = config_fixed_point(cfg, iterations=args.iterations)
+    r = config_fixed_point(cfg, iterations=args.iterations, progress=_log)
     if args.json:
         print(json.dumps(r))
         return 0
@@ -708,7 +708,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "periodic cell of a cell map) and its Floquet multipliers")
     common(sp, INPUT_HELP, "INPUT")
     sp.add_argument("--iterations", type=int, default=6,
-                    help="Newton iterations (default 6)")
+                    help="most Newton iterations (default 6; it stops at round-off)")
     sp.set_defaults(func=cmd_refine)
 
     sp = sub.add_parser("continue", help="follow the config's gait in one parameter "

@@ -30,6 +30,7 @@ stable when all others lie inside the unit circle.
 from __future__ import annotations
 
 import dataclasses
+import time
 
 import equinox as eqx
 import jax
@@ -77,40 +78,68 @@ def section_map(model, opts: RolloutOptions):
 
 
 @eqx.filter_jit
-def _refine_batch(model, u0, opts: RolloutOptions, iterations: int):
+def _newton_pass(model, u, opts: RolloutOptions):
+    """One Newton pass on every candidate `u (k, n)`: (u + du, |P(u) - u|, dP/du at
+    u), P(u) and dP/du from one forward-mode pass (the primal rides along)."""
     p = section_map(model, opts)
 
     def p_twice(u):
         pu = p(u)
         return pu, pu
 
-    def newton(u, _):
-        # P(u) and dP/du from one forward-mode pass (the primal rides along)
+    def newton(u):
         jac, pu = jax.jacfwd(p_twice, has_aux=True)(u)
         f = pu - u
         du = jnp.linalg.solve(jac - jnp.eye(u.shape[0]), -f)
-        return u + du, (u, jnp.linalg.norm(f), jac)
+        return u + du, jnp.linalg.norm(f), jac
 
-    def run(u):
-        # iterations + 1 passes: the last one only measures (its update is
-        # dropped), so the program holds one rollout, not four
-        _, (us, norms, jacs) = jax.lax.scan(newton, u, None, length=iterations + 1)
-        return us[-1], norms, jacs[-1]
-
-    return jax.vmap(run)(u0)
+    return jax.vmap(newton)(u)
 
 
-def refine(model, opts: RolloutOptions, u0, *, iterations: int = 8):
+ROUND_OFF = 1e-12  # |P(u) - u| below this: the fixed point is exact to round-off
+STALL = 1e-9  # below this, a residual that no longer halves sits on the map's floor
+
+
+def _settled(norm, prev):
+    """Candidates whose Newton iteration has nothing more to gain: residual at
+    round-off, stalled on the map's noise floor, or not finite."""
+    stalled = (norm < STALL) & (norm > 0.5 * prev)
+    return ~np.isfinite(norm) | (norm < ROUND_OFF) | stalled
+
+
+def refine(model, opts: RolloutOptions, u0, *, iterations: int = 8, progress=None):
     """Newton's method on P(u) - u from the candidates `u0 (k, 2 n_q - 1)` (left
-    footfalls without the hip's x), all at once.
+    footfalls without the hip's x), all at once, for at most `iterations`
+    updates: it stops as soon as every candidate's residual is at round-off
+    (below 1e-12) or has stalled below 1e-9 (the map's own noise). One compiled
+    program serves any number of iterations; `progress(message)` hears of each
+    pass.
 
     Returns a dict of numpy arrays: `u (k, n)` the last iterate, `residual (k,
-    iterations + 1)` the norm of P(u) - u before each update and after the last,
+    passes)` the norm of P(u) - u before each update and at the last iterate,
     `jacobian (k, n, n)` dP/du at the last iterate, `multipliers (k, n)` its
     eigenvalues (largest modulus first), `stable (k,)` all but the flow multiplier
     inside the unit circle."""
-    u, res, jac = jax.device_get(
-        _refine_batch(model, jnp.asarray(u0, dtype=float), opts.traced(), iterations))
+    u = jnp.asarray(u0, dtype=float)
+    topts = opts.traced()
+    norms, prev = [], np.full(u.shape[0], np.inf)
+    if progress is not None:
+        progress(f"Newton on {u.shape[0]} candidate(s), at most {iterations} updates "
+                 "(the first pass compiles the step map and its derivatives) ...")
+    t0 = time.perf_counter()
+    for k in range(iterations + 1):
+        nxt, norm, jac = jax.device_get(_newton_pass(model, u, topts))
+        norms.append(norm)
+        if progress is not None:
+            finite = norm[np.isfinite(norm)]
+            worst = f"{finite.max():.1e}" if finite.size else "nan"
+            progress(f"Newton pass {k}: largest |P(u) - u| {worst} over {len(norm)} "
+                     f"candidate(s) ({time.perf_counter() - t0:.1f} s)")
+        if k == iterations or np.all(_settled(norm, prev)):
+            break
+        u, prev = jnp.asarray(nxt), norm
+    u = np.asarray(u)
+    res = np.stack(norms, axis=1)
     mult = np.linalg.eigvals(jac)
     order = np.argsort(-np.abs(mult), axis=1)
     mult = np.take_along_axis(mult, order, 1)
@@ -136,7 +165,7 @@ def walk_to_gait(cfg, needed_for: str):
     return model, walk
 
 
-def config_fixed_point(cfg, *, iterations: int = 6) -> dict:
+def config_fixed_point(cfg, *, iterations: int = 6, progress=None) -> dict:
     """Walk the config's initial state into its gait, refine the gait's fixed point
     from its last two footfalls (one mirrored) by Newton's method and report it (a
     dict, JSON-ready): `residual` per iteration, `speed`, `step_length`,
@@ -154,7 +183,7 @@ def config_fixed_point(cfg, *, iterations: int = 6) -> dict:
     leads = np.asarray(walk.section_lead[n - 1: n + 1])
     left = np.where(leads[:, None] == 1, secs[:, perm], secs)
     opts = step_options(cfg.options, float(walk.gait_period))
-    r = refine(model, opts, left[:, 1:], iterations=iterations)
+    r = refine(model, opts, left[:, 1:], iterations=iterations, progress=progress)
     y_star = np.concatenate([[0.0], r["u"][0]])
     one = jax.device_get(simulate(model, jnp.asarray(y_star), opts, DSLF))
     mult = r["multipliers"][0]
@@ -176,7 +205,7 @@ def config_fixed_point(cfg, *, iterations: int = 6) -> dict:
 
 
 def cellmap_fixed_points(cfg, arrays: dict, *, iterations: int = 6,
-                         tol: float = 1e-6) -> dict:
+                         tol: float = 1e-6, progress=None) -> dict:
     """Refine every periodic cell of a cell map at once (`arrays` as
     `jaxwalk._cellmap.load_result` gives them) and merge the fixed points that
     agree to `tol` (max-norm, relative to 1 + |u|). Returns a dict: `candidates`,
@@ -196,7 +225,7 @@ def cellmap_fixed_points(cfg, arrays: dict, *, iterations: int = 6,
     lead = np.asarray(arrays["n_steps"])[cells] % 2  # sections alternate, 0 = DSLF
     ys = np.where(lead[:, None] == 1, ys[:, perm], ys)
     opts = step_options(cfg.options, float(np.nanmax(arrays["gait_period"][cells])))
-    r = refine(model, opts, ys[:, 1:], iterations=iterations)
+    r = refine(model, opts, ys[:, 1:], iterations=iterations, progress=progress)
     final = r["residual"][:, -1]
     ok = np.isfinite(final) & (final < 1e-9)
     groups: list[list[int]] = []

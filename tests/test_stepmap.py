@@ -13,6 +13,7 @@ from jaxwalk._cli import main
 from jaxwalk._config import load_config
 from jaxwalk._dynamics import contact_state, foot_max
 from jaxwalk._stepmap import (
+    _settled,
     cellmap_fixed_points,
     mirror_permutation,
     refine,
@@ -59,9 +60,20 @@ def test_newton_converges_far_below_the_periodicity_test(compass_refined):
             if a > 1e-11:  # above the round-off floor
                 assert b < 1e-2 * a, row
         assert row[-1] < 1e-12
+    # it stops there: fewer passes than the 5 updates allowed (+ 1) when the
+    # round-off floor is reached sooner (~1e-3 gained per pass from 7e-4)
+    assert r["residual"].shape[1] < 6
     assert np.abs(r["u"][0] - u0[0]).max() < 1e-3  # the same gait, sharpened
     # both footfalls refine to one fixed point
     assert np.abs(r["u"][0] - r["u"][1]).max() < 1e-9
+
+
+def test_newton_stops_when_nothing_is_left_to_gain():
+    prev = np.array([1e-3, 1e-10, 1e-10, 1e-3, 1.0])
+    norm = np.array([1e-13, 8e-11, 1e-12, np.nan, 0.8])
+    # round-off; stalled on the floor (no halving below 1e-9); still gaining
+    # (halved); not finite; far off and slow (above 1e-9: keeps iterating)
+    np.testing.assert_array_equal(_settled(norm, prev), [True, True, False, True, False])
 
 
 def test_floquet_multipliers_of_the_stable_compass_gait(compass_refined):
@@ -131,7 +143,7 @@ def test_cell_map_candidates_merge_into_one_gait(compass_refined):
 
 
 def test_refine_command(capsys):
-    # five iterations, as the fixture: the compiled refinement is reused
+    # one compiled Newton pass serves any number of iterations (the fixture's)
     assert main(["refine", "configs/compass.toml", "--json", "--iterations", "5"]) == 0
     out, err = capsys.readouterr()
     r = json.loads(out)
@@ -140,6 +152,8 @@ def test_refine_command(capsys):
     assert len(r["multipliers"]) == len(r["section_state"]) - 1 == 7
     assert r["step_period"] == pytest.approx(0.489, abs=1e-3)
     assert "Newton" in err
+    # every pass is logged, and the residuals stop at round-off
+    assert err.count("Newton pass") == len(r["residual"]) < 6
 
 
 @pytest.mark.parametrize("argv, key", [
