@@ -154,19 +154,23 @@ def _counts(states, opts, real):
 
 def run_cells(model, y0s, opts: RolloutOptions, *, model_batched=False, chunk_time=0.5,
               block=256, first=False, progress=None, chunks_io: Chunks | None = None,
-              real=None):
+              real=None, log=None):
     """Roll out all cells with retirement between chunks of `chunk_time` simulated
     seconds; returns (result, info). With `first`, stop after the chunk in which a
     cell first becomes periodic (other cells keep the outcome they had then:
     still-walking ones end as `walking`). `chunks_io` ([`Chunks`][]) restores,
     saves and sums across processes; `real` masks the cells that count (a process
-    with no cells of its own runs a stand-in)."""
+    with no cells of its own runs a stand-in); `log(line)` hears when the
+    programs are being compiled."""
     io = chunks_io or Chunks()
     n = len(y0s)
     real = np.ones(n, bool) if real is None else np.asarray(real)
     runner = BlockRunner(model, opts, model_batched=model_batched, block=block)
     rows = np.arange(n)
     t0 = time.perf_counter()
+    if log is not None:
+        log(f"compiling the rollout programs for {len(runner.devs)} device(s) (loaded "
+            "instead when the compile cache holds them) ...")
     states = runner.map("start", rows, np.asarray(y0s))
     t_until, chunks = 0.0, 0
     restored = io.restore(states)
@@ -420,7 +424,8 @@ def cellmap(cfg: Config, *, first=False, progress=None, run=None, resume=False,
       every chunk (`counts`: cells per outcome code, over every process).
     - `run`: a [`jaxwalk._runs.RunFolder`][] to write checkpoints into (None:
       none); with `resume`, carry on from its checkpoints.
-    - `log`: called with a line of text when the run resumes.
+    - `log`: called with a line of text when the programs are compiled and when
+      the run resumes.
 
     In a multi-process run (`jaxwalk._distributed.start`) every process calls this
     with the same config; the cells are dealt out over the processes' devices and
@@ -443,7 +448,7 @@ def cellmap(cfg: Config, *, first=False, progress=None, run=None, resume=False,
     io = RunChunks(run, mine, ran, n, resume, log)
     res, info = run_cells(cfg.model(), ys[ran], cfg.options, chunk_time=opts_cm["chunk_time"],
                           block=opts_cm["block"], first=first, progress=progress,
-                          chunks_io=io, real=np.arange(len(ran)) < len(mine))
+                          chunks_io=io, real=np.arange(len(ran)) < len(mine), log=log)
     res = _distributed.gather_cells(jax.tree.map(lambda a: np.asarray(a)[: len(mine)], res),
                                     mine, shares, n)
     ids, gaits = group_gaits(res, opts_cm["gait_tol"])

@@ -77,6 +77,8 @@ def test_cli_cellmap_outputs(capsys, tmp_path):
     assert summary["cells"] == 8 and set(summary["outcomes"]) == {
         "periodic", "fell", "timeout", "diverged"}
     assert "cells decided" in stderr  # progress on stderr
+    # the compilation is announced before the first progress line
+    assert -1 < stderr.find("compiling the rollout programs") < stderr.find("cells decided")
     assert sorted(os.listdir(out)) == ["cellmap_gait.png", "cellmap_outcome.png",
                                        "results.npz", "run.json", "summary.json"]
     run = json.loads((out / "run.json").read_text())  # the record of a complete run
