@@ -34,7 +34,7 @@ from . import _io
 from ._batch import BlockRunner, round_block
 from ._config import CELLMAP_KEYS, Config, ConfigError
 from ._rollout import finalize, running
-from ._strategies import OUTCOME_NAMES, PERIODIC, RolloutOptions
+from ._strategies import OUTCOME_NAMES, PERIODIC, REASON_NAMES, RolloutOptions
 
 # Outcome names in the summary: `walking` at t_max counts as timed out.
 SUMMARY_OUTCOMES = ("periodic", "fell", "timeout", "diverged")
@@ -341,6 +341,7 @@ class CellMapResult:
                 "gait_speed": self.gait_speed, "gait_length": self.gait_length,
                 "gait_period": self.gait_period, "section_state": self.section_state,
                 "outcome_names": np.array(OUTCOME_NAMES),
+                "reason_names": np.array(REASON_NAMES),
                 **{f"axis_{n}": v for n, v in zip(self.axes, self.axis_values)},
             },
             meta={"kind": "jaxwalk.cellmap", "walker": self.walker, "axes": self.axes,

@@ -128,13 +128,15 @@ def cmd_simulate(args) -> int:
     if args.json:
         print(json.dumps(summary))
         return 0
-    print(f"walker: {cfg.walker.name}   ({cfg.path})")
+    where = f"   ({cfg.path})" if cfg.path != cfg.walker.name else ""
+    print(f"walker: {cfg.walker.name}{where}")
     print(f"{'step':>4}  {'length (m)':>11}  {'period (s)':>11}  {'speed (m/s)':>11}")
     for k, s in enumerate(summary["steps"], 1):
         cells = [s["length"], s["period"], s["speed"]]
         print(f"{k:>4}  " + "  ".join(f"{c:11.5f}" if c is not None else f"{'nan':>11}"
                                      for c in cells))
-    print(f"outcome: {summary['outcome']} ({summary['reason']}) at t = {summary['t_end']:.3f} s")
+    why = f" ({summary['reason']})" if summary["reason"] != summary["outcome"] else ""
+    print(f"outcome: {summary['outcome']}{why} at t = {summary['t_end']:.3f} s")
     if summary["gait"]:
         g = summary["gait"]
         print(
@@ -633,7 +635,10 @@ INPUT_HELP = "a config (walked to its gait) or a cellmap results folder"
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from . import __version__
+
     p = _Parser(prog="jaxwalk", description="Periodic gaits of planar walkers in JAX.")
+    p.add_argument("--version", action="version", version=f"jaxwalk {__version__}")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     def common(sp, what="config file, or a bundled config name", metavar=None,

@@ -275,7 +275,19 @@ def resolve_path(path: str) -> str:
                             "configs", os.path.basename(name))
         if os.path.isfile(tree):
             return tree
-    raise ConfigError(f"config {path!r}: no such file (nor a bundled config of that name)")
+    raise ConfigError(f"config {path!r}: no such file (nor a bundled config of that name); "
+                      f"bundled: {', '.join(bundled_configs())}")
+
+
+def bundled_configs() -> list[str]:
+    """The names of the bundled configs (`compass`, `flatfoot`, ...)."""
+    try:
+        files = [f.name for f in importlib.resources.files("jaxwalk.configs").iterdir()]
+    except ModuleNotFoundError:  # the source tree: configs/ beside jaxwalk/
+        tree = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                            "configs")
+        files = os.listdir(tree) if os.path.isdir(tree) else []
+    return sorted(f.removesuffix(".toml") for f in files if f.endswith(".toml"))
 
 
 def read_toml(path: str, _seen=()) -> dict:

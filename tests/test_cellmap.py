@@ -88,6 +88,9 @@ def test_cli_cellmap_outputs(capsys, tmp_path):
     with np.load(out / "results.npz") as f:
         assert f["outcome"].shape == (2, 2, 2)
         assert list(f["axis_theta_h"]) == [0.5, 0.52]
+        # the codes' names travel with the codes
+        assert list(f["outcome_names"]) == list(jw.OUTCOME_NAMES)
+        assert list(f["reason_names"]) == list(jw.REASON_NAMES)
     assert json.loads((out / "summary.json").read_text())["cells"] == 8
 
 

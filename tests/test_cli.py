@@ -122,3 +122,17 @@ def test_console_script_exit_status():
                         "params.m=-1"], capture_output=True, text=True, env=env)
     assert p.returncode == 2
     assert p.stderr.strip() == "jaxwalk: error: params.m = -1.0: must be > 0"
+
+
+def test_version_and_bundled_names(capsys):
+    import jaxwalk
+
+    with pytest.raises(SystemExit) as e:
+        main(["--version"])
+    assert e.value.code == 0 and capsys.readouterr().out.strip() == \
+        f"jaxwalk {jaxwalk.__version__}"
+    assert main(["simulate", "no_such_walker"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "bundled: " in err
+    for name in ("compass", "flatfoot", "kneed", "kneed_walking"):
+        assert name in err.split("bundled: ")[1].strip().split(", ")
