@@ -483,6 +483,11 @@ def describe_keys(walker_name: str) -> str:
             default = "required" if p.default is None and p.kind is not list else p.default
             doc = p.doc + (f" ({p.allowed})" if p.allowed else "")
             rows.append((f"{sec}.{key}", default, p.unit, doc))
+        if sec == "initial":  # the cell map's axes run over the initial variables
+            rows += [(f"grid.{key}", "-", p.unit, f"cell-map axis over initial.{key}: "
+                      "{ lo = .., hi = .., count = .. }") for key, p in spec.items()
+                     if p.kind is float]
+    rows.insert(0, ("KEY", "DEFAULT", "UNIT", "MEANING"))
     w = [max(len(str(r[i])) for r in rows) for i in range(3)]
     return "\n".join(
         f"{r[0]:<{w[0]}}  {str(r[1]):<{w[1]}}  {r[2]:<{w[2]}}  {r[3]}" for r in rows
