@@ -1,7 +1,8 @@
 """The full cell map of a walker, against scipy one cell at a time, in the same run.
 
     python benchmarks/cellmap.py [CONFIG] [--scipy-cells 8] [--seed 0] [--set k=v ...]
-                                 [--scipy-methods RK23,RK45] [--skip-scipy] [--json]
+                                 [--scipy-methods RK23,RK45] [--skip-scipy]
+                                 [--no-compare] [--json]
 
 CONFIG defaults to the bundled flat-foot walker (configs/flatfoot.toml: the
 study's 2560-cell grid); configs/kneed.toml is the kneed walker on the same grid
@@ -28,6 +29,13 @@ figures, for each method:
   compilation.
 
 The outcomes of the sampled cells are compared between the two.
+
+Early decisions (`cellmap.decide = "early"`, the default) against the study's
+test alone: unless `--no-compare`, the same map runs again with `cellmap.decide =
+study` (the same compiled programs), and the benchmark prints both wall times,
+their ratio, the agreement of the outcomes and gaits cell by cell, and every cell
+that differs. The scipy estimate of the whole map uses the end times of the
+study's test, which the hand-written reference applies.
 """
 
 from __future__ import annotations
@@ -54,6 +62,8 @@ def main():
                          "of the config's solver (RK23 for bosh3, RK45 for dopri5 and "
                          "tsit5) and scipy's default RK45")
     ap.add_argument("--skip-scipy", action="store_true", help="jaxwalk figures only")
+    ap.add_argument("--no-compare", action="store_true",
+                    help="skip the second map with the study's test alone")
     ap.add_argument("--json", action="store_true", help="print the figures as JSON")
     args = ap.parse_args()
 
@@ -95,7 +105,33 @@ def main():
         cells_per_s=n / cm.wall_s, ns_per_cell_step=cm.wall_s / steps.sum() * 1e9,
         integration_steps=int(steps.sum()), simulated_s=float(cm.t_end.sum()),
         outcomes=cm.outcome_counts(), gaits=len(cm.gaits),
+        lane_occupancy=cm.lane_occupancy, decide=cfg.extra["cellmap"]["decide"], decided_early=cm.summary()["decided_early"],
     )
+    t_ref = cm.t_end.ravel()  # end times under the study's test (what scipy applies)
+    if figures["decide"] == "early" and not args.no_compare:
+        log("the same map with the study's test alone (cellmap.decide = study) ...")
+        cs = jw.cellmap(jw.load_config(args.config, [*args.set, "cellmap.decide=study"]),
+                        progress=stderr_progress(n))
+        t_ref = cs.t_end.ravel()
+        a, b = cm.outcome.ravel(), cs.outcome.ravel()
+        ga, gb = cm.gait_id.ravel(), cs.gait_id.ravel()
+        differ = np.flatnonzero((a != b) | (ga != gb))
+        gait_rel = []
+        for x, y in zip(cm.gaits, cs.gaits):
+            gait_rel.append(max(abs(x[k] - y[k]) / abs(y[k])
+                                for k in ("speed", "step_length", "step_period")))
+        figures["study"] = dict(
+            wall_s=cs.wall_s, compile_s=cs.compile_s, outcomes=cs.outcome_counts(),
+            lane_occupancy=cs.lane_occupancy,
+            gaits=len(cs.gaits), speedup=cs.wall_s / cm.wall_s,
+            agree=int(n - len(differ)), agree_pct=100.0 * (n - len(differ)) / n,
+            gait_rel_diff=gait_rel, simulated_s=float(cs.t_end.sum()),
+            differ=[dict(cell=int(i), early=jw.OUTCOME_NAMES[int(a[i])],
+                         early_reason=jw.REASON_NAMES[int(cm.reason.ravel()[i])],
+                         early_gait=int(ga[i]), study=jw.OUTCOME_NAMES[int(b[i])],
+                         study_reason=jw.REASON_NAMES[int(cs.reason.ravel()[i])],
+                         study_gait=int(gb[i])) for i in differ],
+        )
 
     if not args.skip_scipy and cfg.walker.name != "flatfoot":
         log(f"no hand-written scipy reference of the {cfg.walker.name} walker: jaxwalk "
@@ -106,7 +142,7 @@ def main():
         ff = ref.FlatFoot(cfg.params, o)
         rng = np.random.default_rng(args.seed)
         sample = np.sort(rng.choice(n, size=min(args.scipy_cells, n), replace=False))
-        t_end = cm.t_end.ravel()
+        t_end = t_ref
         figures["scipy"] = {}
         for method in methods:
             rows = []
@@ -145,8 +181,23 @@ def main():
     print(f"  wall {f['wall_s']:.1f} s + compile {f['compile_s']:.1f} s "
           f"(= {f['wall_s'] + f['compile_s']:.1f} s; {f['total_s']:.1f} s with setup)")
     print(f"  {f['cells_per_s']:.1f} cells/s, {f['ns_per_cell_step']:.0f} ns per cell-step, "
-          f"{f['integration_steps']} integration steps, {f['simulated_s']:.0f} s simulated")
-    print(f"  outcomes {f['outcomes']}, {f['gaits']} distinct gaits")
+          f"{f['integration_steps']} integration steps, {f['simulated_s']:.0f} s simulated, "
+          f"lane occupancy {f['lane_occupancy']:.2f}")
+    print(f"  outcomes {f['outcomes']}, {f['gaits']} distinct gaits; decide = "
+          f"{f['decide']} ({f['decided_early']} cells decided early)")
+    if "study" in f:
+        st = f["study"]
+        print(f"the study's test alone: wall {st['wall_s']:.1f} s, {st['simulated_s']:.0f} s "
+              f"simulated, lane occupancy {st['lane_occupancy']:.2f}; early decisions "
+              f"{st['speedup']:.2f}x faster")
+        print(f"  outcomes {st['outcomes']}, {st['gaits']} distinct gaits")
+        print(f"  agreement: {st['agree']}/{f['cells']} cells ({st['agree_pct']:.2f} %) in "
+              f"outcome and gait; gaits' largest relative difference (speed, length, "
+              f"period): {', '.join(f'{r:.1e}' for r in st['gait_rel_diff']) or '-'}")
+        for r in st["differ"]:
+            print(f"  cell {r['cell']}: early {r['early']} ({r['early_reason']}, gait "
+                  f"{r['early_gait']}), study {r['study']} ({r['study_reason']}, gait "
+                  f"{r['study_gait']})")
     for method, sc in f.get("scipy", {}).items():
         print(f"scipy {method} one cell at a time, {len(sc['sample'])} random cells:")
         print(f"  {'cell':>6} {'scipy s':>8} {'scipy steps':>12} {'jaxwalk steps':>14} "

@@ -9,7 +9,10 @@ blocks, so the cost follows the cells still walking, not the slowest cell.
 Periodic cells are grouped into gaits: two cells share a gait when their average
 speed, step length and step period agree to `cellmap.gait_tol` (relative). A
 period-one gait of the step map is found from either foot, so left and right
-steps are not told apart.
+steps are not told apart. Once a cell has passed the study's test, the cells
+whose footfalls contract onto its footfall state are decided at once
+([`EarlyDecision`][], `cellmap.decide = "early"`, the default) instead of
+walking on for N_c more equal steps.
 
 Results files: `results.npz` (per-cell arrays over the grid, readable by numpy
 and by any tool that reads zip archives of .npy files) and `summary.json`. We
@@ -26,6 +29,7 @@ import os
 import sys
 import time
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -34,7 +38,16 @@ from . import _io
 from ._batch import BlockRunner, round_block
 from ._config import CELLMAP_KEYS, Config, ConfigError
 from ._rollout import finalize, running
-from ._strategies import OUTCOME_NAMES, PERIODIC, REASON_NAMES, RolloutOptions
+from ._stepmap import mirror_permutation
+from ._strategies import (
+    OUTCOME_NAMES,
+    PERIODIC,
+    R_CONTRACTING,
+    R_PERIODIC,
+    REASON_NAMES,
+    WALKING,
+    RolloutOptions,
+)
 
 # Outcome names in the summary: `walking` at t_max counts as timed out.
 SUMMARY_OUTCOMES = ("periodic", "fell", "timeout", "diverged")
@@ -152,16 +165,155 @@ def _counts(states, opts, real):
     return np.array([int(act.sum())] + [int(np.sum(oc == c)) for c in range(len(OUTCOME_NAMES))])
 
 
+CONTRACTION = 0.9  # early decision: each distance at most this times the one before
+SPARE = 2.0  # ... and the study's test predicted to pass with this many times the time
+MAX_GAITS = 16  # gaits one process offers as targets of early decisions
+
+
+class EarlyDecision:
+    """Decides a walking cell periodic once its footfalls contract onto a gait that
+    another cell has already passed the study's test in, instead of waiting for
+    N_c more equal steps.
+
+    The targets are the footfall states of the cells that passed the study's test
+    (one per gait: the cell of lowest index among those whose gait statistics
+    agree to `gait_tol`), mirrored to a left footfall and without the hip's x (the
+    section of `jaxwalk._stepmap`). A walking cell is decided, with reason
+    `contracting`, when its last footfall state lies within `radius` of a target
+    (largest difference of any component), each of its last `steps` distances
+    to that target is at most `CONTRACTION` times the one before, and the study's
+    test would pass before `t_max`: the standard deviation of its last N_c step
+    speeds shrinking by the largest of those ratios per footfall reaches eps_c
+    within k footfalls, and 2 k + 1 footfalls (at its mean step period) fit before
+    `t_max` (so that a cell the study's test would time out stays walking). It
+    takes that gait's statistics (its `recent` steps are set to the target's), so
+    it groups with it; its own step records are kept. The decisions are made between chunks
+    and depend only on the loop states and the chunk schedule, so they are the
+    same for any devices, blocks, processes or resume; a cell decided early ends
+    sooner than under the study's test (its `t_end` and step count are those at
+    the end of the chunk in which it was decided).
+
+    `index` holds the grid index of each loop state's cell (to pick targets the
+    same way in every process), `real` the cells that count.
+    """
+
+    def __init__(self, model, opts: RolloutOptions, *, radius, steps, gait_tol, index,
+                 real, gather=None):
+        try:
+            self.perm = mirror_permutation(model.structure)
+        except ValueError:
+            self.perm = None  # no left-right twins: compare footfalls of one lead only
+        self.radius, self.steps, self.gait_tol = float(radius), int(steps), float(gait_tol)
+        self.eps, self.t_max = float(opts.eps_check), float(opts.t_max)
+        self.index, self.real = np.asarray(index), np.asarray(real)
+        self.gather = gather  # stacks every process's targets (None: one process)
+
+    def _canon(self, y, lead):
+        y = np.asarray(y)
+        if self.perm is not None:
+            y = np.where((np.asarray(lead) == 1)[..., None], y[..., self.perm], y)
+        return y[..., 1:]
+
+    def _group(self, idx, z, metrics):
+        """One target per gait, in grid-index order (greedy on the statistics)."""
+        keep: list[int] = []
+        for i in np.argsort(idx, kind="stable"):
+            if not np.all(np.isfinite(metrics[i])):
+                continue
+            if not any(np.all(np.abs(metrics[i] - metrics[k]) <= self.gait_tol
+                              * np.abs(metrics[k])) for k in keep):
+                keep.append(int(i))
+        return idx[keep], z[keep], metrics[keep]
+
+    def targets(self, states):
+        """(grid index, footfall state, gait statistics) of every gait found."""
+        sw, rec = states.sw, states.record
+        cells = np.flatnonzero(self.real & (np.asarray(sw.reason) == R_PERIODIC))
+        n = np.asarray(sw.n_steps)[cells]
+        z = self._canon(np.asarray(rec.section_y)[cells, n],
+                        np.asarray(rec.section_lead)[cells, n])
+        lead = np.asarray(rec.section_lead)[cells, n]
+        if self.perm is None:  # without a mirror a target holds for its own lead only
+            z = np.concatenate([z, lead[:, None].astype(float)], 1)
+        metrics = np.asarray(sw.recent)[cells].mean(1)
+        idx, z, metrics = self._group(self.index[cells], z, metrics)
+        if self.gather is None:
+            return idx, z, metrics
+        k = min(len(idx), MAX_GAITS)
+        width = np.shape(rec.section_y)[-1] - 1 + (self.perm is None)
+        pad_i = np.full(MAX_GAITS, -1, np.int64)
+        pad_z = np.full((MAX_GAITS, width), np.nan)
+        pad_m = np.full((MAX_GAITS, 3), np.nan)
+        pad_i[:k], pad_z[:k], pad_m[:k] = idx[:k], z[:k], metrics[:k]
+        got = self.gather({"i": pad_i, "z": pad_z, "m": pad_m})
+        i_all, z_all, m_all = (np.concatenate(got[k_]) for k_ in ("i", "z", "m"))
+        ok = i_all >= 0
+        return self._group(i_all[ok], z_all[ok], m_all[ok])
+
+    def apply(self, states, active):
+        """The loop states with the `active` cells that contract onto a gait
+        decided; and how many were. In a multi-process run every process calls
+        this after every chunk (the targets are gathered from all)."""
+        _, z_t, m_t = self.targets(states)
+        if len(z_t) == 0 or len(active) == 0:
+            return states, 0
+        sw, rec = states.sw, states.record
+        m = self.steps
+        n = np.asarray(sw.n_steps)[active]
+        cand = active[n >= m + 1]  # footfalls 1.. only: row 0 is the initial state
+        if len(cand) == 0:
+            return states, 0
+        n = np.asarray(sw.n_steps)[cand]
+        rows = n[:, None] - np.arange(m, -1, -1)[None, :]  # (c, m + 1), oldest first
+        ys = np.asarray(rec.section_y)[cand[:, None], rows]
+        leads = np.asarray(rec.section_lead)[cand[:, None], rows]
+        z = self._canon(ys, leads)
+        if self.perm is None:
+            z = np.concatenate([z, leads[..., None].astype(float)], -1)
+        d = np.max(np.abs(z[:, None] - z_t[None, :, None]), -1)  # (c, gaits, m + 1)
+        ok = (d[..., -1] <= self.radius) & np.all(d[..., 1:] <= CONTRACTION * d[..., :-1], -1)
+        ok &= np.isfinite(d).all(-1)
+        # ... and the study's test would pass before t_max: its std of the last N_c
+        # speeds shrinking by the observed ratio, with twice the footfalls that
+        # takes (and one more) to spare
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = np.max(d[..., 1:] / d[..., :-1], -1)  # (c, gaits)
+            recent = np.asarray(sw.recent)[cand]
+            spread = np.std(recent[:, :, 2], 1)[:, None]
+            need = np.where(spread < self.eps, 0.0,
+                            np.ceil(np.log(self.eps / spread) / np.log(ratio)))
+            t_sec = np.asarray(rec.section_t)[cand, n][:, None]
+            period = recent[:, :, 1].mean(1)[:, None]
+            ok &= t_sec + (SPARE * need + 1) * period <= self.t_max
+        hit = ok.any(1)
+        if not hit.any():
+            return states, 0
+        which = np.argmin(np.where(ok, d[..., -1], np.inf), 1)[hit]
+        cells = cand[hit]
+        outcome = np.array(sw.outcome, copy=True)
+        reason = np.array(sw.reason, copy=True)
+        recent = np.array(sw.recent, copy=True)
+        still = outcome[cells] == WALKING
+        cells, which = cells[still], which[still]
+        outcome[cells] = PERIODIC
+        reason[cells] = R_CONTRACTING
+        recent[cells] = m_t[which][:, None, :]
+        states = eqx.tree_at(lambda s: (s.sw.outcome, s.sw.reason, s.sw.recent), states,
+                             (outcome, reason, recent))
+        return states, len(cells)
+
+
 def run_cells(model, y0s, opts: RolloutOptions, *, model_batched=False, chunk_time=0.5,
               block=256, first=False, progress=None, chunks_io: Chunks | None = None,
-              real=None, log=None):
+              real=None, log=None, early: EarlyDecision | None = None):
     """Roll out all cells with retirement between chunks of `chunk_time` simulated
     seconds; returns (result, info). With `first`, stop after the chunk in which a
     cell first becomes periodic (other cells keep the outcome they had then:
     still-walking ones end as `walking`). `chunks_io` ([`Chunks`][]) restores,
     saves and sums across processes; `real` masks the cells that count (a process
     with no cells of its own runs a stand-in); `log(line)` hears when the
-    programs are being compiled."""
+    programs are being compiled; `early` ([`EarlyDecision`][]) decides cells
+    that contract onto a gait found (None: the study's test only)."""
     io = chunks_io or Chunks()
     n = len(y0s)
     real = np.ones(n, bool) if real is None else np.asarray(real)
@@ -173,6 +325,7 @@ def run_cells(model, y0s, opts: RolloutOptions, *, model_batched=False, chunk_ti
             "instead when the compile cache holds them) ...")
     states = runner.map("start", rows, np.asarray(y0s))
     t_until, chunks = 0.0, 0
+    useful = computed = 0  # integration steps of the cells, and of all lanes
     restored = io.restore(states)
     if restored is not None:
         states, t_until, chunks = restored
@@ -195,14 +348,24 @@ def run_cells(model, y0s, opts: RolloutOptions, *, model_batched=False, chunk_ti
             # Few cells left: small blocks, so that every device gets some and few
             # lanes idle; two block sizes only, to bound the compilations.
             blk = big if len(active) > 4 * small * len(runner.devs) else small
+            before = np.asarray(states.n_iter)[active]
             sub = runner.map("resume", rows[active], _take(states, active),
                              extra=(np.float64(t_until),), blk=blk)
             states = _put(states, active, sub)
+            # lanes: a program call computes every lane of its block until its
+            # longest cell is done (padding lanes repeat the last cell)
+            did = np.asarray(sub.n_iter) - before
+            for b0 in range(0, len(did), blk):
+                useful += int(did[b0:b0 + blk].sum())
+                computed += blk * int(did[b0:b0 + blk].max())
+        if early is not None:  # every process, every chunk: the targets are gathered
+            states, _ = early.apply(states, active)
         chunks += 1
         io.save(states, t_until, chunks)
     wall = time.perf_counter() - t0 - runner.compile_s  # compilation reported apart
     res = jax.device_get(_finalize_all(states, opts))
-    return res, {"wall_s": wall, "compile_s": runner.compile_s, "chunks": chunks}
+    return res, {"wall_s": wall, "compile_s": runner.compile_s, "chunks": chunks,
+                 "lane_occupancy": useful / computed if computed else float("nan")}
 
 
 class RunChunks(Chunks):
@@ -281,6 +444,9 @@ class CellMapResult:
     - `gaits`: one dict per distinct gait (speed, step_length, step_period, cells,
       section_state), most cells first.
     - `wall_s`, `compile_s`: run and compile time.
+    - `lane_occupancy`: the cells' integration steps over those computed by all
+      lanes of the program calls (a lane idles once its cell is done until the
+      block's longest cell is; this process's calls).
     - `config`: the merged config document (also in the results file's meta).
     """
 
@@ -303,6 +469,7 @@ class CellMapResult:
     wall_s: float
     compile_s: float
     config: dict | None = None  # the merged config document it ran
+    lane_occupancy: float = float("nan")
 
     @property
     def cells(self) -> int:
@@ -321,9 +488,13 @@ class CellMapResult:
             "walker": self.walker,
             "cells": self.cells,
             "outcomes": self.outcome_counts(),
+            # periodic cells decided by contracting onto a gait found (not by the
+            # study's test); see `cellmap.decide`
+            "decided_early": int(np.sum(self.reason == R_CONTRACTING)),
             "gaits": self.gaits,
             "wall_s": self.wall_s,
             "compile_s": self.compile_s,
+            "lane_occupancy": self.lane_occupancy,
             "axes": {n: [float(v) for v in vals] for n, vals in zip(self.axes, self.axis_values)},
         }
 
@@ -370,10 +541,14 @@ def group_gaits(res, tol: float):
     remap = {g: k for k, g in enumerate(order)}
     ids = np.array([remap[g] if g >= 0 else -1 for g in ids], dtype=np.int64)
     gaits = []
+    study = np.asarray(res.reason) == R_PERIODIC
     for g in order:
         members = reps[g]
-        mean = metrics[members].mean(0)
-        rep = members[int(np.argmin(np.abs(metrics[members] - mean).sum(1)))]
+        # the statistics and footfall state come from the cells that passed the
+        # study's test (a cell decided early carries its gait's statistics)
+        own = [i for i in members if study[i]] or members
+        mean = metrics[own].mean(0)
+        rep = own[int(np.argmin(np.abs(metrics[own] - mean).sum(1)))]
         lead = int(res.section_lead[rep, res.n_steps[rep]])
         gaits.append({
             "speed": float(mean[0]), "step_length": float(mean[1]),
@@ -447,9 +622,17 @@ def cellmap(cfg: Config, *, first=False, progress=None, run=None, resume=False,
     mine = shares[_distributed.process_index()]
     ran = mine if len(mine) else np.zeros(1, np.int64)
     io = RunChunks(run, mine, ran, n, resume, log)
-    res, info = run_cells(cfg.model(), ys[ran], cfg.options, chunk_time=opts_cm["chunk_time"],
+    real = np.arange(len(ran)) < len(mine)
+    model = cfg.model()
+    early = None
+    if opts_cm.get("decide", "early") == "early":
+        early = EarlyDecision(
+            model, cfg.options, radius=opts_cm["early_radius"], steps=opts_cm["early_steps"],
+            gait_tol=opts_cm["gait_tol"], index=ran, real=real,
+            gather=_distributed.allgather if _distributed.process_count() > 1 else None)
+    res, info = run_cells(model, ys[ran], cfg.options, chunk_time=opts_cm["chunk_time"],
                           block=opts_cm["block"], first=first, progress=progress,
-                          chunks_io=io, real=np.arange(len(ran)) < len(mine), log=log)
+                          chunks_io=io, real=real, log=log, early=early)
     res = _distributed.gather_cells(jax.tree.map(lambda a: np.asarray(a)[: len(mine)], res),
                                     mine, shares, n)
     ids, gaits = group_gaits(res, opts_cm["gait_tol"])
@@ -471,6 +654,7 @@ def cellmap(cfg: Config, *, first=False, progress=None, run=None, resume=False,
         gait_speed=g(res.gait_speed), gait_length=g(res.gait_length),
         gait_period=g(res.gait_period), section_state=g(section), gaits=gaits,
         wall_s=info["wall_s"], compile_s=info["compile_s"], config=cfg.raw,
+        lane_occupancy=info["lane_occupancy"],
     )
 
 

@@ -98,6 +98,16 @@ CELLMAP_KEYS = {
                    allowed=">= 1", kind=int),
     "gait_tol": Param(1e-3, "-", "relative tolerance for two cells to share a gait",
                       **positive()),
+    "decide": Param("early", "-", "when a walking cell is periodic: early (its footfalls "
+                    "contract onto a gait another cell has passed the study's test in) or "
+                    "study (the study's test only)", check=lambda v: v in ("early", "study"),
+                    allowed="early | study", kind=str),
+    "early_radius": Param(0.1, "rad, rad/s, m", "early: largest distance (any component "
+                          "of the footfall state) from the gait's footfall state",
+                          **positive()),
+    "early_steps": Param(3, "-", "early: consecutive footfalls each closer to the gait "
+                         "by 10 % or more", check=lambda v: 1 <= v <= 32, allowed="1..32",
+                         kind=int),
 }
 
 OPTIMIZE_KEYS = {

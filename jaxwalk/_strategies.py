@@ -56,6 +56,7 @@ REASON_NAMES = (
     "t_max",
     "step_buffer_full",
     "periodic",
+    "contracting",
 )
 (
     R_NONE,
@@ -68,6 +69,7 @@ REASON_NAMES = (
     R_T_MAX,
     R_BUFFER,
     R_PERIODIC,
+    R_CONTRACTING,
 ) = range(len(REASON_NAMES))
 
 

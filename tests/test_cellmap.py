@@ -38,16 +38,62 @@ def test_small_grid_is_deterministic_and_matches_single_rollouts(small_cfg, smal
     assert small_map.outcome.shape == (2, 2, 2)
     pts, ys = grid_states(small_cfg, parse_grid(small_cfg))
     model = small_cfg.model()
+    early = jw.REASON_NAMES.index("contracting")
+    assert np.sum(small_map.reason == early) >= 1  # the default decides early
     for i, y in enumerate(ys):
         r = jw.simulate(model, y, small_cfg.options)
         idx = np.unravel_index(i, (2, 2, 2))
         assert int(r.outcome) == small_map.outcome[idx]
+        if small_map.reason[idx] == early:
+            # decided before the study's test: fewer steps, the gait's statistics
+            # (which the study's test reproduces to its eps_c of 5e-5 m/s)
+            assert small_map.n_steps[idx] < int(r.n_steps)
+            np.testing.assert_allclose(small_map.gait_speed[idx], float(r.gait_speed),
+                                       rtol=1e-3)
+            continue
         assert int(r.n_steps) == small_map.n_steps[idx]
         # a separately compiled program: rounding differences only
         np.testing.assert_allclose(small_map.gait_speed[idx], float(r.gait_speed), rtol=1e-9)
     counts = small_map.outcome_counts()
     assert sum(counts.values()) == 8 and counts["periodic"] >= 1
     assert len(small_map.gaits) >= 1 and small_map.gaits[0]["cells"] == counts["periodic"]
+
+
+FLATFOOT_SMALL = [
+    "grid.omega_right_foot={lo=-1.6428571428571432,hi=-1.0714285714285716,count=2}",
+    "grid.omega_right_leg={lo=-2.2142857142857144,hi=-1.6428571428571432,count=2}",
+    "grid.omega_left_leg={lo=-4.5,hi=-3.928571428571429,count=2}",
+    "grid.theta_h={lo=0.7199483164476609,hi=0.7199483164476609,count=1}",
+]
+
+
+@pytest.mark.parametrize("config,sets", [
+    (CONFIG, SMALL),
+    # eight cells of the study's flat-foot grid: two fall, six walk into its gait
+    ("configs/flatfoot.toml", FLATFOOT_SMALL),
+], ids=["compass", "flatfoot"])
+def test_early_decisions_agree_with_the_study_test(config, sets):
+    # The reference is the study's own test run on the same cells: a cell decided
+    # early (its footfalls contracting onto a gait found) must end in the outcome
+    # and the gait that the study's test gives it.
+    study = cellmap(load_config(config, [*sets, "cellmap.decide=study"]))
+    fast = cellmap(load_config(config, sets))
+    early = fast.reason == jw.REASON_NAMES.index("contracting")
+    assert early.sum() >= 1 and study.summary()["decided_early"] == 0
+    np.testing.assert_array_equal(fast.outcome, study.outcome)
+    np.testing.assert_array_equal(fast.gait_id, study.gait_id)
+    assert len(fast.gaits) == len(study.gaits)
+    # gait_tol (1e-3) groups the cells; the early cells carry the statistics of a
+    # cell that passed the study's test, which agree with their own final ones to
+    # the test's eps_c (5e-5 m/s, about 1e-4 relative)
+    np.testing.assert_allclose(fast.gait_speed[early], study.gait_speed[early], rtol=2e-4)
+    np.testing.assert_allclose(fast.gait_period[early], study.gait_period[early], rtol=2e-4)
+    for a, b in zip(fast.gaits, study.gaits):
+        assert a["cells"] == b["cells"]
+        np.testing.assert_allclose(a["speed"], b["speed"], rtol=2e-4)
+    # they stop sooner; the others run exactly as under the study's test
+    assert np.all(fast.t_end[early] < study.t_end[early])
+    np.testing.assert_array_equal(fast.t_end[~early], study.t_end[~early])
 
 
 def test_retiring_cells_changes_nothing(small_cfg):
@@ -139,7 +185,9 @@ def test_make_config_and_flatfoot_grid():
         grid={"omega_right_leg": {"lo": -1.8333, "hi": -1.8333, "count": 1},
               "omega_left_leg": {"lo": -4.5, "hi": -1.8333, "count": 2},
               "theta_h": {"lo": 0.6545, "hi": 0.6545, "count": 1}},
-        integrate={"t_max": 1.2, "dt_max": 1e-3},
+        # the solver of configs/flatfoot.toml: the programs of the early-decision
+        # test above serve this map too (only floats differ)
+        integrate={"t_max": 1.2, "dt_max": 1e-3, "solver": "bosh3"},
     )
     cm = cellmap(cfg)
     assert cm.walker == "flatfoot" and cm.outcome.shape == (1, 2, 1)
