@@ -6,6 +6,7 @@
     jaxwalk plot KIND INPUT [--out FILE] [--set section.key=value ...]
     jaxwalk report INPUT [--set section.key=value ...] [--json]
     jaxwalk robustness CONFIG [--set section.key=value ...] [--json] [--resolution M]
+                       [--block stone|plateau]
     jaxwalk refine INPUT [--set section.key=value ...] [--json] [--iterations N]
     jaxwalk continue CONFIG --param NAME --to VALUE [--method arclength|study] [--json]
     jaxwalk optimize CONFIG [--method nelder-mead|gradient|both] [--json] [--out DIR]
@@ -416,13 +417,18 @@ def cmd_robustness(args) -> int:
     cfg = load_config(resolve_path(args.config), args.set)
     _log(f"{cfg.walker.name}: walking to the gait, then bisecting step heights ...")
     r = robustness(cfg, resolution=args.resolution, per_round=args.per_round,
-                   steps_after=args.steps_after, progress=_log)
+                   steps_after=args.steps_after, progress=_log, block=args.block)
     if args.json:
         print(json.dumps(r))
         return 0
     leg = r["leg_length"]
+    x0, x1 = (x - r["foot_x"] for x in r["block_span"])
+    where = (f"a stone from {x0:.4f} to {x1:.4f} m ahead of the foot that landed (one "
+             "footfall on it)" if r["block"] == "stone" else
+             f"a plateau from {x0:.4f} m ahead of the foot that landed")
     print(f"walker: {cfg.walker.name}   leg length {leg:.4f} m   resolution "
           f"{r['resolution']:g} m   survival: {r['steps_after']} steps after the block")
+    print(f"block: {where}")
     print(f"largest step-up:   {r['step_up']:+.4f} m ({100 * r['step_up_fraction']:.2f} % "
           "of the leg)")
     print(f"deepest step-down: {r['step_down']:+.4f} m ({100 * r['step_down_fraction']:.2f} % "
@@ -582,7 +588,8 @@ def cmd_sweep(args) -> int:
         return 0
     if r.get("redesign"):
         names = [c for c in r["columns"] if "." in c]
-        print(f"walker: {r['walker']}   sweep of {name}, the design re-optimised at each value")
+        print(f"walker: {r['walker']}   sweep of {name}, the design re-optimised at each "
+              "value; step heights on a stone one footfall wide")
         print(f"{name:>18} {'outcome':>9} " + " ".join(f"{n.rpartition('.')[2]:>10}"
                                                      for n in names)
               + f" {'objective':>10} {'length':>7} {'period':>7} {'step-up':>8} "
@@ -707,6 +714,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="heights rolled out at once per bisection round (default 16)")
     sp.add_argument("--steps-after", type=int, default=6,
                     help="steps to complete after the block to survive (default 6)")
+    sp.add_argument("--block", choices=("stone", "plateau"), default="stone",
+                    help="stone: one footfall wide, the next lands past it (the "
+                         "study's test, default); plateau: the new level goes on")
     sp.set_defaults(func=cmd_robustness)
 
     sp = sub.add_parser("refine", help="Newton refinement of a gait (a config's, or every "

@@ -1,12 +1,25 @@
 r"""Robustness: the largest step-up and the deepest step-down a periodic gait
-survives (spec section 8), by a bisection batched over many heights at once.
+survives (the study's section 4.3 and Fig. 6), by a bisection batched over many
+heights at once.
 
 The gait is walked into from the config's initial state. From its last Poincare
-section (a foot has just landed, at slope coordinate x_f) the ground gets a block
-from x_f + L/2 to far ahead, L the step length: the foot that just landed stays on
-the old level and the next foot to land lands on the block, of height h (> 0 up,
-< 0 down). The gait survives h when the walker then completes `steps_after` more
-steps without falling, timing out or diverging.
+section (a foot has just landed, at slope coordinate x_f; L the step length) the
+ground gets a block of height h (> 0 up, < 0 down), one of two kinds:
+
+- `stone` (the study's test, the default): "the step position and width are
+  carefully set to let just one foot step through it": the block spans x_f + L/2
+  to x_f + 3L/2, so that the next footfall lands on it and the one after lands
+  past its far edge, back on the original ground (a step-up is followed by a
+  step-down of the same height, and the reverse; the swing foot must clear the
+  far edge). The footfall positions of the rollouts at both ends of the final
+  bracket are checked: a bracket where the next footfall does not land on the
+  stone, or the one after does not land past it, is refused (a ConfigError
+  naming the height and the positions).
+- `plateau`: from x_f + L/2 on to far ahead: the walker steps up (or down) once
+  and walks on at the new height.
+
+The gait survives h when the walker then completes `steps_after` more steps
+without falling, timing out or diverging.
 
 Each round rolls out `per_round` heights evenly spaced over the current bracket in
 one batched program (the height is a traced parameter) and keeps the first
@@ -30,6 +43,8 @@ from ._dynamics import Gates, contact_state
 from ._report import gait_section
 from ._strategies import DSLF, DSRF, PERIODIC, WALKING
 
+BLOCKS = ("stone", "plateau")
+
 
 def _gait_start(cfg):
     """(section state, phase, lead foot, step length, step period) of the gait."""
@@ -37,17 +52,70 @@ def _gait_start(cfg):
     return y_s, DSRF if lead == 1 else DSLF, lead, length, period
 
 
+def _height(h: float) -> str:
+    return "flat ground" if h == 0 else f"{h:+.4f} m"
+
+
+def footfall_x(model, section_y, section_lead, n_steps):
+    """Slope x of every contact point of the landing foot at each footfall: an
+    array (..., S, c) over rollouts (leading axes) and sections, NaN past
+    `n_steps` (and at section 0, the start), `c` the foot's contact points."""
+    st = model.structure
+    n = st.n_q
+    ys = np.asarray(section_y, float)
+    lead = np.asarray(section_lead)
+    gates = Gates(contact=jnp.ones(st.n_feet), actuator=jnp.zeros(len(st.actuator_pairs)))
+    flat = ys.reshape(-1, ys.shape[-1])
+    x = np.asarray(jax.vmap(lambda y: contact_state(model, y[:n], y[n:], gates).x)(
+        jnp.asarray(np.nan_to_num(flat))))
+    x = x.reshape(ys.shape[:-1] + (x.shape[-1],))
+    feet = np.asarray(st.contact_feet)
+    per_foot = [np.flatnonzero(feet == f) for f in range(st.n_feet)]
+    width = max(len(c) for c in per_foot)
+    out = np.full(ys.shape[:-1] + (width,), np.nan)
+    for f, cols in enumerate(per_foot):
+        sel = lead == f
+        out[..., : len(cols)] = np.where(sel[..., None], x[..., cols], out[..., : len(cols)])
+    k = np.arange(ys.shape[-2])
+    valid = (k >= 1) & (k <= np.asarray(n_steps)[..., None])
+    return np.where(valid[..., None], out, np.nan)
+
+
+def stone_holds(fx, x0, x1) -> np.ndarray:
+    """Per rollout (footfall positions `fx` from [`footfall_x`][]): the first
+    footfall, if there is one, lands with every contact on the stone [x0, x1],
+    and the second, if there is one, past its far edge."""
+    first, second = fx[..., 1, :], fx[..., 2, :]
+
+    def on(a):
+        return np.all(np.isnan(a) | ((a >= x0) & (a <= x1)), -1)
+
+    def past(a):
+        return np.all(np.isnan(a) | (a > x1), -1)
+
+    return on(first) & past(second)
+
+
 def robustness(cfg, *, resolution: float = 1e-3, per_round: int = 16,
                steps_after: int = 6, max_fraction: float = 0.3, progress=None,
-               section=None) -> dict:
+               section=None, block: str = "stone") -> dict:
     """Largest step-up and deepest step-down (m) the config's gait survives:
     the gait its initial state walks into, or the one whose left footfall is
-    `section` (a state on the start of DSLF, its step length and period).
+    `section` (a state on the start of DSLF, its step length and period), on a
+    `block` of kind `stone` (one footfall wide, the study's test) or `plateau`
+    (see the module doc).
 
     **Returns** a dict: `step_up`, `step_down` (negative), `leg_length`,
     `resolution`, `step_up_fraction`, `step_down_fraction` (of the leg length),
     `brackets` (the final [survived, failed] heights; a failed end of None means
-    every height up to `max_fraction` leg lengths survived), `steps_after`."""
+    every height up to `max_fraction` leg lengths survived), `steps_after`,
+    `block`, `block_span` ([start, end] slope x of the block), `foot_x` (x of
+    the foot that had just landed) and `footfalls` (per limit, the landing
+    foot's mean x at the first two footfalls of the rollouts at the two ends of
+    the bracket: [[survived 1st, 2nd], [failed 1st, 2nd]], None where there was
+    none)."""
+    if block not in BLOCKS:
+        raise ConfigError(f"block = {block!r}: must be one of {', '.join(BLOCKS)}")
     if not resolution > 0:
         raise ConfigError(f"resolution = {resolution}: must be > 0")
     if per_round < 3:
@@ -65,11 +133,16 @@ def robustness(cfg, *, resolution: float = 1e-3, per_round: int = 16,
     feet = np.asarray(st.contact_feet)
     x_f = float(np.mean(np.asarray(info.x)[feet == lead]))
     leg = float(model.ref_length)
-    opts = dataclasses.replace(cfg.options, stop_when_periodic=False, max_steps=steps_after,
+    opts = dataclasses.replace(cfg.options, stop_when_periodic=False,
+                               max_steps=max(steps_after, 2),
                                t_max=(steps_after + 2) * period, n_save=0)
     params = {k: v for k, v in cfg.params.items() if isinstance(v, int | float)
               and not isinstance(v, bool)}
-    params.update(step_x0=x_f + 0.5 * length, step_x1=x_f + 1e3)
+    x0 = x_f + 0.5 * length
+    x1 = x_f + (1.5 * length if block == "stone" else 1e3)
+    params.update(step_x0=x0, step_x1=x1)
+
+    seen = {}  # height -> footfall positions of its rollout (the latest round)
 
     def survives(heights):
         p = {k: jnp.full(len(heights), float(v)) for k, v in params.items()}
@@ -79,7 +152,31 @@ def robustness(cfg, *, resolution: float = 1e-3, per_round: int = 16,
         r = batched_rollout(models, ys, opts, model_batched=True, phase0=phase0)
         # still walking after the steps (finalize calls it periodic if it is)
         oc = np.asarray(r.outcome)
-        return np.isin(oc, (WALKING, PERIODIC)) & (np.asarray(r.n_steps) >= steps_after)
+        ok = np.isin(oc, (WALKING, PERIODIC)) & (np.asarray(r.n_steps) >= steps_after)
+        fx = footfall_x(model, r.section_y, r.section_lead, r.n_steps)
+        seen.update({float(h): f for h, f in zip(heights, fx)})
+        return ok
+
+    def check(name, heights):
+        """The footfall positions at the bracket's ends (the stone's one-footfall
+        property checked)."""
+        hs = [h for h in heights if h is not None]
+        fx = np.stack([seen[h] for h in hs])
+        if block == "stone":
+            good = stone_holds(fx, x0, x1)
+            for h, g, f in zip(hs, good, fx):
+                if not g:
+                    got = ", ".join("none" if np.all(np.isnan(f[k])) else
+                                    f"{np.nanmean(f[k]) - x_f:+.4f} m" for k in (1, 2))
+                    raise ConfigError(
+                        f"{cfg.path}: {name} at {h:+.4f} m: the stone spans "
+                        f"{x0 - x_f:+.4f} .. {x1 - x_f:+.4f} m from the foot that "
+                        f"landed, the next two footfalls land at {got}: not one "
+                        "footfall on the stone and the next past it (try --block "
+                        "plateau)")
+        means = [[None if np.all(np.isnan(f[k])) else float(np.nanmean(f[k]))
+                  for k in (1, 2)] for f in fx]
+        return means + [[None, None]] * (2 - len(means))
 
     out = {}
     for name, sign in (("step_up", 1.0), ("step_down", -1.0)):
@@ -101,14 +198,16 @@ def robustness(cfg, *, resolution: float = 1e-3, per_round: int = 16,
             lo, hi = float(hs[k - 1]), float(hs[k])
             failed_end = hi
             if progress:
-                progress(f"{name}: survives {lo:+.4f} m, fails {hi:+.4f} m")
+                progress(f"{name}: survives {_height(lo)}, fails {_height(hi)}")
             if abs(hi - lo) < resolution:
                 break
         out[name] = float(lo)
         out.setdefault("brackets", {})[name] = [float(lo), failed_end]
+        out.setdefault("footfalls", {})[name] = check(name, [float(lo), failed_end])
     return {
         "step_up": out["step_up"], "step_down": out["step_down"], "leg_length": leg,
         "resolution": resolution, "step_up_fraction": out["step_up"] / leg,
         "step_down_fraction": out["step_down"] / leg, "brackets": out["brackets"],
-        "steps_after": steps_after,
+        "steps_after": steps_after, "block": block, "block_span": [x0, x1],
+        "foot_x": x_f, "footfalls": out["footfalls"],
     }

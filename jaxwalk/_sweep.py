@@ -147,7 +147,8 @@ def sweep(cfg, *, progress=None, run=None, resume=False) -> dict:
             ok = pt["outcome"] == "periodic"
             if sw_redesign:
                 design = ", ".join(f"{n} = {pt[n]:.5g}" for n in design_names) if ok else ""
-                limits = (f"step-up {pt['step_up']:+.4f} m, step-down {pt['step_down']:+.4f} m"
+                limits = (f"step-up {pt['step_up']:+.4f} m, step-down {pt['step_down']:+.4f} m "
+                          "(stone)"
                           if ok and pt["step_up"] is not None else pt.get("note", ""))
                 progress(f"{k + 1}/{len(values)}: {name} = {v}: " + (
                     f"{design}; {limits}" if ok else f"no gait ({pt.get('note')})"))
@@ -169,6 +170,8 @@ def sweep(cfg, *, progress=None, run=None, resume=False) -> dict:
                if sw_redesign else COLUMNS)
     return {"walker": cfg.walker.name, "param": name, "start": start, "points": points,
             "length_exponent": exponent, "redesign": sw_redesign, "columns": list(columns),
+            # the block of the step-up / step-down columns (jaxwalk._robustness)
+            "block": "stone" if sw_redesign else None,
             "wall_s": time.perf_counter() - t0}
 
 
@@ -229,7 +232,7 @@ def _design_point(cfg, c, v, origin, progress=None):
     rep = step_report(c_opt, y, 0, period_hint=best["step_period"])
     try:
         rob = robustness(c_opt, section=(y, best["step_length"], best["step_period"]),
-                         progress=progress)
+                         progress=progress, block="stone")
     except ConfigError as e:  # the optimum's gait does not survive even flat ground
         rob = dict.fromkeys(("step_up", "step_down", "step_up_fraction",
                              "step_down_fraction"))

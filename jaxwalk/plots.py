@@ -44,6 +44,7 @@ OUTCOME_COLOURS = {
 GAIT_COLOURS = ("#2e9e4f", "#1f5fbf", "#d6402b", "#f2a93b", "#6a3d9a", "#17becf",
                 "#8c564b", "#e377c2", "#bcbd22", "#7f7f7f")
 NO_GAIT = "#e6e6e6"
+NO_GAIT_LINE = "#a8a8a8"  # the same on a line plot, where the fill colour vanishes
 DPI = 100
 
 
@@ -468,6 +469,7 @@ class CellMapData:
     step_speed: np.ndarray
     n_gaits: int
     title: str = ""
+    gait_speeds: tuple = ()  # m/s, one per gait
 
 
 def _params_title(raw) -> str:
@@ -506,7 +508,8 @@ def load_cellmap(path) -> CellMapData:
         cm = path
         return CellMapData(cm.walker, list(cm.axes), list(cm.axis_values), cm.outcome,
                            cm.gait_id, cm.n_steps, cm.step_speed, len(cm.gaits),
-                           _params_title(cm.config))
+                           _params_title(cm.config),
+                           tuple(float(g["speed"]) for g in cm.gaits))
     p = os.path.join(path, "results.npz") if os.path.isdir(path) else path
     if not os.path.exists(p):
         raise PlotError(f"{path}: no such file or folder" if not os.path.isdir(path)
@@ -520,11 +523,20 @@ def load_cellmap(path) -> CellMapData:
                         "needs a cell map result")
     axes = list(meta["axes"])
     gid = data["gait_id"]
+    n_gaits = int(gid.max()) + 1 if gid.size else 0
+    speeds = tuple(float(np.mean(data["gait_speed"][gid == g])) for g in range(n_gaits))
     return CellMapData(
         meta["walker"], axes, [data[f"axis_{a}"] for a in axes], data["outcome"], gid,
-        data["n_steps"], data["step_speed"], int(gid.max()) + 1 if gid.size else 0,
-        _params_title(meta.get("config")),
+        data["n_steps"], data["step_speed"], n_gaits, _params_title(meta.get("config")),
+        speeds,
     )
+
+
+def _gait_name(d: CellMapData, g: int) -> str:
+    """'gait 0, 1.249 m/s' (the speed where known)."""
+    if g < len(d.gait_speeds) and np.isfinite(d.gait_speeds[g]):
+        return f"gait {g}, {d.gait_speeds[g]:.3f} m/s"
+    return f"gait {g}"
 
 
 def _gait_colour(g):
@@ -561,7 +573,7 @@ def cellmap_image(cm, out: str, *, by: str = "outcome") -> str:
         n = max(d.n_gaits, 0)
         colours = [NO_GAIT] + [_gait_colour(g) for g in range(n)]
         labels = [f"no gait ({int(np.sum(code == 0))})"] + [
-            f"gait {g} ({int(np.sum(code == g + 1))})" for g in range(n)]
+            f"{_gait_name(d, g)} ({int(np.sum(code == g + 1))})" for g in range(n)]
     cmap = ListedColormap(colours)
     combos = list(np.ndindex(*[shape[i] for i in rest])) or [()]
     ncols = min(len(combos), shape[rest[-1]] if rest else 1)
@@ -629,11 +641,13 @@ def convergence(cm, out: str) -> str:
     walked = np.flatnonzero(steps >= 1)
     for i in sorted(walked, key=lambda i: gid[i]):  # gaits drawn over the rest
         k = np.arange(1, steps[i] + 1) / 2.0  # gait cycles: two steps each
-        ax.plot(k, speeds[i, 1: steps[i] + 1], color=_gait_colour(gid[i]),
-                lw=1.0 if gid[i] >= 0 else 0.7, alpha=0.5 if gid[i] >= 0 else 0.6)
+        ax.plot(k, speeds[i, 1: steps[i] + 1],
+                color=_gait_colour(gid[i]) if gid[i] >= 0 else NO_GAIT_LINE,
+                lw=1.0 if gid[i] >= 0 else 0.7, alpha=0.5 if gid[i] >= 0 else 0.7)
     for g in range(d.n_gaits):
-        ax.plot([], [], color=_gait_colour(g), label=f"gait {g} ({int(np.sum(gid == g))} cells)")
-    ax.plot([], [], color=NO_GAIT, label="no gait")
+        ax.plot([], [], color=_gait_colour(g),
+                label=f"{_gait_name(d, g)} ({int(np.sum(gid == g))} cells)")
+    ax.plot([], [], color=NO_GAIT_LINE, label="no gait")
     ax.set_xlabel("gait cycle (one point per step, a half cycle)")
     ax.set_ylabel("average speed of the step (m/s)")
     ax.set_title(f"{d.walker} walker: convergence of the {len(walked)} cells that walked"

@@ -6,17 +6,33 @@ import json
 
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 import jaxwalk as jw
 from jaxwalk._cli import main
 from jaxwalk._robustness import _gait_start
 
 
-def test_brackets_hold_and_json(capsys):
+def _landing_x(model, y, lead):
+    """Mean slope x of the landing foot's contact points at a section state
+    (written here from the contact geometry, apart from the code under test)."""
+    from jaxwalk._dynamics import contact_state
+
+    st = model.structure
+    n = st.n_q
+    g = jw.Gates(contact=jnp.ones(st.n_feet), actuator=jnp.zeros(len(st.actuator_pairs)))
+    info = contact_state(model, jnp.asarray(y[:n]), jnp.asarray(y[n:]), g)
+    return np.asarray(info.x)[np.asarray(st.contact_feet) == lead]
+
+
+@pytest.mark.parametrize("block", ["stone", "plateau"])
+def test_brackets_hold_and_json(capsys, block):
     assert main(["robustness", "configs/compass.toml", "--json", "--resolution", "2e-3",
-                 "--per-round", "8"]) == 0
+                 "--per-round", "8", "--block", block]) == 0
     r = json.loads(capsys.readouterr().out)
-    assert set(r) >= {"step_up", "step_down", "leg_length", "resolution"}
+    assert set(r) >= {"step_up", "step_down", "leg_length", "resolution", "block",
+                      "block_span", "footfalls"}
+    assert r["block"] == block
     assert r["step_up"] >= 0 >= r["step_down"] and r["leg_length"] == 0.4143
     # Reference: one rollout per height, built from a config with the block set
     # by --set-style overrides (not the batched program): survival at the lower
@@ -24,25 +40,70 @@ def test_brackets_hold_and_json(capsys):
     cfg = jw.load_config("configs/compass.toml")
     y_s, phase0, lead, length, period = _gait_start(cfg)
     model = cfg.model()
-    st = model.structure
-    g = jw.Gates(contact=jnp.ones(2), actuator=jnp.zeros(0))
-    from jaxwalk._dynamics import contact_state
-
-    info = contact_state(model, jnp.asarray(y_s[:4]), jnp.asarray(y_s[4:]), g)
-    x_f = float(np.asarray(info.x)[np.asarray(st.contact_feet) == lead].mean())
+    x_f = float(_landing_x(model, y_s, lead).mean())
+    span = (x_f + 0.5 * length, x_f + (1.5 * length if block == "stone" else 1e3))
+    np.testing.assert_allclose(r["block_span"], span, rtol=1e-12)
     for name in ("step_up", "step_down"):
         lo, hi = r["brackets"][name]
         assert abs(hi - lo) < 2e-3
         for h, alive in ((lo, True), (hi, False)):
             c = jw.load_config("configs/compass.toml", [
-                f"ground.step_height={h}", f"ground.step_x0={x_f + 0.5 * length}",
-                f"ground.step_x1={x_f + 1e3}"])
+                f"ground.step_height={h}", f"ground.step_x0={span[0]}",
+                f"ground.step_x1={span[1]}"])
             opts = dataclasses.replace(c.options, stop_when_periodic=False, max_steps=6,
                                        t_max=8 * period)
             res = jw.simulate(c.model(), jnp.asarray(y_s), opts, phase0)
             ok = (jw.OUTCOME_NAMES[int(res.outcome)] in ("walking", "periodic")
                   and int(res.n_steps) >= 6)
             assert ok == alive, (name, h)
+            if block != "stone":
+                continue
+            # the study's stone: the next footfall lands on it, the one after past
+            # its far edge (from the rollout's recorded footfalls)
+            ys, leads = np.asarray(res.section_y), np.asarray(res.section_lead)
+            for k, inside in ((1, True), (2, False)):
+                if int(res.n_steps) < k:
+                    continue
+                x = _landing_x(model, ys[k], int(leads[k]))
+                if inside:
+                    assert np.all((x >= span[0]) & (x <= span[1])), (name, h, x, span)
+                else:
+                    assert np.all(x > span[1]), (name, h, x, span)
+            if alive:
+                np.testing.assert_allclose(r["footfalls"][name][0][0],
+                                           _landing_x(model, ys[1], int(leads[1])).mean(),
+                                           rtol=1e-9)
+
+
+def test_zero_height_stone_leaves_the_gait_unchanged():
+    # A stone of zero height is flat ground: every footfall the same to round-off.
+    cfg = jw.load_config("configs/compass.toml")
+    y_s, phase0, lead, length, period = _gait_start(cfg)
+    x_f = float(_landing_x(cfg.model(), y_s, lead).mean())
+    opts = dataclasses.replace(cfg.options, stop_when_periodic=False, max_steps=6,
+                               t_max=8 * period)
+    flat = jw.simulate(cfg.model(), jnp.asarray(y_s), opts, phase0)
+    c = jw.load_config("configs/compass.toml", [
+        "ground.step_height=0.0", f"ground.step_x0={x_f + 0.5 * length}",
+        f"ground.step_x1={x_f + 1.5 * length}"])
+    stone = jw.simulate(c.model(), jnp.asarray(y_s), opts, phase0)
+    assert int(flat.n_steps) == int(stone.n_steps) == 6
+    np.testing.assert_allclose(np.asarray(stone.section_y)[1:7],
+                               np.asarray(flat.section_y)[1:7], rtol=0, atol=1e-12)
+
+
+def test_stone_property_on_constructed_footfalls():
+    # What robustness checks at each end of a stone's bracket (and refuses the
+    # bracket when it fails): the first footfall on the stone, the next past it.
+    from jaxwalk._robustness import stone_holds
+
+    fx = np.full((3, 4, 1), np.nan)
+    fx[0, 1], fx[0, 2] = 0.5, 1.5     # on the stone [0.3, 1.0], then past it
+    fx[1, 1], fx[1, 2] = 0.2, 0.6     # short of it
+    fx[2, 1], fx[2, 2] = 0.5, 0.9     # the second footfall on it as well
+    assert list(stone_holds(fx, 0.3, 1.0)) == [True, False, False]
+    fx[0, 2] = np.nan                  # no second footfall (it fell): vacuous
+    assert stone_holds(fx, 0.3, 1.0)[0]
 
 
 def test_bad_input(capsys):
