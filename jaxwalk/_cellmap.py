@@ -521,6 +521,83 @@ class CellMapResult:
         _io.write_json(os.path.join(folder, "summary.json"), self.summary())
 
 
+    def to_xarray(self):
+        """The map as an `xarray.Dataset` (needs the `xarray` extra: `pip install
+        "jaxwalk[xarray]"`): the grid axes as coordinates (with their units), one
+        variable per per-cell array, `step` and `state` as the extra dimensions of
+        `step_speed` and `section_state`; outcome and reason codes carry CF
+        `flag_values` / `flag_meanings`; the gaits, the config and the run's
+        figures are attributes (the gaits and config as JSON text)."""
+        import json
+
+        try:
+            import xarray as xr
+        except ImportError:
+            raise ImportError("CellMapResult.to_xarray needs xarray: pip install "
+                              "'jaxwalk[xarray]'") from None
+        from .walkers import WALKERS
+
+        spec = WALKERS[self.walker].initial if self.walker in WALKERS else {}
+        dims = list(self.axes)
+        coords = {}
+        for name, values in zip(self.axes, self.axis_values):
+            unit = getattr(spec.get(name), "unit", "")
+            coords[name] = (name, np.asarray(values, float),
+                            {"units": unit} if unit and unit != "-" else {})
+        units = {"final_speed": "m/s", "t_end": "s", "gait_speed": "m/s",
+                 "gait_length": "m", "gait_period": "s", "step_speed": "m/s"}
+        doc = {
+            "outcome": "outcome code", "reason": "reason behind the outcome",
+            "gait_id": "index into the gaits attribute; -1: no gait",
+            "n_steps": "steps completed", "final_speed": "average speed of the last step",
+            "t_end": "simulated time at the end", "integration_steps":
+            "integration steps, accepted and rejected", "step_speed":
+            "average speed of each step (step k; NaN where none)", "gait_speed":
+            "gait speed (periodic cells)", "gait_length": "gait step length",
+            "gait_period": "gait step period", "section_state":
+            "state (q, qd) at the last Poincare section",
+        }
+        data = {}
+        for name in ("outcome", "reason", "gait_id", "n_steps", "final_speed", "t_end",
+                     "integration_steps", "gait_speed", "gait_length", "gait_period"):
+            data[name] = (dims, np.asarray(getattr(self, name)))
+        data["step_speed"] = (dims + ["step"], np.asarray(self.step_speed))
+        data["section_state"] = (dims + ["state"], np.asarray(self.section_state))
+        ds = xr.Dataset(data, coords=coords)
+        for name, var in ds.data_vars.items():
+            var.attrs["long_name"] = doc[name]
+            if name in units:
+                var.attrs["units"] = units[name]
+        for name, names in (("outcome", OUTCOME_NAMES), ("reason", REASON_NAMES)):
+            ds[name].attrs["flag_values"] = np.arange(len(names), dtype=np.int64)
+            ds[name].attrs["flag_meanings"] = " ".join(names)
+        ds.attrs.update(
+            title=f"jaxwalk cell map of the {self.walker} walker", walker=self.walker,
+            cells=self.cells, gaits=json.dumps(self.gaits),
+            config=json.dumps(self.config) if self.config is not None else "",
+            wall_s=self.wall_s, compile_s=self.compile_s,
+            decided_early=int(np.sum(self.reason == R_CONTRACTING)),
+        )
+        return ds
+
+    def save_netcdf(self, path: str) -> None:
+        """Write [`to_xarray`][]'s dataset as NetCDF-4 (written whole or not at all)."""
+        ds = self.to_xarray()
+        with _io.atomic_path(path) as tmp:
+            ds.to_netcdf(tmp, engine="h5netcdf")
+
+
+def netcdf_available() -> str | None:
+    """None when NetCDF-4 can be written, else what to install."""
+    try:
+        import h5netcdf  # noqa: F401
+        import h5py  # noqa: F401
+        import xarray  # noqa: F401
+    except ImportError:
+        return "pip install 'jaxwalk[xarray]' (xarray, h5netcdf and h5py)"
+    return None
+
+
 def group_gaits(res, tol: float):
     """Gait ids per cell (-1: none) and the gait list, most cells first."""
     n = len(res.outcome)

@@ -2,6 +2,7 @@
 
     jaxwalk simulate CONFIG [--set section.key=value ...] [--json] [--out FILE.npz]
     jaxwalk cellmap CONFIG [--set section.key=value ...] [--json] [--out DIR] [--first]
+                   [--format npz|netcdf]
                    [--resume DIR] [--coordinator HOST:PORT --num-processes N --process-id I]
     jaxwalk plot KIND INPUT [--out FILE] [--set section.key=value ...]
     jaxwalk report INPUT [--set section.key=value ...] [--json]
@@ -97,7 +98,8 @@ def cmd_simulate(args) -> int:
     t0 = time.perf_counter()
     run = compile_simulate(model, y0, cfg.options)
     compile_s = time.perf_counter() - t0
-    _log(f"compiled in {compile_s:.1f} s; simulating up to {cfg.options.t_max:g} s ...")
+    _log(f"rollout program ready in {compile_s:.1f} s (compiled, or loaded from the "
+         f"compile cache); simulating up to {cfg.options.t_max:g} s ...")
     t0 = time.perf_counter()
     res = jax.block_until_ready(run(model, y0, cfg.options))
     wall_s = time.perf_counter() - t0
@@ -225,6 +227,14 @@ def cmd_cellmap(args) -> int:
 
     cfg, out = _run_config(args, "cellmap")
     axes = parse_grid(cfg)  # grid errors before any work
+    if args.format == "netcdf":
+        from ._cellmap import netcdf_available
+
+        missing = netcdf_available()
+        if missing:
+            from ._config import ConfigError
+
+            raise ConfigError(f"--format netcdf: needs xarray and h5netcdf: {missing}")
     n_cells = int(np.prod([len(a.values) for a in axes]))
     out = out or _results_dir(cfg, args.out)
     run = _open_run(args, "cellmap", cfg, out, {"first": bool(args.first)})
@@ -252,6 +262,10 @@ def cmd_cellmap(args) -> int:
     files = [os.path.join(out, "results.npz"), os.path.join(out, "summary.json")]
     _log(f"wrote {out}/results.npz and {out}/summary.json "
          f"({res.wall_s:.1f} s run, {res.compile_s:.1f} s compile)")
+    if args.format == "netcdf":
+        res.save_netcdf(os.path.join(out, "results.nc"))
+        files.append(os.path.join(out, "results.nc"))
+        _log(f"wrote {out}/results.nc")
     if not args.no_plot:
         from . import plots
 
@@ -294,6 +308,10 @@ def cmd_plot(args) -> int:
         stem = os.path.splitext(os.path.basename(src))[0] or kind
         folder = os.path.dirname(src) if src.endswith(".npz") else os.path.join("results", stem)
         out = os.path.join(folder or ".", f"{kind}{ext}")
+    from . import _io
+
+    # before any work: a default folder is made, a given one must exist
+    _io.check_writable(out, create_folder=not args.out)
     try:
         if kind == "energy":
             if src.endswith(".npz") or os.path.isdir(src):
@@ -442,12 +460,24 @@ def _results_dir(cfg, out) -> str:
 
     out = out or os.path.join(
         "results", os.path.splitext(os.path.basename(cfg.path))[0] or "results")
+    if os.path.exists(out) and not os.path.isdir(out):
+        raise OSError(f"output folder {out!r} cannot be created (a file of that name "
+                      "exists)")
+    parent = os.path.abspath(out)
+    while not os.path.exists(parent):
+        parent = os.path.dirname(parent)
+    if not os.path.isdir(parent):
+        raise OSError(f"output folder {out!r} cannot be created ({parent!r} is a file)")
     try:
         os.makedirs(out, exist_ok=True)
     except OSError as e:
         raise OSError(f"output folder {out!r} cannot be created ({e.strerror})") from None
-    if not os.access(out, os.W_OK):
-        raise OSError(f"output folder {out!r} is not writable")
+    from . import _io
+
+    try:
+        _io.check_writable(os.path.join(out, "results"))
+    except OSError:
+        raise OSError(f"output folder {out!r} is not writable") from None
     return out
 
 
@@ -681,6 +711,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--first", action="store_true", help="stop at the first stable gait")
     sp.add_argument("--no-plot", action="store_true",
                     help="do not write the cell-map images into the results folder")
+    sp.add_argument("--format", choices=("npz", "netcdf"), default="npz",
+                    help="netcdf: also write results.nc (NetCDF-4, the grid axes as "
+                         "coordinates; needs the xarray extra); npz and JSON always")
     sp.set_defaults(func=cmd_cellmap)
 
     sp = sub.add_parser("plot", help="draw a picture of a gait or a cell map",
@@ -779,15 +812,16 @@ def _configure_jax() -> None:
     import jax
 
     jax.config.update("jax_enable_x64", True)
-    # Compiled programs are kept on disk, so that a second run of the same walker
-    # and options starts at once (JAXWALK_CACHE_DIR="" turns this off).
+    # Compiled programs are kept on disk, every one of them (the small ones too), so
+    # that a second run of the same walker and options compiles nothing
+    # (JAXWALK_CACHE_DIR="" turns this off).
     cache = os.environ.get("JAXWALK_CACHE_DIR",
                            os.path.join(os.path.expanduser("~"), ".cache", "jaxwalk"))
     if cache:
         try:
             os.makedirs(cache, exist_ok=True)
             jax.config.update("jax_compilation_cache_dir", cache)
-            jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+            jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
         except OSError:  # an unwritable home: compile every time
             pass
     n = int(os.environ.get("JAXWALK_CPU_DEVICES", "0") or 0) or (os.cpu_count() or 1)
@@ -795,6 +829,40 @@ def _configure_jax() -> None:
         jax.config.update("jax_num_cpu_devices", n)
     except RuntimeError:  # backends already initialised (embedded use): keep them
         pass
+
+
+class _CompileLog:
+    """What XLA compiled during one command (from JAX's monitoring events): the
+    programs compiled and their seconds, and those loaded from the compile cache."""
+
+    listening = False
+    compiled = loaded = 0
+    compile_s = 0.0
+
+    @classmethod
+    def start(cls):
+        import jax
+
+        if not cls.listening:
+            def on_duration(event, secs, **_):
+                if event == "/jax/core/compile/backend_compile_duration":
+                    cls.compiled += 1
+                    cls.compile_s += secs
+                elif event == "/jax/compilation_cache/cache_retrieval_time_sec":
+                    # a hit: counted above as a compilation, lasting its retrieval
+                    cls.compiled -= 1
+                    cls.loaded += 1
+                    cls.compile_s -= secs
+
+            jax.monitoring.register_event_duration_secs_listener(on_duration)
+            cls.listening = True
+        cls.compiled = cls.loaded = 0
+        cls.compile_s = 0.0
+
+    @classmethod
+    def line(cls) -> str:
+        return (f"compiled {cls.compiled} program(s) in {max(cls.compile_s, 0.0):.1f} s, "
+                f"loaded {cls.loaded} from the compile cache")
 
 
 def _on_sigint(signum, frame):
@@ -852,8 +920,11 @@ def main(argv=None) -> int:
     if threading.current_thread() is threading.main_thread():
         previous = signal.signal(signal.SIGINT, _on_sigint)
     status = 1
+    _CompileLog.start()
     try:
         done = args.func(args)
+        if args.func is not cmd_keys:
+            _log(_CompileLog.line())
         dist.finish()
         return done
     except ConfigError as e:

@@ -311,6 +311,9 @@ def read_toml(path: str, _seen=()) -> dict:
             doc = tomllib.load(f)
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"config {path!r}: not valid TOML ({e})") from None
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"config {path!r}: not UTF-8 text (byte {e.start}); a config is "
+                          "a TOML text file") from None
     except OSError as e:
         raise ConfigError(f"config {path!r}: cannot be read ({e.strerror})") from None
     if "base" not in doc:

@@ -73,10 +73,31 @@ def write_npz(path: str, arrays: dict, meta: dict | None = None) -> None:
             np.savez(f, **data)
 
 
-def check_writable(path: str) -> None:
-    """Raise OSError early if a file cannot be created at `path`."""
+def check_writable(path: str, *, create_folder: bool = False) -> None:
+    """Raise OSError (one line naming the path) now if a file cannot be written
+    at `path`, before any work: its folder missing (created instead with
+    `create_folder`), a file where the folder should be, `path` a folder, or no
+    permission (tried by creating and removing a file there)."""
     directory = os.path.dirname(os.path.abspath(path)) or "."
+    if os.path.isdir(path):
+        raise OSError(f"output {path!r} is a folder; give a file name")
+    parent = directory
+    while not os.path.exists(parent):
+        parent = os.path.dirname(parent)
+    if not os.path.isdir(parent):
+        raise OSError(f"output {path!r}: {parent!r} is a file, not a folder")
     if not os.path.isdir(directory):
-        raise OSError(f"folder {directory!r} does not exist")
-    if not os.access(directory, os.W_OK):
-        raise OSError(f"folder {directory!r} is not writable")
+        if not create_folder:
+            raise OSError(f"output {path!r}: folder {directory!r} does not exist")
+        try:
+            os.makedirs(directory, exist_ok=True)
+        except OSError as e:
+            raise OSError(f"output {path!r}: folder {directory!r} cannot be created "
+                          f"({e.strerror})") from None
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".jaxwalk-probe.", dir=directory)
+    except OSError as e:
+        raise OSError(f"output {path!r}: folder {directory!r} is not writable "
+                      f"({e.strerror})") from None
+    os.close(fd)
+    os.remove(probe)

@@ -115,7 +115,7 @@ def test_retiring_cells_changes_nothing(small_cfg):
 def test_cli_cellmap_outputs(capsys, tmp_path):
     out = tmp_path / "run"
     code = main(["cellmap", CONFIG, *sum([["--set", s] for s in SMALL], []),
-                 "--out", str(out), "--json"])
+                 "--out", str(out), "--json", "--format", "netcdf"])
     stdout, stderr = capsys.readouterr()
     assert code == 0
     summary = json.loads(stdout)
@@ -126,17 +126,31 @@ def test_cli_cellmap_outputs(capsys, tmp_path):
     # the compilation is announced before the first progress line
     assert -1 < stderr.find("compiling the rollout programs") < stderr.find("cells decided")
     assert sorted(os.listdir(out)) == ["cellmap_gait.png", "cellmap_outcome.png",
-                                       "results.npz", "run.json", "summary.json"]
+                                       "results.nc", "results.npz", "run.json",
+                                       "summary.json"]
     run = json.loads((out / "run.json").read_text())  # the record of a complete run
     assert run["status"] == "complete" and run["command"] == "cellmap"
-    assert sorted(run["files"]) == ["cellmap_gait.png", "cellmap_outcome.png", "results.npz",
-                                    "summary.json"]
-    with np.load(out / "results.npz") as f:
+    assert sorted(run["files"]) == ["cellmap_gait.png", "cellmap_outcome.png", "results.nc",
+                                    "results.npz", "summary.json"]
+    import xarray as xr
+
+    with np.load(out / "results.npz") as f, xr.open_dataset(out / "results.nc",
+                                                            engine="h5netcdf") as ds:
         assert f["outcome"].shape == (2, 2, 2)
         assert list(f["axis_theta_h"]) == [0.5, 0.52]
         # the codes' names travel with the codes
         assert list(f["outcome_names"]) == list(jw.OUTCOME_NAMES)
         assert list(f["reason_names"]) == list(jw.REASON_NAMES)
+        # the NetCDF file, read by xarray: the same grid and values, labelled
+        assert ds["outcome"].dims == ("theta_h", "omega_right_leg", "omega_left_leg")
+        assert list(ds["theta_h"].values) == [0.5, 0.52]
+        assert ds["theta_h"].attrs["units"] == "rad"
+        for name in ("outcome", "reason", "gait_id", "n_steps", "t_end", "gait_speed",
+                     "step_speed", "section_state"):
+            np.testing.assert_array_equal(ds[name].values, f[name], err_msg=name)
+        assert ds["outcome"].attrs["flag_meanings"].split() == list(jw.OUTCOME_NAMES)
+        assert ds["gait_speed"].attrs["units"] == "m/s"
+        assert json.loads(ds.attrs["gaits"])[0]["cells"] == summary["gaits"][0]["cells"]
     assert json.loads((out / "summary.json").read_text())["cells"] == 8
 
 

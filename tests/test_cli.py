@@ -117,6 +117,48 @@ def test_missing_file_and_unwritable_output(capsys, tmp_path):
     assert code == 2 and "does not exist" in err
 
 
+def test_broken_config_bytes(capsys, tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_bytes(b'[walker]\ntype = "\xff\xfe"\n')
+    code, _, err = run(capsys, "simulate", str(bad))
+    assert code == 2 and "not UTF-8" in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("command,out,word", [
+    ("simulate", "{file}/r.npz", "is a file, not a folder"),
+    ("simulate", "{dir}", "is a folder"),
+    ("plot", "{file}/r.png", "is a file, not a folder"),
+    ("plot", "{dir}", "is a folder"),
+    ("plot", "{dir}/no/r.png", "does not exist"),
+    ("cellmap", "{file}", "a file of that name exists"),
+    ("cellmap", "{file}/run", "is a file"),
+])
+def test_bad_output_paths_fail_before_any_work(capsys, tmp_path, command, out, word):
+    # Checked before the config is walked or a program compiled: one line, exit 2,
+    # and nothing on stderr but that line (no "compiling" or "walking" log).
+    f = tmp_path / "a_file"
+    f.write_text("")
+    path = out.format(file=f, dir=tmp_path)
+    args = ["plot", "stick", CONFIG] if command == "plot" else [command, CONFIG]
+    code, _, err = run(capsys, *args, "--out", path)
+    assert code == 2 and word in err, err
+    assert err.strip().splitlines() == [err.strip()] and err.startswith("jaxwalk: error:")
+
+
+def test_second_run_compiles_nothing(tmp_path):
+    # Every command reports its compilation apart from its run; with the compile
+    # cache of the first run, the second compiles no program at all.
+    env = dict(os.environ, JAXWALK_CPU_DEVICES="1", JAXWALK_CACHE_DIR=str(tmp_path))
+    lines = []
+    for _ in range(2):
+        p = subprocess.run([sys.executable, "-m", "jaxwalk", "simulate", CONFIG, "--set",
+                            "integrate.t_max=0.3"], capture_output=True, text=True, env=env)
+        assert p.returncode == 0, p.stderr
+        lines.append([ln for ln in p.stderr.splitlines() if "program(s) in" in ln])
+    assert len(lines[0]) == 1 and not lines[0][0].startswith("jaxwalk: compiled 0 ")
+    assert len(lines[1]) == 1 and lines[1][0].startswith("jaxwalk: compiled 0 program(s)")
+
+
 def test_console_script_exit_status():
     env = dict(os.environ, JAXWALK_CPU_DEVICES="1")
     p = subprocess.run([sys.executable, "-m", "jaxwalk", "simulate", CONFIG, "--set",
