@@ -138,17 +138,26 @@ class BlockRunner:
             return self.dyn
         return jax.tree.map(lambda a: np.asarray(a)[rows], self.dyn)
 
-    def compile(self, kind, blk, sample_args):
-        """Compile `kind` at block size `blk` on every device, in parallel."""
+    def compile(self, kind, blk, sample_args, n_blocks=None):
+        """Compile `kind` at block size `blk` on every device that gets one of
+        `n_blocks` blocks (default: every device), in parallel."""
         def one(device):
             return _executable(kind, self.static, sample_args, self.model_batched,
                                self.opts, self.phase0, device)[1]
 
+        devs = self._used(n_blocks)
         t0 = time.perf_counter()
-        with concurrent.futures.ThreadPoolExecutor(max_workers=len(self.devs)) as pool:
-            spent = list(pool.map(one, self.devs))
+        with concurrent.futures.ThreadPoolExecutor(max_workers=len(devs)) as pool:
+            spent = list(pool.map(one, devs))
         if any(s > 0 for s in spent):
             self.compile_s += time.perf_counter() - t0
+
+    def _used(self, n_blocks):
+        """The devices that run `n_blocks` blocks: block b runs on device b mod n,
+        so fewer blocks than devices leave the last devices out (and uncompiled)."""
+        if n_blocks is None:
+            return self.devs
+        return self.devs[: max(1, min(len(self.devs), n_blocks))]
 
     def map(self, kind, rows, per_cell, extra=(), blk=None):
         """Run program `kind` on the cells `rows` (indices into the model's cell
@@ -167,12 +176,13 @@ class BlockRunner:
             args = (self._dyn_rows(rows_p[sl]), jax.tree.map(lambda a: a[sl], per_cell),
                     self.opts_args, *extra)
             jobs.append(args)
-        self.compile(kind, blk, jobs[0])
-        n_dev = len(self.devs)
+        self.compile(kind, blk, jobs[0], n_blocks)
+        devs = self._used(n_blocks)
+        n_dev = len(devs)
 
         def work(k):
             out = []
-            device = self.devs[k]
+            device = devs[k]
             for args in jobs[k::n_dev]:
                 exe, _ = _executable(kind, self.static, args, self.model_batched,
                                      self.opts, self.phase0, device)
@@ -239,9 +249,10 @@ def _whole_runner(model, y0s, opts, model_batched, phase0, block, devices):
     the block size."""
     runner = BlockRunner(model, opts, model_batched=model_batched, phase0=phase0,
                          block=block, devices=devices)
-    blk = round_block(int(y0s.shape[0]), block)
+    n = int(y0s.shape[0])
+    blk = round_block(n, block)
     sample = (runner._dyn_rows(np.zeros(blk, int)), y0s[:1].repeat(blk, 0),
               runner.opts_args)
-    runner.compile("whole", blk, sample)
+    runner.compile("whole", blk, sample, -(-n // blk))
     return runner, blk
 

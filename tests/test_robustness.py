@@ -25,10 +25,11 @@ def _landing_x(model, y, lead):
     return np.asarray(info.x)[np.asarray(st.contact_feet) == lead]
 
 
-@pytest.mark.parametrize("block", ["stone", "plateau"])
-def test_brackets_hold_and_json(capsys, block):
-    assert main(["robustness", "configs/compass.toml", "--json", "--resolution", "2e-3",
-                 "--per-round", "8", "--block", block]) == 0
+# the plateau on a coarser bracket: the same program, fewer rounds
+@pytest.mark.parametrize("block,resolution", [("stone", 2e-3), ("plateau", 4e-3)])
+def test_brackets_hold_and_json(capsys, block, resolution):
+    assert main(["robustness", "configs/compass.toml", "--json", "--resolution",
+                 str(resolution), "--per-round", "8", "--block", block]) == 0
     r = json.loads(capsys.readouterr().out)
     assert set(r) >= {"step_up", "step_down", "leg_length", "resolution", "block",
                       "block_span", "footfalls"}
@@ -45,7 +46,7 @@ def test_brackets_hold_and_json(capsys, block):
     np.testing.assert_allclose(r["block_span"], span, rtol=1e-12)
     for name in ("step_up", "step_down"):
         lo, hi = r["brackets"][name]
-        assert abs(hi - lo) < 2e-3
+        assert abs(hi - lo) < resolution
         for h, alive in ((lo, True), (hi, False)):
             c = jw.load_config("configs/compass.toml", [
                 f"ground.step_height={h}", f"ground.step_x0={span[0]}",

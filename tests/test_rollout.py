@@ -130,8 +130,9 @@ def test_sharded_batches_equal_vmap(compass_cfg, short_opts):
     model = compass_cfg.model()
     ys = perturbed_states(compass_cfg, 13, seed=1)  # odd: exercises padding
     ref = jax.jit(jax.vmap(lambda y: jw.rollout(model, y, short_opts)))(ys)
-    one = jw.batched_rollout(model, ys, short_opts, devices=1)
-    two = jw.batched_rollout(model, ys, short_opts, devices=2)
+    # two blocks of 8: on two devices, one block each
+    one = jw.batched_rollout(model, ys, short_opts, devices=1, block=8)
+    two = jw.batched_rollout(model, ys, short_opts, devices=2, block=8)
     # Splitting across devices changes nothing, bit for bit.
     assert_same(two, one, rtol=0, atol=0)
     # Against a separately compiled plain vmap, XLA may fuse differently: rounding
