@@ -34,7 +34,18 @@ def pytest_addoption(parser):
     parser.addoption("--runslow", action="store_true", help="also run slow tests")
 
 
+# The files that take longest (mostly compilation), longest first. They are run
+# first, so that the two workers, which take whole files in turn, end together
+# instead of one waiting on the other's last long file.
+LONG_FIRST = ("test_kneed.py", "test_cellmap.py", "test_continuation.py",
+              "test_stepmap.py", "test_rollout.py", "test_robustness.py",
+              "test_distributed.py", "test_sweep.py", "test_energy.py", "test_cli.py")
+
+
 def pytest_collection_modifyitems(config, items):
+    rank = {name: k for k, name in enumerate(LONG_FIRST)}
+    # a stable sort: the tests of a file keep their order
+    items.sort(key=lambda it: rank.get(os.path.basename(str(it.fspath)), len(rank)))
     if config.getoption("--runslow"):
         return
     skip = pytest.mark.skip(reason="slow: run with --runslow")
