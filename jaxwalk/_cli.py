@@ -460,24 +460,9 @@ def _results_dir(cfg, out) -> str:
 
     out = out or os.path.join(
         "results", os.path.splitext(os.path.basename(cfg.path))[0] or "results")
-    if os.path.exists(out) and not os.path.isdir(out):
-        raise OSError(f"output folder {out!r} cannot be created (a file of that name "
-                      "exists)")
-    parent = os.path.abspath(out)
-    while not os.path.exists(parent):
-        parent = os.path.dirname(parent)
-    if not os.path.isdir(parent):
-        raise OSError(f"output folder {out!r} cannot be created ({parent!r} is a file)")
-    try:
-        os.makedirs(out, exist_ok=True)
-    except OSError as e:
-        raise OSError(f"output folder {out!r} cannot be created ({e.strerror})") from None
     from . import _io
 
-    try:
-        _io.check_writable(os.path.join(out, "results"))
-    except OSError:
-        raise OSError(f"output folder {out!r} is not writable") from None
+    _io.make_folder(out, f"output folder {out!r} cannot be created or written")
     return out
 
 

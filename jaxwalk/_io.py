@@ -73,31 +73,39 @@ def write_npz(path: str, arrays: dict, meta: dict | None = None) -> None:
             np.savez(f, **data)
 
 
-def check_writable(path: str, *, create_folder: bool = False) -> None:
-    """Raise OSError (one line naming the path) now if a file cannot be written
-    at `path`, before any work: its folder missing (created instead with
-    `create_folder`), a file where the folder should be, `path` a folder, or no
-    permission (tried by creating and removing a file there)."""
-    directory = os.path.dirname(os.path.abspath(path)) or "."
-    if os.path.isdir(path):
-        raise OSError(f"output {path!r} is a folder; give a file name")
-    parent = directory
+def make_folder(folder: str, what: str) -> None:
+    """Create `folder` (and its parents) and check that files can be written in
+    it (by creating and removing one); an OSError of one line naming `what`
+    otherwise: a file where a folder is meant, no permission."""
+    if os.path.exists(folder) and not os.path.isdir(folder):
+        raise OSError(f"{what}: {folder!r} is a file, not a folder")
+    parent = os.path.abspath(folder)
     while not os.path.exists(parent):
         parent = os.path.dirname(parent)
     if not os.path.isdir(parent):
-        raise OSError(f"output {path!r}: {parent!r} is a file, not a folder")
-    if not os.path.isdir(directory):
-        if not create_folder:
-            raise OSError(f"output {path!r}: folder {directory!r} does not exist")
-        try:
-            os.makedirs(directory, exist_ok=True)
-        except OSError as e:
-            raise OSError(f"output {path!r}: folder {directory!r} cannot be created "
-                          f"({e.strerror})") from None
+        raise OSError(f"{what}: {parent!r} is a file, not a folder")
     try:
-        fd, probe = tempfile.mkstemp(prefix=".jaxwalk-probe.", dir=directory)
+        os.makedirs(folder, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=".jaxwalk-probe.", dir=folder)
     except OSError as e:
-        raise OSError(f"output {path!r}: folder {directory!r} is not writable "
-                      f"({e.strerror})") from None
+        raise OSError(f"{what}: folder {folder!r} is not writable ({e.strerror})") from None
     os.close(fd)
     os.remove(probe)
+
+
+def check_writable(path: str, *, create_folder: bool = False) -> None:
+    """Raise OSError (one line naming the path) now if a file cannot be written
+    at `path`, before any work: `path` a folder, its folder missing (created
+    instead with `create_folder`), a file where the folder should be, or no
+    permission."""
+    directory = os.path.dirname(os.path.abspath(path)) or "."
+    what = f"output {path!r}"
+    if os.path.isdir(path):
+        raise OSError(f"{what} is a folder; give a file name")
+    if not os.path.isdir(directory) and not create_folder:
+        parent = directory
+        while not os.path.exists(parent):
+            parent = os.path.dirname(parent)
+        if os.path.isdir(parent):
+            raise OSError(f"{what}: folder {directory!r} does not exist")
+    make_folder(directory, what)

@@ -130,7 +130,7 @@ def test_broken_config_bytes(capsys, tmp_path):
     ("plot", "{file}/r.png", "is a file, not a folder"),
     ("plot", "{dir}", "is a folder"),
     ("plot", "{dir}/no/r.png", "does not exist"),
-    ("cellmap", "{file}", "a file of that name exists"),
+    ("cellmap", "{file}", "is a file, not a folder"),
     ("cellmap", "{file}/run", "is a file"),
 ])
 def test_bad_output_paths_fail_before_any_work(capsys, tmp_path, command, out, word):
