@@ -321,7 +321,15 @@ def stick(rec: GaitRecord, out: str, *, snapshots: int = 10, cycles: int = 1) ->
     _ground(ax, rec.model, xs_slope.min() - pad, xs_slope.max() + pad)
     ax.plot([], [], color=LEFT, lw=2, label="left")
     ax.plot([], [], color=RIGHT, lw=2, label="right")
-    ax.set_aspect("equal", adjustable="datalim")
+    # true proportions, and a figure shaped like what it shows (no empty half)
+    (x0, y0), (x1, y1) = ax.dataLim.get_points()
+    mx, my = 0.03 * (x1 - x0), 0.12 * (y1 - y0)
+    ax.set_xlim(x0 - mx, x1 + mx)
+    ax.set_ylim(y0 - my, y1 + my)
+    ax.set_aspect("equal", adjustable="box")
+    height = 3.0  # inches of axes
+    width = min(max(height * (x1 - x0 + 2 * mx) / (y1 - y0 + 2 * my), 6.5), 16.0)
+    fig.set_size_inches(width + 1.3, height + 1.5)
     ax.set_xlabel("x along the ground (m)")
     ax.set_ylabel("height (m)")
     span = f"last gait cycle, {t1 - t0:.3f} s" if full else f"{rec.outcome}, {t1 - t0:.2f} s"
