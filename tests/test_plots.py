@@ -35,7 +35,9 @@ def check_image(path, size):
     assert px.std() > 5.0
 
 
-@pytest.mark.parametrize("kind,size", [("stick", (1100, 420)), ("history", (900, 850))])
+# the stick figure is shaped like the walk it shows: the compass walker's short
+# steps give the narrowest figure (6.5 + 1.3 in wide, 3 + 1.5 in high, 100 dpi)
+@pytest.mark.parametrize("kind,size", [("stick", (780, 450)), ("history", (900, 850))])
 def test_gait_pictures(results, kind, size, capsys):
     out = results / f"{kind}.png"
     assert main(["plot", kind, str(results / "sim.npz"), "--out", str(out)]) == 0
