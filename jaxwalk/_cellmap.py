@@ -674,11 +674,13 @@ def cellmap(cfg: Config, *, first=False, progress=None, run=None, resume=False,
       `[grid]` section defines the axes.
     - `first`: stop at the first stable gait found.
     - `progress`: called as `progress(t_sim, n_active, counts, wall_s)` after
-      every chunk (`counts`: cells per outcome code, over every process).
+      every chunk (`counts`: cells per outcome code, over every process); by
+      default a line to the logger `"jaxwalk"` at INFO
+      (`logging.basicConfig(level=logging.INFO)` shows it).
     - `run`: a [`jaxwalk._runs.RunFolder`][] to write checkpoints into (None:
       none); with `resume`, carry on from its checkpoints.
     - `log`: called with a line of text when the programs are compiled and when
-      the run resumes.
+      the run resumes (default: the same logger).
 
     In a multi-process run (`jaxwalk._distributed.start`) every process calls this
     with the same config; the cells are dealt out over the processes' devices and
@@ -691,6 +693,9 @@ def cellmap(cfg: Config, *, first=False, progress=None, run=None, resume=False,
     axes = parse_grid(cfg)
     opts_cm = cfg.extra.get("cellmap") or {k: p.default for k, p in CELLMAP_KEYS.items()}
     pts, ys = grid_states(cfg, axes)
+    if progress is None:  # from Python: the logger "jaxwalk", at INFO
+        progress = _progress(len(ys), _io.LOG.info)
+    log = log or _io.LOG.info
     bad = ~np.all(np.isfinite(ys), axis=1)
     if bad.all():
         raise ConfigError("[grid]: no cell has a valid initial state (check the ranges)")
@@ -735,13 +740,19 @@ def cellmap(cfg: Config, *, first=False, progress=None, run=None, resume=False,
     )
 
 
-def stderr_progress(n_cells):
+def _progress(n_cells, say):
+    """A `progress` callback of [`cellmap`][] that passes one line to `say`."""
     def show(t_sim, n_active, per_code, wall):
         counts = {OUTCOME_NAMES[c]: int(per_code[c]) for c in range(1, 5)}
         done = n_cells - n_active
-        print(f"jaxwalk: cellmap t = {t_sim:5.1f} s simulated | {done}/{n_cells} cells "
-              f"decided | periodic {counts['periodic']}, fell {counts['fell']}, timeout "
-              f"{counts['timeout']}, diverged {counts['diverged']} | {wall:6.1f} s",
-              file=sys.stderr, flush=True)
+        say(f"cellmap t = {t_sim:5.1f} s simulated | {done}/{n_cells} cells "
+            f"decided | periodic {counts['periodic']}, fell {counts['fell']}, timeout "
+            f"{counts['timeout']}, diverged {counts['diverged']} | {wall:6.1f} s")
 
     return show
+
+
+def stderr_progress(n_cells):
+    """The command line's progress: a line on stderr after every chunk."""
+    return _progress(n_cells, lambda line: print(f"jaxwalk: {line}", file=sys.stderr,
+                                                 flush=True))

@@ -4,11 +4,16 @@ from __future__ import annotations
 
 import contextlib
 import json
+import logging
 import os
 import tempfile
 import threading
 
 import numpy as np
+
+# What the studies report as they go when called from Python without a
+# `progress=` or `log=` callback: `logging.basicConfig(level=logging.INFO)` shows it.
+LOG = logging.getLogger("jaxwalk")
 
 # Set by the command line's Ctrl-C handler. Long runs check it between chunks and
 # before writing, so that an interrupt never ends in a results file even if a

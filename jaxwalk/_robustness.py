@@ -40,6 +40,7 @@ import numpy as np
 from ._batch import batched_rollout
 from ._config import ConfigError
 from ._dynamics import Gates, contact_state
+from ._io import LOG
 from ._report import gait_section
 from ._strategies import DSLF, DSRF, PERIODIC, WALKING
 
@@ -113,9 +114,11 @@ def robustness(cfg, *, resolution: float = 1e-3, per_round: int = 16,
     the foot that had just landed) and `footfalls` (per limit, the landing
     foot's mean x at the first two footfalls of the rollouts at the two ends of
     the bracket: [[survived 1st, 2nd], [failed 1st, 2nd]], None where there was
-    none)."""
+    none). `progress(message)` hears of each round (default: the logger
+    `"jaxwalk"` at INFO)."""
     if block not in BLOCKS:
         raise ConfigError(f"block = {block!r}: must be one of {', '.join(BLOCKS)}")
+    progress = progress or LOG.info  # from Python: the logger "jaxwalk", at INFO
     if not resolution > 0:
         raise ConfigError(f"resolution = {resolution}: must be > 0")
     if per_round < 3:

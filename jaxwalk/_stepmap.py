@@ -37,6 +37,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._io import LOG
 from ._rollout import rollout
 from ._strategies import DSLF, RolloutOptions
 
@@ -113,13 +114,14 @@ def refine(model, opts: RolloutOptions, u0, *, iterations: int = 8, progress=Non
     updates: it stops as soon as every candidate's residual is at round-off
     (below 1e-12) or has stalled below 1e-9 (the map's own noise). One compiled
     program serves any number of iterations; `progress(message)` hears of each
-    pass.
+    pass (default: the logger `"jaxwalk"` at INFO).
 
     Returns a dict of numpy arrays: `u (k, n)` the last iterate, `residual (k,
     passes)` the norm of P(u) - u before each update and at the last iterate,
     `jacobian (k, n, n)` dP/du at the last iterate, `multipliers (k, n)` its
     eigenvalues (largest modulus first), `stable (k,)` all but the flow multiplier
     inside the unit circle."""
+    progress = progress or LOG.info  # from Python: the logger "jaxwalk", at INFO
     u = jnp.asarray(u0, dtype=float)
     topts = opts.traced()
     norms, prev = [], np.full(u.shape[0], np.inf)

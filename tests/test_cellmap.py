@@ -1,6 +1,7 @@
 """Cell mapping: small grids, determinism, retirement, outputs and bad input."""
 
 import json
+import logging
 import os
 
 import numpy as np
@@ -30,8 +31,12 @@ def small_map(small_cfg):
     return cellmap(small_cfg)
 
 
-def test_small_grid_is_deterministic_and_matches_single_rollouts(small_cfg, small_map):
-    again = cellmap(small_cfg)
+def test_small_grid_is_deterministic_and_matches_single_rollouts(small_cfg, small_map,
+                                                                   caplog):
+    # from Python without a progress callback, the progress goes to the logger
+    with caplog.at_level(logging.INFO, logger="jaxwalk"):
+        again = cellmap(small_cfg)
+    assert "cells decided" in caplog.text and "compiling the rollout" in caplog.text
     for name in ("outcome", "n_steps", "gait_speed", "section_state", "final_speed"):
         np.testing.assert_array_equal(getattr(small_map, name), getattr(again, name),
                                       err_msg=f"mismatch: {name}")
