@@ -60,6 +60,13 @@ _WHERE = {
     "RolloutOptions": "_strategies",
     "Strategy": "_strategies",
     "WALKERS": "walkers",
+    # the studies
+    "robustness": "_robustness",
+    "sweep": "_sweep",
+    "config_report": "_report",
+    "cellmap_report": "_report",
+    "step_report": "_report",
+    "configure": "_setup",
 }
 
 __all__ = sorted(_WHERE)
@@ -108,11 +115,16 @@ if TYPE_CHECKING:  # what static tools see: the same names, imported
     from ._model import Model as Model
     from ._model import ModelBuilder as ModelBuilder
     from ._model import Structure as Structure
+    from ._report import cellmap_report as cellmap_report
+    from ._report import config_report as config_report
+    from ._report import step_report as step_report
+    from ._robustness import robustness as robustness
     from ._rollout import RolloutResult as RolloutResult
     from ._rollout import Trajectory as Trajectory
     from ._rollout import compile_simulate as compile_simulate
     from ._rollout import rollout as rollout
     from ._rollout import simulate as simulate
+    from ._setup import configure as configure
     from ._stepmap import config_fixed_point as config_fixed_point
     from ._stepmap import refine as refine
     from ._stepmap import section_map as section_map
@@ -125,4 +137,5 @@ if TYPE_CHECKING:  # what static tools see: the same names, imported
     from ._strategies import PhaseBookkeeping as PhaseBookkeeping
     from ._strategies import RolloutOptions as RolloutOptions
     from ._strategies import Strategy as Strategy
+    from ._sweep import sweep as sweep
     from .walkers import WALKERS as WALKERS

@@ -789,33 +789,6 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _configure_jax() -> None:
-    """float64 numerics, and the CPU cores as separate devices so that batches
-    are split across them (JAXWALK_CPU_DEVICES overrides the count)."""
-    import os
-
-    import jax
-
-    jax.config.update("jax_enable_x64", True)
-    # Compiled programs are kept on disk, every one of them (the small ones too), so
-    # that a second run of the same walker and options compiles nothing
-    # (JAXWALK_CACHE_DIR="" turns this off).
-    cache = os.environ.get("JAXWALK_CACHE_DIR",
-                           os.path.join(os.path.expanduser("~"), ".cache", "jaxwalk"))
-    if cache:
-        try:
-            os.makedirs(cache, exist_ok=True)
-            jax.config.update("jax_compilation_cache_dir", cache)
-            jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
-        except OSError:  # an unwritable home: compile every time
-            pass
-    n = int(os.environ.get("JAXWALK_CPU_DEVICES", "0") or 0) or (os.cpu_count() or 1)
-    try:
-        jax.config.update("jax_num_cpu_devices", n)
-    except RuntimeError:  # backends already initialised (embedded use): keep them
-        pass
-
-
 class _CompileLog:
     """What XLA compiled during one command (from JAX's monitoring events): the
     programs compiled and their seconds, and those loaded from the compile cache."""
@@ -888,7 +861,9 @@ def main(argv=None) -> int:
     import threading
 
     args = build_parser().parse_args(argv)
-    _configure_jax()
+    from ._setup import configure
+
+    configure()
     status = _join(args)
     if status:
         return status

@@ -161,6 +161,22 @@ def test_second_run_compiles_nothing():
     assert int(lines[1][0].split("loaded ")[1].split()[0]) > 0  # all from the cache
 
 
+def test_configure_sets_up_jax(tmp_path):
+    # In a fresh process: float64, the CPU devices asked for, the compile cache.
+    cache = str(tmp_path / "cache")
+    code = (f"import jaxwalk as jw; jw.configure(cpu_devices=3, cache_dir={cache!r}); "
+            "import jax; print(jax.config.jax_enable_x64, len(jax.devices()), "
+            "jax.config.jax_compilation_cache_dir)")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.split() == ["True", "3", str(tmp_path / "cache")]
+    import jaxwalk as jw
+
+    # the studies are public names
+    assert all(callable(getattr(jw, n)) for n in ("robustness", "sweep", "config_report",
+                                                   "cellmap_report", "configure"))
+
+
 def test_console_script_exit_status():
     env = dict(os.environ, JAXWALK_CPU_DEVICES="1")
     p = subprocess.run([sys.executable, "-m", "jaxwalk", "simulate", CONFIG, "--set",
