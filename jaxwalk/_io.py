@@ -78,15 +78,21 @@ def write_npz(path: str, arrays: dict, meta: dict | None = None) -> None:
             np.savez(f, **data)
 
 
+def _existing_parent(path: str) -> str:
+    """The nearest of `path` and its parents that exists."""
+    parent = os.path.abspath(path)
+    while not os.path.exists(parent):
+        parent = os.path.dirname(parent)
+    return parent
+
+
 def make_folder(folder: str, what: str) -> None:
     """Create `folder` (and its parents) and check that files can be written in
     it (by creating and removing one); an OSError of one line naming `what`
     otherwise: a file where a folder is meant, no permission."""
     if os.path.exists(folder) and not os.path.isdir(folder):
         raise OSError(f"{what}: {folder!r} is a file, not a folder")
-    parent = os.path.abspath(folder)
-    while not os.path.exists(parent):
-        parent = os.path.dirname(parent)
+    parent = _existing_parent(folder)
     if not os.path.isdir(parent):
         raise OSError(f"{what}: {parent!r} is a file, not a folder")
     try:
@@ -107,10 +113,7 @@ def check_writable(path: str, *, create_folder: bool = False) -> None:
     what = f"output {path!r}"
     if os.path.isdir(path):
         raise OSError(f"{what} is a folder; give a file name")
-    if not os.path.isdir(directory) and not create_folder:
-        parent = directory
-        while not os.path.exists(parent):
-            parent = os.path.dirname(parent)
-        if os.path.isdir(parent):
-            raise OSError(f"{what}: folder {directory!r} does not exist")
+    if (not os.path.isdir(directory) and not create_folder
+            and os.path.isdir(_existing_parent(directory))):
+        raise OSError(f"{what}: folder {directory!r} does not exist")
     make_folder(directory, what)

@@ -145,7 +145,7 @@ def robustness(cfg, *, resolution: float = 1e-3, per_round: int = 16,
     x1 = x_f + (1.5 * length if block == "stone" else 1e3)
     params.update(step_x0=x0, step_x1=x1)
 
-    seen = {}  # height -> footfall positions of its rollout (the latest round)
+    seen = {}  # height -> (sections, leads, steps) of its rollout (the latest round)
 
     def survives(heights):
         p = {k: jnp.full(len(heights), float(v)) for k, v in params.items()}
@@ -156,15 +156,17 @@ def robustness(cfg, *, resolution: float = 1e-3, per_round: int = 16,
         # still walking after the steps (finalize calls it periodic if it is)
         oc = np.asarray(r.outcome)
         ok = np.isin(oc, (WALKING, PERIODIC)) & (np.asarray(r.n_steps) >= steps_after)
-        fx = footfall_x(model, r.section_y, r.section_lead, r.n_steps)
-        seen.update({float(h): f for h, f in zip(heights, fx)})
+        seen.update({float(h): (y, ld, n) for h, y, ld, n in zip(
+            heights, np.asarray(r.section_y), np.asarray(r.section_lead),
+            np.asarray(r.n_steps))})
         return ok
 
     def check(name, heights):
         """The footfall positions at the bracket's ends (the stone's one-footfall
         property checked)."""
         hs = [h for h in heights if h is not None]
-        fx = np.stack([seen[h] for h in hs])
+        ys, leads, steps = (np.stack(a) for a in zip(*(seen[h] for h in hs)))
+        fx = footfall_x(model, ys, leads, steps)
         if block == "stone":
             good = stone_holds(fx, x0, x1)
             for h, g, f in zip(hs, good, fx):
