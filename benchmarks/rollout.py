@@ -45,10 +45,10 @@ def main():
     jax.config.update("jax_enable_x64", True)
     n_cpu = os.cpu_count() or 1
     jax.config.update("jax_num_cpu_devices", n_cpu)
+    import compass_reference as ref
     import jax.numpy as jnp
     import numpy as np
 
-    import compass_reference as ref
     import jaxwalk as jw
     from jaxwalk._config import load_config
 

@@ -185,8 +185,10 @@ class EarlyDecision:
     test would pass before `t_max`: the standard deviation of its last N_c step
     speeds shrinking by the largest of those ratios per footfall reaches eps_c
     within k footfalls, and 2 k + 1 footfalls (at its mean step period) fit before
-    `t_max` (so that a cell the study's test would time out stays walking). It
-    takes that gait's statistics (its `recent` steps are set to the target's), so
+    `t_max` (so that a cell the study's test would time out stays walking). Per
+    cycle (`periodicity.per = "cycle"`) the footfalls compared are a cycle apart,
+    the ratios and periods are per cycle, and both footfalls of a gait's cycle are
+    its targets. It takes that gait's statistics (its `recent` steps are set to the target's), so
     it groups with it; its own step records are kept. The decisions are made between chunks
     and depend only on the loop states and the chunk schedule, so they are the
     same for any devices, blocks, processes or resume; a cell decided early ends
@@ -205,6 +207,9 @@ class EarlyDecision:
             self.perm = None  # no left-right twins: compare footfalls of one lead only
         self.radius, self.steps, self.gait_tol = float(radius), int(steps), float(gait_tol)
         self.eps, self.t_max = float(opts.eps_check), float(opts.t_max)
+        # per cycle, footfalls a cycle apart are compared, and each gait has a
+        # target for both footfalls of its cycle
+        self.stride = 2 if opts.per == "cycle" else 1
         self.index, self.real = np.asarray(index), np.asarray(real)
         self.gather = gather  # stacks every process's targets (None: one process)
 
@@ -212,7 +217,10 @@ class EarlyDecision:
         y = np.asarray(y)
         if self.perm is not None:
             y = np.where((np.asarray(lead) == 1)[..., None], y[..., self.perm], y)
-        return y[..., 1:]
+        y = y[..., 1:]
+        if self.perm is None:  # without a mirror a target holds for its own lead only
+            y = np.concatenate([y, np.asarray(lead)[..., None].astype(float)], -1)
+        return y
 
     def _group(self, idx, z, metrics):
         """One target per gait, in grid-index order (greedy on the statistics)."""
@@ -226,15 +234,13 @@ class EarlyDecision:
         return idx[keep], z[keep], metrics[keep]
 
     def targets(self, states):
-        """(grid index, footfall state, gait statistics) of every gait found."""
+        """(grid index, footfall states `(gaits, stride, width)`, gait statistics)
+        of every gait found."""
         sw, rec = states.sw, states.record
         cells = np.flatnonzero(self.real & (np.asarray(sw.reason) == R_PERIODIC))
-        n = np.asarray(sw.n_steps)[cells]
-        z = self._canon(np.asarray(rec.section_y)[cells, n],
-                        np.asarray(rec.section_lead)[cells, n])
-        lead = np.asarray(rec.section_lead)[cells, n]
-        if self.perm is None:  # without a mirror a target holds for its own lead only
-            z = np.concatenate([z, lead[:, None].astype(float)], 1)
+        rows = np.asarray(sw.n_steps)[cells, None] - np.arange(self.stride)[None, :]
+        z = self._canon(np.asarray(rec.section_y)[cells[:, None], rows],
+                        np.asarray(rec.section_lead)[cells[:, None], rows])
         metrics = np.asarray(sw.recent)[cells].mean(1)
         idx, z, metrics = self._group(self.index[cells], z, metrics)
         if self.gather is None:
@@ -242,7 +248,7 @@ class EarlyDecision:
         k = min(len(idx), MAX_GAITS)
         width = np.shape(rec.section_y)[-1] - 1 + (self.perm is None)
         pad_i = np.full(MAX_GAITS, -1, np.int64)
-        pad_z = np.full((MAX_GAITS, width), np.nan)
+        pad_z = np.full((MAX_GAITS, self.stride, width), np.nan)
         pad_m = np.full((MAX_GAITS, 3), np.nan)
         pad_i[:k], pad_z[:k], pad_m[:k] = idx[:k], z[:k], metrics[:k]
         got = self.gather({"i": pad_i, "z": pad_z, "m": pad_m})
@@ -257,19 +263,20 @@ class EarlyDecision:
         _, z_t, m_t = self.targets(states)
         if len(z_t) == 0 or len(active) == 0:
             return states, 0
+        # every footfall of every gait's cycle is a target of that gait
+        m_t = np.repeat(m_t, self.stride, 0)
+        z_t = z_t.reshape(-1, z_t.shape[-1])
         sw, rec = states.sw, states.record
         m = self.steps
         n = np.asarray(sw.n_steps)[active]
-        cand = active[n >= m + 1]  # footfalls 1.. only: row 0 is the initial state
+        cand = active[n >= self.stride * m + 1]  # footfalls 1.. only: row 0 is the start
         if len(cand) == 0:
             return states, 0
         n = np.asarray(sw.n_steps)[cand]
-        rows = n[:, None] - np.arange(m, -1, -1)[None, :]  # (c, m + 1), oldest first
-        ys = np.asarray(rec.section_y)[cand[:, None], rows]
-        leads = np.asarray(rec.section_lead)[cand[:, None], rows]
-        z = self._canon(ys, leads)
-        if self.perm is None:
-            z = np.concatenate([z, leads[..., None].astype(float)], -1)
+        # (c, m + 1) footfalls a step (or a cycle) apart, oldest first
+        rows = n[:, None] - self.stride * np.arange(m, -1, -1)[None, :]
+        z = self._canon(np.asarray(rec.section_y)[cand[:, None], rows],
+                        np.asarray(rec.section_lead)[cand[:, None], rows])
         d = np.max(np.abs(z[:, None] - z_t[None, :, None]), -1)  # (c, gaits, m + 1)
         ok = (d[..., -1] <= self.radius) & np.all(d[..., 1:] <= CONTRACTION * d[..., :-1], -1)
         ok &= np.isfinite(d).all(-1)
@@ -491,6 +498,9 @@ class CellMapResult:
             # periodic cells decided by contracting onto a gait found (not by the
             # study's test); see `cellmap.decide`
             "decided_early": int(np.sum(self.reason == R_CONTRACTING)),
+            # what a gait's step_length and step_period are: one footfall's, or a
+            # gait cycle's of two (periodicity.per)
+            "per": (self.config or {}).get("periodicity", {}).get("per", "footfall"),
             "gaits": self.gaits,
             "wall_s": self.wall_s,
             "compile_s": self.compile_s,

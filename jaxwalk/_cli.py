@@ -24,7 +24,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
-import math
 import sys
 import time
 
@@ -35,50 +34,6 @@ EXIT_USAGE = 2
 
 def _log(msg: str) -> None:
     print(f"jaxwalk: {msg}", file=sys.stderr, flush=True)
-
-
-def _num(x):
-    x = float(x)
-    return x if math.isfinite(x) else None
-
-
-def result_summary(cfg, res) -> dict:
-    """The JSON-ready summary of one rollout (see `jaxwalk simulate --json`)."""
-    import numpy as np
-
-    from ._strategies import OUTCOME_NAMES, PHASE_NAMES, REASON_NAMES
-
-    n = int(res.n_steps)
-    steps = [
-        {
-            "length": _num(res.step_length[k]),
-            "period": _num(res.step_period[k]),
-            "speed": _num(res.step_speed[k]),
-        }
-        for k in range(1, n + 1)
-    ]
-    outcome = OUTCOME_NAMES[int(res.outcome)]
-    gait = None
-    if outcome == "periodic":
-        gait = {
-            "step_length": _num(res.gait_length),
-            "step_period": _num(res.gait_period),
-            "speed": _num(res.gait_speed),
-        }
-    last = n
-    section = np.asarray(res.section_y[last]).tolist()
-    lead = int(res.section_lead[last])
-    return {
-        "walker": cfg.walker.name,
-        "outcome": outcome,
-        "reason": REASON_NAMES[int(res.reason)],
-        "steps": steps,
-        "gait": gait,
-        "section_state": section,
-        "section_phase": PHASE_NAMES[2 if lead == 1 else 0],
-        "t_end": _num(res.t_end),
-        "integration_steps": {"accepted": int(res.n_accepted), "rejected": int(res.n_rejected)},
-    }
 
 
 def cmd_simulate(args) -> int:
@@ -103,6 +58,8 @@ def cmd_simulate(args) -> int:
     t0 = time.perf_counter()
     res = jax.block_until_ready(run(model, y0, cfg.options))
     wall_s = time.perf_counter() - t0
+    from ._report import result_summary
+
     summary = result_summary(cfg, res)
     summary["wall_s"] = wall_s
     summary["compile_s"] = compile_s
@@ -142,8 +99,9 @@ def cmd_simulate(args) -> int:
     print(f"outcome: {summary['outcome']}{why} at t = {summary['t_end']:.3f} s")
     if summary["gait"]:
         g = summary["gait"]
+        step = "cycle" if summary["per"] == "cycle" else "step"
         print(
-            f"gait: step length {g['step_length']:.4f} m, step period "
+            f"gait: {step} length {g['step_length']:.4f} m, {step} period "
             f"{g['step_period']:.4f} s, speed {g['speed']:.4f} m/s"
         )
     return 0
@@ -214,9 +172,10 @@ def _print_cellmap(summary, as_json) -> None:
           + ", ".join(f"{k} {v}" for k, v in summary["outcomes"].items()))
     if not summary["gaits"]:
         print("no stable periodic gait found")
+    step = "cycle" if summary.get("per") == "cycle" else "step"
     for k, g in enumerate(summary["gaits"]):
-        print(f"gait {k}: speed {g['speed']:.4f} m/s, step length {g['step_length']:.4f} m, "
-              f"step period {g['step_period']:.4f} s, {g['cells']} cells")
+        print(f"gait {k}: speed {g['speed']:.4f} m/s, {step} length {g['step_length']:.4f} m, "
+              f"{step} period {g['step_period']:.4f} s, {g['cells']} cells")
 
 
 def cmd_cellmap(args) -> int:
@@ -406,8 +365,9 @@ def cmd_refine(args) -> int:
             return 0
         print(f"walker: {r['walker']}   {r['candidates']} periodic cells refined, "
               f"{r['converged']} converged, {len(r['gaits'])} distinct fixed points")
+        step = "cycle" if r["per"] == "cycle" else "step"
         for k, g in enumerate(r["gaits"]):
-            print(f"gait {k}: {g['cells']} cells, residual {g['residual']:.1e}; step "
+            print(f"gait {k}: {g['cells']} cells, residual {g['residual']:.1e}; {step} "
                   f"{g['step_length']:.6f} m in {g['step_period']:.6f} s, speed "
                   f"{g['speed']:.6f} m/s")
             _print_multipliers(g)
@@ -419,9 +379,12 @@ def cmd_refine(args) -> int:
     if args.json:
         print(json.dumps(r))
         return 0
-    print(f"walker: {r['walker']}   fixed point of the step map (left footfall)")
+    cycle = r["per"] == "cycle"
+    print(f"walker: {r['walker']}   fixed point of the {'stride' if cycle else 'step'} "
+          "map (left footfall)")
     print("Newton |P(u) - u|: " + ", ".join(f"{v:.2e}" for v in r["residual"]))
-    print(f"gait: step length {r['step_length']:.6f} m, step period "
+    step = "cycle" if cycle else "step"
+    print(f"gait: {step} length {r['step_length']:.6f} m, {step} period "
           f"{r['step_period']:.6f} s, speed {r['speed']:.6f} m/s")
     _print_multipliers(r)
     print(f"  the rollout's periodicity test had std {r['periodicity_std']:.1e} m/s")
@@ -489,7 +452,10 @@ def cmd_continue(args) -> int:
         r = arclength_continuation(cfg, args.param, args.to, ds=args.step,
                                    max_points=args.max_points, progress=_log)
     stem = os.path.join(out, f"continue_{args.method}_{target.key}")
+    from . import plots
+
     save_branch(r, stem)
+    plots.branch(r, stem + ".png")
     _log(f"wrote {stem}.csv, {stem}.json and {stem}.png")
     if args.json:
         print(json.dumps(r))
@@ -593,8 +559,11 @@ def cmd_sweep(args) -> int:
         if me != 0:
             _log(f"process {me}: done; process 0 writes the results")
             return 0
+        from . import plots
+
         files = save_sweep(r, stem)
-        run.complete(files)
+        plots.sweep(r, stem + ".png")
+        run.complete([*files, stem + ".png"])
         _log(f"wrote {stem}.csv, {stem}.json and {stem}.png")
     if me != 0:
         return 0

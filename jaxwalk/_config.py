@@ -25,7 +25,7 @@ import os
 import tomllib
 from typing import Any
 
-from ._strategies import RolloutOptions
+from ._strategies import PERIODICITY_PER, RolloutOptions
 from .walkers import WALKERS
 from .walkers._base import (
     CONTACT_PARAMS,
@@ -79,6 +79,10 @@ OPTION_KEYS = {
                      **positive()),
         "stop_when_periodic": Param(True, "-", "end the rollout once periodic",
                                     kind=bool),
+        "per": Param("footfall", "-", "a step of the test and of the gait's statistics: "
+                     "one footfall, or a gait cycle of two (period-two gaits)",
+                     check=lambda v: v in PERIODICITY_PER,
+                     allowed=" | ".join(PERIODICITY_PER), kind=str),
     },
     "output": {
         "n_save": Param(0, "-", "trajectory samples to keep (0 = none)",
@@ -411,13 +415,15 @@ def config_from_dict(doc: dict, *, path="<dict>", extra_sections=None) -> Config
         n_check=opt["periodicity"]["n_check"],
         eps_check=opt["periodicity"]["eps"],
         stop_when_periodic=opt["periodicity"]["stop_when_periodic"],
+        per=opt["periodicity"]["per"],
         n_save=opt["output"]["n_save"],
         save_dt=opt["output"]["save_dt"],
     )
-    if options.n_check > options.max_steps:
+    if options.n_check + (options.per == "cycle") > options.max_steps:
+        need = "n_check + 1 (a cycle is two footfalls)" if options.per == "cycle" else "n_check"
         raise ConfigError(
-            f"periodicity.n_check = {options.n_check}: must be <= events.max_steps"
-            f" = {options.max_steps}"
+            f"periodicity.n_check = {options.n_check}: {need} must be <= "
+            f"events.max_steps = {options.max_steps}"
         )
     extra = {}
     for sec, spec in extra_sections.items():

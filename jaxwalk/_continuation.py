@@ -49,7 +49,7 @@ from ._config import (
     config_from_dict,
 )
 from ._rollout import rollout, simulate
-from ._stepmap import mirror_permutation, step_options, walk_to_gait
+from ._stepmap import footfall_mode_only, mirror_permutation, step_options, walk_to_gait
 from ._strategies import DSLF, OUTCOME_NAMES, PERIODIC
 
 # The study's sensitivities for the flat-foot walker (spec section 7; the slope in
@@ -136,6 +136,7 @@ def _valid(target: Target, value: float) -> bool:
 
 def _gait_start(cfg):
     """The config's gait: (left-footfall state with hip x = 0, step period)."""
+    footfall_mode_only(cfg.options, "continuation")
     model, walk = walk_to_gait(cfg, "continuation starts from a known gait")
     return _left_footfall(model, walk), float(walk.gait_period)
 
@@ -473,13 +474,13 @@ def branch_table(result: dict) -> list[list]:
 
 def save_branch(result: dict, stem: str) -> list[str]:
     """Write a continuation result as `stem.csv` (the columns of `COLUMNS`, the
-    parameter's column named after it), `stem.json` (the whole result) and
-    `stem.png` (its picture), each whole or not at all; returns the paths."""
-    from . import _io, plots
+    parameter's column named after it) and `stem.json` (the whole result),
+    each whole or not at all; returns the paths (the picture is
+    `jaxwalk.plots.branch`'s)."""
+    from . import _io
 
     _io.write_csv(stem + ".csv",
                   [result["param"] if c == "param" else c for c in COLUMNS],
                   branch_table(result))
     _io.write_json(stem + ".json", result)
-    plots.branch(result, stem + ".png")
-    return [stem + ".csv", stem + ".json", stem + ".png"]
+    return [stem + ".csv", stem + ".json"]

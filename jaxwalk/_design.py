@@ -50,7 +50,7 @@ from ._continuation import (
     sensitivity,
     study_walk,
 )
-from ._stepmap import step_options
+from ._stepmap import footfall_mode_only, step_options
 
 
 @dataclasses.dataclass(frozen=True)
@@ -92,6 +92,7 @@ class Problem:
 
 def design_problem(cfg) -> Problem:
     """Read and check the config's `[optimize]` section."""
+    footfall_mode_only(cfg.options, "the gait design")
     opt = cfg.extra.get("optimize", {})
     variables = opt.get("variables") or {}
     if not variables:

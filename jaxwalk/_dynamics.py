@@ -231,13 +231,34 @@ def _contacts(kin: Kinematics, gates: Gates):
     return [r[0] for r in rows], info
 
 
+def _line_angle(kin: Kinematics, body, tip):
+    """Absolute angle (from the downward vertical, as a body angle) of the line
+    from the joint of `body` to the joint of `tip`."""
+    p0, p1 = kin.point(body, 0.0, 0.0), kin.point(tip, 0.0, 0.0)
+    return jnp.arctan2(p1.x - p0.x, p0.y - p1.y)
+
+
+def actuator_angles(kin: Kinematics):
+    """The angle each actuator's law reads: the relative angle of its pair, or the
+    angle between its two lines (`Structure.actuator_lines`)."""
+    st = kin.model.structure
+    lines = st.actuator_lines or (None,) * len(st.actuator_pairs)
+    out = []
+    for (a, b), line, (th, _) in zip(st.actuator_pairs, lines,
+                                     _pair_angles(kin, st.actuator_pairs)):
+        if line is not None:
+            th = _line_angle(kin, a, line[0]) - _line_angle(kin, b, line[1])
+        out.append(th)
+    return out
+
+
 def actuator_torques(kin: Kinematics, gates: Gates):
     """Gated torque of each actuator (on body a of its pair; -tau on b), from its
-    law (`jaxwalk._model.ACTUATOR_LAWS`)."""
+    law (`jaxwalk._model.ACTUATOR_LAWS`) on its angle ([`actuator_angles`][])."""
     model = kin.model
     st = model.structure
     out = []
-    for k, (th, _) in enumerate(_pair_angles(kin, st.actuator_pairs)):
+    for k, th in enumerate(actuator_angles(kin)):
         law = st.actuator_laws[k]
         big_t, r, th0 = model.actuator_torque[k], model.actuator_rate[k], model.actuator_theta0[k]
         if law == "constant":

@@ -135,7 +135,9 @@ class EnergyAccounting(Strategy):
     `positive_work (na,)` and `positive_sections (2, na)` the same for the
     positive part of each actuator's power,
     `energy_steps` the step count they belong to, `t_single` the time at which the
-    walker first entered single support. Put it after the phase bookkeeping."""
+    walker first entered single support, `t_double` the time spent in double
+    support (integration steps that end in it). Put it after the phase
+    bookkeeping."""
 
     changes_gates = False
 
@@ -147,6 +149,7 @@ class EnergyAccounting(Strategy):
             "positive_work": jnp.zeros(na), "positive_sections": jnp.zeros((2, na)),
             "energy_steps": jnp.asarray(0, dtype=jnp.int32),
             "t_single": jnp.asarray(jnp.nan),
+            "t_double": jnp.asarray(0.0),
         }
 
     def update(self, model, opts, step, sw):
@@ -185,7 +188,8 @@ class EnergyAccounting(Strategy):
         memory = {**mem, "energy": after, "energy_sections": sections,
                   "positive_work": pos_before + gained_pos,
                   "positive_sections": pos_sections,
-                  "energy_steps": sw.n_steps, "t_single": t_single}
+                  "energy_steps": sw.n_steps, "t_single": t_single,
+                  "t_double": mem["t_double"] + jnp.where(single, 0.0, h)}
         return eqx.tree_at(lambda s: s.memory, sw, memory)
 
 

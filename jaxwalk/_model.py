@@ -56,6 +56,10 @@ class Structure:
     - `actuator_laws`: torque law of each actuator (see [`ACTUATOR_LAWS`][]).
     - `actuator_powered`: whether an actuator is a power source of the walker (its
       work counts in the cost of transport) or a passive device (a knee lock).
+    - `actuator_lines`: per actuator, None (its law reads the relative angle of
+      its pair) or `(tip_a, tip_b)`: its law reads the angle between two lines,
+      from the joint of a to the joint of `tip_a` and from the joint of b to the
+      joint of `tip_b` (a leg line, hip to ankle, for a two-segment leg).
     - `stop_pairs`: (a, b) body pairs of the joint stops (b hangs from a).
     - `guard_bodies`: body of each guard point (parts that must stay off the ground).
     - `strategies`: the event strategies, applied in order after every step.
@@ -79,6 +83,7 @@ class Structure:
     actuator_names: tuple[str, ...] = ()
     actuator_laws: tuple[str, ...] = ()
     actuator_powered: tuple[bool, ...] = ()
+    actuator_lines: tuple = ()
     stop_pairs: tuple[tuple[int, int], ...] = ()
     stop_names: tuple[str, ...] = ()
 
@@ -241,17 +246,28 @@ class ModelBuilder:
         self._torsion.append(((a, b), k, c, theta0, name or f"torsion {len(self._torsion)}"))
 
     def actuator(self, a, b, *, torque=0.0, rate=0.0, theta0=0.0, law="constant",
-                 powered=True, name: str | None = None) -> int:
+                 powered=True, lines: tuple[int, int] | None = None,
+                 name: str | None = None) -> int:
         """Add an actuator applying `gate * tau` to `a` and the reaction to `b`, tau
         from its `law` ([`ACTUATOR_LAWS`][]); the gate (in [-1, 1]) is set by a
-        strategy. `powered=False` marks a passive device. Returns its index."""
+        strategy. `powered=False` marks a passive device. `lines = (tip_a, tip_b)`:
+        the law reads the angle between the line from a's joint to tip_a's joint
+        and the line from b's joint to tip_b's joint instead of the pair's relative
+        angle (see [`Structure`][]). Returns its index."""
         self._check_body(a, "actuator")
         self._check_body(b, "actuator")
+        if lines is not None:
+            for tip in lines:
+                self._check_body(tip, "actuator line")
+                if tip == HIP:
+                    raise ValueError("actuator line: a line ends at a body's joint, "
+                                     "not at the hip")
         if law not in ACTUATOR_LAWS:
             raise ValueError(f"actuator law {law!r}: unknown; allowed: "
                              f"{', '.join(ACTUATOR_LAWS)}")
         self._actuators.append(((a, b), torque, name or f"actuator {len(self._actuators)}",
-                                rate, theta0, law, bool(powered)))
+                                rate, theta0, law, bool(powered),
+                                None if lines is None else tuple(lines)))
         return len(self._actuators) - 1
 
     def stop(self, a, b, *, pos, normal=(1.0, 0.0), k, c=0.0, name: str | None = None):
@@ -293,6 +309,7 @@ class ModelBuilder:
             actuator_names=tuple(a[2] for a in self._actuators),
             actuator_laws=tuple(a[5] for a in self._actuators),
             actuator_powered=tuple(a[6] for a in self._actuators),
+            actuator_lines=tuple(a[7] for a in self._actuators),
             stop_pairs=tuple(x[0] for x in self._stops),
             stop_names=tuple(x[5] for x in self._stops),
         )

@@ -2,7 +2,8 @@ r"""Gait reports: speed, step, cost of transport, Froude number, double support 
 the energy balance of one periodic step by source (`jaxwalk report`).
 
 A gait is given by a Poincare section state (the start of a double support). The
-report rolls out one step from it with [`EnergyAccounting`][jaxwalk._energy.
+report rolls out one step (with `periodicity.per = "cycle"`: one gait cycle of two
+footfalls, every figure below the cycle's) from it with [`EnergyAccounting`][jaxwalk._energy.
 EnergyAccounting] and reads:
 
 - `speed`, `step_length`, `step_period` of that step;
@@ -19,7 +20,9 @@ EnergyAccounting] and reads:
 - `actuators`: per powered actuator its net and positive work and its share of the
   positive work; `actuator_shares`: the shares summed over both legs (for the
   kneed walker: `ankle push-off` and `hip`);
-- `losses`: dissipation by source (J) and shares;
+- `losses`: dissipation by source (J) and shares; `loss_shares`: the shares by
+  kind, both legs together (each joint damper, each joint stop, `foot contact`:
+  the feet's contact damping and friction);
 - `balance`: input work, dissipation, change of stored energy and the residual
   `input - dissipation - change` (J), and the residual relative to the input.
 """
@@ -42,52 +45,64 @@ from ._strategies import DSLF, DSRF, OUTCOME_NAMES
 
 def step_report(cfg, section_state, lead: int = 0, *, period_hint: float | None = None):
     """The report (a dict, see the module doc) of the step that starts at
-    `section_state` (lead 0: the left foot just landed, 1: the right)."""
+    `section_state` (lead 0: the left foot just landed, 1: the right). With
+    `periodicity.per = "cycle"` it is the report of the gait cycle of two
+    footfalls from there, in one rollout (works, losses and double support over
+    both; `period_hint`: the cycle's period), and `per` says which."""
     model = with_energy(cfg.model())
     st = model.structure
     y0 = jnp.asarray(section_state, dtype=float)
+    k = 2 if cfg.options.per == "cycle" else 1
     t_max = 4.0 * period_hint if period_hint else cfg.options.t_max
-    opts = dataclasses.replace(cfg.options, max_steps=1, stop_when_periodic=False,
+    opts = dataclasses.replace(cfg.options, max_steps=k, stop_when_periodic=False,
                                t_max=t_max, n_save=0)
     res = jax.device_get(simulate(model, y0, opts, DSRF if lead == 1 else DSLF))
-    if int(res.n_steps) < 1:
-        raise ConfigError(f"{cfg.walker.name}: the step from this section state did not "
-                          f"complete ({OUTCOME_NAMES[int(res.outcome)]})")
+    if int(res.n_steps) < k:
+        raise ConfigError(f"{cfg.walker.name}: the {'cycle' if k == 2 else 'step'} from "
+                          "this section state did not complete "
+                          f"({OUTCOME_NAMES[int(res.outcome)]})")
     names = source_names(st)
     n_in = n_inputs(st)
+    # cumulative since t = 0, the first section: at the k-th section, the k steps'
     e = np.asarray(res.memory["energy_sections"][1])
     pos = np.asarray(res.memory["positive_sections"][1])
     on = Gates(contact=jnp.ones(st.n_feet), actuator=jnp.zeros(len(st.actuator_pairs)))
-    y1 = jnp.asarray(res.section_y[1])
+    y1 = jnp.asarray(res.section_y[k])
     change = float(stored_energy(model, y1, on) - stored_energy(model, y0, on))
     w_in = float(np.sum(e[:n_in]))
     loss = float(np.sum(e[n_in:]))
-    period = float(res.step_period[1])
-    speed = float(res.step_speed[1])
-    distance = speed * period
+    periods = np.asarray(res.step_period[1:k + 1])
+    period = float(periods.sum())
+    distance = float(np.sum(np.asarray(res.step_speed[1:k + 1]) * periods))
+    speed = distance / period
+    length = float(np.sum(res.step_length[1:k + 1]))
     weight = float(model.total_mass) * float(model.ground.gravity)
-    powered = [k for k, p in enumerate(st.actuator_powered) if p]
+    powered = [j for j, p in enumerate(st.actuator_powered) if p]
     passive = not powered
     work = w_in if passive else float(np.sum(pos[powered]))
-    t_single = float(res.memory["t_single"])
-    ds = t_single / period if math.isfinite(t_single) else float("nan")  # step starts at t = 0
+    if k == 1:  # the step starts at t = 0 in double support
+        t_single = float(res.memory["t_single"])
+        ds = t_single / period if math.isfinite(t_single) else float("nan")
+    else:
+        ds = float(res.memory["t_double"]) / period
 
     def shares(vals, total):
         return {n: {"joules": float(v), "share": float(v / total) if total else None}
                 for n, v in vals}
 
     actuators, groups = {}, {}
-    for k in powered:
-        name = st.actuator_names[k]
-        actuators[name] = {"net_joules": float(e[1 + k]), "positive_joules": float(pos[k]),
-                           "share": float(pos[k] / work) if work else None}
+    for j in powered:
+        name = st.actuator_names[j]
+        actuators[name] = {"net_joules": float(e[1 + j]), "positive_joules": float(pos[j]),
+                           "share": float(pos[j] / work) if work else None}
         group = name.removeprefix("left ").removeprefix("right ")
-        groups[group] = groups.get(group, 0.0) + float(pos[k])
+        groups[group] = groups.get(group, 0.0) + float(pos[j])
 
     return {
         "walker": cfg.walker.name,
+        "per": cfg.options.per,
         "speed": speed,
-        "step_length": float(res.step_length[1]),
+        "step_length": length,
         "step_period": period,
         "mcot": work / (weight * distance),
         "mcot_expected": math.sin(float(model.ground.slope)) if passive else None,
@@ -97,10 +112,28 @@ def step_report(cfg, section_state, lead: int = 0, *, period_hint: float | None 
         "actuators": actuators,
         "actuator_shares": {g: (v / work if work else None) for g, v in groups.items()},
         "losses": shares(zip(names[n_in:], e[n_in:]), loss),
+        "loss_shares": loss_groups(st, e[n_in:], loss),
         "balance": {"input": w_in, "dissipation": loss, "stored_change": change,
                     "residual": w_in - loss - change,
                     "relative_residual": (w_in - loss - change) / w_in if w_in else None},
     }
+
+
+def _side(name: str) -> str:
+    return name.removeprefix("left ").removeprefix("right ")
+
+
+def loss_groups(st, losses, total) -> dict:
+    """Shares of the dissipation by kind, both legs together: each joint
+    damper (`ankle damping`), each joint stop (`knee stop`), and the feet's
+    contact damping and friction together (`foot contact`)."""
+    keys = ([f"{_side(n)} damping" for n in st.torsion_names]
+            + [_side(n) for n in st.stop_names]
+            + ["foot contact"] * (2 * len(st.contact_names)))
+    out: dict = {}
+    for key, v in zip(keys, losses):
+        out[key] = out.get(key, 0.0) + float(v)
+    return {k: (v / total if total else None) for k, v in out.items()}
 
 
 def gait_section(cfg, needed_for: str):
@@ -133,11 +166,12 @@ def cellmap_report(cfg, gaits: list):
 def format_report(reports: list) -> str:
     lines = []
     for k, r in enumerate(reports):
-        lines.append(f"gait {k} ({r['walker']}): speed {r['speed']:.4f} m/s, step "
+        step = "cycle" if r.get("per") == "cycle" else "step"
+        lines.append(f"gait {k} ({r['walker']}): speed {r['speed']:.4f} m/s, {step} "
                      f"{r['step_length']:.4f} m in {r['step_period']:.4f} s")
         exp = f" (sin(gamma) = {r['mcot_expected']:.5f})" if r["mcot_expected"] is not None else ""
         lines.append(f"  mCOT {r['mcot']:.5f}{exp}, Froude {r['froude']:.4f}, double "
-                     f"support {100 * r['double_support']:.1f} % of the step")
+                     f"support {100 * r['double_support']:.1f} % of the {step}")
         lines.append(f"  {'input':<28} {'J':>10} {'share':>7}")
         for n, v in r["inputs"].items():
             lines.append(f"  {n:<28} {v['joules']:>10.4f} {_pct(v['share'])}")
@@ -150,6 +184,8 @@ def format_report(reports: list) -> str:
         lines.append(f"  {'loss':<28} {'J':>10} {'share':>7}")
         for n, v in r["losses"].items():
             lines.append(f"  {n:<28} {v['joules']:>10.4f} {_pct(v['share'])}")
+        lines.append("  " + ", ".join(f"{g} {_pct(v).strip()}"
+                                      for g, v in r["loss_shares"].items()))
         b = r["balance"]
         lines.append(f"  balance: input {b['input']:.5f} J = dissipation "
                      f"{b['dissipation']:.5f} J + stored change {b['stored_change']:.2e} J "
@@ -159,3 +195,47 @@ def format_report(reports: list) -> str:
 
 def _pct(x):
     return f"{100 * x:6.1f}%" if x is not None else "      -"
+
+
+def _num(x):
+    """A float, or None where it is not finite (JSON has no NaN)."""
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def result_summary(cfg, res) -> dict:
+    """The JSON-ready summary of one rollout (see `jaxwalk simulate --json`)."""
+    from ._strategies import OUTCOME_NAMES, PHASE_NAMES, REASON_NAMES
+
+    n = int(res.n_steps)
+    steps = [
+        {
+            "length": _num(res.step_length[k]),
+            "period": _num(res.step_period[k]),
+            "speed": _num(res.step_speed[k]),
+        }
+        for k in range(1, n + 1)
+    ]
+    outcome = OUTCOME_NAMES[int(res.outcome)]
+    gait = None
+    if outcome == "periodic":
+        gait = {
+            "step_length": _num(res.gait_length),
+            "step_period": _num(res.gait_period),
+            "speed": _num(res.gait_speed),
+        }
+    last = n
+    section = np.asarray(res.section_y[last]).tolist()
+    lead = int(res.section_lead[last])
+    return {
+        "walker": cfg.walker.name,
+        "outcome": outcome,
+        "reason": REASON_NAMES[int(res.reason)],
+        "steps": steps,
+        "gait": gait,
+        "per": cfg.options.per,  # the gait's step: one footfall, or a cycle of two
+        "section_state": section,
+        "section_phase": PHASE_NAMES[2 if lead == 1 else 0],
+        "t_end": _num(res.t_end),
+        "integration_steps": {"accepted": int(res.n_accepted), "rejected": int(res.n_rejected)},
+    }

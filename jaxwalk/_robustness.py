@@ -42,6 +42,7 @@ from ._config import ConfigError
 from ._dynamics import Gates, contact_state
 from ._io import LOG
 from ._report import gait_section
+from ._stepmap import footfall_mode_only
 from ._strategies import DSLF, DSRF, PERIODIC, WALKING
 
 BLOCKS = ("stone", "plateau")
@@ -118,6 +119,7 @@ def robustness(cfg, *, resolution: float = 1e-3, per_round: int = 16,
     `"jaxwalk"` at INFO)."""
     if block not in BLOCKS:
         raise ConfigError(f"block = {block!r}: must be one of {', '.join(BLOCKS)}")
+    footfall_mode_only(cfg.options, "robustness (the stone is one footfall wide)")
     progress = progress or LOG.info  # from Python: the logger "jaxwalk", at INFO
     if not resolution > 0:
         raise ConfigError(f"resolution = {resolution}: must be > 0")

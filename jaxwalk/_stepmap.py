@@ -20,6 +20,12 @@ inherits the rollout's discretisation: its step sequence changes with the
 state, so S is smooth only to the integration tolerance, and the derivatives
 agree with finite differences to about that.
 
+With `periodicity.per = "cycle"` (gaits whose footfalls alternate: period two)
+the map is the **stride map** $P_2(u) = \mathrm{drop}_x(S(S((0, u))))$, two
+footfalls from a left footfall to the next left footfall, with no mirror; its
+fixed points are the period-two gaits and the period-one gaits alike, and a
+period-two gait and its mirror image are two fixed points of it.
+
 [`refine`][] runs Newton's method on $P(u) - u$ (the Jacobian from autodiff),
 batched over any number of candidates at once. The **Floquet multipliers** are
 the eigenvalues of $\partial P / \partial u$ at the fixed point: one is about 0
@@ -39,7 +45,7 @@ import numpy as np
 
 from ._io import LOG
 from ._rollout import rollout
-from ._strategies import DSLF, RolloutOptions
+from ._strategies import DSLF, RolloutOptions, cycle_stats
 
 
 def mirror_permutation(structure) -> np.ndarray:
@@ -59,23 +65,56 @@ def mirror_permutation(structure) -> np.ndarray:
     return np.array(perm + [n + i for i in perm])
 
 
+def map_footfalls(opts: RolloutOptions) -> int:
+    """Footfalls in one application of the step map: 1, or 2 (the stride map)
+    with `opts.per == "cycle"`."""
+    return 2 if opts.per == "cycle" else 1
+
+
 def step_options(opts: RolloutOptions, period: float) -> RolloutOptions:
-    """Rollout options for one step of a gait of about `period` seconds."""
-    return dataclasses.replace(opts, max_steps=1, stop_when_periodic=False,
-                               t_max=4.0 * period, n_save=0, exact_sections=True)
+    """Rollout options for one step (or stride: [`map_footfalls`][]) of a gait of
+    about `period` seconds (its step's, or its cycle's)."""
+    return dataclasses.replace(opts, max_steps=map_footfalls(opts),
+                               stop_when_periodic=False, t_max=4.0 * period,
+                               n_save=0, exact_sections=True)
 
 
 def section_map(model, opts: RolloutOptions):
-    """P(u) of the module doc, for `opts` from [`step_options`][]."""
-    perm = jnp.asarray(mirror_permutation(model.structure))
+    """P(u) of the module doc (or the stride map), for `opts` from
+    [`step_options`][]."""
+    k = map_footfalls(opts)
+    perm = jnp.asarray(mirror_permutation(model.structure) if k == 1
+                       else np.arange(2 * model.structure.n_q))
 
     def p(u):
         y0 = jnp.concatenate([jnp.zeros(1, dtype=u.dtype), u])
         res = rollout(model, y0, opts, DSLF)
-        y1 = res.section_y[1][perm]
+        y1 = res.section_y[k][perm]
         return y1[1:]
 
     return p
+
+
+def map_stats(res, k: int):
+    """(speed, length, period) of the first `k` footfalls of a rollout result
+    (one step, or the cycle of two)."""
+    st = np.stack([np.asarray(res.step_length[1:k + 1]), np.asarray(res.step_period[1:k + 1]),
+                   np.asarray(res.step_speed[1:k + 1])], -1)
+    if k == 2:
+        st = np.asarray(cycle_stats(st[0], st[1]))[None]
+    length, period, speed = (float(v) for v in st[0])
+    return speed, length, period
+
+
+def footfall_mode_only(opts: RolloutOptions, what: str):
+    """A ConfigError for a study that works on the one-footfall step map when the
+    config's periodicity is per cycle."""
+    from ._config import ConfigError
+
+    if opts.per != "footfall":
+        raise ConfigError(f"periodicity.per = {opts.per!r}: {what} works on the step "
+                          "map of one footfall; set periodicity.per = \"footfall\" "
+                          "(refine, report and cellmap take \"cycle\")")
 
 
 @eqx.filter_jit
@@ -175,28 +214,41 @@ def config_fixed_point(cfg, *, iterations: int = 6, progress=None) -> dict:
     footfall, hip at x = 0), `multipliers` as [re, im] pairs, `moduli`, `stable`,
     `footfalls_agree` (both footfalls refined to the same point, to 1e-9), and the
     rollout's own periodicity residual for comparison (`periodicity_std`, the
-    speeds' standard deviation over its last N_c steps)."""
+    speeds' standard deviation over its last N_c steps). Per cycle
+    (`periodicity.per`), the stride map from the last two left footfalls, and the
+    step figures are the cycle's."""
     from ._rollout import simulate
 
     model, walk = walk_to_gait(cfg, "refine a state that reaches a gait")
     n = int(walk.n_steps)
-    perm = mirror_permutation(model.structure)
-    secs = np.asarray(walk.section_y[n - 1: n + 1])
-    leads = np.asarray(walk.section_lead[n - 1: n + 1])
-    left = np.where(leads[:, None] == 1, secs[:, perm], secs)
     opts = step_options(cfg.options, float(walk.gait_period))
+    k_map = map_footfalls(opts)
+    perm = mirror_permutation(model.structure)
+    if k_map == 1:  # the last two footfalls, the right one mirrored
+        rows = [n - 1, n]
+    else:  # the last two left footfalls, a cycle apart
+        last_left = n if int(walk.section_lead[n]) == 0 else n - 1
+        rows = [last_left - 2, last_left]
+    secs = np.asarray(walk.section_y[rows])
+    leads = np.asarray(walk.section_lead[rows])
+    left = np.where(leads[:, None] == 1, secs[:, perm], secs)
     r = refine(model, opts, left[:, 1:], iterations=iterations, progress=progress)
     y_star = np.concatenate([[0.0], r["u"][0]])
     one = jax.device_get(simulate(model, jnp.asarray(y_star), opts, DSLF))
+    speed, length, period = map_stats(one, k_map)
     mult = r["multipliers"][0]
     k = cfg.options.n_check
-    speeds = np.asarray(walk.step_speed[max(1, n - k + 1): n + 1])
+    steps = np.stack([walk.step_length, walk.step_period, walk.step_speed], -1)[1:n + 1]
+    if k_map == 2:  # the cycles ending at each footfall from the second on
+        steps = np.asarray(cycle_stats(steps[:-1], steps[1:]))
+    speeds = steps[-k:, 2]
     return {
         "walker": cfg.walker.name,
+        "per": opts.per,
         "residual": [float(v) for v in r["residual"][0]],
-        "speed": float(one.step_speed[1]),
-        "step_length": float(one.step_length[1]),
-        "step_period": float(one.step_period[1]),
+        "speed": speed,
+        "step_length": length,
+        "step_period": period,
         "section_state": [float(v) for v in y_star],
         "multipliers": [[float(z.real), float(z.imag)] for z in mult],
         "moduli": [float(abs(z)) for z in mult],
@@ -213,7 +265,9 @@ def cellmap_fixed_points(cfg, arrays: dict, *, iterations: int = 6,
     agree to `tol` (max-norm, relative to 1 + |u|). Returns a dict: `candidates`,
     `converged` (final residual below 1e-9), and `gaits`: one dict per distinct
     fixed point (`cells`, `residual`, `section_state`, `multipliers`, `moduli`,
-    `stable`, `speed`, `step_length`, `step_period`), most cells first."""
+    `stable`, `speed`, `step_length`, `step_period`), most cells first. Per cycle
+    (`periodicity.per`) the stride map's fixed points, a gait and its mirror
+    image merged, and the step figures are the cycle's."""
     from ._config import ConfigError
     from ._rollout import simulate
     from ._strategies import PERIODIC
@@ -227,32 +281,50 @@ def cellmap_fixed_points(cfg, arrays: dict, *, iterations: int = 6,
     lead = np.asarray(arrays["n_steps"])[cells] % 2  # sections alternate, 0 = DSLF
     ys = np.where(lead[:, None] == 1, ys[:, perm], ys)
     opts = step_options(cfg.options, float(np.nanmax(arrays["gait_period"][cells])))
+    k_map = map_footfalls(opts)
     r = refine(model, opts, ys[:, 1:], iterations=iterations, progress=progress)
     final = r["residual"][:, -1]
     ok = np.isfinite(final) & (final < 1e-9)
+
+    def same(u, ref):
+        return np.all(np.abs(u - ref) <= tol * (1.0 + np.abs(ref)))
+
     groups: list[list[int]] = []
     for i in np.flatnonzero(ok):
         for g in groups:
-            ref = r["u"][g[0]]
-            if np.all(np.abs(r["u"][i] - ref) <= tol * (1.0 + np.abs(ref))):
+            if same(r["u"][i], r["u"][g[0]]):
                 g.append(i)
                 break
         else:
             groups.append([i])
+    runs = {g[0]: jax.device_get(simulate(model, jnp.asarray(
+        np.concatenate([[0.0], r["u"][g[0]]])), opts, DSLF)) for g in groups}
+    if k_map == 2:
+        # a right footfall mirrored starts the stride map on the gait's mirror
+        # image: merge a fixed point with the mirrored middle footfall of another
+        merged: list[list[int]] = []
+        for g in groups:
+            for h in merged:
+                twin = np.asarray(runs[h[0]].section_y[1])[perm][1:]
+                if same(r["u"][g[0]], twin):
+                    h.extend(g)
+                    break
+            else:
+                merged.append(list(g))
+        groups = merged
     groups.sort(key=len, reverse=True)
     gaits = []
     for g in groups:
         i = g[0]
         y_star = np.concatenate([[0.0], r["u"][i]])
-        one = jax.device_get(simulate(model, jnp.asarray(y_star), opts, DSLF))
+        speed, length, period = map_stats(runs[i], k_map)
         mult = r["multipliers"][i]
         gaits.append({
             "cells": len(g), "residual": float(final[i]),
             "section_state": [float(v) for v in y_star],
             "multipliers": [[float(z.real), float(z.imag)] for z in mult],
             "moduli": [float(abs(z)) for z in mult], "stable": bool(r["stable"][i]),
-            "speed": float(one.step_speed[1]), "step_length": float(one.step_length[1]),
-            "step_period": float(one.step_period[1]),
+            "speed": speed, "step_length": length, "step_period": period,
         })
-    return {"walker": cfg.walker.name, "candidates": int(cells.size),
+    return {"walker": cfg.walker.name, "per": opts.per, "candidates": int(cells.size),
             "converged": int(ok.sum()), "gaits": gaits}

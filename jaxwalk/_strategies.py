@@ -78,8 +78,10 @@ REASON_NAMES = (
 TRACED_OPTIONS = ("rtol", "atol", "dt_max", "dt0", "dt_min", "t_max", "force_threshold",
                   "phase_timeout", "min_hip_height", "max_rate", "eps_check", "save_dt")
 # The shapes and solver choices: static, a change compiles a new program.
-STATIC_OPTIONS = ("solver", "n_check", "stop_when_periodic", "max_steps", "n_save",
-                  "chunk", "exact_sections")
+STATIC_OPTIONS = ("solver", "n_check", "per", "stop_when_periodic", "max_steps",
+                  "n_save", "chunk", "exact_sections")
+# What the periodicity test compares: footfalls, or gait cycles of two footfalls.
+PERIODICITY_PER = ("footfall", "cycle")
 
 
 @functools.partial(jax.tree_util.register_dataclass, data_fields=list(TRACED_OPTIONS),
@@ -91,8 +93,8 @@ class RolloutOptions:
     leaves, traced by `jax.jit`, and whose shapes and solver choices (`solver`,
     `n_check`, `stop_when_periodic`, `max_steps`, `n_save`, `chunk`,
     `exact_sections`) are static: changing one of those compiles a new program,
-    changing a float does not. Under `eqx.filter_jit`, pass [`traced`][] options
-    (its leaves are arrays).
+    changing a float does not (`per` is static too). Under `eqx.filter_jit`, pass
+    [`traced`][] options (its leaves are arrays).
 
     **Integration.** `solver`: "dopri5" | "tsit5" | "bosh3" (diffrax explicit RK);
     `rtol`, `atol`: error tolerances of the PID step-size controller; `dt_max`:
@@ -108,7 +110,12 @@ class RolloutOptions:
     **Periodicity.** `n_check` (N_c) steps whose average speeds have a standard
     deviation below `eps_check` (eps_c, m/s) make the gait periodic;
     `stop_when_periodic` ends the rollout there; `max_steps` sizes the per-step
-    record (the rollout ends as `walking` when it is full).
+    record (the rollout ends as `walking` when it is full). `per`: what a "step"
+    of the test and of the gait's statistics is: one footfall (`"footfall"`) or a
+    gait cycle of two footfalls (`"cycle"`: after each footfall, the cycle that
+    ends there; its length and period are the two footfalls' sums and its speed
+    the hip's displacement over it), so that a gait whose footfalls alternate
+    (period two) is periodic per cycle.
 
     **Saving.** `n_save` samples of the trajectory every `save_dt` seconds (0 = none).
 
@@ -134,6 +141,7 @@ class RolloutOptions:
     min_hip_height: float = 0.5
     max_rate: float = 1e3
     n_check: int = 5
+    per: str = "footfall"
     eps_check: float = 5e-5
     stop_when_periodic: bool = True
     max_steps: int = 64
@@ -211,8 +219,9 @@ class Switches(eqx.Module):
     - `phase`, `t_phase`: current phase and the time it began.
     - `n_steps`: steps completed; `last_t`, `last_x`, `last_land_x`: time, hip x
       and landing-foot x of the latest Poincare section.
-    - `recent (n_check, 3)`: (length, period, speed) of the last `n_check` steps,
-      newest last (NaN before there are that many).
+    - `recent (n_check, 3)`: (length, period, speed) of the last `n_check` steps
+      (footfalls, or cycles: `RolloutOptions.per`), newest last (NaN before there
+      are that many); `last_step (3,)`: those of the latest footfall.
     - `pending_count`, `pending_t (P,)`, `pending_y (P, ny)`, `pending_lead (P,)`,
       `pending_stats (P, 3)`: sections not yet copied into the rollout's record (the
       rollout flushes them every chunk of steps).
@@ -230,6 +239,7 @@ class Switches(eqx.Module):
     last_x: Float[Array, ""]
     last_land_x: Float[Array, ""]
     recent: Float[Array, "nc 3"]
+    last_step: Float[Array, " 3"]
     pending_count: Int[Array, ""]
     pending_t: Float[Array, " P"]
     pending_y: Float[Array, "P ny"]
@@ -253,6 +263,7 @@ def initial_switches(model, opts: RolloutOptions, obs: Observation, phase) -> Sw
         last_x=obs.y[0],
         last_land_x=obs.foot_x[jnp.where(phase == DSRF, 1, 0)],
         recent=jnp.full((opts.n_check, 3), jnp.nan),
+        last_step=jnp.full((3,), jnp.nan),
         pending_count=jnp.asarray(0, dtype=jnp.int32),
         pending_t=jnp.full((N_PENDING,), jnp.nan),
         pending_y=jnp.full((N_PENDING, ny), jnp.nan),
@@ -394,7 +405,10 @@ class PhaseBookkeeping(Strategy):
     speed = length / period for every foot shape. The crossing is
     located inside the step by linear interpolation of the landing foot's depth,
     and the section state by the solver's dense output. Sections go to the pending
-    slots of the switches; the rollout copies them into its record.
+    slots of the switches; the rollout copies them into its record. With
+    `opts.per == "cycle"` the ring of recent steps gets, at each footfall, the
+    cycle of the last two footfalls (lengths and periods summed, speed the hip's
+    displacement over both periods).
     """
 
     changes_gates = False
@@ -430,16 +444,17 @@ class PhaseBookkeeping(Strategy):
         speed = (y_s[0] - sw.last_x) / period
         length = x_feet[lead] - sw.last_land_x
         stats = jnp.stack([length, period, speed])
+        tested = stats if opts.per == "footfall" else cycle_stats(sw.last_step, stats)
 
         # Small writes only: the pending slot and the ring of recent steps.
         slot = (jnp.arange(N_PENDING) == sw.pending_count) & section
         recent = jnp.where(
-            section, jnp.concatenate([sw.recent[1:], stats[None]], 0), sw.recent
+            section, jnp.concatenate([sw.recent[1:], tested[None]], 0), sw.recent
         )
         return eqx.tree_at(
             lambda s: (
                 s.phase, s.t_phase, s.n_steps, s.last_t, s.last_x, s.last_land_x,
-                s.recent,
+                s.recent, s.last_step,
                 s.pending_count, s.pending_t, s.pending_y, s.pending_lead,
                 s.pending_stats,
             ),
@@ -452,6 +467,7 @@ class PhaseBookkeeping(Strategy):
                 jnp.where(section, y_s[0], sw.last_x),
                 jnp.where(section, x_feet[lead], sw.last_land_x),
                 recent,
+                jnp.where(section, stats, sw.last_step),
                 sw.pending_count + section.astype(jnp.int32),
                 jnp.where(slot, t_s, sw.pending_t),
                 jnp.where(slot[:, None], y_s[None, :], sw.pending_y),
@@ -481,6 +497,16 @@ class FailureDetection(Strategy):
         sw = _decide(sw, obs.guard_height < 0, FELL, R_GUARD)
         sw = _decide(sw, obs.t - sw.t_phase > opts.phase_timeout, TIMEOUT, R_PHASE_TIMEOUT)
         return sw
+
+
+def cycle_stats(first, second):
+    """(length, period, speed) of a gait cycle from those of its two footfalls
+    (each `(..., 3)`): lengths and periods add, the speed is the hip's
+    displacement over the two periods."""
+    length = first[..., 0] + second[..., 0]
+    period = first[..., 1] + second[..., 1]
+    speed = (first[..., 2] * first[..., 1] + second[..., 2] * second[..., 1]) / period
+    return jnp.stack([length, period, speed], -1)
 
 
 def periodicity_test(recent, n_check: int, eps: float):

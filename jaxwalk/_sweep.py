@@ -262,10 +262,9 @@ def _restore(run, n, progress) -> dict:
 
 
 def save_sweep(result: dict, stem: str) -> list[str]:
-    """Write a sweep as `stem.csv` (one row per value), `stem.json` and `stem.png`
-    (speed and step period against the value, mCOT against Froude number; for a
-    redesign sweep the design and its step-height limits against the value)."""
-    from . import _io, plots
+    """Write a sweep as `stem.csv` (one row per value) and `stem.json`, each whole
+    or not at all; returns the paths (the picture is `jaxwalk.plots.sweep`'s)."""
+    from . import _io
 
     columns = list(result.get("columns") or COLUMNS)
     extra = []
@@ -274,5 +273,4 @@ def save_sweep(result: dict, stem: str) -> list[str]:
     _io.write_csv(stem + ".csv", [result["param"], *columns[1:], *extra],
                   [[p.get(k) for k in (*columns, *extra)] for p in result["points"]])
     _io.write_json(stem + ".json", result)
-    plots.sweep(result, stem + ".png")
-    return [stem + ".csv", stem + ".json", stem + ".png"]
+    return [stem + ".csv", stem + ".json"]

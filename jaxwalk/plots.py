@@ -108,7 +108,7 @@ def gait_record(cfg, *, save_dt: float | None = None, progress=None) -> GaitReco
     decided (or `t_max`)."""
     import jax
 
-    from ._cli import result_summary
+    from ._report import result_summary
     from ._rollout import simulate
 
     opts = cfg.options

@@ -88,7 +88,7 @@ def test_continue_command_runs_the_study_scheme(branch, tmp_path, capsys):
 def test_branch_files_and_table(branch, tmp_path, capsys):
     _, r = branch
     paths = save_branch(r, str(tmp_path / "b"))
-    assert [p.rsplit(".", 1)[1] for p in paths] == ["csv", "json", "png"]
+    assert [p.rsplit(".", 1)[1] for p in paths] == ["csv", "json"]  # the picture is the CLI's
     with open(paths[0]) as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == len(r["points"])

@@ -182,3 +182,39 @@ def test_keys_and_report_json(capsys):
     r = json.loads(out)["gaits"][0]
     assert {"speed", "mcot", "froude", "double_support", "actuator_shares",
             "losses"} <= set(r)
+
+
+@pytest.mark.parametrize("reading", ["legs", "thighs"])
+def test_hip_law_reads_the_angle_it_is_set_to(reading):
+    # Reference: the hip-to-ankle leg lines computed by hand from the segment
+    # lengths and angles (knee at l_t below the hip along the thigh, ankle l_s
+    # further along the shank), or the thighs' angles; the torque is the study's
+    # eq. 12, max(-k_h (theta - theta_h0), 0), on the swing thigh, its reaction
+    # on the stance thigh. Both legs bent differently so the readings differ.
+    from jaxwalk._dynamics import Gates, actuator_angles, actuator_torques
+
+    cfg = load_config("configs/kneed.toml", [f"strategies.hip_angle='{reading}'"])
+    model, p = cfg.model(), cfg.params
+    q = jnp.array([0.0, 0.9, 0.25, -0.2, -0.35, -0.22, 0.1, -0.1])  # left knee bent
+    kin = Kinematics(model, q, jnp.zeros(8))
+    lt, ls = p["l_t"], p["l_s"]
+
+    def leg(thigh, shank):
+        return np.arctan2(lt * np.sin(thigh) + ls * np.sin(shank),
+                          lt * np.cos(thigh) + ls * np.cos(shank))
+
+    if reading == "legs":
+        theta_left = leg(0.25, -0.35) - leg(-0.2, -0.22)
+    else:
+        theta_left = 0.25 - (-0.2)
+    angles = actuator_angles(kin)
+    # LEFT_HIP swings the left leg: its angle is left minus right
+    np.testing.assert_allclose(float(angles[LEFT_HIP]), theta_left, rtol=1e-12)
+    np.testing.assert_allclose(float(angles[RIGHT_HIP]), -theta_left, rtol=1e-12)
+    gates = Gates(contact=jnp.ones(2), actuator=jnp.zeros(6).at[RIGHT_HIP].set(1.0))
+    tau = actuator_torques(kin, gates)
+    expect = max(-p["k_h"] * (-theta_left - p["theta_h0"]), 0.0)
+    np.testing.assert_allclose(float(tau[RIGHT_HIP]), expect, rtol=1e-12)
+    assert float(tau[LEFT_HIP]) == 0.0  # gated off
+    if reading == "legs":  # the bent left knee's leg line trails its thigh
+        assert theta_left < 0.25 - (-0.2)

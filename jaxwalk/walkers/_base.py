@@ -91,6 +91,10 @@ STRATEGY_KEYS = {
     "hip_actuation": Param(
         True, "-", "hip torque from the end of double support until the swing knee "
         "locks", kind=bool),
+    "hip_angle": Param(
+        "legs", "-", "the angle the hip law reads: between the two leg lines, hip to "
+        "ankle (legs) or between the two thighs (thighs)",
+        check=lambda v: v in ("legs", "thighs"), allowed="legs | thighs", kind=str),
 }
 
 # What a walker lacks when it has no such strategy (for the error message).
@@ -99,6 +103,7 @@ STRATEGY_NEEDS = {
     "knee_lock": "knees",
     "ankle_actuation": "ankle actuators",
     "hip_actuation": "hip actuators",
+    "hip_angle": "hip actuators",
 }
 
 

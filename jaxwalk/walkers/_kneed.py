@@ -33,8 +33,12 @@ Eight degrees of freedom (hip x, y and six absolute angles), a state of dimensio
   `tau_a` (plantarflexing: it turns the shank forward and the toe down), switched
   by [`AnkleActuation`][jaxwalk._actuation.AnkleActuation].
 - **Hip**: per leg a torque $M_h = \max(-k_h(\theta - \theta_{h0}), 0)$ on the
-  swing thigh, $\theta$ = swing thigh angle minus stance thigh angle, the reaction
-  on the stance thigh; switched by [`HipActuation`][jaxwalk._actuation.HipActuation].
+  swing thigh, the reaction on the stance thigh; switched by
+  [`HipActuation`][jaxwalk._actuation.HipActuation]. The study (its eq. 12) reads
+  $\theta$ as "the relative angle between swing leg to supporting leg": with
+  `strategies.hip_angle = "legs"` (the default) it is the angle between the two
+  leg lines, hip to ankle, which trails the swing thigh while its knee is bent;
+  with `"thighs"` it is the swing thigh's angle minus the stance thigh's.
 - **Guards**: the hip and both knees (a knee touching the ground is a fall).
 - No ground-clearance switch: the knee gives the clearance.
 
@@ -89,7 +93,8 @@ PARAMS = {
     "k_a": Param(360.0, "N m/rad", "ankle spring stiffness", **positive()),
     "tau_a": Param(30.0, "N m", "ankle push-off torque while on", **nonnegative()),
     "k_h": Param(25.0, "N m/rad", "hip actuation stiffness", **nonnegative()),
-    "theta_h0": Param(0.16, "rad", "hip actuation target: swing thigh this far ahead",
+    "theta_h0": Param(0.16, "rad", "hip actuation target: swing leg this far ahead "
+                      "(strategies.hip_angle)",
                       check=lambda v: -1.0 < v < 1.5, allowed="in (-1, 1.5) rad"),
     "c_k1": Param(1000.0, "N m", "knee lock torque at the straight knee",
                   **nonnegative()),
@@ -169,8 +174,10 @@ def build(p, strategies: dict | None = None):
     ankles = [bld.actuator(sh, f, torque=p["tau_a"], law="constant",
                            name=f"{s} ankle push-off")
               for s, sh, f in zip(SIDES, shanks, feet)]
+    legs = choice["hip_angle"] == "legs"
     hips = [bld.actuator(thighs[i], thighs[1 - i], rate=p["k_h"], theta0=p["theta_h0"],
-                         law="push_spring", name=f"{SIDES[i]} hip")
+                         law="push_spring", name=f"{SIDES[i]} hip",
+                         lines=(feet[i], feet[1 - i]) if legs else None)
             for i in range(2)]
     bld.lumped(HIP, mass=p["m_a"])
     bld.guard(HIP)
@@ -237,7 +244,7 @@ def cross_checks(p):
 
 
 KNEED_STRATEGIES = {"ground_clearance": False, "knee_lock": "events",
-                    "ankle_actuation": True, "hip_actuation": True}
+                    "ankle_actuation": True, "hip_actuation": True, "hip_angle": "legs"}
 
 KNEED = Walker(
     name="kneed",

@@ -1,0 +1,113 @@
+"""The package's layers import downward only.
+
+Layers, lowest first: utilities (logging, file writing, set-up), physics, simulation
+(solvers, strategies, rollouts), walkers, config, runs (result folders, several
+processes), studies (step map, cell map, continuation, design, sweep, robustness,
+report), plots, the command line. A module may import its own layer or any below;
+a study never draws and nothing below the command line reads it. Every import of a
+jaxwalk module counts, function-local ones included (they are how a cycle hides).
+"""
+
+from __future__ import annotations
+
+import ast
+import pathlib
+import sys
+
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[1] / "jaxwalk"
+
+LAYERS = [
+    ("utilities", ["_io", "_setup"]),
+    ("physics", ["_smooth", "_linalg", "_contact", "_model", "_dynamics"]),
+    ("simulation", ["_energy", "_solvers", "_strategies", "_actuation", "_rollout",
+                    "_batch"]),
+    ("walkers", ["walkers"]),
+    ("config", ["_config"]),
+    ("runs", ["_runs", "_distributed"]),
+    ("studies", ["_stepmap", "_continuation", "_design", "_robustness", "_report",
+                 "_sweep", "_cellmap"]),
+    ("plots", ["plots"]),
+    ("command line", ["_cli", "__main__"]),
+    # the package namespace: its lazy table names every layer's public names and
+    # holds the version, which the command line prints; it stands outside the order
+    ("package", ["__init__"]),
+]
+LEVEL = {m: i for i, (_, mods) in enumerate(LAYERS) for m in mods}
+
+
+def _top(parts):
+    """The layer unit of a module path inside the package (`walkers` as one; a
+    name that is no module, `from . import __version__`, is the package's)."""
+    if not parts or not ((ROOT / parts[0]).is_dir() or (ROOT / f"{parts[0]}.py").is_file()):
+        return "__init__"
+    return parts[0]
+
+
+def _imports():
+    """(importer, imported, file, line) for every relative import in the package."""
+    for f in sorted(ROOT.rglob("*.py")):
+        rel = f.relative_to(ROOT).with_suffix("").parts
+        pkg = list(rel[:-1])
+        for node in ast.walk(ast.parse(f.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.Import):
+                for a in node.names:
+                    if a.name.startswith("jaxwalk."):
+                        yield _top(rel), _top(a.name.split(".")[1:]), f.name, node.lineno
+            if not isinstance(node, ast.ImportFrom):
+                continue
+            if node.level == 0:
+                if node.module and node.module.startswith("jaxwalk."):
+                    yield _top(rel), _top(node.module.split(".")[1:]), f.name, node.lineno
+                continue
+            base = pkg[:len(pkg) - (node.level - 1)]
+            if node.module:
+                targets = [base + node.module.split(".")]
+            else:
+                targets = [base + [a.name] for a in node.names]
+            for t in targets:
+                yield _top(rel), _top(t), f.name, node.lineno
+
+
+def test_every_module_has_a_layer():
+    units = {_top(f.relative_to(ROOT).with_suffix("").parts) for f in ROOT.rglob("*.py")}
+    assert units - set(LEVEL) == set(), "give each new module a layer in LAYERS"
+
+
+@pytest.mark.parametrize("name", [n for n, _ in LAYERS])
+def test_no_import_runs_up_a_layer(name):
+    bad = [f"{f}:{line}: {a} ({LAYERS[LEVEL[a]][0]}) imports {b} ({LAYERS[LEVEL[b]][0]})"
+           for a, b, f, line in _imports()
+           if LAYERS[LEVEL[a]][0] == name and a != b and b != "__init__"
+           and LEVEL[b] > LEVEL[a]]
+    assert bad == []
+
+
+def test_the_studies_import_no_cycle():
+    graph: dict[str, set[str]] = {}
+    for a, b, _, _ in _imports():
+        if a != b:
+            graph.setdefault(a, set()).add(b)
+
+    def reach(start):
+        seen, stack = set(), [start]
+        while stack:
+            for nxt in graph.get(stack.pop(), ()):
+                if nxt not in seen:
+                    seen.add(nxt)
+                    stack.append(nxt)
+        return seen
+
+    assert sorted(m for m in graph if m in reach(m)) == []
+
+
+def test_the_check_sees_an_upward_import(tmp_path, monkeypatch):
+    # the check itself: a physics module importing the command line is caught
+    pkg = tmp_path / "jaxwalk"
+    pkg.mkdir()
+    (pkg / "_contact.py").write_text("def f():\n    from ._cli import main\n")
+    (pkg / "_cli.py").write_text("")
+    monkeypatch.setattr(sys.modules[__name__], "ROOT", pkg)
+    found = [(a, b) for a, b, _, _ in _imports()]
+    assert ("_contact", "_cli") in found
