@@ -24,7 +24,13 @@ With `periodicity.per = "cycle"` (gaits whose footfalls alternate: period two)
 the map is the **stride map** $P_2(u) = \mathrm{drop}_x(S(S((0, u))))$, two
 footfalls from a left footfall to the next left footfall, with no mirror; its
 fixed points are the period-two gaits and the period-one gaits alike, and a
-period-two gait and its mirror image are two fixed points of it.
+period-two gait and its mirror image are two fixed points of it. A footfall lies
+inside the stride map, and its derivatives meet the flow's more slowly as the
+tolerance shrinks: on the compass gait its multipliers' moduli are within 0.3 %
+(real) and 17 % (the complex pair) of the squared step map's at rtol = atol =
+1e-5, and within a few per cent at 1e-8 to 1e-10 (`--set integrate.rtol=1e-9
+--set integrate.atol=1e-9`, traced: no new compilation), where Newton's method
+stops on the map's noise near 1e-7.
 
 [`refine`][] runs Newton's method on $P(u) - u$ (the Jacobian from autodiff),
 batched over any number of candidates at once. The **Floquet multipliers** are
