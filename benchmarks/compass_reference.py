@@ -1,6 +1,6 @@
 """The round-foot compass walker written out by hand, for the benchmark baselines.
 
-Closed-form mass matrix and forces of spec 4.1 in plain Python scalars (the `math`
+Closed-form mass matrix and forces of the study's Example 1 in plain Python scalars (the `math`
 module only), the Dormand-Prince 5(4) pair with the same PID controller as
 jaxwalk's default (diffrax's `PIDController` with I-control: safety 0.9, factor
 limits 0.2 and 10, error order 6), and the same strategies (ground clearance,

@@ -1,4 +1,4 @@
-"""The flat-foot compliant-ankle walker (spec 4.2) written out by hand in numpy and
+"""The flat-foot compliant-ankle walker (the study's Example 2) written out by hand in numpy and
 integrated with scipy, one cell at a time: the baseline of benchmarks/cellmap.py.
 
 This is what a researcher writes today: the equations of motion with numpy arrays

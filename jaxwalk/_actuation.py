@@ -1,4 +1,4 @@
-r"""Event strategies of a powered walker with knees (spec 4.3): knee locking, ankle
+r"""Event strategies of a powered walker with knees (the study's Example 3): knee locking, ankle
 push-off and hip actuation, as rules of the general strategy mechanism (see
 `jaxwalk._strategies`). They read the walker's elements by index (set by the walker
 that uses them) and switch actuator gates; each gate change makes the force law

@@ -42,12 +42,18 @@ from ._stepmap import mirror_permutation
 from ._strategies import (
     OUTCOME_NAMES,
     PERIODIC,
+    PHASE_NAMES,
     R_CONTRACTING,
     R_PERIODIC,
     REASON_NAMES,
     WALKING,
     RolloutOptions,
+    footfall_phase,
 )
+
+# The results folder: per-cell arrays and the summary
+RESULTS_NPZ = "results.npz"
+SUMMARY_JSON = "summary.json"
 
 # Outcome names in the summary: `walking` at t_max counts as timed out.
 SUMMARY_OUTCOMES = ("periodic", "fell", "timeout", "diverged")
@@ -513,7 +519,7 @@ class CellMapResult:
         each file written atomically)."""
         os.makedirs(folder, exist_ok=True)
         _io.write_npz(
-            os.path.join(folder, "results.npz"),
+            os.path.join(folder, RESULTS_NPZ),
             {
                 "outcome": self.outcome, "reason": self.reason, "gait_id": self.gait_id,
                 "n_steps": self.n_steps, "final_speed": self.final_speed,
@@ -528,7 +534,7 @@ class CellMapResult:
             meta={"kind": "jaxwalk.cellmap", "walker": self.walker, "axes": self.axes,
                   "config": self.config},
         )
-        _io.write_json(os.path.join(folder, "summary.json"), self.summary())
+        _io.write_json(os.path.join(folder, SUMMARY_JSON), self.summary())
 
 
     def to_xarray(self):
@@ -641,32 +647,56 @@ def group_gaits(res, tol: float):
             "speed": float(mean[0]), "step_length": float(mean[1]),
             "step_period": float(mean[2]), "cells": len(members),
             "section_state": [float(v) for v in res.section_y[rep, res.n_steps[rep]]],
-            "section_phase": "DSRF" if lead == 1 else "DSLF",
+            "section_phase": PHASE_NAMES[footfall_phase(lead)],
         })
     return ids, gaits
+
+
+def read_result_files(src: str, *, with_summary: bool = True):
+    """(meta, arrays, summary) of a `jaxwalk cellmap` results folder or its
+    `results.npz` (`summary` None unless `with_summary`): the one reader of the
+    folder's layout, for `refine`, `report` and the plots; a ConfigError (one line)
+    when `src` is not one."""
+    import json
+
+    npz = os.path.join(src, RESULTS_NPZ) if os.path.isdir(src) else src
+    if not os.path.exists(npz):
+        raise ConfigError(f"{src}: no {RESULTS_NPZ} in this folder" if os.path.isdir(src)
+                          else f"{src}: no such file or folder")
+    if not npz.endswith(".npz"):
+        raise ConfigError(f"{src}: not a cell map result (a folder of `jaxwalk cellmap` "
+                          f"or its {RESULTS_NPZ})")
+    try:
+        with np.load(npz, allow_pickle=False) as f:
+            meta = json.loads(str(f["meta_json"])) if "meta_json" in f.files else {}
+            arrays = {k: f[k] for k in f.files if k != "meta_json"}
+    except (OSError, ValueError, KeyError) as e:
+        raise ConfigError(f"{src}: not a jaxwalk results file ({e})") from None
+    if meta.get("kind") != "jaxwalk.cellmap":
+        raise ConfigError(f"{src}: a {meta.get('kind') or 'non-jaxwalk'} file, not a cell "
+                          "map result")
+    summary = None
+    if with_summary:
+        summ = os.path.join(os.path.dirname(npz), SUMMARY_JSON)
+        if not os.path.isfile(summ):
+            raise ConfigError(f"{src}: not a cell map result (no {SUMMARY_JSON} beside "
+                              f"its {RESULTS_NPZ})")
+        with open(summ) as f:
+            summary = json.load(f)
+    return meta, arrays, summary
 
 
 def load_result(src: str, overrides=()):
     """(config, arrays, summary) of a `jaxwalk cellmap` results folder (or its
     `results.npz`): the config it ran (with `overrides`), the per-cell arrays (flat,
     C order of the grid) and `summary.json`; a ConfigError when it is not one."""
-    import json
-
     from ._config import apply_overrides, config_from_dict
 
-    folder = src if os.path.isdir(src) else os.path.dirname(src)
-    npz = os.path.join(folder, "results.npz")
-    summ = os.path.join(folder, "summary.json")
-    if not (os.path.isfile(npz) and os.path.isfile(summ)):
-        raise ConfigError(f"{src}: not a cell map result (no results.npz and summary.json)")
-    with np.load(npz) as f:
-        meta = json.loads(str(f["meta_json"])) if "meta_json" in f.files else {}
-        arrays = {k: f[k] for k in f.files if k != "meta_json"}
-    if meta.get("kind") != "jaxwalk.cellmap" or not meta.get("config"):
+    meta, arrays, summary = read_result_files(src)
+    if not meta.get("config"):
         raise ConfigError(f"{src}: not a cell map result of this jaxwalk version")
+    npz = os.path.join(src, RESULTS_NPZ) if os.path.isdir(src) else src
     cfg = config_from_dict(apply_overrides(meta["config"], overrides), path=npz)
-    with open(summ) as f:
-        summary = json.load(f)
     n = arrays["outcome"].size
     flat = {k: (v.reshape((n,) + v.shape[len(arrays["outcome"].shape):])
                 if v.shape[:len(arrays["outcome"].shape)] == arrays["outcome"].shape else v)

@@ -182,7 +182,14 @@ def cmd_cellmap(args) -> int:
     import os
 
     from . import _distributed as dist
-    from ._cellmap import cellmap, parse_grid, stderr_progress
+    from ._cellmap import (
+        RESULTS_NPZ,
+        SUMMARY_JSON,
+        cellmap,
+        parse_grid,
+        read_result_files,
+        stderr_progress,
+    )
 
     cfg, out = _run_config(args, "cellmap")
     axes = parse_grid(cfg)  # grid errors before any work
@@ -199,8 +206,7 @@ def cmd_cellmap(args) -> int:
     run = _open_run(args, "cellmap", cfg, out, {"first": bool(args.first)})
     me, procs = dist.process_index(), dist.process_count()
     if run.manifest.get("status") == "complete":
-        with open(os.path.join(out, "summary.json")) as f:
-            summary = json.load(f)
+        summary = read_result_files(out)[2]
         _log(f"{out}: the run is complete; nothing to resume")
         if me == 0:
             _print_cellmap(summary, args.json)
@@ -218,8 +224,8 @@ def cmd_cellmap(args) -> int:
         _log(f"process {me}: done; process 0 writes the results")
         return 0
     res.save(out)
-    files = [os.path.join(out, "results.npz"), os.path.join(out, "summary.json")]
-    _log(f"wrote {out}/results.npz and {out}/summary.json "
+    files = [os.path.join(out, RESULTS_NPZ), os.path.join(out, SUMMARY_JSON)]
+    _log(f"wrote {files[0]} and {files[1]} "
          f"({res.wall_s:.1f} s run, {res.compile_s:.1f} s compile)")
     if args.format == "netcdf":
         res.save_netcdf(os.path.join(out, "results.nc"))

@@ -18,6 +18,7 @@ value and what is allowed, in one line.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import importlib.resources
 import math
@@ -186,6 +187,47 @@ class Config:
 
     def initial_state(self):
         return self.walker.state(self.params, self.initial)
+
+    def with_values(self, values: dict) -> Config:
+        """The config with model parameters replaced: `values` maps a parameter's
+        `key` or `section.key` (`"slope_deg"`, `"contact.k_c"`) to a number. Every
+        check of the loader applies (ranges, cross checks); a
+        [`ConfigError`][jaxwalk.ConfigError] says what is wrong."""
+        full = {}
+        for name, v in values.items():
+            sec, key, spec = resolve_param(self, name, "with_values:", continuous=False)
+            full[f"{sec}.{key}"] = spec.kind(v)
+        doc = apply_overrides(copy.deepcopy(self.raw),
+                              [f"{k}={v!r}" for k, v in full.items()])
+        return config_from_dict(doc, path=self.path)
+
+    def batched_model(self, values: dict):
+        """The model with some parameters given per batch element, for
+        `batched_rollout(..., model_batched=True)`: `values` maps parameter names
+        (as [`with_values`][]) to 1-D arrays of one length n, every other parameter
+        is the config's. The arrays' smallest and largest values are checked as
+        `with_values` checks a number (each parameter's allowed range is an
+        interval). Returns a model whose leaves have a leading axis of length n."""
+        import jax
+        import jax.numpy as jnp
+        import numpy as np
+
+        cols, n = {}, None
+        for name, v in values.items():
+            a = np.asarray(v, dtype=float)
+            if a.ndim != 1 or a.size == 0 or (n is not None and a.size != n):
+                raise ConfigError(f"batched_model: {name}: wants a 1-D array of one "
+                                  f"length for every parameter (got shape {a.shape}"
+                                  + (f", others {n}" if n is not None else "") + ")")
+            n = a.size
+            sec, key, _ = resolve_param(self, name, "batched_model:")
+            for end in (a.min(), a.max()):
+                self.with_values({f"{sec}.{key}": float(end)})
+            cols[key] = jnp.asarray(a)
+        if n is None:
+            raise ConfigError("batched_model: no parameter given")
+        fixed = {k: v for k, v in self.params.items() if k not in cols}
+        return jax.vmap(lambda c: self.walker.build({**fixed, **c}, self.strategies))(cols)
 
 
 def _fmt(v):
@@ -511,3 +553,43 @@ def describe_keys(walker_name: str) -> str:
     return "\n".join(
         f"{r[0]:<{w[0]}}  {str(r[1]):<{w[1]}}  {r[2]:<{w[2]}}  {r[3]}" for r in rows
     )
+
+
+# -- parameter addressing ------------------------------------------------------------
+
+
+def resolve_param(cfg, name: str, what: str = "--param", continuous: bool = True):
+    """(section, key, Param spec) of a model parameter `name` (`key` or
+    `section.key`) of the config's walker, continuous unless `continuous` is
+    false; a ConfigError naming `what` if none."""
+    sections = {"params": cfg.walker.params, "contact": CONTACT_PARAMS,
+                "ground": GROUND_PARAMS}
+    sec, _, key = name.rpartition(".")
+    found = [s for s, spec in sections.items() if key in spec and sec in ("", s)]
+    if not found:
+        allowed = sorted(f"{s}.{k}" for s, spec in sections.items() for k, p in spec.items()
+                         if p.kind is float)
+        raise ConfigError(f"{what} {name}: the {cfg.walker.name} walker has no such "
+                          f"parameter; allowed: {', '.join(allowed)}")
+    sec = found[0]
+    spec = sections[sec][key]
+    if continuous and spec.kind is not float:
+        raise ConfigError(f"{what} {sec}.{key}: not a continuous parameter "
+                          f"({spec.allowed or spec.kind.__name__})")
+    return sec, key, spec
+
+
+def check_values(cfg, values: dict, what: str) -> None:
+    """Raise a ConfigError unless the config with `values` ({"section.key": v})
+    passes every check of a config (ranges, cross checks) and keeps them (no
+    value derived from others in this config)."""
+    for name, v in values.items():
+        if not math.isfinite(v):
+            raise ConfigError(f"{what} {name} = {v}: must be a finite number")
+    doc = apply_overrides(copy.deepcopy(cfg.raw), [f"{k}={v!r}" for k, v in values.items()])
+    new = config_from_dict(doc, path=cfg.path)
+    for name, v in values.items():
+        key = name.rpartition(".")[2]
+        if float(new.params[key]) != float(v):
+            raise ConfigError(f"{what} {name}: its value is derived from other "
+                              f"parameters in this config (now {new.params[key]})")

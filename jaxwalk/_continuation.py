@@ -3,7 +3,7 @@ r"""Continuation of a gait in one model parameter.
 Two methods, both started from the config's own gait (its initial state walked to
 periodicity):
 
-- **The study's scheme** ([`study_continuation`][], spec section 7). Parameters are
+- **The study's scheme** ([`study_continuation`][], the study's second search step). Parameters are
   scaled by sensitivities, $x' = \mathrm{diag}(R)\, x$. From the known solution
   $x_{src}$ nearest the target $x_{dst}$ in the scaled space (distance $d$), a
   target with $d \le 1$ is rolled out from $x_{src}$'s periodic state at the left
@@ -33,7 +33,6 @@ periodicity):
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import math
 
@@ -41,18 +40,19 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._config import (
-    CONTACT_PARAMS,
-    GROUND_PARAMS,
-    ConfigError,
-    apply_overrides,
-    config_from_dict,
-)
+from ._config import ConfigError, check_values, resolve_param
 from ._rollout import rollout, simulate
-from ._stepmap import footfall_mode_only, mirror_permutation, step_options, walk_to_gait
+from ._stepmap import (
+    floquet_multipliers,
+    footfall_mode_only,
+    left_footfall,
+    mirror_permutation,
+    step_options,
+    walk_to_gait,
+)
 from ._strategies import DSLF, OUTCOME_NAMES, PERIODIC
 
-# The study's sensitivities for the flat-foot walker (spec section 7; the slope in
+# The study's sensitivities for the flat-foot walker (the study's continuation step; the slope in
 # degrees). Parameters without a listed value get 10 / |x0|: a 10 % change of the
 # start value is one unit of scaled distance.
 SENSITIVITY = {
@@ -75,43 +75,6 @@ class Target:
     start: float
     to: float
     spec: object
-
-
-def resolve_param(cfg, name: str, what: str = "--param", continuous: bool = True):
-    """(section, key, Param spec) of a model parameter `name` (`key` or
-    `section.key`) of the config's walker, continuous unless `continuous` is
-    false; a ConfigError naming `what` if none."""
-    sections = {"params": cfg.walker.params, "contact": CONTACT_PARAMS,
-                "ground": GROUND_PARAMS}
-    sec, _, key = name.rpartition(".")
-    found = [s for s, spec in sections.items() if key in spec and sec in ("", s)]
-    if not found:
-        allowed = sorted(f"{s}.{k}" for s, spec in sections.items() for k, p in spec.items()
-                         if p.kind is float)
-        raise ConfigError(f"{what} {name}: the {cfg.walker.name} walker has no such "
-                          f"parameter; allowed: {', '.join(allowed)}")
-    sec = found[0]
-    spec = sections[sec][key]
-    if continuous and spec.kind is not float:
-        raise ConfigError(f"{what} {sec}.{key}: not a continuous parameter "
-                          f"({spec.allowed or spec.kind.__name__})")
-    return sec, key, spec
-
-
-def check_values(cfg, values: dict, what: str) -> None:
-    """Raise a ConfigError unless the config with `values` ({"section.key": v})
-    passes every check of a config (ranges, cross checks) and keeps them (no
-    value derived from others in this config)."""
-    for name, v in values.items():
-        if not math.isfinite(v):
-            raise ConfigError(f"{what} {name} = {v}: must be a finite number")
-    doc = apply_overrides(copy.deepcopy(cfg.raw), [f"{k}={v!r}" for k, v in values.items()])
-    new = config_from_dict(doc, path=cfg.path)
-    for name, v in values.items():
-        key = name.rpartition(".")[2]
-        if float(new.params[key]) != float(v):
-            raise ConfigError(f"{what} {name}: its value is derived from other "
-                              f"parameters in this config (now {new.params[key]})")
 
 
 def parameter_target(cfg, name: str, to: float) -> Target:
@@ -138,17 +101,7 @@ def _gait_start(cfg):
     """The config's gait: (left-footfall state with hip x = 0, step period)."""
     footfall_mode_only(cfg.options, "continuation")
     model, walk = walk_to_gait(cfg, "continuation starts from a known gait")
-    return _left_footfall(model, walk), float(walk.gait_period)
-
-
-def _left_footfall(model, walk):
-    n = int(walk.n_steps)
-    y = np.asarray(walk.section_y[n])
-    if int(walk.section_lead[n]) == 1:
-        y = y[mirror_permutation(model.structure)]
-    y = y.copy()
-    y[0] = 0.0
-    return y
+    return left_footfall(model, walk), float(walk.gait_period)
 
 
 def _with(cfg, values: dict):
@@ -194,7 +147,7 @@ def study_walk(cfg, keys, x_src, y_src, x_dst, r, progress=None) -> list[dict]:
         walk = jax.device_get(simulate(_with(cfg, dict(zip(keys, map(float, x)))),
                                        jnp.asarray(y), cfg.options, DSLF))
         ok = int(walk.outcome) == PERIODIC
-        y = _left_footfall(model, walk)
+        y = left_footfall(model, walk)
         pt = {"x": [float(v) for v in x], "outcome": OUTCOME_NAMES[int(walk.outcome)],
               "steps": int(walk.n_steps),
               "speed": float(walk.gait_speed) if ok else None,
@@ -316,8 +269,7 @@ def _null(jac, previous=None):
 
 def _multipliers(jf_u):
     """Eigenvalues of dP/du from dF/du = dP/du - I, largest modulus first."""
-    m = np.linalg.eigvals(jf_u + np.eye(jf_u.shape[0]))
-    return m[np.argsort(-np.abs(m))]
+    return floquet_multipliers(jf_u + np.eye(jf_u.shape[0]))
 
 
 def _unstable(m) -> int:

@@ -1,4 +1,4 @@
-r"""Gait design by optimisation (spec section 8).
+r"""Gait design by optimisation (the study's gait design of Example 2).
 
 The objective of the study, for design variables x (for the flat-foot walker
 gamma, k_a, k_h):
@@ -36,17 +36,15 @@ import time
 
 import numpy as np
 
-from ._config import ConfigError
+from ._config import ConfigError, check_values, resolve_param
 from ._continuation import (
     NOISE_MAX,
     _gait_start,
     _multipliers,
     _unstable,
-    check_values,
     no_convergence,
     noisy_tolerance,
     parametric_map,
-    resolve_param,
     sensitivity,
     study_walk,
 )

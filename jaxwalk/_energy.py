@@ -1,4 +1,4 @@
-r"""Energy accounting per step and per source (spec section 8, eq. 11 of the study).
+r"""Energy accounting per step and per source (eq. 11 of the study).
 
 Sources, for any walker of the builder (in this order, see [`source_names`][]):
 
@@ -13,7 +13,7 @@ Sources, for any walker of the builder (in this order, see [`source_names`][]):
   times the penetration rate, $(F_n - k_c\delta^{1.5})\dot\delta$; this is
   $c_c\delta^{1.5}\dot\delta^2$ while $F_n > 0$ and $-k_c\delta^{1.5}\dot\delta$ (the
   elastic energy given up without doing work) while the force is clipped to zero
-  with the contact on, as the spec; plus the elastic energy a contact holds when a
+  with the contact on, as the study; plus the elastic energy a contact holds when a
   strategy switches it off (or gains when switched on);
 - **friction** of each contact: $|F_t v_t|$.
 

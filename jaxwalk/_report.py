@@ -40,7 +40,7 @@ from ._config import ConfigError
 from ._dynamics import Gates
 from ._energy import n_inputs, source_names, stored_energy, with_energy
 from ._rollout import simulate
-from ._strategies import DSLF, DSRF, OUTCOME_NAMES
+from ._strategies import OUTCOME_NAMES, PHASE_NAMES, footfall_phase
 
 
 def step_report(cfg, section_state, lead: int = 0, *, period_hint: float | None = None):
@@ -56,7 +56,7 @@ def step_report(cfg, section_state, lead: int = 0, *, period_hint: float | None 
     t_max = 4.0 * period_hint if period_hint else cfg.options.t_max
     opts = dataclasses.replace(cfg.options, max_steps=k, stop_when_periodic=False,
                                t_max=t_max, n_save=0)
-    res = jax.device_get(simulate(model, y0, opts, DSRF if lead == 1 else DSLF))
+    res = jax.device_get(simulate(model, y0, opts, footfall_phase(lead)))
     if int(res.n_steps) < k:
         raise ConfigError(f"{cfg.walker.name}: the {'cycle' if k == 2 else 'step'} from "
                           "this section state did not complete "
@@ -139,12 +139,11 @@ def loss_groups(st, losses, total) -> dict:
 def gait_section(cfg, needed_for: str):
     """(section state, lead foot, step length, step period) of the periodic gait
     that the config's initial state walks into; a ConfigError naming what it was
-    `needed_for` when it reaches none."""
-    res = jax.device_get(simulate(cfg.model(), cfg.initial_state(), cfg.options))
-    if OUTCOME_NAMES[int(res.outcome)] != "periodic":
-        raise ConfigError(f"{cfg.path}: the initial state reaches no periodic gait "
-                          f"({OUTCOME_NAMES[int(res.outcome)]} after {int(res.n_steps)} "
-                          f"steps); {needed_for}")
+    `needed_for` when it reaches none (as [`walk_to_gait`][jaxwalk._stepmap.
+    walk_to_gait])."""
+    from ._stepmap import walk_to_gait
+
+    _, res = walk_to_gait(cfg, needed_for)
     n = int(res.n_steps)
     return (np.asarray(res.section_y[n]), int(res.section_lead[n]), float(res.gait_length),
             float(res.gait_period))
@@ -205,7 +204,7 @@ def _num(x):
 
 def result_summary(cfg, res) -> dict:
     """The JSON-ready summary of one rollout (see `jaxwalk simulate --json`)."""
-    from ._strategies import OUTCOME_NAMES, PHASE_NAMES, REASON_NAMES
+    from ._strategies import REASON_NAMES
 
     n = int(res.n_steps)
     steps = [
@@ -235,7 +234,7 @@ def result_summary(cfg, res) -> dict:
         "gait": gait,
         "per": cfg.options.per,  # the gait's step: one footfall, or a cycle of two
         "section_state": section,
-        "section_phase": PHASE_NAMES[2 if lead == 1 else 0],
+        "section_phase": PHASE_NAMES[footfall_phase(lead)],
         "t_end": _num(res.t_end),
         "integration_steps": {"accepted": int(res.n_accepted), "rejected": int(res.n_rejected)},
     }

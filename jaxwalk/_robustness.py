@@ -43,7 +43,7 @@ from ._dynamics import Gates, contact_state
 from ._io import LOG
 from ._report import gait_section
 from ._stepmap import footfall_mode_only
-from ._strategies import DSLF, DSRF, PERIODIC, WALKING
+from ._strategies import PERIODIC, WALKING, footfall_phase
 
 BLOCKS = ("stone", "plateau")
 
@@ -51,7 +51,7 @@ BLOCKS = ("stone", "plateau")
 def _gait_start(cfg):
     """(section state, phase, lead foot, step length, step period) of the gait."""
     y_s, lead, length, period = gait_section(cfg, "robustness needs one")
-    return y_s, DSRF if lead == 1 else DSLF, lead, length, period
+    return y_s, footfall_phase(lead), lead, length, period
 
 
 def _height(h: float) -> str:
@@ -129,7 +129,7 @@ def robustness(cfg, *, resolution: float = 1e-3, per_round: int = 16,
         y_s, phase0, lead, length, period = _gait_start(cfg)
     else:
         y_s, length, period = section
-        y_s, phase0, lead = np.asarray(y_s, float), DSLF, 0
+        y_s, phase0, lead = np.asarray(y_s, float), footfall_phase(0), 0
     model = cfg.model()
     st = model.structure
     n = st.n_q

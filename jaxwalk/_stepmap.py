@@ -142,6 +142,13 @@ def _newton_pass(model, u, opts: RolloutOptions):
     return jax.vmap(newton)(u)
 
 
+def floquet_multipliers(jac) -> np.ndarray:
+    """Eigenvalues of dP/du (`jac (..., n, n)`), largest modulus first along the
+    last axis: the Floquet multipliers of a fixed point."""
+    m = np.linalg.eigvals(np.asarray(jac))
+    return np.take_along_axis(m, np.argsort(-np.abs(m), axis=-1), -1)
+
+
 ROUND_OFF = 1e-12  # |P(u) - u| below this: the fixed point is exact to round-off
 STALL = 1e-9  # below this, a residual that no longer halves sits on the map's floor
 
@@ -187,9 +194,7 @@ def refine(model, opts: RolloutOptions, u0, *, iterations: int = 8, progress=Non
         u, prev = jnp.asarray(nxt), norm
     u = np.asarray(u)
     res = np.stack(norms, axis=1)
-    mult = np.linalg.eigvals(jac)
-    order = np.argsort(-np.abs(mult), axis=1)
-    mult = np.take_along_axis(mult, order, 1)
+    mult = floquet_multipliers(jac)
     # the flow multiplier is the smallest: stability asks the others inside
     stable = np.all(np.abs(mult[:, :-1]) < 1.0, axis=1)
     return {"u": u, "residual": res, "jacobian": jac, "multipliers": mult,
@@ -210,6 +215,18 @@ def walk_to_gait(cfg, needed_for: str):
                           f"({OUTCOME_NAMES[int(walk.outcome)]} after "
                           f"{int(walk.n_steps)} steps); {needed_for}")
     return model, walk
+
+
+def left_footfall(model, walk) -> np.ndarray:
+    """The rollout's last footfall as a left footfall (a right one seen through the
+    mirror) with the hip at x = 0: a start of the step map."""
+    n = int(walk.n_steps)
+    y = np.asarray(walk.section_y[n])
+    if int(walk.section_lead[n]) == 1:
+        y = y[mirror_permutation(model.structure)]
+    y = y.copy()
+    y[0] = 0.0
+    return y
 
 
 def config_fixed_point(cfg, *, iterations: int = 6, progress=None) -> dict:

@@ -40,6 +40,12 @@ from jaxtyping import Array, Bool, Float, Int
 DSLF, LFS, DSRF, RFS = 0, 1, 2, 3
 PHASE_NAMES = ("DSLF", "LFS", "DSRF", "RFS")
 
+
+def footfall_phase(lead) -> int:
+    """The phase that starts at a footfall of foot `lead` (0 = left: DSLF, 1 =
+    right: DSRF), the phase a rollout from that section starts in."""
+    return DSRF if int(lead) == 1 else DSLF
+
 # Outcome codes.
 WALKING, PERIODIC, FELL, TIMEOUT, DIVERGED = 0, 1, 2, 3, 4
 OUTCOME_NAMES = ("walking", "periodic", "fell", "timeout", "diverged")

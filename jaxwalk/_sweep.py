@@ -24,10 +24,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._config import ConfigError, apply_overrides, config_from_dict
-from ._continuation import _left_footfall, resolve_param
+from ._config import ConfigError, apply_overrides, config_from_dict, resolve_param
 from ._report import step_report
 from ._rollout import simulate
+from ._stepmap import left_footfall
 from ._strategies import OUTCOME_NAMES, PERIODIC
 
 COLUMNS = ("value", "outcome", "steps", "speed", "step_length", "step_period", "mcot",
@@ -198,7 +198,7 @@ def _point(cfg, c, v, origin):
           **{h: float(c.params[h]) for h in cfg.walker.headline}}
     if int(walk.outcome) != PERIODIC:
         return pt, None
-    y = _left_footfall(model, walk)
+    y = left_footfall(model, walk)
     rep = step_report(c, y, 0, period_hint=float(walk.gait_period))
     pt.update({key: rep[key] for key in COLUMNS[3:]})
     return pt, y

@@ -510,7 +510,8 @@ def _axis_value(walker: str, name: str, value) -> str:
 def load_cellmap(path) -> CellMapData:
     """Cell-map data from a [`CellMapResult`][jaxwalk.CellMapResult], a results
     folder of `jaxwalk cellmap` or its `results.npz`."""
-    from ._cellmap import CellMapResult
+    from ._cellmap import CellMapResult, read_result_files
+    from ._config import ConfigError
 
     if isinstance(path, CellMapResult):
         cm = path
@@ -518,17 +519,10 @@ def load_cellmap(path) -> CellMapData:
                            cm.gait_id, cm.n_steps, cm.step_speed, len(cm.gaits),
                            _params_title(cm.config),
                            tuple(float(g["speed"]) for g in cm.gaits))
-    p = os.path.join(path, "results.npz") if os.path.isdir(path) else path
-    if not os.path.exists(p):
-        raise PlotError(f"{path}: no such file or folder" if not os.path.isdir(path)
-                        else f"{path}: no results.npz in this folder")
-    if not p.endswith(".npz"):
-        raise PlotError(f"{path}: not a cell map result (a folder of `jaxwalk cellmap` or "
-                        "its results.npz)")
-    data, meta = _read_npz(p)
-    if meta.get("kind") != "jaxwalk.cellmap":
-        raise PlotError(f"{path}: a {meta.get('kind') or 'non-jaxwalk'} file; this plot "
-                        "needs a cell map result")
+    try:
+        meta, data, _ = read_result_files(path, with_summary=False)
+    except ConfigError as e:
+        raise PlotError(str(e)) from None
     axes = list(meta["axes"])
     gid = data["gait_id"]
     n_gaits = int(gid.max()) + 1 if gid.size else 0
@@ -678,7 +672,7 @@ def step_energy_breakdown(cfg, *, save_dt: float = 2e-4):
     from ._energy import n_inputs, source_names, with_energy
     from ._report import gait_section, step_report
     from ._rollout import simulate
-    from ._strategies import DSLF, DSRF
+    from ._strategies import footfall_phase
 
     model = cfg.model()
     y_s, lead, _, period_hint = gait_section(cfg, "the energy plot needs a gait")
@@ -688,8 +682,7 @@ def step_energy_breakdown(cfg, *, save_dt: float = 2e-4):
                                t_max=4 * period, save_dt=save_dt,
                                n_save=int(math.ceil(4 * period / save_dt)) + 2)
     me = with_energy(model)
-    res = jax.device_get(simulate(me, jnp.asarray(y_s), opts,
-                                  DSRF if lead == 1 else DSLF))
+    res = jax.device_get(simulate(me, jnp.asarray(y_s), opts, footfall_phase(lead)))
     tr = res.trajectory
     k = int(tr.count)
     t, cum = np.asarray(tr.t)[:k], np.asarray(tr.energy)[:k]

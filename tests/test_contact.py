@@ -1,4 +1,4 @@
-"""Contact and friction laws against their formulas (spec section 3)."""
+"""Contact and friction laws against their formulas (the study's Hunt-Crossley normal force and regularised Coulomb friction)."""
 
 import jax
 import jax.numpy as jnp

@@ -1,4 +1,4 @@
-"""The kneed walker (spec 4.3): knee stop geometry, the strategies' switch order,
+"""The kneed walker (the study's Example 3): knee stop geometry, the strategies' switch order,
 the knee never hyperextending far, the energy balance of the powered gait, the
 locked-knee limit against the flat-foot walker, and bad input."""
 

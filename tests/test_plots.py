@@ -83,7 +83,7 @@ def test_energy_plot(tmp_path):
     (["plot", "sketch", "configs/compass.toml"], "plot kind 'sketch': unknown"),
     (["plot", "stick", "no/such/file.npz"], "no such file"),
     (["plot", "cellmap", "no/such/folder"], "no such file or folder"),
-    (["plot", "cellmap", "{sim}"], "needs a cell map result"),
+    (["plot", "cellmap", "{sim}"], "a jaxwalk.simulate file, not a cell map result"),
     (["plot", "stick", "{map}/results.npz"], "gait pictures need a config"),
     (["plot", "energy", "{sim}"], "the energy plot needs a config"),
 ])

@@ -1,5 +1,5 @@
 """An independent scipy integration of the compass walker's equations (closed-form
-mass matrix, written here from the spec, not from jaxwalk) matches jaxwalk."""
+mass matrix, written here from the study's equations, not from jaxwalk) matches jaxwalk."""
 
 import jax.numpy as jnp
 import numpy as np

@@ -9,7 +9,7 @@ import pytest
 
 from jaxwalk._cli import main
 
-# Table III of the study (spec 4.1): case -> (b, r_g)
+# Table III of the study (Example 1): case -> (b, r_g)
 CASES = {1: (0.1356, 0.1192), 2: (0.1547, 0.1112), 3: (0.1739, 0.1077),
          4: (0.1930, 0.1067), 5: (0.2122, 0.1091), 6: (0.2313, 0.1146)}
 

@@ -1,5 +1,5 @@
 r"""The passive walker with flat feet and compliant ankles (He & Ren 2019,
-Example 2; spec 4.2).
+Example 2).
 
 Bodies (angles in $q$): 0 = left leg, 1 = right leg, 2 = left foot, 3 = right foot;
 a lumped upper-body mass `m_a` at the hip. Six degrees of freedom (hip x, y and four

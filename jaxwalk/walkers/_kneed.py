@@ -1,5 +1,5 @@
 r"""The level walker with knees, compliant ankles and actuation (He & Ren 2019,
-Example 3; spec 4.3).
+Example 3).
 
 Bodies (angles in $q$): 0 = left thigh, 1 = right thigh, 2 = left shank, 3 = right
 shank, 4 = left foot, 5 = right foot; a lumped upper-body mass `m_a` at the hip.
