@@ -75,7 +75,7 @@ def main():
     import numpy as np
 
     import jaxwalk as jw
-    from jaxwalk._cellmap import grid_states, parse_grid, stderr_progress
+    from jaxwalk._studies._cellmap import grid_states, parse_grid, stderr_progress
 
     log = lambda m: print(m, file=sys.stderr, flush=True)  # noqa: E731
     cfg = jw.load_config(args.config, args.set)

@@ -9,7 +9,7 @@ with the same rtol, atol and largest step, stepped in
 a Python loop with the event strategies applied after every accepted step: ground
 clearance, phases DSLF / LFS / DSRF / RFS with the section located inside the step
 (depth interpolation and the step's dense output), step statistics, the
-periodicity test and failure detection, as documented in `jaxwalk._strategies`.
+periodicity test and failure detection, as documented in `jaxwalk._sim._strategies`.
 It shares no code with jaxwalk; the initial states come from jaxwalk's reduced
 state construction, so that both start every cell from the same full state.
 

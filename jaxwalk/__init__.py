@@ -13,59 +13,59 @@ __version__ = "0.1.0"
 
 # public name -> the module that defines it
 _WHERE = {
-    "BlockRunner": "_batch",
-    "batched_rollout": "_batch",
-    "compile_batched": "_batch",
-    "CellMapResult": "_cellmap",
-    "cellmap": "_cellmap",
+    "BlockRunner": "_sim._batch",
+    "batched_rollout": "_sim._batch",
+    "compile_batched": "_sim._batch",
+    "CellMapResult": "_studies._cellmap",
+    "cellmap": "_studies._cellmap",
     "Config": "_config",
     "ConfigError": "_config",
     "load_config": "_config",
     "make_config": "_config",
-    "ContactLaw": "_contact",
-    "Ground": "_contact",
-    "friction_coefficient": "_contact",
-    "normal_force": "_contact",
-    "arclength_continuation": "_continuation",
-    "study_continuation": "_continuation",
-    "design_problem": "_design",
-    "gradient_design": "_design",
-    "nelder_mead": "_design",
-    "Gates": "_dynamics",
-    "accelerations": "_dynamics",
-    "kinetic_energy": "_dynamics",
-    "mass_matrix": "_dynamics",
-    "potential_energy": "_dynamics",
-    "total_energy": "_dynamics",
-    "vector_field": "_dynamics",
-    "HIP": "_model",
-    "Model": "_model",
-    "ModelBuilder": "_model",
-    "Structure": "_model",
-    "RolloutResult": "_rollout",
-    "Trajectory": "_rollout",
-    "compile_simulate": "_rollout",
-    "rollout": "_rollout",
-    "simulate": "_rollout",
-    "config_fixed_point": "_stepmap",
-    "refine": "_stepmap",
-    "section_map": "_stepmap",
-    "OUTCOME_NAMES": "_strategies",
-    "PHASE_NAMES": "_strategies",
-    "REASON_NAMES": "_strategies",
-    "FailureDetection": "_strategies",
-    "GroundClearance": "_strategies",
-    "Periodicity": "_strategies",
-    "PhaseBookkeeping": "_strategies",
-    "RolloutOptions": "_strategies",
-    "Strategy": "_strategies",
+    "ContactLaw": "_physics._contact",
+    "Ground": "_physics._contact",
+    "friction_coefficient": "_physics._contact",
+    "normal_force": "_physics._contact",
+    "arclength_continuation": "_studies._continuation",
+    "study_continuation": "_studies._continuation",
+    "design_problem": "_studies._design",
+    "gradient_design": "_studies._design",
+    "nelder_mead": "_studies._design",
+    "Gates": "_physics._dynamics",
+    "accelerations": "_physics._dynamics",
+    "kinetic_energy": "_physics._dynamics",
+    "mass_matrix": "_physics._dynamics",
+    "potential_energy": "_physics._dynamics",
+    "total_energy": "_physics._dynamics",
+    "vector_field": "_physics._dynamics",
+    "HIP": "_physics._model",
+    "Model": "_physics._model",
+    "ModelBuilder": "_physics._model",
+    "Structure": "_physics._model",
+    "RolloutResult": "_sim._rollout",
+    "Trajectory": "_sim._rollout",
+    "compile_simulate": "_sim._rollout",
+    "rollout": "_sim._rollout",
+    "simulate": "_sim._rollout",
+    "config_fixed_point": "_studies._stepmap",
+    "refine": "_studies._stepmap",
+    "section_map": "_studies._stepmap",
+    "OUTCOME_NAMES": "_sim._strategies",
+    "PHASE_NAMES": "_sim._strategies",
+    "REASON_NAMES": "_sim._strategies",
+    "FailureDetection": "_sim._strategies",
+    "GroundClearance": "_sim._strategies",
+    "Periodicity": "_sim._strategies",
+    "PhaseBookkeeping": "_sim._strategies",
+    "RolloutOptions": "_sim._strategies",
+    "Strategy": "_sim._strategies",
     "WALKERS": "walkers",
     # the studies
-    "robustness": "_robustness",
-    "sweep": "_sweep",
-    "config_report": "_report",
-    "cellmap_report": "_report",
-    "step_report": "_report",
+    "robustness": "_studies._robustness",
+    "sweep": "_studies._sweep",
+    "config_report": "_studies._report",
+    "cellmap_report": "_studies._report",
+    "step_report": "_studies._report",
     "configure": "_setup",
 }
 
@@ -86,56 +86,56 @@ def __dir__():
 
 
 if TYPE_CHECKING:  # what static tools see: the same names, imported
-    from ._batch import BlockRunner as BlockRunner
-    from ._batch import batched_rollout as batched_rollout
-    from ._batch import compile_batched as compile_batched
-    from ._cellmap import CellMapResult as CellMapResult
-    from ._cellmap import cellmap as cellmap
     from ._config import Config as Config
     from ._config import ConfigError as ConfigError
     from ._config import load_config as load_config
     from ._config import make_config as make_config
-    from ._contact import ContactLaw as ContactLaw
-    from ._contact import Ground as Ground
-    from ._contact import friction_coefficient as friction_coefficient
-    from ._contact import normal_force as normal_force
-    from ._continuation import arclength_continuation as arclength_continuation
-    from ._continuation import study_continuation as study_continuation
-    from ._design import design_problem as design_problem
-    from ._design import gradient_design as gradient_design
-    from ._design import nelder_mead as nelder_mead
-    from ._dynamics import Gates as Gates
-    from ._dynamics import accelerations as accelerations
-    from ._dynamics import kinetic_energy as kinetic_energy
-    from ._dynamics import mass_matrix as mass_matrix
-    from ._dynamics import potential_energy as potential_energy
-    from ._dynamics import total_energy as total_energy
-    from ._dynamics import vector_field as vector_field
-    from ._model import HIP as HIP
-    from ._model import Model as Model
-    from ._model import ModelBuilder as ModelBuilder
-    from ._model import Structure as Structure
-    from ._report import cellmap_report as cellmap_report
-    from ._report import config_report as config_report
-    from ._report import step_report as step_report
-    from ._robustness import robustness as robustness
-    from ._rollout import RolloutResult as RolloutResult
-    from ._rollout import Trajectory as Trajectory
-    from ._rollout import compile_simulate as compile_simulate
-    from ._rollout import rollout as rollout
-    from ._rollout import simulate as simulate
+    from ._physics._contact import ContactLaw as ContactLaw
+    from ._physics._contact import Ground as Ground
+    from ._physics._contact import friction_coefficient as friction_coefficient
+    from ._physics._contact import normal_force as normal_force
+    from ._physics._dynamics import Gates as Gates
+    from ._physics._dynamics import accelerations as accelerations
+    from ._physics._dynamics import kinetic_energy as kinetic_energy
+    from ._physics._dynamics import mass_matrix as mass_matrix
+    from ._physics._dynamics import potential_energy as potential_energy
+    from ._physics._dynamics import total_energy as total_energy
+    from ._physics._dynamics import vector_field as vector_field
+    from ._physics._model import HIP as HIP
+    from ._physics._model import Model as Model
+    from ._physics._model import ModelBuilder as ModelBuilder
+    from ._physics._model import Structure as Structure
     from ._setup import configure as configure
-    from ._stepmap import config_fixed_point as config_fixed_point
-    from ._stepmap import refine as refine
-    from ._stepmap import section_map as section_map
-    from ._strategies import OUTCOME_NAMES as OUTCOME_NAMES
-    from ._strategies import PHASE_NAMES as PHASE_NAMES
-    from ._strategies import REASON_NAMES as REASON_NAMES
-    from ._strategies import FailureDetection as FailureDetection
-    from ._strategies import GroundClearance as GroundClearance
-    from ._strategies import Periodicity as Periodicity
-    from ._strategies import PhaseBookkeeping as PhaseBookkeeping
-    from ._strategies import RolloutOptions as RolloutOptions
-    from ._strategies import Strategy as Strategy
-    from ._sweep import sweep as sweep
+    from ._sim._batch import BlockRunner as BlockRunner
+    from ._sim._batch import batched_rollout as batched_rollout
+    from ._sim._batch import compile_batched as compile_batched
+    from ._sim._rollout import RolloutResult as RolloutResult
+    from ._sim._rollout import Trajectory as Trajectory
+    from ._sim._rollout import compile_simulate as compile_simulate
+    from ._sim._rollout import rollout as rollout
+    from ._sim._rollout import simulate as simulate
+    from ._sim._strategies import OUTCOME_NAMES as OUTCOME_NAMES
+    from ._sim._strategies import PHASE_NAMES as PHASE_NAMES
+    from ._sim._strategies import REASON_NAMES as REASON_NAMES
+    from ._sim._strategies import FailureDetection as FailureDetection
+    from ._sim._strategies import GroundClearance as GroundClearance
+    from ._sim._strategies import Periodicity as Periodicity
+    from ._sim._strategies import PhaseBookkeeping as PhaseBookkeeping
+    from ._sim._strategies import RolloutOptions as RolloutOptions
+    from ._sim._strategies import Strategy as Strategy
+    from ._studies._cellmap import CellMapResult as CellMapResult
+    from ._studies._cellmap import cellmap as cellmap
+    from ._studies._continuation import arclength_continuation as arclength_continuation
+    from ._studies._continuation import study_continuation as study_continuation
+    from ._studies._design import design_problem as design_problem
+    from ._studies._design import gradient_design as gradient_design
+    from ._studies._design import nelder_mead as nelder_mead
+    from ._studies._report import cellmap_report as cellmap_report
+    from ._studies._report import config_report as config_report
+    from ._studies._report import step_report as step_report
+    from ._studies._robustness import robustness as robustness
+    from ._studies._stepmap import config_fixed_point as config_fixed_point
+    from ._studies._stepmap import refine as refine
+    from ._studies._stepmap import section_map as section_map
+    from ._studies._sweep import sweep as sweep
     from .walkers import WALKERS as WALKERS

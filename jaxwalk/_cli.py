@@ -42,7 +42,7 @@ def cmd_simulate(args) -> int:
 
     from . import _io
     from ._config import load_config
-    from ._rollout import compile_simulate
+    from ._sim._rollout import compile_simulate
 
     cfg = load_config(args.config, args.set)
     if args.out:
@@ -58,7 +58,7 @@ def cmd_simulate(args) -> int:
     t0 = time.perf_counter()
     res = jax.block_until_ready(run(model, y0, cfg.options))
     wall_s = time.perf_counter() - t0
-    from ._report import result_summary
+    from ._studies._report import result_summary
 
     summary = result_summary(cfg, res)
     summary["wall_s"] = wall_s
@@ -113,7 +113,7 @@ def _run_config(args, command):
     import os
 
     from ._config import ConfigError, apply_overrides, config_from_dict, load_config
-    from ._runs import MANIFEST, read_manifest
+    from ._runs._folder import MANIFEST, read_manifest
 
     if args.resume:
         if args.out and os.path.abspath(args.out) != os.path.abspath(args.resume):
@@ -139,8 +139,8 @@ def _run_config(args, command):
 
 def _open_run(args, command, cfg, out, options):
     """The checked RunFolder of this run, its manifest written (by process 0)."""
-    from . import _distributed as dist
-    from ._runs import RunFolder
+    from ._runs import _distributed as dist
+    from ._runs._folder import RunFolder
 
     run = RunFolder(out, command, cfg.raw, options)
     if args.resume:
@@ -181,8 +181,8 @@ def _print_cellmap(summary, as_json) -> None:
 def cmd_cellmap(args) -> int:
     import os
 
-    from . import _distributed as dist
-    from ._cellmap import (
+    from ._runs import _distributed as dist
+    from ._studies._cellmap import (
         RESULTS_NPZ,
         SUMMARY_JSON,
         cellmap,
@@ -194,7 +194,7 @@ def cmd_cellmap(args) -> int:
     cfg, out = _run_config(args, "cellmap")
     axes = parse_grid(cfg)  # grid errors before any work
     if args.format == "netcdf":
-        from ._cellmap import netcdf_available
+        from ._studies._cellmap import netcdf_available
 
         missing = netcdf_available()
         if missing:
@@ -319,11 +319,11 @@ def cmd_report(args) -> int:
     import os
 
     from ._config import ConfigError, load_config, resolve_path
-    from ._report import cellmap_report, config_report, format_report
+    from ._studies._report import cellmap_report, config_report, format_report
 
     src = args.config
     if os.path.isdir(src) or src.endswith(".npz"):
-        from ._cellmap import load_result
+        from ._studies._cellmap import load_result
 
         cfg, _, summary = load_result(src, args.set)
         gaits = summary["gaits"]
@@ -354,13 +354,13 @@ def cmd_refine(args) -> int:
     import os
 
     from ._config import ConfigError, load_config, resolve_path
-    from ._stepmap import cellmap_fixed_points, config_fixed_point
+    from ._studies._stepmap import cellmap_fixed_points, config_fixed_point
 
     if not 1 <= args.iterations <= 50:
         raise ConfigError(f"--iterations = {args.iterations}: must be in 1..50")
     src = args.config
     if os.path.isdir(src) or src.endswith(".npz"):
-        from ._cellmap import load_result
+        from ._studies._cellmap import load_result
 
         cfg, arrays, _ = load_result(src, args.set)
         _log(f"{cfg.walker.name}: Newton on the step map from every periodic cell at "
@@ -399,7 +399,7 @@ def cmd_refine(args) -> int:
 
 def cmd_robustness(args) -> int:
     from ._config import load_config, resolve_path
-    from ._robustness import robustness
+    from ._studies._robustness import robustness
 
     cfg = load_config(resolve_path(args.config), args.set)
     _log(f"{cfg.walker.name}: walking to the gait, then bisecting step heights ...")
@@ -439,7 +439,7 @@ def cmd_continue(args) -> int:
     import os
 
     from ._config import load_config, resolve_path
-    from ._continuation import (
+    from ._studies._continuation import (
         arclength_continuation,
         parameter_target,
         save_branch,
@@ -472,7 +472,7 @@ def cmd_continue(args) -> int:
 
 def print_branch(r: dict) -> None:
     """The table of a continuation result (see `jaxwalk continue`)."""
-    from ._continuation import branch_table
+    from ._studies._continuation import branch_table
 
     name = r["param"]
     print(f"walker: {r['walker']}   {name}: {r['start']:g} -> {r['to']:g}   "
@@ -501,7 +501,12 @@ def cmd_optimize(args) -> int:
 
     from . import _io
     from ._config import load_config, resolve_path
-    from ._design import design_problem, gradient_design, nelder_mead, save_design
+    from ._studies._design import (
+        design_problem,
+        gradient_design,
+        nelder_mead,
+        save_design,
+    )
 
     cfg = load_config(resolve_path(args.config), args.set)
     prob = design_problem(cfg)  # bad input before any work
@@ -541,8 +546,8 @@ def cmd_optimize(args) -> int:
 def cmd_sweep(args) -> int:
     import os
 
-    from . import _distributed as dist
-    from ._sweep import save_sweep, sweep, sweep_points
+    from ._runs import _distributed as dist
+    from ._studies._sweep import save_sweep, sweep, sweep_points
 
     cfg, out = _run_config(args, "sweep")
     name, values, start, _ = sweep_points(cfg)  # bad input before any work
@@ -810,7 +815,7 @@ def _join(args) -> int:
     JAX work); returns 0, or the exit status of a failure (printed)."""
     import os
 
-    from . import _distributed as dist
+    from ._runs import _distributed as dist
 
     if not hasattr(args, "coordinator"):
         return 0  # a single-process command
@@ -846,9 +851,9 @@ def main(argv=None) -> int:
     import jax
 
     jax.devices()
-    from . import _distributed as dist
     from ._config import ConfigError
     from ._io import INTERRUPT
+    from ._runs import _distributed as dist
 
     INTERRUPT.clear()
     previous = None

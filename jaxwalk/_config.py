@@ -26,7 +26,7 @@ import os
 import tomllib
 from typing import Any
 
-from ._strategies import PERIODICITY_PER, RolloutOptions
+from ._sim._strategies import PERIODICITY_PER, RolloutOptions
 from .walkers import WALKERS
 from .walkers._base import (
     CONTACT_PARAMS,

@@ -108,8 +108,8 @@ def gait_record(cfg, *, save_dt: float | None = None, progress=None) -> GaitReco
     decided (or `t_max`)."""
     import jax
 
-    from ._report import result_summary
-    from ._rollout import simulate
+    from ._sim._rollout import simulate
+    from ._studies._report import result_summary
 
     opts = cfg.options
     dt = float(save_dt or opts.save_dt)
@@ -205,8 +205,8 @@ class _Skeleton:
     def __init__(self, model):
         import jax
 
-        from ._dynamics import Kinematics
-        from ._model import HIP
+        from ._physics._dynamics import Kinematics
+        from ._physics._model import HIP
 
         st = model.structure
         self.model = model
@@ -407,7 +407,7 @@ def _foot_forces(rec: GaitRecord, sel):
     import jax
     import jax.numpy as jnp
 
-    from ._dynamics import Gates, contact_state, foot_sums
+    from ._physics._dynamics import Gates, contact_state, foot_sums
 
     model = rec.model
     st = model.structure
@@ -510,8 +510,8 @@ def _axis_value(walker: str, name: str, value) -> str:
 def load_cellmap(path) -> CellMapData:
     """Cell-map data from a [`CellMapResult`][jaxwalk.CellMapResult], a results
     folder of `jaxwalk cellmap` or its `results.npz`."""
-    from ._cellmap import CellMapResult, read_result_files
     from ._config import ConfigError
+    from ._studies._cellmap import CellMapResult, read_result_files
 
     if isinstance(path, CellMapResult):
         cm = path
@@ -551,7 +551,7 @@ def cellmap_image(cm, out: str, *, by: str = "outcome") -> str:
     from matplotlib.colors import ListedColormap
     from matplotlib.patches import Patch
 
-    from ._strategies import OUTCOME_NAMES
+    from ._sim._strategies import OUTCOME_NAMES
 
     if by not in ("outcome", "gait"):
         raise PlotError(f"by = {by!r}: allowed: outcome, gait")
@@ -663,16 +663,16 @@ def step_energy_breakdown(cfg, *, save_dt: float = 2e-4):
     """Cumulative loss by source over one periodic step of the gait that the
     config's initial state walks into: `({source: (t, joules)}, report)`.
 
-    The curves are the accounting's cumulative energies (see `jaxwalk._energy`)
+    The curves are the accounting's cumulative energies (see `jaxwalk._sim._energy`)
     sampled every `save_dt` seconds and at the end of the step, so they end at the
     report's totals."""
     import jax
     import jax.numpy as jnp
 
-    from ._energy import n_inputs, source_names, with_energy
-    from ._report import gait_section, step_report
-    from ._rollout import simulate
-    from ._strategies import footfall_phase
+    from ._sim._energy import n_inputs, source_names, with_energy
+    from ._sim._rollout import simulate
+    from ._sim._strategies import footfall_phase
+    from ._studies._report import gait_section, step_report
 
     model = cfg.model()
     y_s, lead, _, period_hint = gait_section(cfg, "the energy plot needs a gait")

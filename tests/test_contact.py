@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from jaxwalk import ContactLaw, friction_coefficient, normal_force
-from jaxwalk._contact import Ground
+from jaxwalk._physics._contact import Ground
 
 
 def law(**kw):

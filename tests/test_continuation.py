@@ -11,7 +11,7 @@ import pytest
 import jaxwalk as jw
 from jaxwalk._cli import main, print_branch
 from jaxwalk._config import load_config
-from jaxwalk._continuation import save_branch
+from jaxwalk._studies._continuation import save_branch
 
 TARGET = 2.6  # deg: the compass config's slope is 2.05
 

@@ -8,7 +8,7 @@ import pytest
 
 from jaxwalk._cli import main
 from jaxwalk._config import load_config
-from jaxwalk._design import design_problem
+from jaxwalk._studies._design import design_problem
 
 SLOPE = 2.6  # deg: the compass config's [optimize] targets are its gait there
 

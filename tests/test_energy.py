@@ -10,8 +10,8 @@ import pytest
 
 from jaxwalk._cli import main
 from jaxwalk._config import load_config
-from jaxwalk._energy import powers, source_names
-from jaxwalk._report import config_report
+from jaxwalk._sim._energy import powers, source_names
+from jaxwalk._studies._report import config_report
 
 
 @pytest.fixture(scope="module", params=["compass", "flatfoot"])
@@ -54,7 +54,7 @@ def test_powers_against_hand_formulas():
     # Compass at a state with one foot in contact, sliding: gravity power
     # m g . v summed by hand, friction |F_t v_t|, contact damping
     # c_c delta^1.5 delta_dot^2 (F_n > 0) from the contact law's own quantities.
-    from jaxwalk._dynamics import Gates, contact_state
+    from jaxwalk._physics._dynamics import Gates, contact_state
 
     cfg = load_config("configs/compass.toml", ["contact.smooth_depth=0",
                                                "contact.smooth_rate=0"])

@@ -12,9 +12,9 @@ import pytest
 import jaxwalk as jw
 from jaxwalk._cli import main
 from jaxwalk._config import load_config
-from jaxwalk._dynamics import Kinematics, stop_elastic, stop_state
-from jaxwalk._report import config_report
-from jaxwalk._strategies import DSRF, LFS, RFS
+from jaxwalk._physics._dynamics import Kinematics, stop_elastic, stop_state
+from jaxwalk._sim._strategies import DSRF, LFS, RFS
+from jaxwalk._studies._report import config_report
 from jaxwalk.walkers._kneed import lock_equilibrium
 
 WALK = "configs/kneed_walking.toml"  # on its gait; periodicity.eps = 5e-4 (see there)
@@ -191,7 +191,7 @@ def test_hip_law_reads_the_angle_it_is_set_to(reading):
     # further along the shank), or the thighs' angles; the torque is the study's
     # eq. 12, max(-k_h (theta - theta_h0), 0), on the swing thigh, its reaction
     # on the stance thigh. Both legs bent differently so the readings differ.
-    from jaxwalk._dynamics import Gates, actuator_angles, actuator_torques
+    from jaxwalk._physics._dynamics import Gates, actuator_angles, actuator_torques
 
     cfg = load_config("configs/kneed.toml", [f"strategies.hip_angle='{reading}'"])
     model, p = cfg.model(), cfg.params

@@ -1,9 +1,9 @@
 """The package's layers import downward only.
 
-Layers, lowest first: utilities (logging, file writing, set-up), physics, simulation
-(solvers, strategies, rollouts), walkers, config, runs (result folders, several
-processes), studies (step map, cell map, continuation, design, sweep, robustness,
-report), plots, the command line. A module may import its own layer or any below;
+Layers, lowest first: utilities (logging, file writing, set-up), physics
+(`_physics/`), simulation (`_sim/`: solvers, strategies, rollouts), walkers, config,
+runs (`_runs/`: result folders, several processes), studies (`_studies/`: step map,
+cell map, continuation, design, sweep, robustness, report), plots, the command line. A module may import its own layer or any below;
 a study never draws and nothing below the command line reads it. Every import of a
 jaxwalk module counts, function-local ones included (they are how a cycle hides).
 """
@@ -20,14 +20,12 @@ ROOT = pathlib.Path(__file__).resolve().parents[1] / "jaxwalk"
 
 LAYERS = [
     ("utilities", ["_io", "_setup"]),
-    ("physics", ["_smooth", "_linalg", "_contact", "_model", "_dynamics"]),
-    ("simulation", ["_energy", "_solvers", "_strategies", "_actuation", "_rollout",
-                    "_batch"]),
+    ("physics", ["_physics"]),
+    ("simulation", ["_sim"]),
     ("walkers", ["walkers"]),
     ("config", ["_config"]),
-    ("runs", ["_runs", "_distributed"]),
-    ("studies", ["_stepmap", "_continuation", "_design", "_robustness", "_report",
-                 "_sweep", "_cellmap"]),
+    ("runs", ["_runs"]),
+    ("studies", ["_studies"]),
     ("plots", ["plots"]),
     ("command line", ["_cli", "__main__"]),
     # the package namespace: its lazy table names every layer's public names and
@@ -106,8 +104,9 @@ def test_the_check_sees_an_upward_import(tmp_path, monkeypatch):
     # the check itself: a physics module importing the command line is caught
     pkg = tmp_path / "jaxwalk"
     pkg.mkdir()
-    (pkg / "_contact.py").write_text("def f():\n    from ._cli import main\n")
+    (pkg / "_physics").mkdir()
+    (pkg / "_physics" / "_contact.py").write_text("def f():\n    from .._cli import main\n")
     (pkg / "_cli.py").write_text("")
     monkeypatch.setattr(sys.modules[__name__], "ROOT", pkg)
     found = [(a, b) for a, b, _, _ in _imports()]
-    assert ("_contact", "_cli") in found
+    assert ("_physics", "_cli") in found

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from jaxwalk._config import ConfigError, load_config
-from jaxwalk._report import config_report
-from jaxwalk._strategies import cycle_stats, periodicity_test
+from jaxwalk._sim._strategies import cycle_stats, periodicity_test
+from jaxwalk._studies._report import config_report
 
 CYCLE = ["periodicity.per='cycle'"]
 

@@ -10,13 +10,13 @@ import pytest
 
 import jaxwalk as jw
 from jaxwalk._cli import main
-from jaxwalk._robustness import _gait_start
+from jaxwalk._studies._robustness import _gait_start
 
 
 def _landing_x(model, y, lead):
     """Mean slope x of the landing foot's contact points at a section state
     (written here from the contact geometry, apart from the code under test)."""
-    from jaxwalk._dynamics import contact_state
+    from jaxwalk._physics._dynamics import contact_state
 
     st = model.structure
     n = st.n_q
@@ -96,7 +96,7 @@ def test_zero_height_stone_leaves_the_gait_unchanged():
 def test_stone_property_on_constructed_footfalls():
     # What robustness checks at each end of a stone's bracket (and refuses the
     # bracket when it fails): the first footfall on the stone, the next past it.
-    from jaxwalk._robustness import stone_holds
+    from jaxwalk._studies._robustness import stone_holds
 
     fx = np.full((3, 4, 1), np.nan)
     fx[0, 1], fx[0, 2] = 0.5, 1.5     # on the stone [0.3, 1.0], then past it

@@ -10,7 +10,7 @@ import pytest
 
 import jaxwalk as jw
 from jaxwalk._config import load_config
-from jaxwalk._strategies import DSLF, DSRF, LFS, RFS
+from jaxwalk._sim._strategies import DSLF, DSRF, LFS, RFS
 
 FIELDS = ("outcome", "reason", "n_steps", "step_length", "step_period", "step_speed",
           "section_t", "section_y", "t_end", "y_end")

@@ -9,8 +9,8 @@ import pytest
 from helpers import compass_params, gates
 
 import jaxwalk as jw
-from jaxwalk._linalg import materialize
-from jaxwalk._solvers import Unrolled
+from jaxwalk._physics._linalg import materialize
+from jaxwalk._sim._solvers import Unrolled
 from jaxwalk.walkers import _compass as compass
 
 

@@ -11,8 +11,9 @@ import pytest
 import jaxwalk as jw
 from jaxwalk._cli import main
 from jaxwalk._config import load_config
-from jaxwalk._dynamics import contact_state, foot_max
-from jaxwalk._stepmap import (
+from jaxwalk._physics._dynamics import contact_state, foot_max
+from jaxwalk._sim._strategies import FELL, PERIODIC
+from jaxwalk._studies._stepmap import (
     _settled,
     cellmap_fixed_points,
     mirror_permutation,
@@ -20,7 +21,6 @@ from jaxwalk._stepmap import (
     section_map,
     step_options,
 )
-from jaxwalk._strategies import FELL, PERIODIC
 
 
 @pytest.fixture(scope="module")

@@ -99,7 +99,7 @@ def test_study_configs_build_on_their_walker(tmp_path):
 
 def test_follow_sets_the_offset_parameter():
     from jaxwalk._config import load_config
-    from jaxwalk._sweep import sweep_points
+    from jaxwalk._studies._sweep import sweep_points
 
     _, values, _, cfgs = sweep_points(load_config("configs/flatfoot_friction.toml"))
     assert [c.params["mu_s"] for c in cfgs] == values
@@ -132,7 +132,7 @@ def test_redesign_sweep(tmp_path, capsys):
 def test_length_exponent_closed_form_and_redesign():
     """l = c v^a exactly gives a back; speeds within 1 % (a redesign sweep holds
     the speed) or fewer than 3 gaits give no fit."""
-    from jaxwalk._sweep import length_exponent
+    from jaxwalk._studies._sweep import length_exponent
 
     gaits = [{"speed": v, "step_length": 0.3 * v**0.42} for v in (0.5, 0.8, 1.1, 1.4)]
     assert length_exponent(gaits) == pytest.approx(0.42, rel=1e-12)

@@ -7,7 +7,7 @@ from collections.abc import Callable
 
 import jax.numpy as jnp
 
-from .._contact import ContactLaw, Ground
+from .._physics._contact import ContactLaw, Ground
 
 
 @dataclasses.dataclass(frozen=True)

@@ -25,8 +25,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from .._model import HIP, ModelBuilder
-from .._strategies import default_strategies
+from .._physics._model import HIP, ModelBuilder
+from .._sim._strategies import default_strategies
 from ._base import (
     Param,
     Walker,

@@ -25,16 +25,16 @@ Eight degrees of freedom (hip x, y and six absolute angles), a state of dimensio
   damping-to-stiffness ratio as the foot contact.
 - **Knee lock**: $M_k = c_{k1} e^{-c_{k2}\theta_k}$, extending the knee (an
   actuator with law `exp_lock` on the thigh-shank pair), switched by
-  [`KneeLock`][jaxwalk._actuation.KneeLock]. It is strongest at the straight knee
+  [`KneeLock`][jaxwalk._sim._actuation.KneeLock]. It is strongest at the straight knee
   and fades as the knee flexes; past straight it grows, which the stop must hold:
   the config check asks that an equilibrium of lock and stop exists.
 - **Ankle**: spring-damper as the flat-foot walker (equilibrium `theta_a0_deg`,
   $c_a = \sqrt{J_{fa} k_a}$), on the shank-foot pair; plus the push-off torque
   `tau_a` (plantarflexing: it turns the shank forward and the toe down), switched
-  by [`AnkleActuation`][jaxwalk._actuation.AnkleActuation].
+  by [`AnkleActuation`][jaxwalk._sim._actuation.AnkleActuation].
 - **Hip**: per leg a torque $M_h = \max(-k_h(\theta - \theta_{h0}), 0)$ on the
   swing thigh, the reaction on the stance thigh; switched by
-  [`HipActuation`][jaxwalk._actuation.HipActuation]. The study (its eq. 12) reads
+  [`HipActuation`][jaxwalk._sim._actuation.HipActuation]. The study (its eq. 12) reads
   $\theta$ as "the relative angle between swing leg to supporting leg": with
   `strategies.hip_angle = "legs"` (the default) it is the angle between the two
   leg lines, hip to ankle, which trails the swing thigh while its knee is bent;
@@ -56,9 +56,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._actuation import AnkleActuation, HipActuation, KneeLock
-from .._model import HIP, ModelBuilder
-from .._strategies import (
+from .._physics._model import HIP, ModelBuilder
+from .._sim._actuation import AnkleActuation, HipActuation, KneeLock
+from .._sim._strategies import (
     FailureDetection,
     GroundClearance,
     Periodicity,

@@ -14,7 +14,7 @@ periodicity):
   of the same compiled program (the parameter is a traced value).
 - **Pseudo-arclength continuation** ([`arclength_continuation`][]): the branch of
   fixed points $F(u, w) = P(u; \lambda(w)) - u = 0$ of the step map of
-  [`jaxwalk._stepmap`][], $\lambda = \lambda_0 + (\lambda_{dst} - \lambda_0)\, w$
+  [`jaxwalk._studies._stepmap`][], $\lambda = \lambda_0 + (\lambda_{dst} - \lambda_0)\, w$
   (so that the target is $w = 1$), followed as a curve in $(u, w)$: the predictor
   steps by `ds` along the tangent $t$ (the null vector of $\partial F / \partial
   (u, w)$, oriented as the previous one), the corrector runs Newton's method on
@@ -40,8 +40,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._config import ConfigError, check_values, resolve_param
-from ._rollout import rollout, simulate
+from .._config import ConfigError, check_values, resolve_param
+from .._sim._rollout import rollout, simulate
+from .._sim._strategies import DSLF, OUTCOME_NAMES, PERIODIC
 from ._stepmap import (
     floquet_multipliers,
     footfall_mode_only,
@@ -50,7 +51,6 @@ from ._stepmap import (
     step_options,
     walk_to_gait,
 )
-from ._strategies import DSLF, OUTCOME_NAMES, PERIODIC
 
 # The study's sensitivities for the flat-foot walker (the study's continuation step; the slope in
 # degrees). Parameters without a listed value get 10 / |x0|: a 10 % change of the
@@ -429,7 +429,7 @@ def save_branch(result: dict, stem: str) -> list[str]:
     parameter's column named after it) and `stem.json` (the whole result),
     each whole or not at all; returns the paths (the picture is
     `jaxwalk.plots.branch`'s)."""
-    from . import _io
+    from .. import _io
 
     _io.write_csv(stem + ".csv",
                   [result["param"] if c == "param" else c for c in COLUMNS],

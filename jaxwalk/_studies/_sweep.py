@@ -9,7 +9,7 @@ value solved so far (`start = "nearest"`, the default: the study's nearest known
 solution, the config's initial state for the first value), from the previous
 value's gait (`start = "previous"`), or from the config's own initial state
 (`start = "config"`); a
-periodic gait gets the report of one step ([`jaxwalk._report.step_report`][]:
+periodic gait gets the report of one step ([`jaxwalk._studies._report.step_report`][]:
 speed, step, mCOT from the energy accounting, Froude number, double support).
 For powered walkers the fit of step length against speed, l ~ v^a, is reported
 (the study compares gaits whose step length scales as v^0.42).
@@ -24,11 +24,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._config import ConfigError, apply_overrides, config_from_dict, resolve_param
+from .._config import ConfigError, apply_overrides, config_from_dict, resolve_param
+from .._sim._rollout import simulate
+from .._sim._strategies import OUTCOME_NAMES, PERIODIC
 from ._report import step_report
-from ._rollout import simulate
 from ._stepmap import left_footfall
-from ._strategies import OUTCOME_NAMES, PERIODIC
 
 COLUMNS = ("value", "outcome", "steps", "speed", "step_length", "step_period", "mcot",
            "mcot_expected", "froude", "double_support")
@@ -63,7 +63,7 @@ def sweep_points(cfg):
         if full in prob.names:
             raise ConfigError(f"sweep.param = {full}: also an optimize variable; sweep "
                               "a parameter the design does not set")
-    from . import _distributed
+    from .._runs import _distributed
 
     if _distributed.process_count() > 1 and start != "config":
         raise ConfigError(f"sweep.start = {start!r} chains each value to the gaits solved "
@@ -104,11 +104,11 @@ def sweep(cfg, *, progress=None, run=None, resume=False) -> dict:
     (the fitted a of l ~ v^a over the gaits, None with fewer than 3 or speeds
     within 1 % of each other) and `wall_s`.
 
-    With `run` (a [`jaxwalk._runs.RunFolder`][]) every finished value is
+    With `run` (a [`jaxwalk._runs._folder.RunFolder`][]) every finished value is
     checkpointed; with `resume` the values finished before are taken from there.
     In a multi-process run the values are dealt out over the processes (only with
     `start = "config"`: the other starts chain each value to those before it)."""
-    from . import _distributed
+    from .._runs import _distributed
 
     name, values, start, cfgs = sweep_points(cfg)
     sw_redesign = bool(cfg.extra.get("sweep", {}).get("redesign"))
@@ -170,7 +170,7 @@ def sweep(cfg, *, progress=None, run=None, resume=False) -> dict:
                if sw_redesign else COLUMNS)
     return {"walker": cfg.walker.name, "param": name, "start": start, "points": points,
             "length_exponent": exponent, "redesign": sw_redesign, "columns": list(columns),
-            # the block of the step-up / step-down columns (jaxwalk._robustness)
+            # the block of the step-up / step-down columns (jaxwalk._studies._robustness)
             "block": "stone" if sw_redesign else None,
             "wall_s": time.perf_counter() - t0}
 
@@ -264,7 +264,7 @@ def _restore(run, n, progress) -> dict:
 def save_sweep(result: dict, stem: str) -> list[str]:
     """Write a sweep as `stem.csv` (one row per value) and `stem.json`, each whole
     or not at all; returns the paths (the picture is `jaxwalk.plots.sweep`'s)."""
-    from . import _io
+    from .. import _io
 
     columns = list(result.get("columns") or COLUMNS)
     extra = []

@@ -36,8 +36,8 @@ import dataclasses
 import equinox as eqx
 import jax.numpy as jnp
 
-from ._contact import contact_elastic_energy
-from ._dynamics import (
+from .._physics._contact import contact_elastic_energy
+from .._physics._dynamics import (
     Gates,
     Kinematics,
     _contacts,
@@ -48,8 +48,8 @@ from ._dynamics import (
     stop_elastic,
     stop_state,
 )
-from ._model import Model
-from ._smooth import smooth_relu
+from .._physics._model import Model
+from .._physics._smooth import smooth_relu
 from ._strategies import Strategy
 
 

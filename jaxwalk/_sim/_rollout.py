@@ -7,7 +7,7 @@ cell never raises: it ends with an outcome code.
 
 The loop is two-level. The inner loop ([`advance`][]) takes up to `opts.chunk`
 integration steps and carries only small state (the ODE state, solver and
-controller state, the [`Switches`][jaxwalk._strategies.Switches]); sections found
+controller state, the [`Switches`][jaxwalk._sim._strategies.Switches]); sections found
 meanwhile wait in the switches' pending slots. Between chunks the pending sections
 are copied into the per-step record, so the large record arrays are touched once a
 chunk, not once a step. `init_state` / `advance` / `finalize` are public so that a
@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
-from ._dynamics import (
+from .._physics._dynamics import (
     Gates,
     contact_state,
     foot_max,
@@ -30,7 +30,7 @@ from ._dynamics import (
     guard_points,
     vector_field,
 )
-from ._model import Model
+from .._physics._model import Model
 from ._solvers import Unrolled
 from ._strategies import (
     DIVERGED,

@@ -1,6 +1,6 @@
 r"""Event strategies of a powered walker with knees (the study's Example 3): knee locking, ankle
 push-off and hip actuation, as rules of the general strategy mechanism (see
-`jaxwalk._strategies`). They read the walker's elements by index (set by the walker
+`jaxwalk._sim._strategies`). They read the walker's elements by index (set by the walker
 that uses them) and switch actuator gates; each gate change makes the force law
 jump, so the solver re-evaluates its first stage after it.
 
@@ -31,7 +31,7 @@ import dataclasses
 import equinox as eqx
 import jax.numpy as jnp
 
-from ._dynamics import Kinematics, _pair_angles, stop_state
+from .._physics._dynamics import Kinematics, _pair_angles, stop_state
 from ._strategies import DSRF, LFS, RFS, Strategy
 
 _SINGLE_OF = (LFS, RFS)  # single-support phase of foot i

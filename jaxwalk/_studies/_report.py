@@ -3,7 +3,7 @@ the energy balance of one periodic step by source (`jaxwalk report`).
 
 A gait is given by a Poincare section state (the start of a double support). The
 report rolls out one step (with `periodicity.per = "cycle"`: one gait cycle of two
-footfalls, every figure below the cycle's) from it with [`EnergyAccounting`][jaxwalk._energy.
+footfalls, every figure below the cycle's) from it with [`EnergyAccounting`][jaxwalk._sim._energy.
 EnergyAccounting] and reads:
 
 - `speed`, `step_length`, `step_period` of that step;
@@ -36,11 +36,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._config import ConfigError
-from ._dynamics import Gates
-from ._energy import n_inputs, source_names, stored_energy, with_energy
-from ._rollout import simulate
-from ._strategies import OUTCOME_NAMES, PHASE_NAMES, footfall_phase
+from .._config import ConfigError
+from .._physics._dynamics import Gates
+from .._sim._energy import n_inputs, source_names, stored_energy, with_energy
+from .._sim._rollout import simulate
+from .._sim._strategies import OUTCOME_NAMES, PHASE_NAMES, footfall_phase
 
 
 def step_report(cfg, section_state, lead: int = 0, *, period_hint: float | None = None):
@@ -139,7 +139,7 @@ def loss_groups(st, losses, total) -> dict:
 def gait_section(cfg, needed_for: str):
     """(section state, lead foot, step length, step period) of the periodic gait
     that the config's initial state walks into; a ConfigError naming what it was
-    `needed_for` when it reaches none (as [`walk_to_gait`][jaxwalk._stepmap.
+    `needed_for` when it reaches none (as [`walk_to_gait`][jaxwalk._studies._stepmap.
     walk_to_gait])."""
     from ._stepmap import walk_to_gait
 
@@ -204,7 +204,7 @@ def _num(x):
 
 def result_summary(cfg, res) -> dict:
     """The JSON-ready summary of one rollout (see `jaxwalk simulate --json`)."""
-    from ._strategies import REASON_NAMES
+    from .._sim._strategies import REASON_NAMES
 
     n = int(res.n_steps)
     steps = [

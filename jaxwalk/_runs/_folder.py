@@ -27,8 +27,8 @@ import time
 
 import numpy as np
 
-from . import _io
-from ._config import ConfigError
+from .. import _io
+from .._config import ConfigError
 
 MANIFEST = "run.json"
 KIND = "jaxwalk.run"

@@ -34,12 +34,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import _io
-from ._batch import BlockRunner, round_block
-from ._config import CELLMAP_KEYS, Config, ConfigError
-from ._rollout import finalize, running
-from ._stepmap import mirror_permutation
-from ._strategies import (
+from .. import _io
+from .._config import CELLMAP_KEYS, Config, ConfigError
+from .._sim._batch import BlockRunner, round_block
+from .._sim._rollout import finalize, running
+from .._sim._strategies import (
     OUTCOME_NAMES,
     PERIODIC,
     PHASE_NAMES,
@@ -50,6 +49,7 @@ from ._strategies import (
     RolloutOptions,
     footfall_phase,
 )
+from ._stepmap import mirror_permutation
 
 # The results folder: per-cell arrays and the summary
 RESULTS_NPZ = "results.npz"
@@ -126,7 +126,7 @@ def _finalize_all(states, opts: RolloutOptions):
 
 
 def _running(states, opts: RolloutOptions) -> np.ndarray:
-    """`jaxwalk._rollout.running` for every cell of a batch of loop states (one
+    """`jaxwalk._sim._rollout.running` for every cell of a batch of loop states (one
     compiled program per static options and shapes)."""
     return np.asarray(_running_all(states, opts))
 
@@ -147,7 +147,7 @@ def _put(tree, idx, sub):
 class Chunks:
     """How [`run_cells`][] meets the world between chunks; the default is a
     single process that keeps nothing. A multi-process or checkpointed run passes
-    its own (see `jaxwalk._cellmap.cellmap`).
+    its own (see `jaxwalk._studies._cellmap.cellmap`).
 
     - `restore(states)`: (states, t_until, chunks) to carry on from, or None.
     - `save(states, t_until, chunks)`: after each chunk.
@@ -184,7 +184,7 @@ class EarlyDecision:
     The targets are the footfall states of the cells that passed the study's test
     (one per gait: the cell of lowest index among those whose gait statistics
     agree to `gait_tol`), mirrored to a left footfall and without the hip's x (the
-    section of `jaxwalk._stepmap`). A walking cell is decided, with reason
+    section of `jaxwalk._studies._stepmap`). A walking cell is decided, with reason
     `contracting`, when its last footfall state lies within `radius` of a target
     (largest difference of any component), each of its last `steps` distances
     to that target is at most `CONTRACTION` times the one before, and the study's
@@ -382,13 +382,13 @@ def run_cells(model, y0s, opts: RolloutOptions, *, model_batched=False, chunk_ti
 
 
 class RunChunks(Chunks):
-    """Checkpoints in a results folder ([`jaxwalk._runs.RunFolder`][], or None for
+    """Checkpoints in a results folder ([`jaxwalk._runs._folder.RunFolder`][], or None for
     none) and sums across the processes of a multi-process run. This process owns
     the grid's cells `mine` (of `n`) and runs the cells `ran` (`mine`, or one
     stand-in cell when it owns none)."""
 
     def __init__(self, run, mine, ran, n, resume, log=None):
-        from . import _distributed
+        from .._runs import _distributed
 
         self.run, self.n, self.resume = run, n, resume
         self.mine, self.ran = np.asarray(mine, np.int64), np.asarray(ran, np.int64)
@@ -551,7 +551,7 @@ class CellMapResult:
         except ImportError:
             raise ImportError("CellMapResult.to_xarray needs xarray: pip install "
                               "'jaxwalk[xarray]'") from None
-        from .walkers import WALKERS
+        from ..walkers import WALKERS
 
         spec = WALKERS[self.walker].initial if self.walker in WALKERS else {}
         dims = list(self.axes)
@@ -690,7 +690,7 @@ def load_result(src: str, overrides=()):
     """(config, arrays, summary) of a `jaxwalk cellmap` results folder (or its
     `results.npz`): the config it ran (with `overrides`), the per-cell arrays (flat,
     C order of the grid) and `summary.json`; a ConfigError when it is not one."""
-    from ._config import apply_overrides, config_from_dict
+    from .._config import apply_overrides, config_from_dict
 
     meta, arrays, summary = read_result_files(src)
     if not meta.get("config"):
@@ -717,18 +717,18 @@ def cellmap(cfg: Config, *, first=False, progress=None, run=None, resume=False,
       every chunk (`counts`: cells per outcome code, over every process); by
       default a line to the logger `"jaxwalk"` at INFO
       (`logging.basicConfig(level=logging.INFO)` shows it).
-    - `run`: a [`jaxwalk._runs.RunFolder`][] to write checkpoints into (None:
+    - `run`: a [`jaxwalk._runs._folder.RunFolder`][] to write checkpoints into (None:
       none); with `resume`, carry on from its checkpoints.
     - `log`: called with a line of text when the programs are compiled and when
       the run resumes (default: the same logger).
 
-    In a multi-process run (`jaxwalk._distributed.start`) every process calls this
+    In a multi-process run (`jaxwalk._runs._distributed.start`) every process calls this
     with the same config; the cells are dealt out over the processes' devices and
     every process returns the whole result.
 
     **Returns:** a [`CellMapResult`][].
     """
-    from . import _distributed
+    from .._runs import _distributed
 
     axes = parse_grid(cfg)
     opts_cm = cfg.extra.get("cellmap") or {k: p.default for k, p in CELLMAP_KEYS.items()}

@@ -7,7 +7,7 @@ whether the rollout has an outcome (periodic, fell, ...). The force laws read th
 switches through [`Gates`][jaxwalk.Gates], so the equations of motion are smooth
 between steps and the switches change only between steps.
 
-The mechanism (in `jaxwalk._rollout`) does the bookkeeping that every strategy
+The mechanism (in `jaxwalk._sim._rollout`) does the bookkeeping that every strategy
 shares: it computes an [`Observation`][] after each accepted step, compares it with
 the previous one to fire [`Events`][] (a condition turning from false to true), and
 calls each strategy of the walker in order:
@@ -130,7 +130,7 @@ class RolloutOptions:
 
     **Sections.** `exact_sections`: locate each Poincare section by Newton's method
     on the landing foot's depth along the solver's dense output (the step map's
-    setting, see [`jaxwalk._stepmap`][]) instead of the linear interpolation of
+    setting, see [`jaxwalk._studies._stepmap`][]) instead of the linear interpolation of
     the depth between the step's ends (the cell map's: cheaper, and as accurate as
     the periodicity test needs).
     """
@@ -380,7 +380,7 @@ def _depth_root(model, step, lead, t_lin, iterations: int = 4):
     time derivative by forward-mode autodiff), kept inside the step. Derivatives
     of the result with respect to the state are those of the root (the implicit
     function), to the convergence of the iteration."""
-    from ._dynamics import contact_state, foot_max
+    from .._physics._dynamics import contact_state, foot_max
 
     n = model.structure.n_q
 

@@ -95,7 +95,7 @@ def normal_force(delta, delta_dot, law: ContactLaw):
 
     With smoothing, $\max(\delta, 0)$ is replaced by a C1 smooth ramp of width
     `smooth_depth` and the clip by one of width `smooth_rate` on
-    $k_c/c_c + \dot\delta$ (in m/s); see `jaxwalk._smooth`.
+    $k_c/c_c + \dot\delta$ (in m/s); see `jaxwalk._physics._smooth`.
     """
     return hunt_crossley(delta, delta_dot, law.k_c, law.c_c, law.smooth_depth,
                          law.smooth_rate)

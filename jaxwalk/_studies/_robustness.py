@@ -37,13 +37,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._batch import batched_rollout
-from ._config import ConfigError
-from ._dynamics import Gates, contact_state
-from ._io import LOG
+from .._config import ConfigError
+from .._io import LOG
+from .._physics._dynamics import Gates, contact_state
+from .._sim._batch import batched_rollout
+from .._sim._strategies import PERIODIC, WALKING, footfall_phase
 from ._report import gait_section
 from ._stepmap import footfall_mode_only
-from ._strategies import PERIODIC, WALKING, footfall_phase
 
 BLOCKS = ("stone", "plateau")
 

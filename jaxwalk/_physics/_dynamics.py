@@ -254,7 +254,7 @@ def actuator_angles(kin: Kinematics):
 
 def actuator_torques(kin: Kinematics, gates: Gates):
     """Gated torque of each actuator (on body a of its pair; -tau on b), from its
-    law (`jaxwalk._model.ACTUATOR_LAWS`) on its angle ([`actuator_angles`][])."""
+    law (`jaxwalk._physics._model.ACTUATOR_LAWS`) on its angle ([`actuator_angles`][])."""
     model = kin.model
     st = model.structure
     out = []

@@ -49,9 +49,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._io import LOG
-from ._rollout import rollout
-from ._strategies import DSLF, RolloutOptions, cycle_stats
+from .._io import LOG
+from .._sim._rollout import rollout
+from .._sim._strategies import DSLF, RolloutOptions, cycle_stats
 
 
 def mirror_permutation(structure) -> np.ndarray:
@@ -115,7 +115,7 @@ def map_stats(res, k: int):
 def footfall_mode_only(opts: RolloutOptions, what: str):
     """A ConfigError for a study that works on the one-footfall step map when the
     config's periodicity is per cycle."""
-    from ._config import ConfigError
+    from .._config import ConfigError
 
     if opts.per != "footfall":
         raise ConfigError(f"periodicity.per = {opts.per!r}: {what} works on the step "
@@ -204,9 +204,9 @@ def refine(model, opts: RolloutOptions, u0, *, iterations: int = 8, progress=Non
 def walk_to_gait(cfg, needed_for: str):
     """(model, rollout) of the config's initial state walked into its gait; a
     ConfigError saying what it was `needed_for` when it reaches none."""
-    from ._config import ConfigError
-    from ._rollout import simulate
-    from ._strategies import OUTCOME_NAMES, PERIODIC
+    from .._config import ConfigError
+    from .._sim._rollout import simulate
+    from .._sim._strategies import OUTCOME_NAMES, PERIODIC
 
     model = cfg.model()
     walk = jax.device_get(simulate(model, cfg.initial_state(), cfg.options))
@@ -240,7 +240,7 @@ def config_fixed_point(cfg, *, iterations: int = 6, progress=None) -> dict:
     speeds' standard deviation over its last N_c steps). Per cycle
     (`periodicity.per`), the stride map from the last two left footfalls, and the
     step figures are the cycle's."""
-    from ._rollout import simulate
+    from .._sim._rollout import simulate
 
     model, walk = walk_to_gait(cfg, "refine a state that reaches a gait")
     n = int(walk.n_steps)
@@ -284,16 +284,16 @@ def config_fixed_point(cfg, *, iterations: int = 6, progress=None) -> dict:
 def cellmap_fixed_points(cfg, arrays: dict, *, iterations: int = 6,
                          tol: float = 1e-6, progress=None) -> dict:
     """Refine every periodic cell of a cell map at once (`arrays` as
-    `jaxwalk._cellmap.load_result` gives them) and merge the fixed points that
+    `jaxwalk._studies._cellmap.load_result` gives them) and merge the fixed points that
     agree to `tol` (max-norm, relative to 1 + |u|). Returns a dict: `candidates`,
     `converged` (final residual below 1e-9), and `gaits`: one dict per distinct
     fixed point (`cells`, `residual`, `section_state`, `multipliers`, `moduli`,
     `stable`, `speed`, `step_length`, `step_period`), most cells first. Per cycle
     (`periodicity.per`) the stride map's fixed points, a gait and its mirror
     image merged, and the step figures are the cycle's."""
-    from ._config import ConfigError
-    from ._rollout import simulate
-    from ._strategies import PERIODIC
+    from .._config import ConfigError
+    from .._sim._rollout import simulate
+    from .._sim._strategies import PERIODIC
 
     model = cfg.model()
     perm = mirror_permutation(model.structure)

@@ -11,7 +11,7 @@ weight, penalty and the variables with their bounds are the config's
 
 - **Nelder-Mead** ([`nelder_mead`][], scipy's, with the bounds): each evaluation
   finds the gait at x as the study does, by its continuation scheme from the
-  nearest solved point (rollouts; [`jaxwalk._continuation.study_walk`][]); every
+  nearest solved point (rollouts; [`jaxwalk._studies._continuation.study_walk`][]); every
   point solved on the way joins the known solutions.
 - **Gradient** ([`gradient_design`][]): the gait at x is the fixed point
   $u^*(x)$ of the step map, found by Newton's method from the previous one. Its
@@ -36,7 +36,7 @@ import time
 
 import numpy as np
 
-from ._config import ConfigError, check_values, resolve_param
+from .._config import ConfigError, check_values, resolve_param
 from ._continuation import (
     NOISE_MAX,
     _gait_start,
@@ -325,7 +325,7 @@ def gradient_design(cfg, prob: Problem | None = None, *, tol: float = 1e-10,
 def save_design(result: dict, stem: str) -> list[str]:
     """Write an optimisation result as `stem.json` (all of it) and `stem.csv` (the
     path: one row per new best point), each whole or not at all."""
-    from . import _io
+    from .. import _io
 
     names = list(result["path"][0]["x"])
     _io.write_csv(stem + ".csv", ["evaluations", *names, "objective", "step_length",

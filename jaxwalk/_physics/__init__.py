@@ -1,0 +1,1 @@
+"""Physics: smoothing, linear algebra, contact laws, the multibody model and its dynamics."""

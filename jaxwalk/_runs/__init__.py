@@ -1,0 +1,1 @@
+"""Runs: result folders with checkpoints and resume, runs over several processes."""

@@ -1,0 +1,1 @@
+"""Simulation: energy accounting, solvers, event strategies, rollouts and batches."""

@@ -1,0 +1,1 @@
+"""Studies: the step map, cell maps, continuation, design, robustness, reports and sweeps."""
