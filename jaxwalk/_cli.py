@@ -217,7 +217,8 @@ def cmd_cellmap(args) -> int:
          + (f" on {procs} processes (this is process {me})" if procs > 1 else ""))
     with _resumable("cellmap", out):
         res = cellmap(cfg, first=args.first,
-                      progress=stderr_progress(n_cells) if me == 0 else None,
+                      progress=(stderr_progress(n_cells, float(cfg.options.t_max))
+                                if me == 0 else None),
                       run=run, resume=bool(args.resume), log=_log)
     summary = res.summary()
     if me != 0:

@@ -241,3 +241,41 @@ def test_interrupted_cellmap_writes_nothing(tmp_path):
     assert sorted(f.name for f in out.iterdir()) in (["run.json"], ["checkpoint", "run.json"])
     assert json.loads((out / "run.json").read_text())["status"] == "running"
     assert f"--resume {out}" in err
+
+
+class _Stream:
+    def __init__(self, tty):
+        self.tty, self.text = tty, ""
+
+    def isatty(self):
+        return self.tty
+
+    def write(self, s):
+        self.text += s
+
+    def flush(self):
+        pass
+
+
+def test_progress_lines_and_the_terminal_bar():
+    from jaxwalk._studies._cellmap import stderr_progress
+
+    counts = np.array([0, 0, 1, 0, 0])
+    # a log file or a pipe: one plain line per chunk, the estimate from the second
+    # (chunk 2 cost 4 s for 0.5 s simulated: 8 s per simulated second, 4 s to go)
+    log = _Stream(False)
+    show = stderr_progress(10, 5.0, stream=log)
+    show(0.5, 9, counts, 2.0)
+    show(1.0, 9, counts, 6.0)
+    lines = log.text.splitlines()
+    assert len(lines) == 2 and "s left" not in lines[0]
+    assert "t =   1.0 of 5 s simulated | 1/10 cells decided" in lines[1]
+    assert lines[1].endswith("~32 s left")
+    # a terminal: one line rewritten in place, a bar of the simulated time, a
+    # newline once every cell is decided
+    tty = _Stream(True)
+    show = stderr_progress(10, 5.0, stream=tty)
+    show(2.5, 9, counts, 1.0)
+    show(5.0, 0, np.array([0, 0, 10, 0, 0]), 2.0)
+    assert tty.text.count("\r") == 2 and tty.text.endswith("\n")
+    assert "[##########----------]" in tty.text and "[####################]" in tty.text

@@ -734,7 +734,7 @@ def cellmap(cfg: Config, *, first=False, progress=None, run=None, resume=False,
     opts_cm = cfg.extra.get("cellmap") or {k: p.default for k, p in CELLMAP_KEYS.items()}
     pts, ys = grid_states(cfg, axes)
     if progress is None:  # from Python: the logger "jaxwalk", at INFO
-        progress = _progress(len(ys), _io.LOG.info)
+        progress = _progress(len(ys), _io.LOG.info, float(cfg.options.t_max))
     log = log or _io.LOG.info
     bad = ~np.all(np.isfinite(ys), axis=1)
     if bad.all():
@@ -780,19 +780,53 @@ def cellmap(cfg: Config, *, first=False, progress=None, run=None, resume=False,
     )
 
 
-def _progress(n_cells, say):
-    """A `progress` callback of [`cellmap`][] that passes one line to `say`."""
+def _progress(n_cells, say, t_max=None):
+    """A `progress` callback of [`cellmap`][] that passes one line to `say`: the
+    simulated time (of `t_max`), the cells decided and by outcome, the wall time and,
+    from the second chunk on, an estimate of the time left (the last chunk's wall
+    time per simulated second over the simulated time left: usually high, as cells
+    retire and later chunks cost less; all cells may be decided before t_max)."""
+    last = {}
+
     def show(t_sim, n_active, per_code, wall):
         counts = {OUTCOME_NAMES[c]: int(per_code[c]) for c in range(1, 5)}
         done = n_cells - n_active
-        say(f"cellmap t = {t_sim:5.1f} s simulated | {done}/{n_cells} cells "
+        of = f" of {t_max:g}" if t_max else ""
+        left = ""
+        if t_max and last and t_sim > last["t"] and n_active:
+            rate = (wall - last["wall"]) / (t_sim - last["t"])
+            left = f" | ~{rate * max(t_max - t_sim, 0.0):.0f} s left"
+        last.update(t=t_sim, wall=wall)
+        say(f"cellmap t = {t_sim:5.1f}{of} s simulated | {done}/{n_cells} cells "
             f"decided | periodic {counts['periodic']}, fell {counts['fell']}, timeout "
-            f"{counts['timeout']}, diverged {counts['diverged']} | {wall:6.1f} s")
+            f"{counts['timeout']}, diverged {counts['diverged']} | {wall:6.1f} s{left}")
 
     return show
 
 
-def stderr_progress(n_cells):
-    """The command line's progress: a line on stderr after every chunk."""
-    return _progress(n_cells, lambda line: print(f"jaxwalk: {line}", file=sys.stderr,
-                                                 flush=True))
+def stderr_progress(n_cells, t_max=None, stream=None):
+    """The command line's progress on stderr after every chunk: on a terminal one
+    line rewritten in place with a bar of the simulated time, otherwise (a log
+    file, a pipe) a line per chunk."""
+    stream = stream or sys.stderr
+    tty = bool(getattr(stream, "isatty", lambda: False)()) and t_max
+
+    def say(line):
+        if not tty:
+            print(f"jaxwalk: {line}", file=stream, flush=True)
+            return
+        frac = min(max(float(line_t[0]) / float(t_max), 0.0), 1.0)
+        bar = "#" * int(20 * frac) + "-" * (20 - int(20 * frac))
+        stream.write(f"\r\033[Kjaxwalk: [{bar}] {line}")
+        if line_t[1] == 0:  # every cell decided: the line stays
+            stream.write("\n")
+        stream.flush()
+
+    line_t = [0.0, n_cells]
+    inner = _progress(n_cells, say, t_max)
+
+    def show(t_sim, n_active, per_code, wall):
+        line_t[:] = [t_sim, n_active]
+        inner(t_sim, n_active, per_code, wall)
+
+    return show
