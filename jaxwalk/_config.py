@@ -389,12 +389,24 @@ def load_config(path: str, overrides=(), *, extra_sections: dict | None = None) 
     return config_from_dict(doc, path=path, extra_sections=extra_sections)
 
 
-def config_from_dict(doc: dict, *, path="<dict>", extra_sections=None) -> Config:
-    extra_sections = {**STUDY_SECTIONS, **(extra_sections or {})}
-    known = {"walker", *MODEL_SECTIONS, "strategies", *OPTION_KEYS, *extra_sections}
-    for sec in doc:
-        if sec not in known:
-            raise ConfigError(f"[{sec}]: unknown section; allowed: {', '.join(sorted(known))}")
+# [section] key -> RolloutOptions field, where the names differ or the section is
+# not [integrate] (whose keys are the fields' own names)
+OPTION_FIELDS = {
+    ("events", "force_threshold"): "force_threshold",
+    ("events", "phase_timeout"): "phase_timeout",
+    ("events", "min_hip_height"): "min_hip_height",
+    ("events", "max_rate"): "max_rate",
+    ("events", "max_steps"): "max_steps",
+    ("periodicity", "n_check"): "n_check",
+    ("periodicity", "eps"): "eps_check",
+    ("periodicity", "stop_when_periodic"): "stop_when_periodic",
+    ("periodicity", "per"): "per",
+    ("output", "n_save"): "n_save",
+    ("output", "save_dt"): "save_dt",
+}
+
+
+def _walker_of(doc: dict):
     wsec = doc.get("walker", {})
     if not isinstance(wsec, dict) or "type" not in wsec:
         raise ConfigError(
@@ -408,11 +420,10 @@ def config_from_dict(doc: dict, *, path="<dict>", extra_sections=None) -> Config
         raise ConfigError(
             f"walker.type = {_fmt(wtype)}: must be one of {', '.join(sorted(WALKERS))}"
         )
-    walker = WALKERS[wtype]
-    params = {}
-    params.update(_section(doc, "params", walker.params))
-    params.update(_section(doc, "contact", CONTACT_PARAMS))
-    params.update(_section(doc, "ground", GROUND_PARAMS))
+    return WALKERS[wtype]
+
+
+def _initial_of(doc: dict, walker) -> dict:
     initial = _section(doc, "initial", walker.initial)
     if (initial.get("q") is None) != (initial.get("qd") is None):
         raise ConfigError("initial.q and initial.qd: give both or neither")
@@ -422,21 +433,24 @@ def config_from_dict(doc: dict, *, path="<dict>", extra_sections=None) -> Config
                 raise ConfigError(
                     f"initial.{key} = {initial[key]}: must have {walker.n_q} entries"
                 )
+    return initial
+
+
+def _strategies_of(doc: dict, walker) -> dict:
     given = doc.get("strategies", {})
     if not isinstance(given, dict):
         raise ConfigError("[strategies] must be a table of keys")
     for key in given:
         if key in STRATEGY_KEYS and key not in walker.strategies:
             has = ", ".join(walker.strategies) or "none"
-            raise ConfigError(f"strategies.{key}: the {wtype} walker has no "
+            raise ConfigError(f"strategies.{key}: the {walker.name} walker has no "
                               f"{STRATEGY_NEEDS[key]}; its strategies: {has}")
     chosen = _section({"strategies": given}, "strategies", STRATEGY_KEYS)
-    strategies = strategy_choice(
-        walker.strategies, {k: chosen[k] for k in given})
-    params = walker.prepare(params)
-    for key, value, message in common_checks(params) + walker.cross_checks(params):
-        raise ConfigError(f"{key} = {_fmt(value)}: {message}")
+    return strategy_choice(walker.strategies, {k: chosen[k] for k in given})
 
+
+def _options_of(doc: dict) -> tuple[dict, RolloutOptions]:
+    """(the option sections as read, the RolloutOptions they make), cross-checked."""
     opt = {sec: _section(doc, sec, spec) for sec, spec in OPTION_KEYS.items()}
     if opt["output"]["n_save"] > 0 and opt["output"]["save_dt"] < opt["integrate"]["dt_max"]:
         raise ConfigError(
@@ -447,41 +461,49 @@ def config_from_dict(doc: dict, *, path="<dict>", extra_sections=None) -> Config
         raise ConfigError(
             f"integrate.dt0 = {opt['integrate']['dt0']}: must be <= integrate.dt_max"
         )
-    options = RolloutOptions(
-        **opt["integrate"],
-        force_threshold=opt["events"]["force_threshold"],
-        phase_timeout=opt["events"]["phase_timeout"],
-        min_hip_height=opt["events"]["min_hip_height"],
-        max_rate=opt["events"]["max_rate"],
-        max_steps=opt["events"]["max_steps"],
-        n_check=opt["periodicity"]["n_check"],
-        eps_check=opt["periodicity"]["eps"],
-        stop_when_periodic=opt["periodicity"]["stop_when_periodic"],
-        per=opt["periodicity"]["per"],
-        n_save=opt["output"]["n_save"],
-        save_dt=opt["output"]["save_dt"],
-    )
+    options = RolloutOptions(**opt["integrate"], **{
+        field: opt[sec][key] for (sec, key), field in OPTION_FIELDS.items()})
     if options.n_check + (options.per == "cycle") > options.max_steps:
         need = "n_check + 1 (a cycle is two footfalls)" if options.per == "cycle" else "n_check"
         raise ConfigError(
             f"periodicity.n_check = {options.n_check}: {need} must be <= "
             f"events.max_steps = {options.max_steps}"
         )
-    extra = {}
-    for sec, spec in extra_sections.items():
-        if spec is None:
-            extra[sec] = doc.get(sec, {})
-        else:
-            extra[sec] = _section(doc, sec, spec)
+    return opt, options
+
+
+def config_from_dict(doc: dict, *, path="<dict>", extra_sections=None) -> Config:
+    """A validated [`Config`][] from a TOML document (a dict of sections): every
+    section and key checked, defaults filled in, a ConfigError (one line) at the
+    first thing wrong. `extra_sections` adds study sections ({name: key specs, or
+    None for a free table})."""
+    extra_sections = {**STUDY_SECTIONS, **(extra_sections or {})}
+    known = {"walker", *MODEL_SECTIONS, "strategies", *OPTION_KEYS, *extra_sections}
+    for sec in doc:
+        if sec not in known:
+            raise ConfigError(f"[{sec}]: unknown section; allowed: {', '.join(sorted(known))}")
+    walker = _walker_of(doc)
+    params = {}
+    params.update(_section(doc, "params", walker.params))
+    params.update(_section(doc, "contact", CONTACT_PARAMS))
+    params.update(_section(doc, "ground", GROUND_PARAMS))
+    initial = _initial_of(doc, walker)
+    strategies = _strategies_of(doc, walker)
+    params = walker.prepare(params)
+    for key, value, message in common_checks(params) + walker.cross_checks(params):
+        raise ConfigError(f"{key} = {_fmt(value)}: {message}")
+    opt, options = _options_of(doc)
+    extra = {sec: doc.get(sec, {}) if spec is None else _section(doc, sec, spec)
+             for sec, spec in extra_sections.items()}
     raw = {
-        "walker": {"type": wtype},
+        "walker": {"type": walker.name},
         "params": {k: params[k] for k in walker.params},
         "contact": {k: params[k] for k in CONTACT_PARAMS},
         "ground": {k: params[k] for k in GROUND_PARAMS},
         "initial": {k: v for k, v in initial.items() if v is not None},
         "strategies": strategies,
         **opt,
-        **{k: v for k, v in extra.items()},
+        **extra,
     }
     return Config(
         walker=walker, params=params, initial=initial, options=options, raw=raw,

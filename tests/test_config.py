@@ -50,3 +50,18 @@ def test_batched_model_is_the_models_built_one_at_a_time(cfg):
 def test_batched_model_refuses_bad_values(cfg, values, message):
     with pytest.raises(jw.ConfigError, match=message):
         cfg.batched_model(values)
+
+
+def test_every_option_key_reaches_the_rollout_options():
+    import dataclasses
+
+    from jaxwalk._config import OPTION_FIELDS, OPTION_KEYS
+
+    fields = {f.name for f in dataclasses.fields(jw.RolloutOptions)}
+    for sec, keys in OPTION_KEYS.items():
+        for key in keys:
+            field = key if sec == "integrate" else OPTION_FIELDS[(sec, key)]
+            assert field in fields, (sec, key)
+    # a value given in the file arrives in its field
+    cfg = jw.load_config("configs/compass.toml", ["periodicity.eps=3e-5", "events.max_rate=500"])
+    assert cfg.options.eps_check == 3e-5 and cfg.options.max_rate == 500
