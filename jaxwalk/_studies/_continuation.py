@@ -283,6 +283,55 @@ def _crossing(m) -> str:
     return "fold" if z.real > 0 else "period doubling"
 
 
+def _correct(step_map, zp, t, tol, newton_max, last):
+    """Newton's method on (F(z), t . (z - zp)) = 0 from the predictor `zp`: the
+    solution (z, F, dF/dz, metrics, |F|, iterations) once |F| < `tol`, or None
+    (diverged, not finite, singular, or `newton_max` updates). `last` keeps the
+    latest and the best residual seen."""
+    z = zp.copy()
+    for k in range(newton_max + 1):
+        fz, jac, metrics, _ = step_map(z)
+        res = last["residual"] = float(np.linalg.norm(fz))
+        last["best"] = min(last["best"], res)
+        if not np.all(np.isfinite(jac)) or not math.isfinite(res):
+            return None
+        if res < tol:
+            return z, fz, jac, metrics, res, k
+        if k == newton_max:
+            return None
+        a = np.vstack([jac, t[None]])
+        b = np.concatenate([-fz, [-(t @ (z - zp))]])
+        try:
+            z = z + np.linalg.solve(a, b)
+        except np.linalg.LinAlgError:
+            return None
+    return None
+
+
+def _branch_point(target, sol, event) -> dict:
+    """A point of the branch's result from a corrector solution."""
+    z, _, jac, metrics, res, _ = sol
+    m = _multipliers(jac[:, :-1])
+    lam = target.start + (target.to - target.start) * z[-1]
+    return {"param": float(lam), "speed": float(metrics[0]),
+            "step_length": float(metrics[1]), "step_period": float(metrics[2]),
+            "residual": res, "multipliers": [[float(v.real), float(v.imag)] for v in m],
+            "max_modulus": float(np.abs(m[:-1]).max()),
+            "stable": _unstable(m) == 0, "event": event,
+            "section_state": [0.0, *map(float, z[:-1])]}
+
+
+def _event(t, t_new, w_new, m, m_prev):
+    """What happened between two points: a fold (the tangent's parameter component
+    changed sign before the target), a change of stability (period doubling,
+    fold or torus by the crossing multiplier), or None."""
+    if np.sign(t_new[-1]) != np.sign(t[-1]) and w_new < 1.0:
+        return "fold"
+    if _unstable(m) != _unstable(m_prev):
+        return _crossing(m)
+    return None
+
+
 def arclength_continuation(cfg, name: str, to: float, *, ds: float = 0.1,
                            ds_min: float = 1e-3, ds_max: float = 0.3,
                            max_points: int = 100, tol: float = 1e-9,
@@ -307,33 +356,11 @@ def arclength_continuation(cfg, name: str, to: float, *, ds: float = 0.1,
     step_map = parametric_map(cfg, [target.key], [target.start],
                               [target.to - target.start], opts)
 
-    def ev(z):
-        fz, jac, metrics, _ = step_map(z)
-        return fz, jac, metrics
-
     span = target.to - target.start
-
     last = {"residual": math.nan, "best": math.inf}
 
     def correct(zp, t):
-        z = zp.copy()
-        for k in range(newton_max + 1):
-            fz, jac, metrics = ev(z)
-            res = last["residual"] = float(np.linalg.norm(fz))
-            last["best"] = min(last["best"], res)
-            if not np.all(np.isfinite(jac)) or not math.isfinite(res):
-                return None
-            if res < tol:
-                return z, fz, jac, metrics, res, k
-            if k == newton_max:
-                return None
-            a = np.vstack([jac, t[None]])
-            b = np.concatenate([-fz, [-(t @ (z - zp))]])
-            try:
-                z = z + np.linalg.solve(a, b)
-            except np.linalg.LinAlgError:
-                return None
-        return None
+        return _correct(step_map, zp, t, tol, newton_max, last)
 
     e_w = np.eye(y.size)[-1]  # y has n + 1 entries: (x, u); z = (u, w) the same
     first = correct(np.concatenate([y[1:], [0.0]]), e_w)
@@ -345,23 +372,15 @@ def arclength_continuation(cfg, name: str, to: float, *, ds: float = 0.1,
     points, events = [], []
 
     def record(sol, event):
-        z, _, jac, metrics, res, _ = sol
-        m = _multipliers(jac[:, :-1])
-        lam = target.start + span * z[-1]
-        pt = {"param": float(lam), "speed": float(metrics[0]),
-              "step_length": float(metrics[1]), "step_period": float(metrics[2]),
-              "residual": res, "multipliers": [[float(v.real), float(v.imag)] for v in m],
-              "max_modulus": float(np.abs(m[:-1]).max()),
-              "stable": _unstable(m) == 0, "event": event,
-              "section_state": [0.0, *map(float, z[:-1])]}
+        pt = _branch_point(target, sol, event)
         points.append(pt)
         if event:
             events.append({"param": pt["param"], "kind": event})
         if progress:
-            progress(f"point {len(points)}: {target.name} = {lam:.6g}, speed "
+            progress(f"point {len(points)}: {target.name} = {pt['param']:.6g}, speed "
                      f"{pt['speed']:.4f} m/s, max |multiplier| {pt['max_modulus']:.3f}"
                      + (f"  <- {event}" if event else ""))
-        return m
+        return _multipliers(sol[2][:, :-1])
 
     sol = first
     m_prev = record(sol, None)
@@ -389,13 +408,8 @@ def arclength_continuation(cfg, name: str, to: float, *, ds: float = 0.1,
                     break
                 continue
             new = final
-        m = _multipliers(new[2][:, :-1])
-        event = None
-        if np.sign(t_new[-1]) != np.sign(t[-1]) and new[0][-1] < 1.0:
-            event = "fold"
-        elif _unstable(m) != _unstable(m_prev):
-            event = _crossing(m)
-        m_prev = record(new, event)
+        m_prev = record(new, _event(t, t_new, new[0][-1], _multipliers(new[2][:, :-1]),
+                                    m_prev))
         sol, t = new, t_new
         if new[0][-1] >= 1.0:
             end, reached = "reached the target", True
