@@ -39,7 +39,8 @@ def pytest_addoption(parser):
 # instead of one waiting on the other's last long file.
 LONG_FIRST = ("test_kneed.py", "test_cellmap.py", "test_continuation.py",
               "test_stepmap.py", "test_rollout.py", "test_robustness.py",
-              "test_distributed.py", "test_sweep.py", "test_energy.py", "test_cli.py")
+              "test_distributed.py", "test_periodicity.py", "test_sweep.py",
+              "test_energy.py", "test_cli.py")
 
 
 def pytest_collection_modifyitems(config, items):
