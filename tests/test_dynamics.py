@@ -8,6 +8,7 @@ from helpers import compass_params, gates, solve
 
 import jaxwalk as jw
 from jaxwalk import HIP, ModelBuilder
+from jaxwalk._physics._dynamics import contact_state
 from jaxwalk.walkers import _compass as compass
 from jaxwalk.walkers._base import contact_law, ground
 
@@ -125,7 +126,7 @@ def test_dropped_walker_keeps_energy_with_spring_only_contact():
     y0 = jnp.array([0.0, 0.45, 0.2, -0.2, 0.1, 0.0, 0.5, -0.5])
     drift, e = energy_drift(model, y0, gates(model, 1.0), t_end=1.0)
     ys = solve(model, y0, gates(model, 1.0), np.linspace(0, 1.0, 401))
-    depth = [float(np.max(np.asarray(jw._dynamics.contact_state(model, y[:4], y[4:], gates(model)).depth))) for y in ys]
+    depth = [float(np.max(np.asarray(contact_state(model, y[:4], y[4:], gates(model)).depth))) for y in ys]
     assert max(depth) > 1e-4  # it did hit the ground
     assert drift < 1e-7
 

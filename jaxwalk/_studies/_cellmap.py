@@ -661,8 +661,8 @@ def read_result_files(src: str, *, with_summary: bool = True):
 
     npz = os.path.join(src, RESULTS_NPZ) if os.path.isdir(src) else src
     if not os.path.exists(npz):
-        raise ConfigError(f"{src}: no {RESULTS_NPZ} in this folder" if os.path.isdir(src)
-                          else f"{src}: no such file or folder")
+        raise ConfigError(f"{src}: not a cell map result (no {RESULTS_NPZ} in this "
+                          "folder)" if os.path.isdir(src) else f"{src}: no such file or folder")
     if not npz.endswith(".npz"):
         raise ConfigError(f"{src}: not a cell map result (a folder of `jaxwalk cellmap` "
                           f"or its {RESULTS_NPZ})")
