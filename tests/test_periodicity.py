@@ -10,7 +10,7 @@ import pytest
 
 from jaxwalk._config import ConfigError, load_config
 from jaxwalk._sim._strategies import cycle_stats, periodicity_test
-from jaxwalk._studies._report import config_report
+from jaxwalk._studies._report import step_report
 
 CYCLE = ["periodicity.per='cycle'"]
 
@@ -45,17 +45,20 @@ def test_per_cycle_needs_a_record_one_longer():
         load_config("configs/compass.toml", ["periodicity.per='stride'"])
 
 
-def test_cycle_report_sums_two_steps(compass_cfg):
+def test_cycle_report_sums_two_steps(compass_cfg, compass_walk):
     # Reference: the passive walker's mCOT is sin(gamma) for any whole number of
     # steps (energy balance), and a cycle of a period-one gait holds two equal
     # steps: twice the work and length of the footfall report.
     cfg = load_config("configs/compass.toml", CYCLE)
-    (rc,) = config_report(cfg)
-    (rf,) = config_report(compass_cfg)
-    assert rc["per"] == "cycle"
+    n = int(compass_walk.n_steps)
+    y_s, lead = np.asarray(compass_walk.section_y[n]), int(compass_walk.section_lead[n])
+    period = float(compass_walk.gait_period)
+    rc = step_report(cfg, y_s, lead, period_hint=2 * period)
+    rf = step_report(compass_cfg, y_s, lead, period_hint=period)
+    assert rc["per"] == "cycle" and rf["per"] == "footfall"
     assert rc["mcot"] == pytest.approx(rc["mcot_expected"], rel=1e-4)
-    # each report starts from its own rollout's last footfall: the two gaits
-    # agree to the integration tolerance (rtol = atol = 1e-5; measured 7e-6)
+    # both from the same footfall of the walk, periodic to eps_c = 5e-5 m/s: the
+    # second step repeats the first to that (measured 7e-6 between two walks)
     assert rc["step_length"] == pytest.approx(2 * rf["step_length"], rel=3e-5)
     assert rc["step_period"] == pytest.approx(2 * rf["step_period"], rel=3e-5)
     assert rc["balance"]["input"] == pytest.approx(2 * rf["balance"]["input"], rel=3e-5)
