@@ -94,7 +94,7 @@ def main():
         f"{n_cpu} cores")
 
     t0 = time.perf_counter()
-    cm = jw.cellmap(cfg, progress=stderr_progress(n))
+    cm = jw.cellmap(cfg, progress=stderr_progress(n, float(o.t_max)))
     total_s = time.perf_counter() - t0
     steps = cm.integration_steps.ravel().astype(np.int64)
     outcome = cm.outcome.ravel()
@@ -111,7 +111,7 @@ def main():
     if figures["decide"] == "early" and not args.no_compare:
         log("the same map with the study's test alone (cellmap.decide = study) ...")
         cs = jw.cellmap(jw.load_config(args.config, [*args.set, "cellmap.decide=study"]),
-                        progress=stderr_progress(n))
+                        progress=stderr_progress(n, float(o.t_max)))
         t_ref = cs.t_end.ravel()
         a, b = cm.outcome.ravel(), cs.outcome.ravel()
         ga, gb = cm.gait_id.ravel(), cs.gait_id.ravel()
