@@ -602,8 +602,9 @@ def cellmap_image(cm, out: str, *, by: str = "outcome") -> str:
                   aspect="auto", interpolation="nearest",
                   extent=_extent(xv, yv))
         ax.grid(False)
-        ax.set_title(", ".join(_axis_value(d.walker, d.axes[a], d.axis_values[a][v])
-                               for a, v in zip(rest, combo)), fontsize=8)
+        # one line per axis: a 2.3-inch panel holds one value, not three
+        ax.set_title("\n".join(_axis_value(d.walker, d.axes[a], d.axis_values[a][v])
+                                for a, v in zip(rest, combo)), fontsize=8)
         if k // ncols == nrows - 1:
             ax.set_xlabel(_axis_label(d.walker, d.axes[ix]), fontsize=9)
         if k % ncols == 0 and iy is not None:
