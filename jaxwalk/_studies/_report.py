@@ -95,8 +95,7 @@ def step_report(cfg, section_state, lead: int = 0, *, period_hint: float | None 
         name = st.actuator_names[j]
         actuators[name] = {"net_joules": float(e[1 + j]), "positive_joules": float(pos[j]),
                            "share": float(pos[j] / work) if work else None}
-        group = name.removeprefix("left ").removeprefix("right ")
-        groups[group] = groups.get(group, 0.0) + float(pos[j])
+        groups[_side(name)] = groups.get(_side(name), 0.0) + float(pos[j])
 
     return {
         "walker": cfg.walker.name,
