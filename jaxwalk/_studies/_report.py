@@ -41,6 +41,7 @@ from .._physics._dynamics import Gates
 from .._sim._energy import n_inputs, source_names, stored_energy, with_energy
 from .._sim._rollout import simulate
 from .._sim._strategies import OUTCOME_NAMES, PHASE_NAMES, footfall_phase
+from ._stepmap import map_stats
 
 
 def step_report(cfg, section_state, lead: int = 0, *, period_hint: float | None = None):
@@ -71,11 +72,8 @@ def step_report(cfg, section_state, lead: int = 0, *, period_hint: float | None 
     change = float(stored_energy(model, y1, on) - stored_energy(model, y0, on))
     w_in = float(np.sum(e[:n_in]))
     loss = float(np.sum(e[n_in:]))
-    periods = np.asarray(res.step_period[1:k + 1])
-    period = float(periods.sum())
-    distance = float(np.sum(np.asarray(res.step_speed[1:k + 1]) * periods))
-    speed = distance / period
-    length = float(np.sum(res.step_length[1:k + 1]))
+    speed, length, period = map_stats(res, k)  # one step, or the cycle of two
+    distance = speed * period
     weight = float(model.total_mass) * float(model.ground.gravity)
     powered = [j for j, p in enumerate(st.actuator_powered) if p]
     passive = not powered
