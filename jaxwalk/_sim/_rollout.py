@@ -121,7 +121,7 @@ def gates_of(sw: Switches) -> Gates:
 
 
 def observe(model: Model, t, y, gates: Gates, opts: RolloutOptions) -> Observation:
-    """The [`Observation`][jaxwalk.Observation] the strategies read at (t, y)."""
+    """The [`Observation`][] the strategies read at (t, y)."""
     st = model.structure
     n = st.n_q
     q, qd = y[:n], y[n:]
@@ -260,11 +260,36 @@ def init_state(model: Model, y0, opts: RolloutOptions, phase0: int = DSLF, t0=0.
         count=jnp.asarray(1 if opts.n_save > 0 else 0, dtype=jnp.int32),
     )
     zero = jnp.asarray(0, dtype=jnp.int32)
-    return LoopState(
+    state = LoopState(
         t=t0, y=y0, t_next=jnp.asarray(t1, dtype=float), solver_state=sstate,
         controller_state=cstate, made_jump=jnp.asarray(False), sw=sw, obs=obs0,
         n_accepted=zero, n_rejected=zero, n_iter=zero, record=record, trajectory=traj,
     )
+    return _tied_to(state, y0)
+
+
+def _tied_to(tree, y0):
+    """`tree` with every array leaf made to depend on `y0` (adding an exact zero):
+    under `jax.vmap` or `jax.jvp` each leaf is then batched, or has a tangent, from
+    the start, so the while loops' transformation rules find their carries' types
+    at the first pass instead of tracing the loop body again and again (tracing the
+    step map's derivatives took twice as long without). The zero is -0.0, for which
+    x + (-0.0) is x bit for bit, -0.0 and NaN included."""
+    s = jnp.sum(0.0 * y0)
+    nil = jnp.where(jnp.isfinite(s), -jnp.abs(s), -0.0)
+    off = nil > 1.0  # False
+    ioff = off.astype(jnp.int32)
+
+    def tie(x):
+        if not eqx.is_array(x):
+            return x
+        if jnp.issubdtype(x.dtype, jnp.inexact):
+            return x + nil.astype(x.dtype)
+        if x.dtype == jnp.bool_:
+            return x | off
+        return x + ioff.astype(x.dtype)
+
+    return jax.tree_util.tree_map(tie, tree)
 
 
 def running(state: LoopState, opts: RolloutOptions):
