@@ -41,10 +41,9 @@ def cmd_simulate(args) -> int:
     import numpy as np
 
     from . import _io
-    from ._config import load_config
     from ._sim._rollout import compile_simulate
 
-    cfg = load_config(args.config, args.set)
+    cfg = _load(args.config, args.set)
     if args.out:
         _io.check_writable(args.out)
     model = cfg.model()
@@ -107,12 +106,52 @@ def cmd_simulate(args) -> int:
     return 0
 
 
+_LOADED: dict = {}
+
+
+def _load(src: str, sets):
+    """The config `src` (a path or a bundled name) with `--set` overrides, read and
+    checked once per command line: [`_precheck`][] reads it before JAX starts,
+    the command gets the same object."""
+    from ._config import load_config, resolve_path
+
+    key = (resolve_path(src), tuple(sets or ()))
+    if key not in _LOADED:
+        _LOADED[key] = load_config(key[0], list(key[1]))
+    return _LOADED[key]
+
+
+def _precheck(args) -> None:
+    """Read and check the command's config (and `simulate --out`) before JAX is
+    imported, so that a bad one answers at once: a ConfigError or OSError."""
+    import os
+
+    from ._config import bundled_configs
+
+    src = getattr(args, "config", None)
+    if args.func is cmd_plot:
+        src = args.input
+        if not (os.path.isfile(src) or os.path.splitext(src)[0] in bundled_configs()):
+            return  # the plot command says what it takes
+    if src is None or os.path.isdir(src) or src.endswith(".npz"):
+        return  # a results folder or file: its command reads it
+    cfg = _load(src, getattr(args, "set", None))
+    if args.func is cmd_cellmap:
+        from ._config import parse_grid
+
+        parse_grid(cfg)
+    if args.func is cmd_simulate and args.out:
+        from . import _io
+
+        _io.check_writable(args.out)
+
+
 def _run_config(args, command):
     """(config, results folder or None for the default) of a resumable command:
     from CONFIG, or with `--resume DIR` (and no CONFIG) from the run's record."""
     import os
 
-    from ._config import ConfigError, apply_overrides, config_from_dict, load_config
+    from ._config import ConfigError, apply_overrides, config_from_dict
     from ._runs._folder import MANIFEST, read_manifest
 
     if args.resume:
@@ -127,12 +166,12 @@ def _run_config(args, command):
             cfg = config_from_dict(apply_overrides(man.get("config") or {}, args.set),
                                    path=os.path.join(args.resume, MANIFEST))
         else:
-            cfg = load_config(args.config, args.set)
+            cfg = _load(args.config, args.set)
         out = args.resume
     else:
         if args.config is None:
             raise ConfigError(f"jaxwalk {command}: give a CONFIG (or --resume DIR)")
-        cfg = load_config(args.config, args.set)
+        cfg = _load(args.config, args.set)
         out = None
     return cfg, out
 
@@ -283,9 +322,8 @@ def cmd_plot(args) -> int:
             if src.endswith(".npz") or os.path.isdir(src):
                 raise ConfigError(f"{src}: the energy plot needs a config (its gait is "
                                   "walked to and one step accounted)")
-            from ._config import load_config, resolve_path
 
-            cfg = load_config(resolve_path(src), args.set)
+            cfg = _load(src, args.set)
             _log(f"{cfg.walker.name}: walking to the gait, then one step with energy "
                  "accounting ...")
             breakdown, rep = plots.step_energy_breakdown(cfg)
@@ -319,7 +357,7 @@ def cmd_plot(args) -> int:
 def cmd_report(args) -> int:
     import os
 
-    from ._config import ConfigError, load_config, resolve_path
+    from ._config import ConfigError
     from ._studies._report import cellmap_report, config_report, format_report
 
     src = args.config
@@ -333,7 +371,7 @@ def cmd_report(args) -> int:
         _log(f"{cfg.walker.name}: energy of one step of each of {len(gaits)} gaits ...")
         reports = cellmap_report(cfg, gaits)
     else:
-        cfg = load_config(resolve_path(src), args.set)
+        cfg = _load(src, args.set)
         _log(f"{cfg.walker.name}: walking to the gait, then one step with energy "
              "accounting ...")
         reports = config_report(cfg)
@@ -354,7 +392,7 @@ def _print_multipliers(r):
 def cmd_refine(args) -> int:
     import os
 
-    from ._config import ConfigError, load_config, resolve_path
+    from ._config import ConfigError
     from ._studies._stepmap import cellmap_fixed_points, config_fixed_point
 
     if not 1 <= args.iterations <= 50:
@@ -379,7 +417,7 @@ def cmd_refine(args) -> int:
                   f"{g['speed']:.6f} m/s")
             _print_multipliers(g)
         return 0
-    cfg = load_config(resolve_path(src), args.set)
+    cfg = _load(src, args.set)
     _log(f"{cfg.walker.name}: walking to the gait, then Newton on the step map "
          "(derivatives by forward-mode autodiff) ...")
     r = config_fixed_point(cfg, iterations=args.iterations, progress=_log)
@@ -399,10 +437,9 @@ def cmd_refine(args) -> int:
 
 
 def cmd_robustness(args) -> int:
-    from ._config import load_config, resolve_path
     from ._studies._robustness import robustness
 
-    cfg = load_config(resolve_path(args.config), args.set)
+    cfg = _load(args.config, args.set)
     _log(f"{cfg.walker.name}: walking to the gait, then bisecting step heights ...")
     r = robustness(cfg, resolution=args.resolution, per_round=args.per_round,
                    steps_after=args.steps_after, progress=_log, block=args.block)
@@ -439,7 +476,6 @@ def _results_dir(cfg, out) -> str:
 def cmd_continue(args) -> int:
     import os
 
-    from ._config import load_config, resolve_path
     from ._studies._continuation import (
         arclength_continuation,
         parameter_target,
@@ -447,7 +483,7 @@ def cmd_continue(args) -> int:
         study_continuation,
     )
 
-    cfg = load_config(resolve_path(args.config), args.set)
+    cfg = _load(args.config, args.set)
     target = parameter_target(cfg, args.param, args.to)  # bad input before any work
     out = _results_dir(cfg, args.out)
     _log(f"{cfg.walker.name}: walking to the gait, then continuing {target.name} from "
@@ -501,7 +537,6 @@ def cmd_optimize(args) -> int:
     import os
 
     from . import _io
-    from ._config import load_config, resolve_path
     from ._studies._design import (
         design_problem,
         gradient_design,
@@ -509,7 +544,7 @@ def cmd_optimize(args) -> int:
         save_design,
     )
 
-    cfg = load_config(resolve_path(args.config), args.set)
+    cfg = _load(args.config, args.set)
     prob = design_problem(cfg)  # bad input before any work
     out = _results_dir(cfg, args.out)
     methods = ("nelder-mead", "gradient") if args.method == "both" else (args.method,)
@@ -842,6 +877,16 @@ def main(argv=None) -> int:
     import threading
 
     args = build_parser().parse_args(argv)
+    from ._config import ConfigError
+
+    _LOADED.clear()
+    try:
+        _precheck(args)  # before JAX: a bad config answers at once
+        if args.func is cmd_keys:
+            return cmd_keys(args)  # needs no JAX at all
+    except (ConfigError, OSError) as e:
+        print(f"jaxwalk: error: {e}", file=sys.stderr)
+        return EXIT_USAGE
     from ._setup import configure
 
     configure()
@@ -852,7 +897,6 @@ def main(argv=None) -> int:
     import jax
 
     jax.devices()
-    from ._config import ConfigError
     from ._io import INTERRUPT
     from ._runs import _distributed as dist
 
@@ -864,8 +908,7 @@ def main(argv=None) -> int:
     _CompileLog.start()
     try:
         done = args.func(args)
-        if args.func is not cmd_keys:
-            _log(_CompileLog.line())
+        _log(_CompileLog.line())
         dist.finish()
         return done
     except ConfigError as e:

@@ -26,7 +26,9 @@ import os
 import tomllib
 from typing import Any
 
-from ._sim._strategies import PERIODICITY_PER, RolloutOptions
+import numpy as np
+
+from ._sim._options import PERIODICITY_PER, RolloutOptions
 from .walkers import WALKERS
 from .walkers._base import (
     CONTACT_PARAMS,
@@ -615,3 +617,47 @@ def check_values(cfg, values: dict, what: str) -> None:
         if float(new.params[key]) != float(v):
             raise ConfigError(f"{what} {name}: its value is derived from other "
                               f"parameters in this config (now {new.params[key]})")
+
+
+@dataclasses.dataclass(frozen=True)
+class Axis:
+    """One axis of a cell map's grid: a variable of the reduced initial state and
+    its values."""
+
+    name: str
+    values: np.ndarray
+
+
+def parse_grid(cfg: Config) -> list[Axis]:
+    """The grid axes of a config's `[grid]` section, validated."""
+    grid = cfg.extra.get("grid") or {}
+    if not isinstance(grid, dict) or not grid:
+        raise ConfigError("[grid]: empty; give at least one axis, e.g. "
+                          "theta_h = { lo = 0.4, hi = 0.6, count = 3 }")
+    allowed = [k for k, p in cfg.walker.initial.items() if p.kind is float]
+    axes = []
+    for name, spec in grid.items():
+        where = f"grid.{name}"
+        if name not in allowed:
+            raise ConfigError(f"{where}: not a variable of the {cfg.walker.name} walker; "
+                              f"allowed: {', '.join(allowed)}")
+        if not isinstance(spec, dict) or set(spec) != {"lo", "hi", "count"}:
+            raise ConfigError(f"{where} = {spec!r}: must be a table {{ lo = .., hi = .., "
+                              "count = .. }}")
+        lo, hi, count = spec["lo"], spec["hi"], spec["count"]
+        for key, v in (("lo", lo), ("hi", hi)):
+            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+                raise ConfigError(f"{where}.{key} = {v!r}: must be a finite number")
+        if isinstance(count, bool) or not isinstance(count, int) or count < 1:
+            raise ConfigError(f"{where}.count = {count!r}: must be an integer >= 1")
+        if lo > hi:
+            raise ConfigError(f"{where}.lo = {lo}: must be <= {where}.hi = {hi}")
+        if count == 1 and lo != hi:
+            raise ConfigError(f"{where}: count = 1 needs lo == hi (got {lo}, {hi})")
+        spec_p = cfg.walker.initial[name]
+        values = np.linspace(float(lo), float(hi), count)
+        for v in (values[0], values[-1]):
+            if spec_p.check is not None and not spec_p.check(float(v)):
+                raise ConfigError(f"{where} = {float(v)}: must be {spec_p.allowed}")
+        axes.append(Axis(name, values))
+    return axes

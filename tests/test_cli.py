@@ -185,6 +185,24 @@ def test_console_script_exit_status():
     assert p.stderr.strip() == "jaxwalk: error: params.m = -1.0: must be > 0"
 
 
+@pytest.mark.parametrize("argv", [
+    ["simulate", "configs/kneed.toml", "--set", "params.k_stop=1"],  # the lock check
+    ["cellmap", "compass", "--set", "grid.theta_h.count=0"],  # the grid
+    ["robustness", "flatfoot", "--set", "contact.mu_d=0.9"],  # a cross check
+    ["simulate", "compass", "--out", "no_such_folder/x.npz"],  # an output path
+])
+def test_errors_answer_before_jax_is_imported(argv):
+    # A fresh interpreter: the error comes out, one line, status 2, and JAX was
+    # never imported (it is what makes a command start slowly).
+    code = ("import sys; from jaxwalk._cli import main; s = main(sys.argv[1:]); "
+            "print('jax' in sys.modules); sys.exit(s)")
+    p = subprocess.run([sys.executable, "-c", code, *argv], capture_output=True,
+                       text=True)
+    assert p.returncode == 2, p.stderr
+    assert p.stdout.strip() == "False"
+    assert p.stderr.count("\n") == 1 and p.stderr.startswith("jaxwalk: error: ")
+
+
 def test_version_and_bundled_names(capsys):
     import jaxwalk
 

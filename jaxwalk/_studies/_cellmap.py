@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-import math
 import os
 import sys
 import time
@@ -35,7 +34,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import _io
-from .._config import CELLMAP_KEYS, Config, ConfigError
+from .._config import CELLMAP_KEYS, Axis, Config, ConfigError, parse_grid
 from .._sim._batch import BlockRunner, round_block
 from .._sim._rollout import finalize, running
 from .._sim._strategies import (
@@ -57,47 +56,6 @@ SUMMARY_JSON = "summary.json"
 
 # Outcome names in the summary: `walking` at t_max counts as timed out.
 SUMMARY_OUTCOMES = ("periodic", "fell", "timeout", "diverged")
-
-
-@dataclasses.dataclass(frozen=True)
-class Axis:
-    name: str
-    values: np.ndarray
-
-
-def parse_grid(cfg: Config) -> list[Axis]:
-    """The grid axes of a config's `[grid]` section, validated."""
-    grid = cfg.extra.get("grid") or {}
-    if not isinstance(grid, dict) or not grid:
-        raise ConfigError("[grid]: empty; give at least one axis, e.g. "
-                          "theta_h = { lo = 0.4, hi = 0.6, count = 3 }")
-    allowed = [k for k, p in cfg.walker.initial.items() if p.kind is float]
-    axes = []
-    for name, spec in grid.items():
-        where = f"grid.{name}"
-        if name not in allowed:
-            raise ConfigError(f"{where}: not a variable of the {cfg.walker.name} walker; "
-                              f"allowed: {', '.join(allowed)}")
-        if not isinstance(spec, dict) or set(spec) != {"lo", "hi", "count"}:
-            raise ConfigError(f"{where} = {spec!r}: must be a table {{ lo = .., hi = .., "
-                              "count = .. }}")
-        lo, hi, count = spec["lo"], spec["hi"], spec["count"]
-        for key, v in (("lo", lo), ("hi", hi)):
-            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-                raise ConfigError(f"{where}.{key} = {v!r}: must be a finite number")
-        if isinstance(count, bool) or not isinstance(count, int) or count < 1:
-            raise ConfigError(f"{where}.count = {count!r}: must be an integer >= 1")
-        if lo > hi:
-            raise ConfigError(f"{where}.lo = {lo}: must be <= {where}.hi = {hi}")
-        if count == 1 and lo != hi:
-            raise ConfigError(f"{where}: count = 1 needs lo == hi (got {lo}, {hi})")
-        spec_p = cfg.walker.initial[name]
-        values = np.linspace(float(lo), float(hi), count)
-        for v in (values[0], values[-1]):
-            if spec_p.check is not None and not spec_p.check(float(v)):
-                raise ConfigError(f"{where} = {float(v)}: must be {spec_p.allowed}")
-        axes.append(Axis(name, values))
-    return axes
 
 
 def grid_states(cfg: Config, axes: list[Axis]) -> tuple[np.ndarray, np.ndarray]:

@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
-import jax.numpy as jnp
+if TYPE_CHECKING:  # imported where used: reading a config needs no JAX
+    from .._physics._contact import ContactLaw, Ground
 
-from .._physics._contact import ContactLaw, Ground
+
 
 
 @dataclasses.dataclass(frozen=True)
@@ -69,6 +71,8 @@ class Walker:
     def state(self, p, init):
         """The full initial state: `init["q"]`, `init["qd"]` when given, else the
         walker's reduced state construction."""
+        import jax.numpy as jnp
+
         if init.get("q") is not None:
             return jnp.concatenate(
                 [jnp.asarray(init["q"], float), jnp.asarray(init["qd"], float)]
@@ -149,6 +153,10 @@ GROUND_PARAMS = {
 
 
 def contact_law(p) -> ContactLaw:
+    import jax.numpy as jnp
+
+    from .._physics._contact import ContactLaw
+
     f = lambda k: jnp.asarray(p[k], dtype=float)  # noqa: E731
     return ContactLaw(
         k_c=f("k_c"), c_c=f("c_c"), mu_s=f("mu_s"), mu_d=f("mu_d"), v_s=f("v_s"),
@@ -157,6 +165,10 @@ def contact_law(p) -> ContactLaw:
 
 
 def ground(p) -> Ground:
+    import jax.numpy as jnp
+
+    from .._physics._contact import Ground
+
     f = lambda k: jnp.asarray(p[k], dtype=float)  # noqa: E731
     return Ground(
         slope=jnp.deg2rad(f("slope_deg")), gravity=f("g"), step_height=f("step_height"),

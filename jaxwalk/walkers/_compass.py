@@ -22,11 +22,6 @@ at x = 0. Alternatively `q` and `qd` give the full state.
 
 from __future__ import annotations
 
-import jax
-import jax.numpy as jnp
-
-from .._physics._model import HIP, ModelBuilder
-from .._sim._strategies import default_strategies
 from ._base import (
     Param,
     Walker,
@@ -79,6 +74,11 @@ def params_with_case(p):
 
 def build(p, strategies: dict | None = None):
     """The compass-walker [`Model`][jaxwalk.Model] for parameter dict `p`."""
+    import jax.numpy as jnp
+
+    from .._physics._model import HIP, ModelBuilder
+    from .._sim._strategies import default_strategies
+
     bld = ModelBuilder("compass")
     l, rho, m, b, rg = p["l"], p["rho"], p["m"], p["b"], p["r_g"]
     zero = jnp.zeros_like(jnp.asarray(l, dtype=float))
@@ -98,12 +98,17 @@ def build(p, strategies: dict | None = None):
 
 def weight_depth(p):
     """Penetration at which the elastic normal force carries the weight."""
+    import jax.numpy as jnp
+
     w = (p["M"] + 2 * p["m"]) * p["g"] * jnp.cos(jnp.deg2rad(p["slope_deg"]))
     return (w / p["k_c"]) ** (2.0 / 3.0)
 
 
 def initial_state(p, init):
     """Full state y0 = (x, y, phi_L, phi_R, xd, yd, omega_L, omega_R)."""
+    import jax
+    import jax.numpy as jnp
+
     l, rho = p["l"], p["rho"]
     r = l - rho
     th = jnp.asarray(init["theta_h"], dtype=float)

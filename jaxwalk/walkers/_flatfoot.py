@@ -42,11 +42,6 @@ Alternatively `q` and `qd` give the full state.
 
 from __future__ import annotations
 
-import jax
-import jax.numpy as jnp
-
-from .._physics._model import HIP, ModelBuilder
-from .._sim._strategies import default_strategies
 from ._base import (
     Param,
     Walker,
@@ -95,6 +90,8 @@ LEFT_LEG, RIGHT_LEG, LEFT_FOOT, RIGHT_FOOT = 0, 1, 2, 3
 
 def foot_points(p):
     """(heel, toe, centre of mass) of a foot in its frame."""
+    import jax.numpy as jnp
+
     lf, hf, rf = p["l_f"], p["h_f"], p["r_f"]
     heel = jnp.stack([-rf * lf, -hf + 0 * lf])
     toe = jnp.stack([(1 - rf) * lf, -hf + 0 * lf])
@@ -107,6 +104,8 @@ def add_feet(bld, p, legs, ankle_depth):
     then right; the ankle `ankle_depth` below the segment's joint): the foot body,
     its heel and toe contacts and the ankle spring-damper (module doc). Returns the
     foot bodies."""
+    import jax.numpy as jnp
+
     zero = jnp.zeros_like(jnp.asarray(ankle_depth, dtype=float))
     heel, toe, fcom = foot_points(p)
     j_fa = p["J_f"] + p["m_f"] * jnp.sum(fcom**2)
@@ -127,6 +126,11 @@ def add_feet(bld, p, legs, ankle_depth):
 
 def build(p, strategies: dict | None = None):
     """The flat-foot walker [`Model`][jaxwalk.Model] for parameter dict `p`."""
+    import jax.numpy as jnp
+
+    from .._physics._model import HIP, ModelBuilder
+    from .._sim._strategies import default_strategies
+
     bld = ModelBuilder("flatfoot")
     ll = jnp.asarray(p["l_l"], dtype=float)
     zero = jnp.zeros_like(ll)
@@ -148,6 +152,8 @@ def total_mass(p):
 
 
 def _rot(a, v):
+    import jax.numpy as jnp
+
     c, s = jnp.cos(a), jnp.sin(a)
     return jnp.stack([c * v[0] - s * v[1], s * v[0] + c * v[1]])
 
@@ -162,6 +168,9 @@ def footfall_state(p, init, leg_vector, shank_offset=0.0):
     Returns (phi_L, phi_R, phi_fL, phi_fR, x_hip, y_hip, v_hip (2,), omega_L,
     omega_R, omega_fL, omega_fR): the top-segment and foot angles, the hip, and the
     angular velocities."""
+    import jax
+    import jax.numpy as jnp
+
     heel, toe, _ = foot_points(p)
     th = jnp.asarray(init["theta_h"], dtype=float)
     ta_r = jnp.deg2rad(jnp.asarray(init["theta_a_right_deg"], dtype=float))
@@ -227,6 +236,8 @@ def footfall_state(p, init, leg_vector, shank_offset=0.0):
 
 def initial_state(p, init):
     """Full state y0 = (q, qd) from the reduced initial state (module doc)."""
+    import jax.numpy as jnp
+
     ll = jnp.asarray(p["l_l"], dtype=float)
     p = {**p, "total_mass": total_mass(p)}
     phi_l, phi_r, phi_fl, phi_fr, x, y, v, w_l, w_r, w_fl, w_fr = footfall_state(
@@ -238,6 +249,8 @@ def initial_state(p, init):
 
 def angles(q):
     """Hip angle (left leg minus right) and ankle angles theta_a (module doc)."""
+    import jax.numpy as jnp
+
     return {
         **hip_angle(q),
         "left ankle": jnp.pi / 2 + q[:, 2] - q[:, 4],

@@ -52,18 +52,8 @@ with that leg's angular velocity.
 
 from __future__ import annotations
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
-from .._physics._model import HIP, ModelBuilder
-from .._sim._actuation import AnkleActuation, HipActuation, KneeLock
-from .._sim._strategies import (
-    FailureDetection,
-    GroundClearance,
-    Periodicity,
-    PhaseBookkeeping,
-)
 from ._base import (
     Param,
     Walker,
@@ -119,20 +109,28 @@ INITIAL = {
 SIDES = ("left", "right")
 
 
-def lock_balance(p, psi, lock=None):
+def lock_balance(p, psi, lock=None, xp=None):
     r"""$\log$ of the knee lock's torque minus $\log$ of the stop's at the
     hyperextension `psi` (rad): $\log c_{k1} + c_{k2}\psi - \log(k_s (r
-    \sin\psi)^{1.5} r\cos\psi)$; zero where they balance. `lock` replaces c_k1."""
+    \sin\psi)^{1.5} r\cos\psi)$; zero where they balance. `lock` replaces c_k1;
+    `xp` is the array module (default `jax.numpy`; numpy for the config's check,
+    which runs before JAX is set up)."""
+    if xp is None:
+        import jax.numpy as xp
+
     lock = p["c_k1"] if lock is None else lock
-    return (jnp.log(lock) + p["c_k2"] * psi - jnp.log(p["k_stop"])
-            - 2.5 * jnp.log(p["r_stop"]) - 1.5 * jnp.log(jnp.sin(psi))
-            - jnp.log(jnp.cos(psi)))
+    return (xp.log(lock) + p["c_k2"] * psi - xp.log(p["k_stop"])
+            - 2.5 * xp.log(p["r_stop"]) - 1.5 * xp.log(xp.sin(psi))
+            - xp.log(xp.cos(psi)))
 
 
 def lock_equilibrium(p):
     r"""The hyperextension $\psi_e$ (rad) at which the knee lock and the stop
     balance ([`lock_balance`][] = 0), the smaller root (Newton); 0 when the lock
     torque is 0."""
+    import jax
+    import jax.numpy as jnp
+
     t = jnp.asarray(p["c_k1"], dtype=float)
     c2 = jnp.asarray(p["c_k2"], dtype=float)
     k = jnp.asarray(p["k_stop"], dtype=float)
@@ -154,6 +152,17 @@ def lock_equilibrium(p):
 
 def build(p, strategies: dict | None = None):
     """The kneed walker [`Model`][jaxwalk.Model] for parameter dict `p`."""
+    import jax.numpy as jnp
+
+    from .._physics._model import HIP, ModelBuilder
+    from .._sim._actuation import AnkleActuation, HipActuation, KneeLock
+    from .._sim._strategies import (
+        FailureDetection,
+        GroundClearance,
+        Periodicity,
+        PhaseBookkeeping,
+    )
+
     choice = strategy_choice(KNEED_STRATEGIES, strategies)
     bld = ModelBuilder("kneed")
     lt = jnp.asarray(p["l_t"], dtype=float)
@@ -201,6 +210,8 @@ def total_mass(p):
 
 def initial_state(p, init):
     """Full state y0 = (q, qd) from the reduced initial state (module doc)."""
+    import jax.numpy as jnp
+
     lt = jnp.asarray(p["l_t"], dtype=float)
     ls = jnp.asarray(p["l_s"], dtype=float)
     psi = lock_equilibrium(p)
@@ -220,6 +231,8 @@ def initial_state(p, init):
 def angles(q):
     """Hip angle (left thigh minus right), knee angles theta_k (flexion positive)
     and ankle angles theta_a."""
+    import jax.numpy as jnp
+
     return {
         **hip_angle(q),
         "left knee": q[:, 2] - q[:, 4],
@@ -235,7 +248,7 @@ def cross_checks(p):
         # lock and stop must balance somewhere: min over psi of
         # log(lock) - log(stop torque) below zero
         psi = np.linspace(1e-7, min(0.5, 3.0 / p["c_k2"]), 20001)
-        if np.min(np.asarray(lock_balance(p, psi))) >= 0:
+        if np.min(lock_balance(p, psi, xp=np)) >= 0:
             out.append(("params.k_stop", p["k_stop"],
                         f"too soft to hold the knee lock (c_k1 = {p['c_k1']}, c_k2 = "
                         f"{p['c_k2']}): the stop never balances it; raise k_stop or "

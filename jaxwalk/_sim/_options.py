@@ -1,0 +1,94 @@
+"""The options of a rollout ([`RolloutOptions`][]): a plain dataclass, so that a
+config is read and checked without JAX; `jaxwalk._sim._strategies` registers it
+as a pytree (its float fields the leaves) when the simulation is imported."""
+
+from __future__ import annotations
+
+import dataclasses
+
+# The float options: traced, so that a new time budget, tolerance or threshold
+# (a gait's period sets `t_max` in a step map) runs the same compiled program.
+TRACED_OPTIONS = ("rtol", "atol", "dt_max", "dt0", "dt_min", "t_max", "force_threshold",
+                  "phase_timeout", "min_hip_height", "max_rate", "eps_check", "save_dt")
+# The shapes and solver choices: static, a change compiles a new program.
+STATIC_OPTIONS = ("solver", "n_check", "per", "stop_when_periodic", "max_steps",
+                  "n_save", "chunk", "exact_sections")
+# What the periodicity test compares: footfalls, or gait cycles of two footfalls.
+PERIODICITY_PER = ("footfall", "cycle")
+
+
+@dataclasses.dataclass(frozen=True)
+class RolloutOptions:
+    """Options of a rollout: a pytree whose float fields (`TRACED_OPTIONS`: the
+    tolerances, step sizes, `t_max`, thresholds, `eps_check`, `save_dt`) are its
+    leaves, traced by `jax.jit`, and whose shapes and solver choices (`solver`,
+    `n_check`, `stop_when_periodic`, `max_steps`, `n_save`, `chunk`,
+    `exact_sections`) are static: changing one of those compiles a new program,
+    changing a float does not (`per` is static too). Under `eqx.filter_jit`, pass
+    [`traced`][] options (its leaves are arrays).
+
+    **Integration.** `solver`: "dopri5" | "tsit5" | "bosh3" (diffrax explicit RK);
+    `rtol`, `atol`: error tolerances of the PID step-size controller; `dt_max`:
+    largest step (s); `dt0`: first step (s); `dt_min`: a step below this means the
+    rollout diverged; `t_max`: simulated time budget (s).
+
+    **Events.** `force_threshold`: a foot is loaded when its normal force exceeds
+    this (N); `phase_timeout`: a phase longer than this (s) ends the rollout as
+    `timeout`; `min_hip_height`: fall when the hip is lower than this fraction of the
+    leg length above the ground; `max_rate`: any generalised velocity above this
+    (m/s or rad/s) means the rollout diverged.
+
+    **Periodicity.** `n_check` (N_c) steps whose average speeds have a standard
+    deviation below `eps_check` (eps_c, m/s) make the gait periodic;
+    `stop_when_periodic` ends the rollout there; `max_steps` sizes the per-step
+    record (the rollout ends as `walking` when it is full). `per`: what a "step"
+    of the test and of the gait's statistics is: one footfall (`"footfall"`) or a
+    gait cycle of two footfalls (`"cycle"`: after each footfall, the cycle that
+    ends there; its length and period are the two footfalls' sums and its speed
+    the hip's displacement over it), so that a gait whose footfalls alternate
+    (period two) is periodic per cycle.
+
+    **Saving.** `n_save` samples of the trajectory every `save_dt` seconds (0 = none).
+
+    **Chunks.** `chunk`: integration steps between two copies of the pending
+    sections into the per-step record (a cost knob; results do not depend on it).
+
+    **Sections.** `exact_sections`: locate each Poincare section by Newton's method
+    on the landing foot's depth along the solver's dense output (the step map's
+    setting, see [`jaxwalk._studies._stepmap`][]) instead of the linear interpolation of
+    the depth between the step's ends (the cell map's: cheaper, and as accurate as
+    the periodicity test needs).
+    """
+
+    solver: str = "dopri5"
+    rtol: float = 1e-5
+    atol: float = 1e-5
+    dt_max: float = 1e-4
+    dt0: float = 1e-5
+    dt_min: float = 1e-10
+    t_max: float = 20.0
+    force_threshold: float = 1e-6
+    phase_timeout: float = 2.0
+    min_hip_height: float = 0.5
+    max_rate: float = 1e3
+    n_check: int = 5
+    per: str = "footfall"
+    eps_check: float = 5e-5
+    stop_when_periodic: bool = True
+    max_steps: int = 64
+    n_save: int = 0
+    save_dt: float = 0.01
+    chunk: int = 256
+    exact_sections: bool = False
+
+    def static_key(self) -> tuple:
+        """The static fields: what a compiled program depends on."""
+        return tuple(getattr(self, k) for k in STATIC_OPTIONS)
+
+    def traced(self) -> RolloutOptions:
+        """These options with the float fields as float64 arrays (traced under
+        `eqx.filter_jit`, which keeps Python floats static)."""
+        import jax.numpy as jnp
+
+        return dataclasses.replace(
+            self, **{k: jnp.asarray(getattr(self, k), dtype=float) for k in TRACED_OPTIONS})
