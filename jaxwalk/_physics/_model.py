@@ -108,8 +108,6 @@ class Structure:
         return len(self.stop_pairs)
 
 
-# Torque laws of actuators, on the relative angle theta = phi_a - phi_b of the pair
-# (T = torque, r = rate, theta0 of the actuator), times the actuator's gate:
 ACTUATOR_LAWS = {
     "constant": "tau = T",
     "exp_lock": "tau = -T exp(-r (theta - theta0)): opens the joint towards theta <= "
@@ -117,6 +115,9 @@ ACTUATOR_LAWS = {
     "push_spring": "tau = max(-r (theta - theta0), 0): a one-sided spring pushing a "
                    "towards theta0 from below",
 }
+"""Torque laws of actuators by name, on the relative angle theta = phi_a - phi_b of
+the pair (T = torque, r = rate, theta0 of the actuator), times the actuator's
+gate."""
 
 
 class Model(eqx.Module):
