@@ -1,5 +1,6 @@
 """Cell mapping: small grids, determinism, retirement, outputs and bad input."""
 
+import dataclasses
 import json
 import logging
 import os
@@ -45,8 +46,15 @@ def test_small_grid_is_deterministic_and_matches_single_rollouts(small_cfg, smal
     model = small_cfg.model()
     early = jw.REASON_NAMES.index("contracting")
     assert np.sum(small_map.reason == early) >= 1  # the default decides early
-    for i, y in enumerate(ys):
-        r = jw.simulate(model, y, small_cfg.options)
+    # Single rollouts of one cell of each kind (decided early, periodic by the
+    # study's test, neither): each costs as much as the whole batch.
+    outcome, reason = small_map.outcome.ravel(), small_map.reason.ravel()
+    periodic = outcome == jw.OUTCOME_NAMES.index("periodic")
+    kinds = [reason == early, periodic & (reason != early), ~periodic]
+    picked = [int(np.flatnonzero(k)[0]) for k in kinds if k.any()]
+    assert len(picked) >= 2
+    for i in picked:
+        r = jw.simulate(model, ys[i], small_cfg.options)
         idx = np.unravel_index(i, (2, 2, 2))
         assert int(r.outcome) == small_map.outcome[idx]
         if small_map.reason[idx] == early:
@@ -75,7 +83,8 @@ FLATFOOT_SMALL = [
 @pytest.mark.parametrize("config,sets", [
     (CONFIG, SMALL),
     # eight cells of the study's flat-foot grid: two fall, six walk into its gait
-    ("configs/flatfoot.toml", FLATFOOT_SMALL),
+    # (slow: the mechanism is the walker's own; the compass cells check it)
+    pytest.param("configs/flatfoot.toml", FLATFOOT_SMALL, marks=pytest.mark.slow),
 ], ids=["compass", "flatfoot"])
 def test_early_decisions_agree_with_the_study_test(config, sets):
     # The reference is the study's own test run on the same cells: a cell decided
@@ -104,10 +113,13 @@ def test_early_decisions_agree_with_the_study_test(config, sets):
 def test_retiring_cells_changes_nothing(small_cfg):
     pts, ys = grid_states(small_cfg, parse_grid(small_cfg))
     model = small_cfg.model()
-    once, _ = run_cells(model, ys, small_cfg.options, chunk_time=100.0)
-    chunked, info = run_cells(model, ys, small_cfg.options, chunk_time=0.5)
+    # 3 s of the 10: cells fall, walk and retire on the way; t_max is traced, so
+    # the programs are those of the map above
+    opts = dataclasses.replace(small_cfg.options, t_max=3.0)
+    once, _ = run_cells(model, ys, opts, chunk_time=100.0)
+    chunked, info = run_cells(model, ys, opts, chunk_time=0.5)
     assert info["chunks"] > 3
-    whole = jw.batched_rollout(model, ys, small_cfg.options)
+    whole = jw.batched_rollout(model, ys, opts)
     for name in ("outcome", "n_steps", "step_speed", "section_y", "y_end", "t_end"):
         np.testing.assert_array_equal(np.asarray(getattr(once, name)),
                                       np.asarray(getattr(chunked, name)),

@@ -19,7 +19,8 @@ TARGET = 2.6  # deg: the compass config's slope is 2.05
 @pytest.fixture(scope="module")
 def branch():
     cfg = load_config("configs/compass.toml")
-    return cfg, jw.arclength_continuation(cfg, "slope_deg", TARGET)
+    # the largest step the predictor allows (0.3 in (u, w)): the fewest points
+    return cfg, jw.arclength_continuation(cfg, "slope_deg", TARGET, ds=0.3)
 
 
 def test_branch_reaches_the_target_with_converged_stable_points(branch):

@@ -2,7 +2,6 @@
 the knee never hyperextending far, the energy balance of the powered gait, the
 locked-knee limit against the flat-foot walker, and bad input."""
 
-import json
 
 import jax
 import jax.numpy as jnp
@@ -14,7 +13,7 @@ from jaxwalk._cli import main
 from jaxwalk._config import load_config
 from jaxwalk._physics._dynamics import Kinematics, stop_elastic, stop_state
 from jaxwalk._sim._strategies import DSRF, LFS, RFS
-from jaxwalk._studies._report import config_report
+from jaxwalk._studies._report import step_report
 from jaxwalk.walkers._kneed import lock_equilibrium
 
 WALK = "configs/kneed_walking.toml"  # on its gait; periodicity.eps = 5e-4 (see there)
@@ -80,9 +79,17 @@ def test_knee_never_hyperextends_far(recorded):
     assert -knees.min() > 0  # the stop, not the lock, is what holds it
 
 
-def test_powered_energy_balance_closes():
+@pytest.fixture(scope="module")
+def walking_report():
+    """The report of one step of the walking gait, from the config's initial state
+    (a left footfall on the gait: no walk into it first; `jaxwalk report`'s own
+    path is smoke-tested on the compass walker)."""
     cfg = load_config(WALK)
-    r = config_report(cfg)[0]
+    return step_report(cfg, cfg.initial_state(), 0, period_hint=0.794)
+
+
+def test_powered_energy_balance_closes(walking_report):
+    r = walking_report
     b = r["balance"]
     # d(stored)/dt = input power - losses, integrated by the rollout and by
     # Simpson's rule. The knee strike is stiff (the stop: ~3e6 N m/rad), and at
@@ -173,15 +180,12 @@ def test_bad_actuation_input(capsys, tmp_path, config, sets, key):
     assert not (tmp_path / "out").exists()
 
 
-def test_keys_and_report_json(capsys):
+def test_keys_and_report_fields(capsys, walking_report):
     assert main(["keys", "kneed"]) == 0
     out, _ = capsys.readouterr()
     assert "strategies.knee_lock" in out and "params.c_k2" in out
-    assert main(["report", WALK, "--json"]) == 0
-    out, _ = capsys.readouterr()
-    r = json.loads(out)["gaits"][0]
     assert {"speed", "mcot", "froude", "double_support", "actuator_shares",
-            "losses"} <= set(r)
+            "losses"} <= set(walking_report)
 
 
 @pytest.mark.parametrize("reading", ["legs", "thighs"])

@@ -25,8 +25,8 @@ def _landing_x(model, y, lead):
     return np.asarray(info.x)[np.asarray(st.contact_feet) == lead]
 
 
-# the plateau on a coarser bracket: the same program, fewer rounds
-@pytest.mark.parametrize("block,resolution", [("stone", 2e-3), ("plateau", 4e-3)])
+# brackets of 4 mm: the same program as any resolution, fewer rounds
+@pytest.mark.parametrize("block,resolution", [("stone", 4e-3), ("plateau", 4e-3)])
 def test_brackets_hold_and_json(capsys, block, resolution):
     assert main(["robustness", "configs/compass.toml", "--json", "--resolution",
                  str(resolution), "--per-round", "8", "--block", block]) == 0

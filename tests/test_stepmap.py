@@ -196,7 +196,9 @@ def test_stride_map_of_a_symmetric_gait_is_the_step_map_twice(compass_refined):
     # the real multiplier holds to 0.3 %. The step map's own multipliers at 1e-5
     # are within 0.3 % of their 1e-10 values.
     cycle = dataclasses.replace(cfg.options, per="cycle", rtol=1e-9, atol=1e-9)
-    r2 = refine(model, step_options(cycle, 2 * period), r1["u"][:1], iterations=2)
+    # one update: from the step map's point (1e-5 off at most) Newton reaches its
+    # floor at once (it gains ~1e-3 per pass)
+    r2 = refine(model, step_options(cycle, 2 * period), r1["u"][:1], iterations=1)
     # Newton's floor: the stride map's values are noisy to ~1e-7 at 1e-9, the
     # step map's to ~1e-12
     assert r2["residual"][0, -1] < 1e-6
