@@ -871,6 +871,15 @@ def _join(args) -> int:
     return 0
 
 
+def _reader_gone() -> int:
+    """stdout's reader left (`jaxwalk keys kneed | head`): nothing more to say,
+    and nothing for Python to fail on when it flushes stdout at exit."""
+    import os
+
+    os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    return 0
+
+
 def main(argv=None) -> int:
     import os
     import signal
@@ -884,6 +893,8 @@ def main(argv=None) -> int:
         _precheck(args)  # before JAX: a bad config answers at once
         if args.func is cmd_keys:
             return cmd_keys(args)  # needs no JAX at all
+    except BrokenPipeError:
+        return _reader_gone()
     except (ConfigError, OSError) as e:
         print(f"jaxwalk: error: {e}", file=sys.stderr)
         return EXIT_USAGE
@@ -914,6 +925,8 @@ def main(argv=None) -> int:
     except ConfigError as e:
         print(f"jaxwalk: error: {e}", file=sys.stderr)
         status = EXIT_USAGE
+    except BrokenPipeError:
+        status = _reader_gone()
     except OSError as e:
         print(f"jaxwalk: error: {e}", file=sys.stderr)
         status = EXIT_USAGE

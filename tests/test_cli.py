@@ -203,6 +203,16 @@ def test_errors_answer_before_jax_is_imported(argv):
     assert p.stderr.count("\n") == 1 and p.stderr.startswith("jaxwalk: error: ")
 
 
+def test_output_cut_short_by_its_reader_is_no_error():
+    # `jaxwalk keys kneed | head -1` whose reader has gone before the table is
+    # written: the pipe is closed at once
+    p = subprocess.Popen([sys.executable, "-m", "jaxwalk", "keys", "kneed"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    p.stdout.close()
+    assert p.wait(timeout=60) == 0
+    assert p.stderr.read() == ""
+
+
 def test_version_and_bundled_names(capsys):
     import jaxwalk
 
