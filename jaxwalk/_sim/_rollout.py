@@ -279,7 +279,6 @@ def _tied_to(tree, y0):
     s = jnp.sum(0.0 * y0)
     nil = jnp.where(jnp.isfinite(s), -jnp.abs(s), -0.0)
     off = nil > 1.0  # False
-    ioff = off.astype(jnp.int32)
 
     def tie(x):
         if not eqx.is_array(x):
@@ -288,7 +287,7 @@ def _tied_to(tree, y0):
             return x + nil.astype(x.dtype)
         if x.dtype == jnp.bool_:
             return x | off
-        return x + ioff.astype(x.dtype)
+        return x + off.astype(x.dtype)
 
     return jax.tree_util.tree_map(tie, tree)
 

@@ -35,9 +35,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
-from ._options import PERIODICITY_PER as PERIODICITY_PER
-from ._options import STATIC_OPTIONS as STATIC_OPTIONS
-from ._options import TRACED_OPTIONS as TRACED_OPTIONS
+from ._options import STATIC_OPTIONS, TRACED_OPTIONS
 from ._options import RolloutOptions as RolloutOptions
 
 # Phases of a gait cycle (two feet: 0 = left, 1 = right).

@@ -93,7 +93,8 @@ def step_report(cfg, section_state, lead: int = 0, *, period_hint: float | None 
         name = st.actuator_names[j]
         actuators[name] = {"net_joules": float(e[1 + j]), "positive_joules": float(pos[j]),
                            "share": float(pos[j] / work) if work else None}
-        groups[_side(name)] = groups.get(_side(name), 0.0) + float(pos[j])
+        side_free = _side(name)
+        groups[side_free] = groups.get(side_free, 0.0) + float(pos[j])
 
     return {
         "walker": cfg.walker.name,
