@@ -414,3 +414,27 @@ def numba_kernels():
             out[i, 3] = t
 
     return run_cells
+
+
+def numba_vector_field():
+    """`eval_cells(Y0, gates, P, n_eval, out)`: `n_eval` evaluations of the
+    compiled `rhs` per cell (each state nudged by 1e-9 of its derivative, so that
+    no evaluation can be skipped), parallel over the cells, the final states in
+    `out`: the cost of one vector-field evaluation alone. Call after
+    `numba_kernels()`."""
+    import numba
+
+    f = globals()["rhs"]
+
+    @numba.njit(parallel=True)
+    def eval_cells(Y0, gates, P, n_eval, out):
+        for i in numba.prange(Y0.shape[0]):
+            y = Y0[i].copy()
+            k = np.empty(y.size)
+            for _ in range(n_eval):
+                f(y, gates, P, k)
+                for j in range(y.size):
+                    y[j] += 1e-9 * k[j]
+            out[i] = y
+
+    return eval_cells

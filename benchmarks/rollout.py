@@ -16,7 +16,10 @@ dt_max = 1e-4 s, the study's settings, with the event strategies after each step
   limit of this CPU); see compass_reference.py.
 
 Figures: nanoseconds per cell-step (wall time over the integration steps of all
-cells, accepted and rejected) and the ratios.
+cells, accepted and rejected) and the ratios; then the vector field alone at the
+largest batch (`--vf-evals` evaluations per cell in a compiled loop, both
+contacts on), in nanoseconds per evaluation for jaxwalk and numba, and the share
+of a step (six evaluations) that it takes in each.
 """
 
 from __future__ import annotations
@@ -37,6 +40,8 @@ def main():
     ap.add_argument("--batches", default="1,256,2560")
     ap.add_argument("--scipy-cells", type=int, default=8)
     ap.add_argument("--repeats", type=int, default=2, help="runs per figure (best kept)")
+    ap.add_argument("--vf-evals", type=int, default=2000,
+                    help="vector-field evaluations per cell for the per-evaluation figure")
     ap.add_argument("--json", action="store_true", help="print the figures as JSON")
     args = ap.parse_args()
 
@@ -120,6 +125,38 @@ def main():
                          step_count_mismatch=agree, jaxwalk_s=best, numba_s=nb_s))
         log(f"batch {b}: jaxwalk {best:.2f} s, numba {nb_s:.2f} s")
 
+    # The vector field alone, at the largest batch: a compiled loop of evaluations
+    # per cell (all contacts on) in each, so that a step's cost splits into its
+    # evaluations and the rest (controller, events, records).
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+    b = batches[-1]
+    st = model.structure
+    gates = jw.Gates(contact=jnp.ones(st.n_feet), actuator=jnp.zeros(len(st.actuator_pairs)))
+
+    def evals(y, n):
+        return jax.lax.fori_loop(
+            0, n, lambda _, y: y + 1e-9 * jw.vector_field(model, y, gates), y)
+
+    vf = jax.jit(jax.vmap(evals, in_axes=(0, None)))
+    mesh = Mesh(np.array(jax.local_devices()), ("cells",))
+    jy = jax.device_put(jnp.asarray(cells[:b]),
+                        NamedSharding(mesh, PartitionSpec("cells" if b % n_dev == 0 else None)))
+    jax.block_until_ready(vf(jy, 1))
+    eval_cells = ref.numba_vector_field()
+    gates_nb = np.ones(2)
+    out_nb = np.empty((b, cells.shape[1]))
+    eval_cells(cells[:b], gates_nb, P, 1, out_nb)
+    jw_vf, nb_vf = np.inf, np.inf
+    for _ in range(args.repeats):
+        t = time.perf_counter()
+        jax.block_until_ready(vf(jy, args.vf_evals))
+        jw_vf = min(jw_vf, (time.perf_counter() - t) / (b * args.vf_evals) * 1e9)
+        t = time.perf_counter()
+        eval_cells(cells[:b], gates_nb, P, args.vf_evals, out_nb)
+        nb_vf = min(nb_vf, (time.perf_counter() - t) / (b * args.vf_evals) * 1e9)
+    log(f"vector field at batch {b}: jaxwalk {jw_vf:.0f} ns, numba {nb_vf:.0f} ns per evaluation")
+
     # scipy, one cell at a time.
     sc_steps, t = 0, time.perf_counter()
     for i in range(args.scipy_cells):
@@ -136,12 +173,22 @@ def main():
         print(f"{r['batch']:>6} {r['jaxwalk_ns']:>21.0f} {r['numba_ns']:>19.0f} "
               f"{r['jaxwalk_ns'] / r['numba_ns']:>14.2f} {r['jaxwalk_compile_s']:>10.1f}")
     big = rows[-1]
+    # Dormand-Prince with first-same-as-last: six new evaluations per step
+    per_step = 6
+    print(f"vector field alone at batch {b} (all contacts on, {args.vf_evals} evaluations "
+          f"per cell): jaxwalk {jw_vf:.0f} ns, numba {nb_vf:.0f} ns per evaluation "
+          f"({jw_vf / nb_vf:.2f}x)")
+    print(f"a step is {per_step} evaluations: jaxwalk {per_step * jw_vf:.0f} of its "
+          f"{big['jaxwalk_ns']:.0f} ns per cell-step "
+          f"({per_step * jw_vf / big['jaxwalk_ns']:.0%}), numba {per_step * nb_vf:.0f} of "
+          f"{big['numba_ns']:.0f} ns ({per_step * nb_vf / big['numba_ns']:.0%})")
     print(f"numba compile: {numba_compile:.1f} s")
     print(f"scipy RK45, one cell at a time ({args.scipy_cells} cells): {scipy_ns:.0f} ns/cell-step")
     print(f"jaxwalk at batch {big['batch']} vs scipy: {scipy_ns / big['jaxwalk_ns']:.0f}x faster "
           f"per cell-step; vs the compiled loop: {big['jaxwalk_ns'] / big['numba_ns']:.2f}x its cost")
     if args.json:
         print(json.dumps(dict(rows=rows, scipy_ns=scipy_ns, numba_compile_s=numba_compile,
+                              vf_ns=dict(jaxwalk=jw_vf, numba=nb_vf, batch=b),
                               devices=n_dev, t_sim=args.t_sim)))
 
 

@@ -26,9 +26,13 @@ import pytest
 from jaxwalk._cli import main
 
 CONFIG = "configs/compass.toml"
+# Blocks of 16 cells: the 16 cells of each of two processes make one block, as the
+# 32 of one process make two, so every run here calls the programs the first one
+# compiled (and loads them from the shared cache instead of compiling its own).
 GRID = ["--set", "grid.theta_h={lo=0.51049, hi=0.7, count=2}",
         "--set", "grid.omega_right_leg={lo=-2.30649, hi=-0.5, count=4}",
-        "--set", "grid.omega_left_leg={lo=-1.99915, hi=1.0, count=4}", "--no-plot"]
+        "--set", "grid.omega_left_leg={lo=-1.99915, hi=1.0, count=4}",
+        "--set", "cellmap.block=16", "--no-plot"]
 # Every bound below is generous for this 2-core machine under load: a run of
 # this grid takes 10..40 s including compilation; a hang would take forever.
 RUN_S = 240
@@ -134,7 +138,7 @@ def test_resume_with_changed_config_is_refused(reference, capsys, tmp_path):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "cellmap.chunk_time = 1.0 here, 0.5 in the run" in err
     # the grid too: a different config, whatever key
-    assert main(["cellmap", CONFIG, "--resume", reference]) == 2
+    assert main(["cellmap", CONFIG, "--set", "cellmap.block=16", "--resume", reference]) == 2
     assert "grid.omega_right_leg.count = 8 here, 4 in the run" in capsys.readouterr().err
     # the options that fix the result, and the versions, too
     assert main(["cellmap", CONFIG, *GRID, "--first", "--resume", reference]) == 2

@@ -140,9 +140,13 @@ def test_sharded_batches_equal_vmap(compass_cfg, short_opts):
 def test_chunk_size_does_not_change_results(compass_cfg, short_opts):
     model, y0 = compass_cfg.model(), compass_cfg.initial_state()
     ref = jw.simulate(model, y0, short_opts)
-    for chunk in (1,):  # a flush after every step: the farthest from the default
+    before = _compilations()
+    # 1: a flush after every step, the farthest from the default; 5: pending
+    # sections flushed mid-step-count
+    for chunk in (1, 5):
         got = jw.simulate(model, y0, dataclasses.replace(short_opts, chunk=chunk))
         assert_same(got, ref, rtol=0, atol=0)
+    assert _compilations() == before  # the chunk length is traced: one program
 
 
 def test_blown_up_cell_diverges_and_leaves_neighbours_alone(compass_cfg, short_opts):
@@ -221,6 +225,6 @@ def test_new_floats_compile_nothing(compass_cfg):
         np.testing.assert_allclose(np.asarray(b.t_end), float(r.t_end), rtol=0, atol=1e-12)
     assert len(ends) == 3
     assert _compilations() == before
-    # a static field does compile a new program (the counter sees compilations)
-    jw.simulate(model, y0, dataclasses.replace(base, max_steps=9))
+    # the counter sees compilations (a new program of any kind)
+    jax.jit(lambda x: x + len(ends))(1.0)
     assert _compilations() > before

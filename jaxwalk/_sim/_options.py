@@ -6,25 +6,28 @@ from __future__ import annotations
 
 import dataclasses
 
-# The float options: traced, so that a new time budget, tolerance or threshold
-# (a gait's period sets `t_max` in a step map) runs the same compiled program.
+# The float options and the chunk length: traced, so that a new time budget,
+# tolerance or threshold (a gait's period sets `t_max` in a step map) or another
+# chunk runs the same compiled program.
 TRACED_OPTIONS = ("rtol", "atol", "dt_max", "dt0", "dt_min", "t_max", "force_threshold",
-                  "phase_timeout", "min_hip_height", "max_rate", "eps_check", "save_dt")
+                  "phase_timeout", "min_hip_height", "max_rate", "eps_check", "save_dt",
+                  "chunk")
 # The shapes and solver choices: static, a change compiles a new program.
 STATIC_OPTIONS = ("solver", "n_check", "per", "stop_when_periodic", "max_steps",
-                  "n_save", "chunk", "exact_sections")
+                  "n_save", "exact_sections")
 # What the periodicity test compares: footfalls, or gait cycles of two footfalls.
 PERIODICITY_PER = ("footfall", "cycle")
 
 
 @dataclasses.dataclass(frozen=True)
 class RolloutOptions:
-    """Options of a rollout: a pytree whose float fields (`TRACED_OPTIONS`: the
-    tolerances, step sizes, `t_max`, thresholds, `eps_check`, `save_dt`) are its
-    leaves, traced by `jax.jit`, and whose shapes and solver choices (`solver`,
-    `n_check`, `stop_when_periodic`, `max_steps`, `n_save`, `chunk`,
-    `exact_sections`) are static: changing one of those compiles a new program,
-    changing a float does not (`per` is static too). Under `eqx.filter_jit`, pass
+    """Options of a rollout: a pytree whose float fields and chunk length
+    (`TRACED_OPTIONS`: the tolerances, step sizes, `t_max`, thresholds,
+    `eps_check`, `save_dt`, `chunk`) are its leaves, traced by `jax.jit`, and whose
+    shapes and solver choices (`solver`, `n_check`, `stop_when_periodic`,
+    `max_steps`, `n_save`, `exact_sections`) are static: changing one of those
+    compiles a new program, changing a traced field does not (`per` is static
+    too). Under `eqx.filter_jit`, pass
     [`traced`][] options (its leaves are arrays).
 
     **Integration.** `solver`: "dopri5" | "tsit5" | "bosh3" (diffrax explicit RK);
@@ -86,8 +89,9 @@ class RolloutOptions:
         return tuple(getattr(self, k) for k in STATIC_OPTIONS)
 
     def traced(self) -> RolloutOptions:
-        """These options with the float fields as float64 arrays (traced under
-        `eqx.filter_jit`, which keeps Python floats static)."""
+        """These options with the traced fields as float64 arrays (traced under
+        `eqx.filter_jit`, which keeps Python numbers static; `chunk` counts steps
+        and is exact in float64)."""
         import jax.numpy as jnp
 
         return dataclasses.replace(
