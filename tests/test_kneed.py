@@ -2,6 +2,7 @@
 the knee never hyperextending far, the energy balance of the powered gait, the
 locked-knee limit against the flat-foot walker, and bad input."""
 
+import dataclasses
 
 import jax
 import jax.numpy as jnp
@@ -138,19 +139,23 @@ def test_locked_unpowered_kneed_walker_is_the_flatfoot_walker():
     # thigh and shank move as one leg with the flat-foot walker's length, mass,
     # centre of mass and inertia (the study's values agree), so with the hip
     # spring off both walkers follow the same motion down the same slope.
-    ff = load_config("configs/flatfoot.toml", ["params.k_h=0", "integrate.t_max=0.6",
-                                               "output.n_save=61"])
+    ff = load_config("configs/flatfoot.toml", ["params.k_h=0"])
     kn = load_config("configs/kneed.toml", [
-        "params.k_a=364.73", "ground.slope_deg=1.567", "integrate.t_max=0.6",
-        "output.n_save=61", "strategies.knee_lock='always'",
+        "params.k_a=364.73", "ground.slope_deg=1.567", "strategies.knee_lock='always'",
         "strategies.ankle_actuation=false", "strategies.hip_actuation=false",
         "strategies.ground_clearance=true",
         *[f"initial.{k}={v}" for k, v in ff.initial.items() if v is not None]])
-    a = jax.device_get(jw.simulate(ff.model(), ff.initial_state(), ff.options)).trajectory
-    b = jax.device_get(jw.simulate(kn.model(), kn.initial_state(), kn.options)).trajectory
-    n = min(int(a.count), int(b.count))
-    assert n == 61
-    ya, yb = np.asarray(a.y[:n]), np.asarray(b.y[:n])
+    # The states at 0.1, 0.2, ..., 0.6 s, each the end of a rollout with that time
+    # budget (traced: each walker's config program, no program of this test's own).
+    ends = {}
+    for name, c in (("ff", ff), ("kn", kn)):
+        model, y0 = c.model(), c.initial_state()
+        ends[name] = []
+        for t in np.arange(1, 7) / 10:
+            r = jw.simulate(model, y0, dataclasses.replace(c.options, t_max=float(t)))
+            assert float(r.t_end) == pytest.approx(t, abs=1e-9), name  # no event ends it
+            ends[name].append(np.asarray(r.y_end))
+    ya, yb = np.stack(ends["ff"]), np.stack(ends["kn"])
     # The locked knee rests 0.03 deg past straight (a 0.2 mm shorter leg) and
     # gives by 1e-5 rad under load: hip and leg motions agree to 1 mm and 2 mrad.
     np.testing.assert_allclose(yb[:, :2], ya[:, :2], atol=1e-3)

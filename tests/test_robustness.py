@@ -51,11 +51,13 @@ def test_brackets_hold_and_json(capsys, block, resolution):
             c = jw.load_config("configs/compass.toml", [
                 f"ground.step_height={h}", f"ground.step_x0={span[0]}",
                 f"ground.step_x1={span[1]}"])
-            opts = dataclasses.replace(c.options, stop_when_periodic=False, max_steps=6,
-                                       t_max=8 * period)
+            # the config's own program (its time budget traced): survival is six
+            # footfalls before any fall within the command's eight periods, or
+            # the gait's own periodicity (flat ground: periodic after five)
+            opts = dataclasses.replace(c.options, t_max=8 * period)
             res = jw.simulate(c.model(), jnp.asarray(y_s), opts, phase0)
-            ok = (jw.OUTCOME_NAMES[int(res.outcome)] in ("walking", "periodic")
-                  and int(res.n_steps) >= 6)
+            ok = (int(res.n_steps) >= 6
+                  or jw.OUTCOME_NAMES[int(res.outcome)] == "periodic")
             assert ok == alive, (name, h)
             if block != "stone":
                 continue

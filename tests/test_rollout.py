@@ -94,10 +94,12 @@ def perturbed_states(cfg, n, seed=0):
     return jnp.asarray(y)
 
 
-def test_vmap_over_initial_states_equals_single_rollouts(compass_cfg, short_opts):
+def test_batches_of_initial_states_equal_single_rollouts(compass_cfg, short_opts):
     model = compass_cfg.model()
     ys = perturbed_states(compass_cfg, 24)
-    batch = jax.jit(jax.vmap(lambda y: jw.rollout(model, y, short_opts)))(ys)
+    # blocks of 8 (vmapped rollouts), the programs of the sharding and blow-up
+    # tests below; a plain `jax.vmap` of `rollout` is the parameter test's
+    batch = jw.batched_rollout(model, ys, short_opts, block=8)
     outcomes = set()
     for i in range(24):
         r = jw.simulate(model, ys[i], short_opts)
@@ -133,7 +135,7 @@ def test_sharded_batches_equal_vmap(compass_cfg, short_opts):
     one = jw.batched_rollout(model, ys, short_opts, devices=1, block=8)
     two = jw.batched_rollout(model, ys, short_opts, devices=2, block=8)
     # Splitting across devices changes nothing, bit for bit. (Batches against
-    # single rollouts: the vmap test above and the cell map's.)
+    # single rollouts: the batch test above and the cell map's.)
     assert_same(two, one, rtol=0, atol=0)
 
 
@@ -151,15 +153,16 @@ def test_chunk_size_does_not_change_results(compass_cfg, short_opts):
 
 def test_blown_up_cell_diverges_and_leaves_neighbours_alone(compass_cfg, short_opts):
     model = compass_cfg.model()
-    ys = perturbed_states(compass_cfg, 13, seed=2)  # the block size of the test above
+    ys = perturbed_states(compass_cfg, 13, seed=2)
     bad = ys.at[2, 6].set(1e6)
-    ref = jw.batched_rollout(model, ys, short_opts)
-    got = jw.batched_rollout(model, bad, short_opts)
+    # blocks of 8, as above: cells 0 to 7 share a block (and the program)
+    ref = jw.batched_rollout(model, ys, short_opts, block=8)
+    got = jw.batched_rollout(model, bad, short_opts, block=8)
     assert jw.OUTCOME_NAMES[int(got.outcome[2])] == "diverged"
     for i in (0, 1, 3):
         assert_same(got, jax.tree.map(lambda a: a[i], ref), index=i, rtol=0, atol=0)
     nan = ys.at[1, 7].set(jnp.nan)
-    got = jw.batched_rollout(model, nan, short_opts)
+    got = jw.batched_rollout(model, nan, short_opts, block=8)
     assert jw.OUTCOME_NAMES[int(got.outcome[1])] == "diverged"
     assert jw.REASON_NAMES[int(got.reason[1])] == "non_finite"
     assert np.isfinite(np.asarray(got.t_end)).all()
