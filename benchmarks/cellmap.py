@@ -2,7 +2,7 @@
 
     python benchmarks/cellmap.py [CONFIG] [--scipy-cells 8] [--seed 0] [--set k=v ...]
                                  [--scipy-methods RK23,RK45] [--skip-scipy]
-                                 [--no-compare] [--json]
+                                 [--no-compare] [--finer K] [--json]
 
 CONFIG defaults to the bundled flat-foot walker (configs/flatfoot.toml: the
 study's 2560-cell grid); configs/kneed.toml is the kneed walker on the same grid
@@ -36,6 +36,12 @@ study` (the same compiled programs), and the benchmark prints both wall times,
 their ratio, the agreement of the outcomes and gaits cell by cell, and every cell
 that differs. The scipy estimate of the whole map uses the end times of the
 study's test, which the hand-written reference applies.
+
+Cost against work: with `--finer K`, the grid's axis with the most values gets K
+times as many over the same range (a map of K times the cells, the same blocks
+and programs), mapped after the first in the same run; the benchmark prints both
+maps' rollout times (compilation apart), their ratio against K, and both lane
+occupancies (useful cell-steps over the lane-steps computed).
 """
 
 from __future__ import annotations
@@ -64,6 +70,8 @@ def main():
     ap.add_argument("--skip-scipy", action="store_true", help="jaxwalk figures only")
     ap.add_argument("--no-compare", action="store_true",
                     help="skip the second map with the study's test alone")
+    ap.add_argument("--finer", type=int, default=0, metavar="K",
+                    help="also map a grid with K times the values on its longest axis")
     ap.add_argument("--json", action="store_true", help="print the figures as JSON")
     args = ap.parse_args()
 
@@ -133,6 +141,23 @@ def main():
                          study_gait=int(gb[i])) for i in differ],
         )
 
+    if args.finer > 1:
+        longest = max(axes, key=lambda a: len(a.values))
+        count = len(longest.values) * args.finer
+        sets = [*args.set, f"grid.{longest.name}.count={count}"]
+        fine_cfg = jw.load_config(args.config, sets)
+        n_fine = n * args.finer
+        log(f"the grid {args.finer}x finer ({longest.name}: {count} values, {n_fine} "
+            "cells) ...")
+        cf = jw.cellmap(fine_cfg, progress=stderr_progress(n_fine, float(o.t_max)))
+        fine_steps = int(cf.integration_steps.sum())
+        figures["finer"] = dict(
+            factor=args.finer, axis=longest.name, cells=int(cf.outcome.size),
+            wall_s=cf.wall_s, compile_s=cf.compile_s, ratio=cf.wall_s / cm.wall_s,
+            steps_ratio=fine_steps / int(steps.sum()), lane_occupancy=cf.lane_occupancy,
+            outcomes=cf.outcome_counts(), gaits=len(cf.gaits),
+            ns_per_cell_step=cf.wall_s / fine_steps * 1e9)
+
     if not args.skip_scipy and cfg.walker.name != "flatfoot":
         log(f"no hand-written scipy reference of the {cfg.walker.name} walker: jaxwalk "
             "figures only")
@@ -198,6 +223,15 @@ def main():
             print(f"  cell {r['cell']}: early {r['early']} ({r['early_reason']}, gait "
                   f"{r['early_gait']}), study {r['study']} ({r['study_reason']}, gait "
                   f"{r['study_gait']})")
+    if "finer" in f:
+        fi = f["finer"]
+        print(f"{fi['factor']}x finer ({fi['axis']}): {fi['cells']} cells, wall "
+              f"{fi['wall_s']:.1f} s + compile {fi['compile_s']:.1f} s: {fi['ratio']:.2f}x "
+              f"the first map's rollout time for {fi['factor']}x the cells "
+              f"({fi['steps_ratio']:.2f}x its integration steps); "
+              f"{fi['ns_per_cell_step']:.0f} ns per cell-step; lane occupancy "
+              f"{fi['lane_occupancy']:.2f} against {f['lane_occupancy']:.2f}")
+        print(f"  outcomes {fi['outcomes']}, {fi['gaits']} distinct gaits")
     for method, sc in f.get("scipy", {}).items():
         print(f"scipy {method} one cell at a time, {len(sc['sample'])} random cells:")
         print(f"  {'cell':>6} {'scipy s':>8} {'scipy steps':>12} {'jaxwalk steps':>14} "
