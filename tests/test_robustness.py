@@ -83,16 +83,18 @@ def test_zero_height_stone_leaves_the_gait_unchanged():
     cfg = jw.load_config("configs/compass.toml")
     y_s, phase0, lead, length, period = _gait_start(cfg)
     x_f = float(_landing_x(cfg.model(), y_s, lead).mean())
-    opts = dataclasses.replace(cfg.options, stop_when_periodic=False, max_steps=6,
-                               t_max=8 * period)
+    # the config's own program (its time budget traced): on the gait, both end
+    # periodic after the periodicity test's five footfalls
+    opts = dataclasses.replace(cfg.options, t_max=8 * period)
     flat = jw.simulate(cfg.model(), jnp.asarray(y_s), opts, phase0)
     c = jw.load_config("configs/compass.toml", [
         "ground.step_height=0.0", f"ground.step_x0={x_f + 0.5 * length}",
         f"ground.step_x1={x_f + 1.5 * length}"])
     stone = jw.simulate(c.model(), jnp.asarray(y_s), opts, phase0)
-    assert int(flat.n_steps) == int(stone.n_steps) == 6
-    np.testing.assert_allclose(np.asarray(stone.section_y)[1:7],
-                               np.asarray(flat.section_y)[1:7], rtol=0, atol=1e-12)
+    n = int(flat.n_steps)
+    assert int(stone.n_steps) == n >= 5
+    np.testing.assert_allclose(np.asarray(stone.section_y)[1:n + 1],
+                               np.asarray(flat.section_y)[1:n + 1], rtol=0, atol=1e-12)
 
 
 def test_stone_property_on_constructed_footfalls():

@@ -66,13 +66,15 @@ def test_strategies_switch_in_order(compass_cfg):
 
 def test_tolerance_convergence(compass_cfg):
     # The first three step periods converge as the tolerance tightens: each
-    # tenfold tightening cuts the difference to a 1e-11 reference.
-    base = dataclasses.replace(compass_cfg.options, t_max=1.6, stop_when_periodic=False,
-                               dt_max=1e-2)
+    # tenfold tightening cuts the difference to a 1e-11 reference. The config's
+    # own program (floats traced): 1.6 s holds three steps, too few for the
+    # periodicity test (five) to end a rollout early.
+    base = dataclasses.replace(compass_cfg.options, t_max=1.6, dt_max=1e-2)
     model, y0 = compass_cfg.model(), compass_cfg.initial_state()
     periods = {}
     for tol in (1e-5, 1e-7, 1e-9, 1e-11):
         r = jw.simulate(model, y0, dataclasses.replace(base, rtol=tol, atol=tol))
+        assert float(r.t_end) == pytest.approx(1.6, abs=1e-9) and int(r.n_steps) >= 3
         periods[tol] = np.asarray(r.step_period)[1:4]
     errs = [np.max(np.abs(periods[t] - periods[1e-11])) for t in (1e-5, 1e-7, 1e-9)]
     assert errs[0] > errs[1] > errs[2]
