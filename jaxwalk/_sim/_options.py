@@ -27,8 +27,8 @@ class RolloutOptions:
     shapes and solver choices (`solver`, `n_check`, `stop_when_periodic`,
     `max_steps`, `n_save`, `exact_sections`) are static: changing one of those
     compiles a new program, changing a traced field does not (`per` is static
-    too). Under `eqx.filter_jit`, pass
-    [`traced`][] options (its leaves are arrays).
+    too). Under `eqx.filter_jit`, pass [`traced`][] options (its leaves are
+    arrays).
 
     **Integration.** `solver`: "dopri5" | "tsit5" | "bosh3" (diffrax explicit RK);
     `rtol`, `atol`: error tolerances of the PID step-size controller; `dt_max`:
