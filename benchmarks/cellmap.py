@@ -38,8 +38,9 @@ that differs. The scipy estimate of the whole map uses the end times of the
 study's test, which the hand-written reference applies.
 
 Cost against work: with `--finer K`, the grid's axis with the most values gets K
-times as many over the same range (a map of K times the cells, the same blocks
-and programs), mapped after the first in the same run; the benchmark prints both
+times as many over the same range (a map of K times the cells; on grids of more
+cells than a block, the same programs), mapped after the first in the same run;
+the benchmark prints both
 maps' rollout times (compilation apart), their ratio against K, and both lane
 occupancies (useful cell-steps over the lane-steps computed).
 """
@@ -74,6 +75,8 @@ def main():
                     help="also map a grid with K times the values on its longest axis")
     ap.add_argument("--json", action="store_true", help="print the figures as JSON")
     args = ap.parse_args()
+    if args.finer < 0 or args.finer == 1:
+        ap.error(f"--finer {args.finer}: K must be >= 2 (0, the default, skips it)")
 
     import jax
 
