@@ -32,6 +32,7 @@ import shutil
 import numpy as np
 
 from . import _io
+from ._sim._options import save_slots
 
 LEFT, RIGHT, NEUTRAL = "#1f5fbf", "#d6402b", "#333333"
 OUTCOME_COLOURS = {
@@ -113,7 +114,8 @@ def gait_record(cfg, *, save_dt: float | None = None, progress=None) -> GaitReco
 
     opts = cfg.options
     dt = float(save_dt or opts.save_dt)
-    opts = dataclasses.replace(opts, save_dt=dt, n_save=int(math.ceil(opts.t_max / dt)) + 2)
+    opts = dataclasses.replace(opts, save_dt=dt,
+                               n_save=save_slots(math.ceil(opts.t_max / dt) + 2))
     model = cfg.model()
     if progress:
         progress(f"{cfg.walker.name}: simulating up to {opts.t_max:g} s for the pictures ...")
@@ -681,7 +683,7 @@ def step_energy_breakdown(cfg, *, save_dt: float = 2e-4):
     period = report["step_period"]
     opts = dataclasses.replace(cfg.options, max_steps=1, stop_when_periodic=False,
                                t_max=4 * period, save_dt=save_dt,
-                               n_save=int(math.ceil(4 * period / save_dt)) + 2)
+                               n_save=save_slots(math.ceil(4 * period / save_dt) + 2))
     me = with_energy(model)
     res = jax.device_get(simulate(me, jnp.asarray(y_s), opts, footfall_phase(lead)))
     tr = res.trajectory

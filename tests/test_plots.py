@@ -1,11 +1,21 @@
 """Every plot kind writes a valid, non-blank image of the expected size; the
 animation has the expected number of frames; bad input exits with status 2."""
 
+import jax
 import numpy as np
 import pytest
 from PIL import Image
 
+from jaxwalk import plots
 from jaxwalk._cli import main
+from jaxwalk._config import load_config
+
+# names of the functions traced in this process (a program is traced whenever it
+# is not in memory yet, whether it is then compiled or loaded from the cache)
+_TRACED = []
+jax.monitoring.register_event_duration_secs_listener(
+    lambda event, duration, fun_name="", **kw: _TRACED.append(fun_name)
+    if event.endswith("jaxpr_trace_duration") else None)
 
 # A short compass rollout: 2.5 s is five steps, two full gait cycles.
 SIM_SETS = ["--set", "integrate.t_max=2.5", "--set", "output.n_save=300",
@@ -77,6 +87,16 @@ def test_energy_plot(tmp_path):
     out = tmp_path / "energy.png"
     assert main(["plot", "energy", "configs/compass.toml", "--out", str(out)]) == 0
     check_image(out, (900, 500))
+    # Another gait needs no new rollout program: its period sets the time budget
+    # (traced) and the samples (rounded up to the same power of two), and its
+    # footfall the starting phase (traced).
+    before = len(_TRACED)
+    loss, report = plots.step_energy_breakdown(
+        load_config("configs/compass.toml", ["ground.slope_deg=2.2"]))
+    # another gait: faster down the steeper slope (0.4425 m/s against 0.4298)
+    assert report["speed"] > 0.4298 + 5e-3
+    assert loss and all(len(t) > 100 for t, _ in loss.values())
+    assert [n for n in _TRACED[before:] if "rollout" in n] == []
 
 
 @pytest.mark.parametrize("argv,needle", [

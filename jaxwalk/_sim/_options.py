@@ -19,6 +19,15 @@ STATIC_OPTIONS = ("solver", "n_check", "per", "stop_when_periodic", "max_steps",
 PERIODICITY_PER = ("footfall", "cycle")
 
 
+def save_slots(n: int) -> int:
+    """Trajectory slots (`n_save`) for at least `n` samples: the next power of
+    two, at least 64. `n_save` is a shape, so a count computed from a gait's
+    period or a time budget would compile a new program for every gait; rounded
+    up, nearby gaits share one (the trajectory's `count` says how many samples
+    were written)."""
+    return max(64, 1 << (max(int(n), 1) - 1).bit_length())
+
+
 @dataclasses.dataclass(frozen=True)
 class RolloutOptions:
     """Options of a rollout: a pytree whose float fields and chunk length

@@ -476,11 +476,12 @@ def simulate(
     phase0: int = DSLF,
     t0: float = 0.0,
 ) -> RolloutResult:
-    """[`rollout`][] compiled: one program per walker structure, static options
-    and `phase0`; the model's parameters, `y0`, `t0` and the float options are
-    traced (a new gait's time budget runs the same program)."""
-    return _simulate(model, jnp.asarray(y0, dtype=float), opts.traced(), phase0,
-                     jnp.asarray(t0, dtype=float))
+    """[`rollout`][] compiled: one program per walker structure and static
+    options; the model's parameters, `y0`, `phase0`, `t0` and the traced options
+    are arguments (a new gait's time budget, or a section where the other foot
+    lands, runs the same program)."""
+    return _simulate(model, jnp.asarray(y0, dtype=float), opts.traced(),
+                     jnp.asarray(phase0, dtype=jnp.int32), jnp.asarray(t0, dtype=float))
 
 
 def compile_simulate(model: Model, y0, opts: RolloutOptions = RolloutOptions(),
@@ -489,10 +490,11 @@ def compile_simulate(model: Model, y0, opts: RolloutOptions = RolloutOptions(),
     and static options: returns `run(model, y0, opts)`, which runs it (for any
     parameters, state and float options) without compiling."""
     t0 = jnp.asarray(0.0)
-    comp = _simulate.lower(model, jnp.asarray(y0, dtype=float), opts.traced(), phase0,
+    ph = jnp.asarray(phase0, dtype=jnp.int32)
+    comp = _simulate.lower(model, jnp.asarray(y0, dtype=float), opts.traced(), ph,
                            t0).compile()
 
     def run(model, y0, opts):
-        return comp(model, jnp.asarray(y0, dtype=float), opts.traced(), phase0, t0)
+        return comp(model, jnp.asarray(y0, dtype=float), opts.traced(), ph, t0)
 
     return run
