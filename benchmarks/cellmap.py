@@ -157,7 +157,7 @@ def main():
         figures["finer"] = dict(
             factor=args.finer, axis=longest.name, cells=int(cf.outcome.size),
             wall_s=cf.wall_s, compile_s=cf.compile_s, ratio=cf.wall_s / cm.wall_s,
-            steps_ratio=fine_steps / int(steps.sum()), lane_occupancy=cf.lane_occupancy,
+            steps_ratio=fine_steps / figures["integration_steps"], lane_occupancy=cf.lane_occupancy,
             outcomes=cf.outcome_counts(), gaits=len(cf.gaits),
             ns_per_cell_step=cf.wall_s / fine_steps * 1e9)
 
