@@ -99,8 +99,10 @@ OPTION_KEYS = {
 MODEL_SECTIONS = ("params", "contact", "ground", "initial")
 
 CELLMAP_KEYS = {
-    "chunk_time": Param(0.5, "s", "simulated time between two retirements of cells",
-                        **positive()),
+    "chunk_steps": Param(2500, "-", "integration steps of each cell between two "
+                         "retirements of finished cells (the first two chunks: a quarter "
+                         "and a half of it)", check=lambda v: v >= 8, allowed=">= 8",
+                         kind=int),
     "block": Param(256, "-", "cells per program call", check=lambda v: v >= 1,
                    allowed=">= 1", kind=int),
     "gait_tol": Param(1e-3, "-", "relative tolerance for two cells to share a gait",

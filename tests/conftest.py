@@ -28,6 +28,10 @@ jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_num_cpu_devices", 2)
 jax.config.update("jax_compilation_cache_dir", os.environ["JAXWALK_CACHE_DIR"])
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+# as `jaxwalk.configure` does: the second device loads what the first compiled
+from jaxwalk._setup import share_programs_across_devices  # noqa: E402
+
+share_programs_across_devices()
 
 
 def pytest_addoption(parser):

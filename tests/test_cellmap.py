@@ -116,8 +116,8 @@ def test_retiring_cells_changes_nothing(small_cfg):
     # 3 s of the 10: cells fall, walk and retire on the way; t_max is traced, so
     # the programs are those of the map above
     opts = dataclasses.replace(small_cfg.options, t_max=3.0)
-    once, _ = run_cells(model, ys, opts, chunk_time=100.0)
-    chunked, info = run_cells(model, ys, opts, chunk_time=0.5)
+    once, _ = run_cells(model, ys, opts, chunk_steps=10**7)
+    chunked, info = run_cells(model, ys, opts, chunk_steps=2500)
     assert info["chunks"] > 3
     whole = jw.batched_rollout(model, ys, opts)
     for name in ("outcome", "n_steps", "step_speed", "section_y", "y_end", "t_end"):

@@ -56,7 +56,7 @@ def test_keys_lists_every_key(capsys):
     assert code == 0
     for key in ("params.rho", "contact.k_c", "ground.slope_deg", "initial.theta_h",
                 "integrate.dt_max", "events.phase_timeout", "periodicity.eps",
-                "output.n_save", "grid.omega_left_leg", "cellmap.chunk_time"):
+                "output.n_save", "grid.omega_left_leg", "cellmap.chunk_steps"):
         assert key in out
     assert out.split()[:4] == ["KEY", "DEFAULT", "UNIT", "MEANING"]  # a header row
 

@@ -133,10 +133,10 @@ def test_sigkill_resume_is_bit_identical(reference, env, tmp_path):
 
 
 def test_resume_with_changed_config_is_refused(reference, capsys, tmp_path):
-    assert main(["cellmap", CONFIG, *GRID, "--set", "cellmap.chunk_time=1.0",
+    assert main(["cellmap", CONFIG, *GRID, "--set", "cellmap.chunk_steps=1000",
                  "--resume", reference]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "cellmap.chunk_time = 1.0 here, 0.5 in the run" in err
+    assert err.count("\n") == 1 and "cellmap.chunk_steps = 1000 here, 2500 in the run" in err
     # the grid too: a different config, whatever key
     assert main(["cellmap", CONFIG, "--set", "cellmap.block=16", "--resume", reference]) == 2
     assert "grid.omega_right_leg.count = 8 here, 4 in the run" in capsys.readouterr().err

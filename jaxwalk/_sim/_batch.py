@@ -12,7 +12,7 @@ tests do this); on GPUs the same code spreads the blocks over the GPUs (use a
 larger `block` there).
 
 Two entry points: [`batched_rollout`][] runs every cell to its end in one go;
-[`BlockRunner`][] runs cells in chunks of simulated time so that a driver (the
+[`BlockRunner`][] runs cells in chunks of integration steps so that a driver (the
 cell map) can retire finished cells between chunks and keep the cost following
 the cells still walking.
 """
@@ -48,8 +48,10 @@ def round_block(n: int, block: int | None) -> int:
 def _programs(static, model_batched, phase0):
     """The per-block programs, all vmapped over the block: `whole` (dyn, y0s,
     opts) -> result; `start` (dyn, y0s, opts) -> loop states; `resume` (dyn,
-    states, opts, t_until) -> loop states run on to `t_until` (or their end). The
-    options' floats are arguments (traced), their static fields part of the
+    states, opts, steps) -> loop states run on by at least `steps` integration
+    steps each, or to their end (a lane stops between two `advance` calls, so it
+    may run up to `opts.chunk` - 1 steps more). The options' floats
+    and `steps` are arguments (traced), their static fields part of the
     program."""
     axes = 0 if model_batched else None
 
@@ -57,9 +59,11 @@ def _programs(static, model_batched, phase0):
         model = eqx.combine(dyn, static)
         return jax.vmap(lambda m, y: rollout(m, y, opts, phase0), in_axes=(axes, 0))(model, y0s)
 
-    def run_until(model, s, opts, t_until):
+    def run_until(model, s, opts, steps):
+        n_stop = s.n_iter + steps
+
         def cond(s):
-            return running(s, opts) & (s.t < t_until)
+            return running(s, opts) & (s.n_iter < n_stop)
 
         return jax.lax.while_loop(cond, lambda s: advance(model, s, opts), s)
 
@@ -69,9 +73,9 @@ def _programs(static, model_batched, phase0):
             model, y0s
         )
 
-    def resume(dyn, states, opts, t_until):
+    def resume(dyn, states, opts, steps):
         model = eqx.combine(dyn, static)
-        return jax.vmap(lambda m, s: run_until(m, s, opts, t_until), in_axes=(axes, 0))(
+        return jax.vmap(lambda m, s: run_until(m, s, opts, steps), in_axes=(axes, 0))(
             model, states
         )
 
@@ -140,15 +144,18 @@ class BlockRunner:
 
     def compile(self, kind, blk, sample_args, n_blocks=None):
         """Compile `kind` at block size `blk` on every device that gets one of
-        `n_blocks` blocks (default: every device), in parallel."""
+        `n_blocks` blocks (default: every device): on the first, then on the others
+        in parallel, which load it from the compile cache where it has one
+        (`jaxwalk._setup.share_programs_across_devices`)."""
         def one(device):
             return _executable(kind, self.static, sample_args, self.model_batched,
                                self.opts, self.phase0, device)[1]
 
         devs = self._used(n_blocks)
         t0 = time.perf_counter()
+        spent = [one(devs[0])]
         with concurrent.futures.ThreadPoolExecutor(max_workers=len(devs)) as pool:
-            spent = list(pool.map(one, devs))
+            spent += list(pool.map(one, devs[1:]))
         if any(s > 0 for s in spent):
             self.compile_s += time.perf_counter() - t0
 

@@ -3,9 +3,12 @@ states rolled out at once, and the distinct stable gaits that come out of it.
 
 The grid is the product of axes over the walker's `[initial]` variables (each
 with `lo`, `hi`, `count`); the other initial values come from `[initial]`. The
-cells run in chunks of simulated time (`cellmap.chunk_time`): after each chunk the
-finished cells are retired and the ones still walking are packed into fresh
-blocks, so the cost follows the cells still walking, not the slowest cell.
+cells run in chunks of integration steps (`cellmap.chunk_steps` each): after each
+chunk the finished cells are retired and the ones still walking are packed into
+fresh blocks, so the cost follows the cells still walking, not the slowest cell.
+A chunk counts steps, not simulated time, so that the lanes of a block keep
+working together: a cell whose steps are long gets further in simulated time
+instead of idling until a cell of short steps catches up.
 Periodic cells are grouped into gaits: two cells share a gait when their average
 speed, step length and step period agree to `cellmap.gait_tol` (relative). A
 period-one gait of the step map is found from either foot, so left and right
@@ -107,19 +110,41 @@ class Chunks:
     single process that keeps nothing. A multi-process or checkpointed run passes
     its own (see `jaxwalk._studies._cellmap.cellmap`).
 
-    - `restore(states)`: (states, t_until, chunks) to carry on from, or None.
-    - `save(states, t_until, chunks)`: after each chunk.
+    - `restore(states)`: (states, simulated time reached, chunks) to carry on
+      from, or None.
+    - `save(states, t, chunks)`: after each chunk.
     - `totals(counts)`: the counts of every process summed (here: unchanged).
+    - `gather(a)`: every process's array `a`, stacked (here: `a[None]`).
     """
 
     def restore(self, states):
         return None
 
-    def save(self, states, t_until, chunks):
+    def save(self, states, t, chunks):
         pass
 
     def totals(self, counts):
         return counts
+
+    def gather(self, a):
+        return np.asarray(a)[None]
+
+
+def _slowest(states, opts, real) -> np.ndarray:
+    """[the simulated time of the slowest `real` cell still running (inf when none
+    is), that of the last to end (-inf when there is no cell)]."""
+    t = np.asarray(states.t)[real]
+    act = _running(states, opts)[real]
+    return np.array([t[act].min() if act.any() else np.inf,
+                     t.max() if len(t) else -np.inf])
+
+
+def _reached(pairs) -> float:
+    """The simulated time every cell has reached, from the [`_slowest`][] pairs of
+    every process (stacked): the slowest running cell's, else the last end."""
+    pairs = np.atleast_2d(pairs)
+    t = pairs[:, 0].min()
+    return float(t if np.isfinite(t) else max(pairs[:, 1].max(), 0.0))
 
 
 def _counts(states, opts, real):
@@ -274,11 +299,12 @@ class EarlyDecision:
         return states, len(cells)
 
 
-def run_cells(model, y0s, opts: RolloutOptions, *, model_batched=False, chunk_time=0.5,
+def run_cells(model, y0s, opts: RolloutOptions, *, model_batched=False, chunk_steps=2500,
               block=256, first=False, progress=None, chunks_io: Chunks | None = None,
               real=None, log=None, early: EarlyDecision | None = None):
-    """Roll out all cells with retirement between chunks of `chunk_time` simulated
-    seconds; returns (result, info). With `first`, stop after the chunk in which a
+    """Roll out all cells with retirement between chunks of `chunk_steps`
+    integration steps per cell (the first two chunks a quarter and a half of
+    that); returns (result, info). With `first`, stop after the chunk in which a
     cell first becomes periodic (other cells keep the outcome they had then:
     still-walking ones end as `walking`). `chunks_io` ([`Chunks`][]) restores,
     saves and sums across processes; `real` masks the cells that count (a process
@@ -295,11 +321,11 @@ def run_cells(model, y0s, opts: RolloutOptions, *, model_batched=False, chunk_ti
         log(f"compiling the rollout programs for {len(runner.devs)} device(s) (loaded "
             "instead when the compile cache holds them) ...")
     states = runner.map("start", rows, np.asarray(y0s))
-    t_until, chunks = 0.0, 0
+    t_shown, chunks = 0.0, 0
     useful = computed = 0  # integration steps of the cells, and of all lanes
     restored = io.restore(states)
     if restored is not None:
-        states, t_until, chunks = restored
+        states, t_shown, chunks = restored
     big = round_block(n, block)
     small = max(8, big // 8)
     while True:
@@ -307,21 +333,21 @@ def run_cells(model, y0s, opts: RolloutOptions, *, model_batched=False, chunk_ti
         active = np.flatnonzero(_running(states, opts))
         counts = io.totals(_counts(states, opts, real))
         if progress is not None:
-            progress(t_until, int(counts[0]), counts[1:],
+            progress(t_shown, int(counts[0]), counts[1:],
                      time.perf_counter() - t0 - runner.compile_s)
         if counts[0] == 0 or (first and counts[1 + PERIODIC] > 0):
             break
-        # Chunks grow from chunk_time / 4 to chunk_time: most cells that fall do
+        # Chunks grow from chunk_steps / 4 to chunk_steps: most cells that fall do
         # so early, and are retired sooner. The schedule depends on the chunk
         # count alone, so every process (and a resumed run) keeps the same one.
-        t_until += min(chunk_time, chunk_time / 4 * 2**chunks)
+        steps = max(1, min(chunk_steps, chunk_steps * 2**chunks // 4))
         if len(active):
             # Few cells left: small blocks, so that every device gets some and few
             # lanes idle; two block sizes only, to bound the compilations.
             blk = big if len(active) > 4 * small * len(runner.devs) else small
             before = np.asarray(states.n_iter)[active]
             sub = runner.map("resume", rows[active], _take(states, active),
-                             extra=(np.float64(t_until),), blk=blk)
+                             extra=(np.int32(steps),), blk=blk)
             states = _put(states, active, sub)
             # lanes: a program call computes every lane of its block until its
             # longest cell is done (padding lanes repeat the last cell)
@@ -332,7 +358,8 @@ def run_cells(model, y0s, opts: RolloutOptions, *, model_batched=False, chunk_ti
         if early is not None:  # every process, every chunk: the targets are gathered
             states, _ = early.apply(states, active)
         chunks += 1
-        io.save(states, t_until, chunks)
+        t_shown = _reached(io.gather(_slowest(states, opts, real)))
+        io.save(states, t_shown, chunks)
     wall = time.perf_counter() - t0 - runner.compile_s  # compilation reported apart
     res = jax.device_get(_finalize_all(states, opts))
     return res, {"wall_s": wall, "compile_s": runner.compile_s, "chunks": chunks,
@@ -378,25 +405,30 @@ class RunChunks(Chunks):
         if not have.all():
             raise ConfigError(f"{self.run.ckpt}: the checkpoints hold {int(have.sum())} of "
                               f"the {self.n} cells")
-        t_until = float(parts[0]["meta"]["t_until"])
+        t_reached = float(parts[0]["meta"].get("t_reached", 0.0))
         if self.log:
-            self.log(f"{self.run.folder}: resuming after chunk {chunk} (t = {t_until:g} s "
+            self.log(f"{self.run.folder}: resuming after chunk {chunk} (t = {t_reached:g} s "
                      "simulated)")
-        return jax.tree.unflatten(treedef, [a[self.ran] for a in full]), t_until, int(chunk)
+        return jax.tree.unflatten(treedef, [a[self.ran] for a in full]), t_reached, int(chunk)
 
-    def save(self, states, t_until, chunks):
+    def save(self, states, t_reached, chunks):
         if self.run is None:
             return
         keep = len(self.mine)  # the stand-in of a process without cells is not kept
         arrays = {f"s{i}": np.asarray(a)[:keep] for i, a in enumerate(jax.tree.leaves(states))}
         arrays["cells"] = self.mine
         self.run.save_part(self.me, chunks, arrays,
-                           {"t_until": float(t_until), "processes": self.procs})
+                           {"t_reached": float(t_reached), "processes": self.procs})
 
     def totals(self, counts):
         if self.procs == 1:
             return counts
         return self.dist.allgather(np.asarray(counts, np.int64)).sum(0)
+
+    def gather(self, a):
+        if self.procs == 1:
+            return np.asarray(a)[None]
+        return self.dist.allgather(np.asarray(a))
 
 
 @dataclasses.dataclass
@@ -710,7 +742,7 @@ def cellmap(cfg: Config, *, first=False, progress=None, run=None, resume=False,
             model, cfg.options, radius=opts_cm["early_radius"], steps=opts_cm["early_steps"],
             gait_tol=opts_cm["gait_tol"], index=ran, real=real,
             gather=_distributed.allgather if _distributed.process_count() > 1 else None)
-    res, info = run_cells(model, ys[ran], cfg.options, chunk_time=opts_cm["chunk_time"],
+    res, info = run_cells(model, ys[ran], cfg.options, chunk_steps=opts_cm["chunk_steps"],
                           block=opts_cm["block"], first=first, progress=progress,
                           chunks_io=io, real=real, log=log, early=early)
     res = _distributed.gather_cells(jax.tree.map(lambda a: np.asarray(a)[: len(mine)], res),
