@@ -2,7 +2,8 @@
 
     python benchmarks/cellmap.py [CONFIG] [--scipy-cells 8] [--seed 0] [--set k=v ...]
                                  [--scipy-methods RK23,RK45] [--skip-scipy]
-                                 [--no-compare] [--finer K] [--json]
+                                 [--no-compare] [--finer K] [--cache DIR] [--warm]
+                                 [--json]
 
 CONFIG defaults to the bundled flat-foot walker (configs/flatfoot.toml: the
 study's 2560-cell grid); configs/kneed.toml is the kneed walker on the same grid
@@ -37,6 +38,13 @@ their ratio, the agreement of the outcomes and gaits cell by cell, and every cel
 that differs. The scipy estimate of the whole map uses the end times of the
 study's test, which the hand-written reference applies.
 
+Compilation: the map runs on an empty compile cache (a fresh temporary folder,
+removed at the end; `--cache DIR` keeps it in DIR instead), so its compilation
+figure is that of a user's first run. With `--warm`, the same map then runs again
+as a new process (`jaxwalk cellmap CONFIG`) on the cache the first one filled:
+its wall time as a whole process, its compile (here: loading the programs) and
+rollout times, what a user's second run costs.
+
 Cost against work: with `--finer K`, the grid's axis with the most values gets K
 times as many over the same range (a map of K times the cells; on grids of more
 cells than a block, the same programs), mapped after the first in the same run;
@@ -50,7 +58,10 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
+import subprocess
 import sys
+import tempfile
 import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -73,23 +84,41 @@ def main():
                     help="skip the second map with the study's test alone")
     ap.add_argument("--finer", type=int, default=0, metavar="K",
                     help="also map a grid with K times the values on its longest axis")
+    ap.add_argument("--cache", default=None, metavar="DIR",
+                    help="compile cache folder (default: a fresh temporary one, removed "
+                         "at the end)")
+    ap.add_argument("--warm", action="store_true",
+                    help="then run the same map again as a new process on the filled cache")
     ap.add_argument("--json", action="store_true", help="print the figures as JSON")
     args = ap.parse_args()
     if args.finer < 0 or args.finer == 1:
         ap.error(f"--finer {args.finer}: K must be >= 2 (0, the default, skips it)")
 
-    import jax
+    import jaxwalk as jw
 
-    jax.config.update("jax_enable_x64", True)
-    n_cpu = os.cpu_count() or 1
-    jax.config.update("jax_num_cpu_devices", n_cpu)
+    try:
+        cfg = jw.load_config(args.config, args.set)
+    except jw.ConfigError as e:
+        print(f"cellmap.py: {e}", file=sys.stderr)
+        sys.exit(2)
+    tmp = tempfile.mkdtemp(prefix="jaxwalk-bench-")
+    try:
+        cache = args.cache or os.path.join(tmp, "jit")
+        jw.configure(cpu_devices=os.cpu_count() or 1, cache_dir=cache)
+        run(args, cfg, cache, tmp)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def run(args, cfg, cache, tmp):
+    import jax
     import numpy as np
 
     import jaxwalk as jw
     from jaxwalk._studies._cellmap import grid_states, parse_grid, stderr_progress
 
+    n_cpu = os.cpu_count() or 1
     log = lambda m: print(m, file=sys.stderr, flush=True)  # noqa: E731
-    cfg = jw.load_config(args.config, args.set)
     o = cfg.options
     pair = {"bosh3": "RK23"}.get(o.solver, "RK45")
     methods = (args.scipy_methods.split(",") if args.scipy_methods
@@ -118,6 +147,20 @@ def main():
         outcomes=cm.outcome_counts(), gaits=len(cm.gaits),
         lane_occupancy=cm.lane_occupancy, decide=cfg.extra["cellmap"]["decide"], decided_early=cm.summary()["decided_early"],
     )
+    if args.warm:
+        log("the same map as a new process, on the compile cache the first filled ...")
+        env = dict(os.environ, JAXWALK_CACHE_DIR=cache, JAXWALK_CPU_DEVICES=str(n_cpu))
+        cmd = [sys.executable, "-m", "jaxwalk", "cellmap", args.config, "--json",
+               "--no-plot", "--out", os.path.join(tmp, "warm")]
+        for kv in args.set:
+            cmd += ["--set", kv]
+        t = time.perf_counter()
+        p = subprocess.run(cmd, env=env, stdout=subprocess.PIPE, text=True)
+        if p.returncode:
+            sys.exit(f"the warm run failed (exit {p.returncode})")
+        summ = json.loads(p.stdout)
+        figures["warm"] = dict(total_s=time.perf_counter() - t, wall_s=summ["wall_s"],
+                               compile_s=summ["compile_s"], outcomes=summ["outcomes"])
     t_ref = cm.t_end.ravel()  # end times under the study's test (what scipy applies)
     if figures["decide"] == "early" and not args.no_compare:
         log("the same map with the study's test alone (cellmap.decide = study) ...")
@@ -213,6 +256,11 @@ def main():
           f"lane occupancy {f['lane_occupancy']:.2f}")
     print(f"  outcomes {f['outcomes']}, {f['gaits']} distinct gaits; decide = "
           f"{f['decide']} ({f['decided_early']} cells decided early)")
+    if "warm" in f:
+        w = f["warm"]
+        print(f"a second run as a new process, warm compile cache: {w['total_s']:.1f} s "
+              f"in all (rollouts {w['wall_s']:.1f} s, loading the programs "
+              f"{w['compile_s']:.1f} s); outcomes {w['outcomes']}")
     if "study" in f:
         st = f["study"]
         print(f"the study's test alone: wall {st['wall_s']:.1f} s, {st['simulated_s']:.0f} s "
