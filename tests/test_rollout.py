@@ -96,6 +96,39 @@ def perturbed_states(cfg, n, seed=0):
     return jnp.asarray(y)
 
 
+def test_a_program_compiled_for_one_device_is_loaded_for_the_other():
+    # share_programs_across_devices (set by conftest, as jaxwalk.configure sets
+    # it): the second CPU device gets the first one's executable from the
+    # compile cache instead of compiling its own, and it computes the same bits
+    import jax.numpy as jnp
+
+    devs = jax.local_devices()[:2]
+    hits = []
+
+    def listen(event, **kw):
+        if event == "/jax/compilation_cache/cache_hits":
+            hits.append(event)
+
+    def f(x):  # a program no other test compiles
+        return jnp.sin(x) * 2.718281828 + jnp.cos(3.0 * x) ** 2
+
+    x = np.linspace(0.0, 1.0, 7)
+    floor = jax.config.jax_persistent_cache_min_compile_time_secs
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    jax.monitoring.register_event_listener(listen)
+    try:
+        a = jax.jit(f).lower(jax.device_put(x, devs[0])).compile()
+        assert hits == []  # compiled, and written to the cache
+        b = jax.jit(f).lower(jax.device_put(x, devs[1])).compile()
+        assert len(hits) == 1  # loaded, not compiled
+    finally:
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", floor)
+        jax.monitoring.unregister_event_listener(listen)
+    ya, yb = a(jax.device_put(x, devs[0])), b(jax.device_put(x, devs[1]))
+    assert yb.devices() == {devs[1]}
+    np.testing.assert_array_equal(np.asarray(ya), np.asarray(yb))
+
+
 def test_batches_of_initial_states_equal_single_rollouts(compass_cfg, short_opts):
     model = compass_cfg.model()
     ys = perturbed_states(compass_cfg, 24)

@@ -33,6 +33,7 @@ LANES = 8
 DEFAULT_BLOCK = 256
 
 _CACHE: dict = {}
+_JITTED: dict = {}
 
 
 def round_block(n: int, block: int | None) -> int:
@@ -86,16 +87,27 @@ def _executable(kind, static, args, model_batched, opts, phase0, device):
     """The compiled `kind` program for these argument shapes on `device` (cached),
     and the seconds its compilation took (0 if cached). Only the static fields of
     `opts` select the program."""
-    shapes = jax.tree.map(lambda a: (np.shape(a), np.asarray(a).dtype.str), args)
-    key = (kind, static, str(jax.tree.structure(args)), str(shapes), model_batched,
-           opts.static_key(), phase0, device.id, device.platform)
+    leaves, treedef = jax.tree.flatten(args)
+    shapes = tuple((np.shape(a), _dtype(a)) for a in leaves)
+    # the tree structure itself, hashed, not printed: printing the modules in it
+    # costs some 20 ms, paid on every program call
+    program = (kind, static, treedef, shapes, model_batched, opts.static_key(), phase0)
+    key = (*program, device.id, device.platform)
     if key in _CACHE:
         return _CACHE[key], 0.0
     t0 = time.perf_counter()
-    fn = _programs(static, model_batched, phase0)[kind]
-    exe = jax.jit(fn).lower(*jax.device_put(args, device)).compile()
+    # one jitted function per program, whatever the device: the other devices
+    # reuse its traced jaxpr and lower it for themselves
+    if program not in _JITTED:
+        _JITTED[program] = jax.jit(_programs(static, model_batched, phase0)[kind])
+    exe = _JITTED[program].lower(*jax.device_put(args, device)).compile()
     _CACHE[key] = exe
     return exe, time.perf_counter() - t0
+
+
+def _dtype(a) -> str:
+    dt = getattr(a, "dtype", None)
+    return (np.dtype(dt) if dt is not None else np.asarray(a).dtype).str
 
 
 def _devices(devices):
