@@ -132,7 +132,7 @@ def main():
 
     b = batches[-1]
     st = model.structure
-    gates = jw.Gates(contact=jnp.ones(st.n_feet), actuator=jnp.zeros(len(st.actuator_pairs)))
+    gates = jw.Gates.all_on(st)
 
     def evals(y, n):
         return jax.lax.fori_loop(

@@ -20,7 +20,7 @@ def _landing_x(model, y, lead):
 
     st = model.structure
     n = st.n_q
-    g = jw.Gates(contact=jnp.ones(st.n_feet), actuator=jnp.zeros(len(st.actuator_pairs)))
+    g = jw.Gates.all_on(st)
     info = contact_state(model, jnp.asarray(y[:n]), jnp.asarray(y[n:]), g)
     return np.asarray(info.x)[np.asarray(st.contact_feet) == lead]
 

@@ -105,8 +105,7 @@ def test_section_lies_on_the_landing_foot_touchdown(compass_refined, compass_map
     _, model, _, _, r, _, _, _ = compass_refined
     y = np.concatenate([[0.0], np.asarray(compass_map(jnp.asarray(r["u"][0])))])
     n = model.structure.n_q
-    gates = jw.Gates(contact=jnp.ones(model.structure.n_feet),
-                     actuator=jnp.zeros(len(model.structure.actuator_pairs)))
+    gates = jw.Gates.all_on(model.structure)
     depth = contact_state(model, jnp.asarray(y[:n]), jnp.asarray(y[n:]), gates).depth
     assert abs(float(foot_max(model, depth)[0])) < 1e-12  # foot 0: the left
 

@@ -51,6 +51,12 @@ class Gates(eqx.Module):
     contact: Float[Array, " nf"]
     actuator: Float[Array, " na"]
 
+    @classmethod
+    def all_on(cls, structure) -> Gates:
+        """Every foot's contacts on, every actuator off (a walker's `Structure`)."""
+        return cls(contact=jnp.ones(structure.n_feet),
+                   actuator=jnp.zeros(len(structure.actuator_pairs)))
+
 
 class ContactInfo(eqx.Module):
     """Per-contact quantities at one state (each of shape `(n_contacts,)`).

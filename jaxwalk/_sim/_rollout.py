@@ -230,7 +230,7 @@ def init_state(model: Model, y0, opts: RolloutOptions, phase0: int = DSLF, t0=0.
     terms = _terms(model)
     solver, controller = _solver(opts)
     t0 = jnp.asarray(t0, dtype=float)
-    gates0 = Gates(contact=jnp.ones(st.n_feet), actuator=jnp.zeros(len(st.actuator_pairs)))
+    gates0 = Gates.all_on(st)
     obs0 = observe(model, t0, y0, gates0, opts)
     sw = initial_switches(model, opts, obs0, phase0)
     gates0 = gates_of(sw)

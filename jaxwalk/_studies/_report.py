@@ -67,7 +67,7 @@ def step_report(cfg, section_state, lead: int = 0, *, period_hint: float | None 
     # cumulative since t = 0, the first section: at the k-th section, the k steps'
     e = np.asarray(res.memory["energy_sections"][1])
     pos = np.asarray(res.memory["positive_sections"][1])
-    on = Gates(contact=jnp.ones(st.n_feet), actuator=jnp.zeros(len(st.actuator_pairs)))
+    on = Gates.all_on(st)
     y1 = jnp.asarray(res.section_y[k])
     change = float(stored_energy(model, y1, on) - stored_energy(model, y0, on))
     w_in = float(np.sum(e[:n_in]))

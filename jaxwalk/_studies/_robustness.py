@@ -66,7 +66,7 @@ def footfall_x(model, section_y, section_lead, n_steps):
     n = st.n_q
     ys = np.asarray(section_y, float)
     lead = np.asarray(section_lead)
-    gates = Gates(contact=jnp.ones(st.n_feet), actuator=jnp.zeros(len(st.actuator_pairs)))
+    gates = Gates.all_on(st)
     flat = ys.reshape(-1, ys.shape[-1])
     x = np.asarray(jax.vmap(lambda y: contact_state(model, y[:n], y[n:], gates).x)(
         jnp.asarray(np.nan_to_num(flat))))
@@ -133,7 +133,7 @@ def robustness(cfg, *, resolution: float = 1e-3, per_round: int = 16,
     model = cfg.model()
     st = model.structure
     n = st.n_q
-    gates = Gates(contact=jnp.ones(st.n_feet), actuator=jnp.zeros(len(st.actuator_pairs)))
+    gates = Gates.all_on(st)
     info = contact_state(model, jnp.asarray(y_s[:n]), jnp.asarray(y_s[n:]), gates)
     feet = np.asarray(st.contact_feet)
     x_f = float(np.mean(np.asarray(info.x)[feet == lead]))
