@@ -10,7 +10,7 @@ import pytest
 
 import jaxwalk as jw
 from jaxwalk._cli import main
-from jaxwalk._studies._robustness import _gait_start
+from jaxwalk._studies._robustness import _gait_start, block_models
 
 
 def _landing_x(model, y, lead):
@@ -95,6 +95,23 @@ def test_zero_height_stone_leaves_the_gait_unchanged():
     assert int(stone.n_steps) == n >= 5
     np.testing.assert_allclose(np.asarray(stone.section_y)[1:n + 1],
                                np.asarray(flat.section_y)[1:n + 1], rtol=0, atol=1e-12)
+
+
+def test_block_models_keep_the_configs_strategies():
+    # configs/kneed_walking.toml reads the hip law on the thighs, not the walker's
+    # default (the leg lines): the models over the blocks must too, or the gait
+    # does not even survive flat ground
+    import equinox as eqx
+
+    cfg = jw.load_config("configs/kneed_walking.toml")
+    assert cfg.walker.build(cfg.params).structure != cfg.model().structure
+    params = {k: v for k, v in cfg.params.items() if isinstance(v, int | float)
+              and not isinstance(v, bool)}
+    params.update(step_x0=0.3, step_x1=0.9)
+    models = block_models(cfg, params, [0.0, 0.01])
+    static = eqx.partition(models, eqx.is_array)[1]
+    assert static.structure == cfg.model().structure
+    assert np.asarray(models.ground.step_height).tolist() == [0.0, 0.01]
 
 
 def test_stone_property_on_constructed_footfalls():

@@ -58,6 +58,15 @@ def _height(h: float) -> str:
     return "flat ground" if h == 0 else f"{h:+.4f} m"
 
 
+def block_models(cfg, params: dict, heights):
+    """The config's model (its `[strategies]` included) over a block of each of
+    `heights` (m), the other parameters `params`: one model with a leading axis of
+    len(heights)."""
+    p = {k: jnp.full(len(heights), float(v)) for k, v in params.items()}
+    p["step_height"] = jnp.asarray(heights, dtype=float)
+    return jax.vmap(lambda q: cfg.walker.build(q, cfg.strategies))(p)
+
+
 def footfall_x(model, section_y, section_lead, n_steps):
     """Slope x of every contact point of the landing foot at each footfall: an
     array (..., S, c) over rollouts (leading axes) and sections, NaN past
@@ -150,9 +159,7 @@ def robustness(cfg, *, resolution: float = 1e-3, per_round: int = 16,
     seen = {}  # height -> (sections, leads, steps) of its rollout (the latest round)
 
     def survives(heights):
-        p = {k: jnp.full(len(heights), float(v)) for k, v in params.items()}
-        p["step_height"] = jnp.asarray(heights, dtype=float)
-        models = jax.vmap(cfg.walker.build)(p)
+        models = block_models(cfg, params, heights)
         ys = np.tile(y_s, (len(heights), 1))
         r = batched_rollout(models, ys, opts, model_batched=True, phase0=phase0)
         # still walking after the steps (finalize calls it periodic if it is)
