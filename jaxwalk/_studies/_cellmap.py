@@ -130,11 +130,12 @@ class Chunks:
         return np.asarray(a)[None]
 
 
-def _slowest(states, opts, real) -> np.ndarray:
-    """[the simulated time of the slowest `real` cell still running (inf when none
-    is), that of the last to end (-inf when there is no cell)]."""
+def _slowest(states, run, real) -> np.ndarray:
+    """[the simulated time of the slowest `real` cell still running (`run`: which
+    cells are; inf when none is), that of the last to end (-inf when there is no
+    cell)]."""
     t = np.asarray(states.t)[real]
-    act = _running(states, opts)[real]
+    act = run[real]
     return np.array([t[act].min() if act.any() else np.inf,
                      t.max() if len(t) else -np.inf])
 
@@ -147,10 +148,10 @@ def _reached(pairs) -> float:
     return float(t if np.isfinite(t) else max(pairs[:, 1].max(), 0.0))
 
 
-def _counts(states, opts, real):
+def _counts(states, run, real):
     """[cells still running, then cells per outcome code] over the `real` cells."""
     oc = np.asarray(states.sw.outcome)[real]
-    act = _running(states, opts)[real]
+    act = run[real]
     return np.array([int(act.sum())] + [int(np.sum(oc == c)) for c in range(len(OUTCOME_NAMES))])
 
 
@@ -328,10 +329,11 @@ def run_cells(model, y0s, opts: RolloutOptions, *, model_batched=False, chunk_st
         states, t_shown, chunks = restored
     big = round_block(n, block)
     small = max(8, big // 8)
+    run = _running(states, opts)  # which cells still run (after each chunk)
     while True:
         _io.check_interrupt()
-        active = np.flatnonzero(_running(states, opts))
-        counts = io.totals(_counts(states, opts, real))
+        active = np.flatnonzero(run)
+        counts = io.totals(_counts(states, run, real))
         if progress is not None:
             progress(t_shown, int(counts[0]), counts[1:],
                      time.perf_counter() - t0 - runner.compile_s)
@@ -358,7 +360,8 @@ def run_cells(model, y0s, opts: RolloutOptions, *, model_batched=False, chunk_st
         if early is not None:  # every process, every chunk: the targets are gathered
             states, _ = early.apply(states, active)
         chunks += 1
-        t_shown = _reached(io.gather(_slowest(states, opts, real)))
+        run = _running(states, opts)
+        t_shown = _reached(io.gather(_slowest(states, run, real)))
         io.save(states, t_shown, chunks)
     wall = time.perf_counter() - t0 - runner.compile_s  # compilation reported apart
     res = jax.device_get(_finalize_all(states, opts))
