@@ -105,10 +105,7 @@ def test_block_models_keep_the_configs_strategies():
 
     cfg = jw.load_config("configs/kneed_walking.toml")
     assert cfg.walker.build(cfg.params).structure != cfg.model().structure
-    params = {k: v for k, v in cfg.params.items() if isinstance(v, int | float)
-              and not isinstance(v, bool)}
-    params.update(step_x0=0.3, step_x1=0.9)
-    models = block_models(cfg, params, [0.0, 0.01])
+    models = block_models(cfg, [0.0, 0.01], 0.3, 0.9)
     static = eqx.partition(models, eqx.is_array)[1]
     assert static.structure == cfg.model().structure
     assert np.asarray(models.ground.step_height).tolist() == [0.0, 0.01]

@@ -58,13 +58,13 @@ def _height(h: float) -> str:
     return "flat ground" if h == 0 else f"{h:+.4f} m"
 
 
-def block_models(cfg, params: dict, heights):
-    """The config's model (its `[strategies]` included) over a block of each of
-    `heights` (m), the other parameters `params`: one model with a leading axis of
-    len(heights)."""
-    p = {k: jnp.full(len(heights), float(v)) for k, v in params.items()}
-    p["step_height"] = jnp.asarray(heights, dtype=float)
-    return jax.vmap(lambda q: cfg.walker.build(q, cfg.strategies))(p)
+def block_models(cfg, heights, x0: float, x1: float):
+    """The config's model over a block from `x0` to `x1` (slope coordinates, m)
+    of each of `heights` (m): one model with a leading axis of len(heights),
+    every other parameter and the `[strategies]` the config's
+    ([`Config.batched_model`][jaxwalk.Config.batched_model])."""
+    placed = cfg.with_values({"ground.step_x0": x0, "ground.step_x1": x1})
+    return placed.batched_model({"ground.step_height": np.asarray(heights, dtype=float)})
 
 
 def footfall_x(model, section_y, section_lead, n_steps):
@@ -150,16 +150,13 @@ def robustness(cfg, *, resolution: float = 1e-3, per_round: int = 16,
     opts = dataclasses.replace(cfg.options, stop_when_periodic=False,
                                max_steps=max(steps_after, 2),
                                t_max=(steps_after + 2) * period, n_save=0)
-    params = {k: v for k, v in cfg.params.items() if isinstance(v, int | float)
-              and not isinstance(v, bool)}
     x0 = x_f + 0.5 * length
     x1 = x_f + (1.5 * length if block == "stone" else 1e3)
-    params.update(step_x0=x0, step_x1=x1)
 
     seen = {}  # height -> (sections, leads, steps) of its rollout (the latest round)
 
     def survives(heights):
-        models = block_models(cfg, params, heights)
+        models = block_models(cfg, heights, x0, x1)
         ys = np.tile(y_s, (len(heights), 1))
         r = batched_rollout(models, ys, opts, model_batched=True, phase0=phase0)
         # still walking after the steps (finalize calls it periodic if it is)
