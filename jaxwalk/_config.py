@@ -119,6 +119,12 @@ CELLMAP_KEYS = {
                          kind=int),
 }
 
+# Keys that earlier versions read, and what took their place
+RENAMED = {
+    "cellmap.chunk_time": "replaced by cellmap.chunk_steps, the integration steps of "
+                          "each cell between two retirements",
+}
+
 OPTIMIZE_KEYS = {
     "variables": Param({}, "-", "design variables: a table of { lo, hi } bounds by "
                        "parameter name (key or section.key), started at the config's "
@@ -273,7 +279,9 @@ def _section(doc: dict, name: str, spec: dict, *, required_ok=False) -> dict:
     for key in given:
         if key not in spec:
             allowed = ", ".join(sorted(spec)) or "(none)"
-            raise ConfigError(f"{name}.{key}: unknown key; allowed: {allowed}")
+            was = RENAMED.get(f"{name}.{key}")
+            hint = f" ({was})" if was else ""
+            raise ConfigError(f"{name}.{key}: unknown key{hint}; allowed: {allowed}")
     out = {}
     for key, p in spec.items():
         if key in given:

@@ -76,6 +76,7 @@ BAD = [
     (["--set", "nonsense.key=1"], "nonsense"),
     (["--set", "params.case=9"], "params.case"),
     (["--set", "noequals"], "noequals"),
+    (["--set", "cellmap.chunk_time=0.5"], "replaced by cellmap.chunk_steps"),
 ]
 
 
