@@ -45,16 +45,17 @@ def main():
     ap.add_argument("--json", action="store_true", help="print the figures as JSON")
     args = ap.parse_args()
 
-    import jax
+    import jaxwalk as jw
 
-    jax.config.update("jax_enable_x64", True)
     n_cpu = os.cpu_count() or 1
-    jax.config.update("jax_num_cpu_devices", n_cpu)
+    # float64, one device per core, jaxwalk's CPU compiler options; no compile
+    # cache, so that the compile figures are a first run's
+    jw.configure(cpu_devices=n_cpu, cache_dir="")
     import compass_reference as ref
+    import jax
     import jax.numpy as jnp
     import numpy as np
 
-    import jaxwalk as jw
     from jaxwalk._config import load_config
 
     cfg = load_config(os.path.join(HERE, "..", "configs", "compass.toml"),

@@ -1,5 +1,5 @@
-"""Test-suite settings: float64 everywhere and two CPU devices (so that sharding
-is exercised on any machine); compiled programs kept in a folder of the test
+"""Test-suite settings: float64 everywhere, two CPU devices (so that sharding
+is exercised on any machine) and jaxwalk's CPU compiler options; compiled programs kept in a folder of the test
 run (never the user's `~/.cache/jaxwalk`), shared by the tests, the parallel
 workers (`-n 2`, set in pyproject.toml; `-n 0` runs in one process) and the
 subprocesses of the multi-process tests. Slow, exhaustive
@@ -28,9 +28,12 @@ jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_num_cpu_devices", 2)
 jax.config.update("jax_compilation_cache_dir", os.environ["JAXWALK_CACHE_DIR"])
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
-# as `jaxwalk.configure` does: the second device loads what the first compiled
-from jaxwalk._setup import share_programs_across_devices  # noqa: E402
+# as `jaxwalk.configure` does: XLA's CPU options (in XLA_FLAGS, which the
+# workers and subprocesses inherit), and the second device loads what the first
+# compiled
+from jaxwalk._setup import share_programs_across_devices, use_cpu_compiler_options  # noqa: E402
 
+use_cpu_compiler_options()
 share_programs_across_devices()
 
 

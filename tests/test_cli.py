@@ -163,19 +163,42 @@ def test_second_run_compiles_nothing():
 
 
 def test_configure_sets_up_jax(tmp_path):
-    # In a fresh process: float64, the CPU devices asked for, the compile cache.
+    # In a fresh process: float64, the CPU devices asked for, the compile cache,
+    # XLA's CPU options (added to XLA_FLAGS; a value the user gave is kept).
     cache = str(tmp_path / "cache")
     code = (f"import jaxwalk as jw; jw.configure(cpu_devices=3, cache_dir={cache!r}); "
-            "import jax; print(jax.config.jax_enable_x64, len(jax.devices()), "
-            "jax.config.jax_compilation_cache_dir)")
-    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+            "import jax, os; print(jax.config.jax_enable_x64, len(jax.devices()), "
+            "jax.config.jax_compilation_cache_dir, os.environ.get('XLA_FLAGS'))")
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       env=env)
     assert p.returncode == 0, p.stderr
-    assert p.stdout.split() == ["True", "3", str(tmp_path / "cache")]
+    assert p.stdout.split() == ["True", "3", str(tmp_path / "cache"),
+                                "--xla_cpu_use_fusion_emitters=false"]
+    mine = "--xla_cpu_use_fusion_emitters=true"
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       env=dict(env, XLA_FLAGS=mine))
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.split()[-1] == mine
     import jaxwalk as jw
 
     # the studies are public names
     assert all(callable(getattr(jw, n)) for n in ("robustness", "sweep", "config_report",
                                                    "cellmap_report", "configure"))
+
+
+def test_an_xla_option_this_jaxlib_does_not_know_is_left_out(monkeypatch):
+    # XLA stops the program on an unknown flag in XLA_FLAGS: such an option is
+    # never added (nothing starts a backend here: only the variable is read).
+    from jaxwalk import _setup
+
+    monkeypatch.delenv("XLA_FLAGS", raising=False)
+    monkeypatch.setattr(_setup, "CPU_COMPILER_OPTIONS",
+                        {"xla_cpu_no_such_option_in_any_jaxlib": "true",
+                         "xla_cpu_use_fusion_emitters": "false"})
+    assert _setup.use_cpu_compiler_options() == ["--xla_cpu_use_fusion_emitters=false"]
+    assert os.environ["XLA_FLAGS"] == "--xla_cpu_use_fusion_emitters=false"
+    assert _setup.use_cpu_compiler_options() == []  # named already: kept
 
 
 def test_console_script_exit_status():
