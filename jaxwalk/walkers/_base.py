@@ -12,6 +12,20 @@ if TYPE_CHECKING:  # imported where used: reading a config needs no JAX
 
 
 
+def solve_root(f, y0, *, tol: float = 1e-13, max_steps: int = 40):
+    """The root of `f(y, None) = 0` near `y0` (a scalar or vector), by
+    optimistix's Newton method (the Jacobian by forward-mode autodiff), for the
+    reduced initial states: pure and batchable, so that every cell of a map solves
+    its own start inside one program. It stops when both the update and `f` are
+    below `tol` (relative and absolute); a start where it does not converge in
+    `max_steps` updates keeps its last iterate (the rollout then decides the
+    cell's outcome as for any other start)."""
+    import optimistix as optx
+
+    solver = optx.Newton(rtol=tol, atol=tol)
+    return optx.root_find(f, solver, y0, max_steps=max_steps, throw=False).value
+
+
 @dataclasses.dataclass(frozen=True)
 class Param:
     """One configurable value: default (None = required), unit, doc and the check

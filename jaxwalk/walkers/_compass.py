@@ -29,6 +29,7 @@ from ._base import (
     ground,
     nonnegative,
     positive,
+    solve_root,
 )
 
 # Table III of the study: (b, r_g) of the six mass distributions.
@@ -106,7 +107,6 @@ def weight_depth(p):
 
 def initial_state(p, init):
     """Full state y0 = (x, y, phi_L, phi_R, xd, yd, omega_L, omega_R)."""
-    import jax
     import jax.numpy as jnp
 
     l, rho = p["l"], p["rho"]
@@ -115,12 +115,10 @@ def initial_state(p, init):
     dw = weight_depth(p)
 
     # (l - rho)(cos phi_R - cos(phi_R + theta)) = delta_w, phi_R near -theta/2.
-    def newton(phi, _):
-        f = r * (jnp.cos(phi) - jnp.cos(phi + th)) - dw
-        df = r * (-jnp.sin(phi) + jnp.sin(phi + th))
-        return phi - f / df, None
+    def f(phi, _):
+        return r * (jnp.cos(phi) - jnp.cos(phi + th)) - dw
 
-    phi_r, _ = jax.lax.scan(newton, -th / 2, None, length=30)
+    phi_r = solve_root(f, -th / 2)
     phi_l = phi_r + th
     x = -r * jnp.sin(phi_r)
     y = rho - dw + r * jnp.cos(phi_r)

@@ -50,6 +50,7 @@ from ._base import (
     hip_angle,
     nonnegative,
     positive,
+    solve_root,
 )
 
 PARAMS = {
@@ -168,7 +169,6 @@ def footfall_state(p, init, leg_vector, shank_offset=0.0):
     Returns (phi_L, phi_R, phi_fL, phi_fR, x_hip, y_hip, v_hip (2,), omega_L,
     omega_R, omega_fL, omega_fR): the top-segment and foot angles, the hip, and the
     angular velocities."""
-    import jax
     import jax.numpy as jnp
 
     heel, toe, _ = foot_points(p)
@@ -207,13 +207,7 @@ def footfall_state(p, init, leg_vector, shank_offset=0.0):
     _, r0 = heights(u0)
     u0 = u0.at[1].add(-jnp.min(r0[:, 1]) - dw)
 
-    def newton(u, _):
-        r = residual(u)
-        jac = jax.jacfwd(residual)(u)
-        du = jnp.linalg.solve(jac, r)
-        return u - du, None
-
-    u, _ = jax.lax.scan(newton, u0, None, length=40)
+    u = solve_root(lambda u, _: residual(u), u0)
     phi_l, phi_r, phi_fl, phi_fr = angles(u[0])
     _, r_pts = heights(u)
     low = jnp.argmin(r_pts[:, 1])
