@@ -67,6 +67,7 @@ _WHERE = {
     "cellmap_report": "_studies._report",
     "step_report": "_studies._report",
     "configure": "_setup",
+    "CPU_COMPILER_OPTIONS": "_setup",
 }
 
 __all__ = sorted(_WHERE)
@@ -105,6 +106,7 @@ if TYPE_CHECKING:  # what static tools see: the same names, imported
     from ._physics._model import Model as Model
     from ._physics._model import ModelBuilder as ModelBuilder
     from ._physics._model import Structure as Structure
+    from ._setup import CPU_COMPILER_OPTIONS as CPU_COMPILER_OPTIONS
     from ._setup import configure as configure
     from ._sim._batch import BlockRunner as BlockRunner
     from ._sim._batch import batched_rollout as batched_rollout

@@ -7,13 +7,14 @@ from __future__ import annotations
 import glob
 import os
 
-#: XLA's options for CPU programs that jaxwalk sets (through `XLA_FLAGS`, see
-#: [`use_cpu_compiler_options`][]). `xla_cpu_use_fusion_emitters = false`: XLA's
-#: CPU compiler emits its fusions the way it did before its MLIR emitters. On the
-#: walkers' programs (thousands of scalar expressions in a loop) that compiles in
-#: about two thirds of the time (the flat-foot rollout 12 to 15 s against 18 to
-#: 26 s), and the steps run as fast or faster.
 CPU_COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": "false"}
+"""XLA's options for CPU programs that jaxwalk sets (through `XLA_FLAGS`: see
+[`use_cpu_compiler_options`][jaxwalk._setup.use_cpu_compiler_options]).
+`xla_cpu_use_fusion_emitters = false`: XLA's CPU compiler emits its fusions the
+way it did before its MLIR emitters. On the walkers' programs (thousands of
+scalar expressions in a loop) that compiles in about two thirds of the time (the
+flat-foot rollout 12 to 15 s against 18 to 26 s on two cores), and the steps run
+as fast or faster."""
 
 
 def configure(*, cpu_devices: int | None = None, cache_dir: str | None = None) -> None:
@@ -23,8 +24,9 @@ def configure(*, cpu_devices: int | None = None, cache_dir: str | None = None) -
     - the CPU cores as `cpu_devices` separate devices (default: the
       `JAXWALK_CPU_DEVICES` environment variable, else every core), so that
       batches are split across them, and XLA's CPU options of
-      [`CPU_COMPILER_OPTIONS`][] ([`use_cpu_compiler_options`][]); both kept as
-      they are when JAX's backends are already running;
+      [`CPU_COMPILER_OPTIONS`][jaxwalk.CPU_COMPILER_OPTIONS]
+      ([`use_cpu_compiler_options`][]); both kept as they are when JAX's
+      backends are already running;
     - compiled programs kept on disk in `cache_dir` (default: the
       `JAXWALK_CACHE_DIR` environment variable, else `~/.cache/jaxwalk`; an empty
       string turns the cache off), every one of them, so that a second run of the
@@ -56,13 +58,13 @@ def configure(*, cpu_devices: int | None = None, cache_dir: str | None = None) -
 
 
 def use_cpu_compiler_options() -> list[str]:
-    """Add [`CPU_COMPILER_OPTIONS`][] to the `XLA_FLAGS` environment variable, which
-    XLA reads when JAX's backends start: call it before any JAX computation (as
-    [`configure`][] does). An option the variable already names keeps its value,
-    and one this jaxlib does not know is left out (XLA would stop the program on
-    an unknown flag). JAX's compile cache keys a program by `XLA_FLAGS`, so
-    programs compiled with other options are never loaded in their place. Returns
-    the flags added."""
+    """Add [`CPU_COMPILER_OPTIONS`][jaxwalk.CPU_COMPILER_OPTIONS] to the `XLA_FLAGS`
+    environment variable, which XLA reads when JAX's backends start: call it
+    before any JAX computation (as [`configure`][] does). An option the variable
+    already names keeps its value, and one this jaxlib does not know is left out
+    (XLA would stop the program on an unknown flag). JAX's compile cache keys a
+    program by `XLA_FLAGS`, so programs compiled with other options are never
+    loaded in their place. Returns the flags added."""
     present = os.environ.get("XLA_FLAGS", "")
     added = [f"--{k}={v}" for k, v in CPU_COMPILER_OPTIONS.items()
              if k not in present and _jaxlib_knows(k)]

@@ -41,13 +41,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._config import ConfigError, check_values, resolve_param
-from .._sim._rollout import rollout, simulate
+from .._sim._rollout import simulate
 from .._sim._strategies import DSLF, OUTCOME_NAMES, PERIODIC
 from ._stepmap import (
     floquet_multipliers,
     footfall_mode_only,
     left_footfall,
-    mirror_permutation,
+    section_step,
     step_options,
     walk_to_gait,
 )
@@ -196,8 +196,9 @@ def parametric_map(cfg, keys, lo, span, opts):
     """The step map with parameters: a function of z = (u, s), u the left
     footfall without the hip's x, s the parameters `keys` scaled as
     x = lo + span * s, returning (F, dF/dz, g, dg/dz) as numpy arrays, F = P(u; x)
-    - u and g = (speed, step length, step period) of that step; one `jax.jacfwd`
-    through the rollout gives both Jacobians. The config's real parameters, `lo`
+    - u and g = (speed, step length, step period) of that step (P and the step
+    from [`section_step`][jaxwalk._studies._stepmap.section_step], the step map of
+    every study); one `jax.jacfwd` through the rollout gives both Jacobians. The config's real parameters, `lo`
     and `span` are arguments of the compiled program, so that it is compiled once
     per walker, strategies, `keys` and options (a sweep re-designing at every
     value reuses it)."""
@@ -211,16 +212,15 @@ def parametric_map(cfg, keys, lo, span, opts):
     ev = _MAPS.get(key)
     if ev is None:
         walker, strategies = cfg.walker, dict(cfg.strategies)
-        perm = jnp.asarray(mirror_permutation(cfg.model().structure))
         n = 2 * walker.n_q - 1
 
         def fg(z, params, lo, span, opts):
             u, x = z[:n], lo + span * z[n:]
             model = walker.build({**params, **dict(fixed), **dict(zip(keys, x))},
                                  strategies)
-            res = rollout(model, jnp.concatenate([jnp.zeros(1, z.dtype), u]), opts, DSLF)
+            pu, res = section_step(model, opts)(u)
             out = jnp.concatenate([
-                res.section_y[1][perm][1:] - u,
+                pu - u,
                 jnp.stack([res.step_speed[1], res.step_length[1], res.step_period[1]])])
             return out, out
 

@@ -85,9 +85,10 @@ def step_options(opts: RolloutOptions, period: float) -> RolloutOptions:
                                n_save=0, exact_sections=True)
 
 
-def section_map(model, opts: RolloutOptions):
-    """P(u) of the module doc (or the stride map), for `opts` from
-    [`step_options`][]."""
+def section_step(model, opts: RolloutOptions):
+    """u -> (P(u), the rollout of that step or stride): P(u) of the module doc (or
+    the stride map), for `opts` from [`step_options`][]; the rollout holds the
+    step's figures (`step_speed`, `step_length`, `step_period` at index 1 on)."""
     k = map_footfalls(opts)
     perm = jnp.asarray(mirror_permutation(model.structure) if k == 1
                        else np.arange(2 * model.structure.n_q))
@@ -95,10 +96,16 @@ def section_map(model, opts: RolloutOptions):
     def p(u):
         y0 = jnp.concatenate([jnp.zeros(1, dtype=u.dtype), u])
         res = rollout(model, y0, opts, DSLF)
-        y1 = res.section_y[k][perm]
-        return y1[1:]
+        return res.section_y[k][perm][1:], res
 
     return p
+
+
+def section_map(model, opts: RolloutOptions):
+    """P(u) of the module doc (or the stride map), for `opts` from
+    [`step_options`][] ([`section_step`][] without the rollout)."""
+    step = section_step(model, opts)
+    return lambda u: step(u)[0]
 
 
 def map_stats(res, k: int):
