@@ -198,10 +198,10 @@ def parametric_map(cfg, keys, lo, span, opts):
     x = lo + span * s, returning (F, dF/dz, g, dg/dz) as numpy arrays, F = P(u; x)
     - u and g = (speed, step length, step period) of that step (P and the step
     from [`section_step`][jaxwalk._studies._stepmap.section_step], the step map of
-    every study); one `jax.jacfwd` through the rollout gives both Jacobians. The config's real parameters, `lo`
-    and `span` are arguments of the compiled program, so that it is compiled once
-    per walker, strategies, `keys` and options (a sweep re-designing at every
-    value reuses it)."""
+    every study); one `jax.jacfwd` through the rollout gives both Jacobians. The
+    config's real parameters, `lo` and `span` are arguments of the compiled
+    program, so that it is compiled once per walker, strategies, `keys` and
+    options (a sweep re-designing at every value reuses it)."""
     keys = tuple(keys)
     traced = {k: float(v) for k, v in cfg.params.items()
               if isinstance(v, float) and k not in keys}

@@ -10,8 +10,6 @@ if TYPE_CHECKING:  # imported where used: reading a config needs no JAX
     from .._physics._contact import ContactLaw, Ground
 
 
-
-
 def solve_root(f, y0, *, tol: float = 1e-13, max_steps: int = 40):
     """The root of `f(y, None) = 0` near `y0` (a scalar or vector), by
     optimistix's Newton method (the Jacobian by forward-mode autodiff), for the
