@@ -167,54 +167,23 @@ def robustness(cfg, *, resolution: float = 1e-3, per_round: int = 16,
             np.asarray(r.n_steps))})
         return ok
 
-    def check(name, heights):
-        """The footfall positions at the bracket's ends (the stone's one-footfall
-        property checked)."""
-        hs = [h for h in heights if h is not None]
+    out = {}
+    for name, sign in (("step_up", 1.0), ("step_down", -1.0)):
+        lo, failed_end = _bisect(survives, name, sign * max_fraction * leg, per_round,
+                                 resolution, progress)
+        if lo is None:
+            raise ConfigError(f"{cfg.path}: the gait does not survive flat ground "
+                              f"for {steps_after} steps from its section")
+        out[name] = lo
+        out.setdefault("brackets", {})[name] = [lo, failed_end]
+        hs = [h for h in (lo, failed_end) if h is not None]
         ys, leads, steps = (np.stack(a) for a in zip(*(seen[h] for h in hs)))
         fx = footfall_x(model, ys, leads, steps)
         if block == "stone":
-            good = stone_holds(fx, x0, x1)
-            for h, g, f in zip(hs, good, fx):
-                if not g:
-                    got = ", ".join("none" if np.all(np.isnan(f[k])) else
-                                    f"{np.nanmean(f[k]) - x_f:+.4f} m" for k in (1, 2))
-                    raise ConfigError(
-                        f"{cfg.path}: {name} at {h:+.4f} m: the stone spans "
-                        f"{x0 - x_f:+.4f} .. {x1 - x_f:+.4f} m from the foot that "
-                        f"landed, the next two footfalls land at {got}: not one "
-                        "footfall on the stone and the next past it (try --block "
-                        "plateau)")
+            _check_stone(cfg, name, hs, fx, x0, x1, x_f)
         means = [[None if np.all(np.isnan(f[k])) else float(np.nanmean(f[k]))
                   for k in (1, 2)] for f in fx]
-        return means + [[None, None]] * (2 - len(means))
-
-    out = {}
-    for name, sign in (("step_up", 1.0), ("step_down", -1.0)):
-        lo, hi = 0.0, sign * max_fraction * leg
-        failed_end = None
-        while True:
-            hs = np.linspace(lo, hi, per_round)
-            ok = survives(hs)
-            if not ok[0]:
-                if lo == 0.0:
-                    raise ConfigError(f"{cfg.path}: the gait does not survive flat ground "
-                                      f"for {steps_after} steps from its section")
-                raise RuntimeError("bracket lost its surviving end")  # not expected
-            bad = np.flatnonzero(~ok)
-            if len(bad) == 0:
-                lo = hs[-1]
-                break
-            k = int(bad[0])
-            lo, hi = float(hs[k - 1]), float(hs[k])
-            failed_end = hi
-            if progress:
-                progress(f"{name}: survives {_height(lo)}, fails {_height(hi)}")
-            if abs(hi - lo) < resolution:
-                break
-        out[name] = float(lo)
-        out.setdefault("brackets", {})[name] = [float(lo), failed_end]
-        out.setdefault("footfalls", {})[name] = check(name, [float(lo), failed_end])
+        out.setdefault("footfalls", {})[name] = means + [[None, None]] * (2 - len(means))
     return {
         "step_up": out["step_up"], "step_down": out["step_down"], "leg_length": leg,
         "resolution": resolution, "step_up_fraction": out["step_up"] / leg,
@@ -222,3 +191,45 @@ def robustness(cfg, *, resolution: float = 1e-3, per_round: int = 16,
         "steps_after": steps_after, "block": block, "block_span": [x0, x1],
         "foot_x": x_f, "footfalls": out["footfalls"],
     }
+
+
+def _bisect(survives, name: str, limit: float, per_round: int, resolution: float,
+            progress):
+    """(the largest surviving height, the smallest failing one or None) between 0
+    and `limit` (either sign): `survives(heights)` tells which of `per_round`
+    heights at once the gait survives, and each round narrows the bracket to one
+    interval of the last, to `resolution`. (None, None) when flat ground fails."""
+    lo, hi = 0.0, limit
+    failed_end = None
+    while True:
+        hs = np.linspace(lo, hi, per_round)
+        ok = survives(hs)
+        if not ok[0]:
+            if lo == 0.0:
+                return None, None
+            raise RuntimeError("bracket lost its surviving end")  # not expected
+        bad = np.flatnonzero(~ok)
+        if len(bad) == 0:
+            return float(hs[-1]), failed_end
+        k = int(bad[0])
+        lo, hi = float(hs[k - 1]), float(hs[k])
+        failed_end = hi
+        if progress:
+            progress(f"{name}: survives {_height(lo)}, fails {_height(hi)}")
+        if abs(hi - lo) < resolution:
+            return float(lo), failed_end
+
+
+def _check_stone(cfg, name: str, heights, fx, x0: float, x1: float, x_f: float):
+    """A ConfigError unless, at each end of the bracket (`heights`, their footfall
+    positions `fx`), one footfall landed on the stone and the next past it."""
+    for h, good, f in zip(heights, stone_holds(fx, x0, x1), fx):
+        if not good:
+            got = ", ".join("none" if np.all(np.isnan(f[k])) else
+                            f"{np.nanmean(f[k]) - x_f:+.4f} m" for k in (1, 2))
+            raise ConfigError(
+                f"{cfg.path}: {name} at {h:+.4f} m: the stone spans "
+                f"{x0 - x_f:+.4f} .. {x1 - x_f:+.4f} m from the foot that "
+                f"landed, the next two footfalls land at {got}: not one "
+                "footfall on the stone and the next past it (try --block "
+                "plateau)")

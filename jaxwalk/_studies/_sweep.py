@@ -144,26 +144,9 @@ def sweep(cfg, *, progress=None, run=None, resume=False) -> dict:
                 str(i): {"point": p, "y": None if yy is None else [float(a) for a in yy]}
                 for i, (p, yy) in done.items() if i in owned}})
         if progress:
-            ok = pt["outcome"] == "periodic"
-            if sw_redesign:
-                design = ", ".join(f"{n} = {pt[n]:.5g}" for n in design_names) if ok else ""
-                limits = (f"step-up {pt['step_up']:+.4f} m, step-down {pt['step_down']:+.4f} m "
-                          "(stone)"
-                          if ok and pt["step_up"] is not None else pt.get("note", ""))
-                progress(f"{k + 1}/{len(values)}: {name} = {v}: " + (
-                    f"{design}; {limits}" if ok else f"no gait ({pt.get('note')})"))
-            else:
-                progress(f"{k + 1}/{len(values)}: {name} = {v}: {pt['outcome']} after "
-                         f"{pt['steps']} steps" + (f", speed {pt['speed']:.4f} m/s, "
-                                                   f"mCOT {pt['mcot']:.4f}" if ok else ""))
-    if procs > 1:
-        shares = _distributed.exchange({str(k): done[k][0] for k in mine})
-        points = [None] * len(values)
-        for share in shares:
-            for k, pt in share.items():
-                points[int(k)] = pt
-    else:
-        points = [done[k][0] for k in range(len(values))]
+            progress(f"{k + 1}/{len(values)}: {name} = {v}: "
+                     + _point_message(pt, design_names if sw_redesign else None))
+    points = _gather(done, mine, len(values), procs)
     gaits = [p for p in points if p["outcome"] == "periodic"]
     exponent = length_exponent(gaits)
     columns = (DESIGN_COLUMNS[:3] + tuple(design_names) + DESIGN_COLUMNS[3:]
@@ -173,6 +156,36 @@ def sweep(cfg, *, progress=None, run=None, resume=False) -> dict:
             # the block of the step-up / step-down columns (jaxwalk._studies._robustness)
             "block": "stone" if sw_redesign else None,
             "wall_s": time.perf_counter() - t0}
+
+
+def _point_message(pt: dict, design_names) -> str:
+    """One value's line of progress: its outcome and gait, or (a redesign sweep:
+    `design_names` given) its optimum's design and step-height limits."""
+    ok = pt["outcome"] == "periodic"
+    if design_names is None:
+        return (f"{pt['outcome']} after {pt['steps']} steps"
+                + (f", speed {pt['speed']:.4f} m/s, mCOT {pt['mcot']:.4f}" if ok else ""))
+    if not ok:
+        return f"no gait ({pt.get('note')})"
+    design = ", ".join(f"{n} = {pt[n]:.5g}" for n in design_names)
+    limits = (f"step-up {pt['step_up']:+.4f} m, step-down {pt['step_down']:+.4f} m (stone)"
+              if pt["step_up"] is not None else pt.get("note", ""))
+    return f"{design}; {limits}"
+
+
+def _gather(done: dict, mine, n: int, procs: int) -> list:
+    """Every value's point in order: this process's (`done`, the values `mine`),
+    and in a multi-process run the others' too (an exchange across processes)."""
+    from .._runs import _distributed
+
+    if procs == 1:
+        return [done[k][0] for k in range(n)]
+    shares = _distributed.exchange({str(k): done[k][0] for k in mine})
+    points = [None] * n
+    for share in shares:
+        for k, pt in share.items():
+            points[int(k)] = pt
+    return points
 
 
 def _origin(start, v, prev, solved):
