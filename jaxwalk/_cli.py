@@ -616,7 +616,14 @@ def cmd_sweep(args) -> int:
         return 0
     if args.json:
         print(json.dumps(r))
-        return 0
+    else:
+        _print_sweep(r, cfg, name)
+    return 0
+
+
+def _print_sweep(r: dict, cfg, name: str) -> None:
+    """The sweep's table: a gait's figures per value, or (a redesign sweep) the
+    optimum's design and step heights per value."""
     if r.get("redesign"):
         names = [c for c in r["columns"] if "." in c]
         print(f"walker: {r['walker']}   sweep of {name}, the design re-optimised at each "
@@ -629,13 +636,14 @@ def cmd_sweep(args) -> int:
             if p["outcome"] != "periodic":
                 print(f"{p['value']!s:>18} {p['outcome']:>9}")
                 continue
+
             def lim(k, w):
                 return format(p[k], f">+{w}.4f") if p[k] is not None else f"{'-':>{w}}"
             print(f"{p['value']!s:>18} {p['outcome']:>9} "
                   + " ".join(f"{p[n]:>10.5g}" for n in names)
                   + f" {p['objective']:>10.3e} {p['step_length']:>7.4f} "
                   f"{p['step_period']:>7.4f} {lim('step_up', 8)} {lim('step_down', 9)}")
-        return 0
+        return
     heads = list(cfg.walker.headline)
     print(f"walker: {r['walker']}   sweep of {name}")
     print(f"{name:>18} {'outcome':>9} {'speed':>8} {'length':>8} {'period':>8} "
@@ -648,7 +656,6 @@ def cmd_sweep(args) -> int:
               f"{num('froude', '.3f'):>7} " + " ".join(f"{num(h):>8}" for h in heads))
     if r["length_exponent"] is not None:
         print(f"step length ~ speed^{r['length_exponent']:.3f} over the gaits")
-    return 0
 
 
 def cmd_keys(args) -> int:
