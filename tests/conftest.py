@@ -69,7 +69,7 @@ def pytest_unconfigure(config):
 
 @pytest.fixture(scope="session")
 def compass_cfg():
-    from jaxwalk._config import load_config
+    from jaxwalk import load_config
 
     return load_config("configs/compass.toml")
 

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 import jaxwalk as jw
+from jaxwalk import load_config
 from jaxwalk._cli import main
-from jaxwalk._config import load_config
 from jaxwalk._studies._cellmap import cellmap, grid_states, parse_grid, run_cells
 
 CONFIG = "configs/compass.toml"

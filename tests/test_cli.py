@@ -44,7 +44,7 @@ def test_simulate_table_and_bundled_config(capsys, tmp_path, monkeypatch):
 
 
 def test_table_iii_case_sets_mass_distribution():
-    from jaxwalk._config import load_config
+    from jaxwalk import load_config
 
     for case, (b, rg) in {1: (0.1356, 0.1192), 6: (0.2313, 0.1146)}.items():
         cfg = load_config(CONFIG, [f"params.case={case}"])

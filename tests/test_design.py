@@ -6,8 +6,8 @@ import json
 
 import pytest
 
+from jaxwalk import load_config
 from jaxwalk._cli import main
-from jaxwalk._config import load_config
 from jaxwalk._studies._design import design_problem
 
 SLOPE = 2.6  # deg: the compass config's [optimize] targets are its gait there

@@ -8,7 +8,7 @@ import numpy as np
 from helpers import gates, solve
 
 import jaxwalk as jw
-from jaxwalk._config import load_config
+from jaxwalk import load_config
 from jaxwalk._physics._dynamics import contact_state
 
 

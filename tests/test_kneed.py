@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 import jaxwalk as jw
+from jaxwalk import load_config
 from jaxwalk._cli import main
-from jaxwalk._config import load_config
 from jaxwalk._physics._dynamics import Kinematics, stop_elastic, stop_state
 from jaxwalk._sim._strategies import DSRF, LFS, RFS
 from jaxwalk._studies._report import step_report

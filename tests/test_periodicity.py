@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from jaxwalk._config import ConfigError, load_config
+from jaxwalk import ConfigError, load_config
 from jaxwalk._sim._strategies import cycle_stats, periodicity_test
 from jaxwalk._studies._report import step_report
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import jaxwalk as jw
-from jaxwalk._config import load_config
+from jaxwalk import load_config
 from jaxwalk._sim._strategies import DSLF, DSRF, LFS, RFS
 
 FIELDS = ("outcome", "reason", "n_steps", "step_length", "step_period", "step_speed",

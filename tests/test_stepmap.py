@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 import jaxwalk as jw
+from jaxwalk import load_config
 from jaxwalk._cli import main
-from jaxwalk._config import load_config
 from jaxwalk._physics._dynamics import contact_state, foot_max
 from jaxwalk._sim._strategies import FELL, PERIODIC
 from jaxwalk._studies._stepmap import (

@@ -98,7 +98,7 @@ def test_study_configs_build_on_their_walker(tmp_path):
 
 
 def test_follow_sets_the_offset_parameter():
-    from jaxwalk._config import load_config
+    from jaxwalk import load_config
     from jaxwalk._studies._sweep import sweep_points
 
     _, values, _, cfgs = sweep_points(load_config("configs/flatfoot_friction.toml"))
