@@ -1,6 +1,7 @@
 """Test-suite settings: float64 everywhere, two CPU devices (so that sharding
-is exercised on any machine) and jaxwalk's CPU compiler options; compiled programs kept in a folder of the test
-run (never the user's `~/.cache/jaxwalk`), shared by the tests, the parallel
+is exercised on any machine) and jaxwalk's CPU compiler options; compiled
+programs kept in a folder of the test run (never the user's
+`~/.cache/jaxwalk`), shared by the tests, the parallel
 workers (`-n 2`, set in pyproject.toml; `-n 0` runs in one process) and the
 subprocesses of the multi-process tests. Slow, exhaustive
 checks run with --runslow; the multi-process tests carry the `distributed`
