@@ -13,8 +13,9 @@ CPU_COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": "false"}
 `xla_cpu_use_fusion_emitters = false`: XLA's CPU compiler emits its fusions the
 way it did before its MLIR emitters. On the walkers' programs (thousands of
 scalar expressions in a loop) that compiles in about two thirds of the time (the
-flat-foot rollout 12 to 15 s against 18 to 26 s on two cores), and the steps run
-as fast or faster."""
+flat-foot rollout 12 to 15 s against 18 to 26 s on two cores); the steps cost
+about the same at large batches and can cost more at small ones (the README's
+Python section gives the figures)."""
 
 
 def configure(*, cpu_devices: int | None = None, cache_dir: str | None = None) -> None:
