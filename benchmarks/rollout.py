@@ -56,10 +56,8 @@ def main():
     import jax.numpy as jnp
     import numpy as np
 
-    from jaxwalk._config import load_config
-
-    cfg = load_config(os.path.join(HERE, "..", "configs", "compass.toml"),
-                      [f"integrate.t_max={args.t_sim}", "periodicity.stop_when_periodic=false"])
+    cfg = jw.load_config(os.path.join(HERE, "..", "configs", "compass.toml"),
+                         [f"integrate.t_max={args.t_sim}", "periodicity.stop_when_periodic=false"])
     o = cfg.options
     model = cfg.model()
     y0 = np.asarray(cfg.initial_state())
