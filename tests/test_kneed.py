@@ -4,6 +4,7 @@ locked-knee limit against the flat-foot walker, and bad input."""
 
 import dataclasses
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -227,3 +228,42 @@ def test_hip_law_reads_the_angle_it_is_set_to(reading):
     assert float(tau[LEFT_HIP]) == 0.0  # gated off
     if reading == "legs":  # the bent left knee's leg line trails its thigh
         assert theta_left < 0.25 - (-0.2)
+
+
+@pytest.mark.parametrize("unlock", ["foot_off", "heel_strike"])
+def test_knee_unlocks_at_the_event_it_is_set_to(unlock):
+    # Reference: the rule as written (the strategy's docs), applied by hand to
+    # constructed events at the start state (both knees locked at the stop): a
+    # locked knee frees at its own foot's foot-off, or with heel_strike at the
+    # other foot's heel strike that starts the double support it trails in, and
+    # at nothing else (a foot-on outside that phase, a scuff, leaves it locked).
+    from jaxwalk._physics._dynamics import Gates
+    from jaxwalk._sim._actuation import KneeLock
+    from jaxwalk._sim._rollout import observe
+    from jaxwalk._sim._strategies import DSLF, Events, StepInfo, initial_switches
+
+    cfg = load_config("configs/kneed.toml", [f"strategies.knee_unlock={unlock}"])
+    model, opts = cfg.model(), cfg.options
+    lock = next(s for s in model.structure.strategies if isinstance(s, KneeLock))
+    assert lock.unlock == unlock
+    y0 = cfg.initial_state()
+    obs = observe(model, jnp.asarray(0.0), y0, Gates.all_on(model.structure), opts)
+    sw0 = initial_switches(model, opts, obs, DSLF)
+
+    def locks_after(phase, on=(False, False), off=(False, False)):
+        sw = eqx.tree_at(lambda s: s.phase, sw0, jnp.asarray(phase, jnp.int32))
+        no = jnp.zeros(2, bool)
+        ev = Events(on=jnp.array(on), off=jnp.array(off), above=no, loaded=no)
+        step = StepInfo(t0=jnp.asarray(0.0), y0=y0, prev=obs, obs=obs, events=ev,
+                        interpolation=None)
+        out = lock.update(model, opts, step, sw).actuator
+        return [bool(out[LEFT_LOCK] > 0.5), bool(out[RIGHT_LOCK] > 0.5)]
+
+    assert locks_after(DSLF) == [True, True]  # no event: both stay locked
+    # the right foot's foot-off frees the right knee in both readings
+    assert locks_after(LFS, off=(False, True)) == [True, False]
+    # the right heel strike starts DSRF, the double support the left leg trails in
+    strike = locks_after(DSRF, on=(False, True))
+    assert strike == ([True, True] if unlock == "foot_off" else [False, True])
+    # a right foot-on in single support (a scuff) frees nothing
+    assert locks_after(LFS, on=(False, True)) == [True, True]

@@ -8,8 +8,12 @@ Per leg `i` (leg i carries foot i; 0 = left):
 
 - [`KneeLock`][]: the knee-locking torque of leg i goes on when its knee stop makes
   contact (the stop's depth turns positive) while the walker is in single support,
-  and off at foot i's foot-off event, so the knee is free for the next swing.
-  Both knees start locked (a rollout starts at a footfall, both legs straight).
+  and off at foot i's foot-off event, so the knee is free for the next swing
+  (`unlock = "foot_off"`), or already at the other foot's heel strike, so the
+  trailing knee is free through the double support before its foot-off
+  (`unlock = "heel_strike"`; at the foot-off where the rollout starts in that
+  double support). Both knees start locked (a rollout starts at a
+  footfall, both legs straight).
 - [`AnkleActuation`][]: the ankle torque of foot i is armed when foot i becomes the
   only support (the other foot's foot-off), goes on at the first moment after that
   when the ankle is compressed ($\theta_a < \theta_{a0}$) and no longer being
@@ -32,9 +36,10 @@ import equinox as eqx
 import jax.numpy as jnp
 
 from .._physics._dynamics import Kinematics, _pair_angles, stop_state
-from ._strategies import DSRF, LFS, RFS, Strategy
+from ._strategies import DSLF, DSRF, LFS, RFS, Strategy
 
 _SINGLE_OF = (LFS, RFS)  # single-support phase of foot i
+_TRAILING_IN = (DSRF, DSLF)  # double-support phase in which leg i trails
 
 
 def _set_gates(sw, idx, values):
@@ -52,11 +57,12 @@ def _gates(sw, idx):
 class KneeLock(Strategy):
     """Knee-locking torques (module doc). `stops[i]`, `locks[i]`: the knee stop and
     the lock actuator of leg i; `mode`: "events", "always" (locked throughout) or
-    "never"."""
+    "never"; `unlock` (with "events"): "foot_off" or "heel_strike" (module doc)."""
 
     stops: tuple[int, ...]
     locks: tuple[int, ...]
     mode: str = "events"
+    unlock: str = "foot_off"
 
     def init_memory(self, model):
         return {"knee_contact": jnp.ones(len(self.stops), dtype=bool)}
@@ -77,8 +83,13 @@ class KneeLock(Strategy):
         single = (sw.phase == LFS) | (sw.phase == RFS)
         locked = _gates(sw, self.locks)
         new = []
+        free = step.events.off
+        if self.unlock == "heel_strike":  # also the other foot's heel strike, which
+            # starts the double support leg i trails in (the first one's rollout
+            # starts in it: that knee frees at its foot-off)
+            free = free | (step.events.on[::-1] & (sw.phase == jnp.array(_TRAILING_IN)))
         for i in range(len(self.locks)):
-            lock = jnp.where(step.events.off[i], False, locked[i])
+            lock = jnp.where(free[i], False, locked[i])
             lock = jnp.where(single & contact[i] & ~before[i], True, lock)
             new.append(jnp.where(lock, 1.0, 0.0))
         sw = _set_gates(sw, self.locks, new)

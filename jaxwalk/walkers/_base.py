@@ -101,6 +101,12 @@ STRATEGY_KEYS = {
         "and off at that foot's foot-off (events), on throughout (always) or never",
         check=lambda v: v in ("events", "always", "never"),
         allowed="events | always | never", kind=str),
+    "knee_unlock": Param(
+        "foot_off", "-", "with knee_lock = events, when a locked knee frees: at its "
+        "foot's foot-off (foot_off) or at the other foot's heel strike, so the "
+        "trailing knee is free through the double support (heel_strike)",
+        check=lambda v: v in ("foot_off", "heel_strike"), allowed="foot_off | heel_strike",
+        kind=str),
     "ankle_actuation": Param(
         True, "-", "ankle torque from the ankle's largest compression to toe-off",
         kind=bool),
@@ -117,6 +123,7 @@ STRATEGY_KEYS = {
 STRATEGY_NEEDS = {
     "ground_clearance": "ground-clearance switch",
     "knee_lock": "knees",
+    "knee_unlock": "knees",
     "ankle_actuation": "ankle actuators",
     "hip_actuation": "hip actuators",
     "hip_angle": "hip actuators",

@@ -25,7 +25,9 @@ Eight degrees of freedom (hip x, y and six absolute angles), a state of dimensio
   damping-to-stiffness ratio as the foot contact.
 - **Knee lock**: $M_k = c_{k1} e^{-c_{k2}\theta_k}$, extending the knee (an
   actuator with law `exp_lock` on the thigh-shank pair), switched by
-  [`KneeLock`][jaxwalk._sim._actuation.KneeLock]. It is strongest at the straight knee
+  [`KneeLock`][jaxwalk._sim._actuation.KneeLock] (it frees at that leg's foot-off,
+  or with `strategies.knee_unlock = "heel_strike"` at the other heel strike). It
+  is strongest at the straight knee
   and fades as the knee flexes; past straight it grows, which the stop must hold:
   the config check asks that an equilibrium of lock and stop exists.
 - **Ankle**: spring-damper as the flat-foot walker (equilibrium `theta_a0_deg`,
@@ -194,7 +196,8 @@ def build(p, strategies: dict | None = None):
         bld.guard(sh)  # the knee: the shank's origin
     strategies = (GroundClearance(),) if choice["ground_clearance"] else ()
     strategies += (PhaseBookkeeping(), KneeLock(stops=(0, 1), locks=tuple(locks),
-                                                mode=choice["knee_lock"]))
+                                                mode=choice["knee_lock"],
+                                                unlock=choice["knee_unlock"]))
     if choice["ankle_actuation"]:
         strategies += (AnkleActuation(ankles=tuple(ankles), springs=(0, 1)),)
     if choice["hip_actuation"]:
@@ -257,6 +260,7 @@ def cross_checks(p):
 
 
 KNEED_STRATEGIES = {"ground_clearance": False, "knee_lock": "events",
+                    "knee_unlock": "foot_off",
                     "ankle_actuation": True, "hip_actuation": True, "hip_angle": "legs"}
 
 KNEED = Walker(
