@@ -67,6 +67,7 @@ _WHERE = {
     "cellmap_report": "_studies._report",
     "step_report": "_studies._report",
     "configure": "_setup",
+    "main": "_cli",
     "CPU_COMPILER_OPTIONS": "_setup",
 }
 
@@ -87,6 +88,7 @@ def __dir__():
 
 
 if TYPE_CHECKING:  # what static tools see: the same names, imported
+    from ._cli import main as main
     from ._config import Config as Config
     from ._config import ConfigError as ConfigError
     from ._config import load_config as load_config

@@ -888,6 +888,12 @@ def _reader_gone() -> int:
 
 
 def main(argv=None) -> int:
+    """The `jaxwalk` command as a function: `jaxwalk.main(["cellmap", "compass",
+    "--no-plot"])` runs as that command line would, in this process, and returns
+    its exit status (0 done, 2 a usage or config error, 130 interrupted); `argv`
+    None reads `sys.argv`. `--help`, `--version` and an unknown option raise
+    `SystemExit`, as argparse does. JAX is set up by
+    [`configure`][jaxwalk.configure] the first time."""
     import os
     import signal
     import threading

@@ -9,9 +9,8 @@ import numpy as np
 import pytest
 
 import jaxwalk as jw
-from jaxwalk import load_config
-from jaxwalk._cli import main
-from jaxwalk._studies._cellmap import cellmap, grid_states, parse_grid, run_cells
+from jaxwalk import cellmap, load_config, main
+from jaxwalk._studies._cellmap import grid_states, parse_grid, run_cells
 
 CONFIG = "configs/compass.toml"
 SMALL = [

@@ -8,7 +8,7 @@ import sys
 import numpy as np
 import pytest
 
-from jaxwalk._cli import main
+from jaxwalk import main
 
 CONFIG = "configs/compass.toml"
 
@@ -218,7 +218,7 @@ def test_console_script_exit_status():
 def test_errors_answer_before_jax_is_imported(argv):
     # A fresh interpreter: the error comes out, one line, status 2, and JAX was
     # never imported (it is what makes a command start slowly).
-    code = ("import sys; from jaxwalk._cli import main; s = main(sys.argv[1:]); "
+    code = ("import sys; from jaxwalk import main; s = main(sys.argv[1:]); "
             "print('jax' in sys.modules); sys.exit(s)")
     p = subprocess.run([sys.executable, "-c", code, *argv], capture_output=True,
                        text=True)

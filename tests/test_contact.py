@@ -5,8 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxwalk import ContactLaw, friction_coefficient, normal_force
-from jaxwalk._physics._contact import Ground
+from jaxwalk import ContactLaw, Ground, friction_coefficient, normal_force
 
 
 def law(**kw):

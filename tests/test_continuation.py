@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 import jaxwalk as jw
-from jaxwalk import load_config
-from jaxwalk._cli import main, print_branch
+from jaxwalk import load_config, main
+from jaxwalk._cli import print_branch
 from jaxwalk._studies._continuation import save_branch
 
 TARGET = 2.6  # deg: the compass config's slope is 2.05

@@ -6,9 +6,7 @@ import json
 
 import pytest
 
-from jaxwalk import load_config
-from jaxwalk._cli import main
-from jaxwalk._studies._design import design_problem
+from jaxwalk import design_problem, load_config, main
 
 SLOPE = 2.6  # deg: the compass config's [optimize] targets are its gait there
 

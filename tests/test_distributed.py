@@ -23,7 +23,7 @@ import time
 import numpy as np
 import pytest
 
-from jaxwalk._cli import main
+from jaxwalk import main
 
 CONFIG = "configs/compass.toml"
 # Blocks of 16 cells: the 16 cells of each of two processes make one block, as the

@@ -8,10 +8,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxwalk import load_config
-from jaxwalk._cli import main
+from jaxwalk import config_report, load_config, main
 from jaxwalk._sim._energy import powers, source_names
-from jaxwalk._studies._report import config_report
 
 
 @pytest.fixture(scope="module", params=["compass", "flatfoot"])

@@ -11,11 +11,9 @@ import numpy as np
 import pytest
 
 import jaxwalk as jw
-from jaxwalk import load_config
-from jaxwalk._cli import main
+from jaxwalk import load_config, main
 from jaxwalk._physics._dynamics import Kinematics, stop_elastic, stop_state
 from jaxwalk._sim._strategies import DSRF, LFS, RFS
-from jaxwalk._studies._report import step_report
 from jaxwalk.walkers._kneed import lock_equilibrium
 
 WALK = "configs/kneed_walking.toml"  # on its gait; periodicity.eps = 5e-4 (see there)
@@ -87,7 +85,7 @@ def walking_report():
     (a left footfall on the gait: no walk into it first; `jaxwalk report`'s own
     path is smoke-tested on the compass walker)."""
     cfg = load_config(WALK)
-    return step_report(cfg, cfg.initial_state(), 0, period_hint=0.794)
+    return jw.step_report(cfg, cfg.initial_state(), 0, period_hint=0.794)
 
 
 def test_powered_energy_balance_closes(walking_report):

@@ -8,9 +8,9 @@ import math
 import numpy as np
 import pytest
 
+import jaxwalk as jw
 from jaxwalk import ConfigError, load_config
 from jaxwalk._sim._strategies import cycle_stats, periodicity_test
-from jaxwalk._studies._report import step_report
 
 CYCLE = ["periodicity.per='cycle'"]
 
@@ -53,8 +53,8 @@ def test_cycle_report_sums_two_steps(compass_cfg, compass_walk):
     n = int(compass_walk.n_steps)
     y_s, lead = np.asarray(compass_walk.section_y[n]), int(compass_walk.section_lead[n])
     period = float(compass_walk.gait_period)
-    rc = step_report(cfg, y_s, lead, period_hint=2 * period)
-    rf = step_report(compass_cfg, y_s, lead, period_hint=period)
+    rc = jw.step_report(cfg, y_s, lead, period_hint=2 * period)
+    rf = jw.step_report(compass_cfg, y_s, lead, period_hint=period)
     assert rc["per"] == "cycle" and rf["per"] == "footfall"
     assert rc["mcot"] == pytest.approx(rc["mcot_expected"], rel=1e-4)
     # both from the same footfall of the walk, periodic to eps_c = 5e-5 m/s: the

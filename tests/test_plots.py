@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from jaxwalk import load_config, plots
-from jaxwalk._cli import main
+from jaxwalk import load_config, main, plots
 
 # names of the functions traced in this process (a program is traced whenever it
 # is not in memory yet, whether it is then compiled or loaded from the cache)

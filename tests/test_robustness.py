@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import jaxwalk as jw
-from jaxwalk._cli import main
+from jaxwalk import main
 from jaxwalk._studies._robustness import _gait_start, block_models
 
 

@@ -9,10 +9,8 @@ import numpy as np
 import pytest
 
 import jaxwalk as jw
-from jaxwalk import load_config
-from jaxwalk._cli import main
+from jaxwalk import OUTCOME_NAMES, load_config, main
 from jaxwalk._physics._dynamics import contact_state, foot_max
-from jaxwalk._sim._strategies import FELL, PERIODIC
 from jaxwalk._studies._stepmap import (
     _settled,
     cellmap_fixed_points,
@@ -21,6 +19,8 @@ from jaxwalk._studies._stepmap import (
     section_map,
     step_options,
 )
+
+PERIODIC, FELL = OUTCOME_NAMES.index("periodic"), OUTCOME_NAMES.index("fell")
 
 
 @pytest.fixture(scope="module")

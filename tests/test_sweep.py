@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from jaxwalk._cli import main
+from jaxwalk import main
 
 # Table III of the study (Example 1): case -> (b, r_g)
 CASES = {1: (0.1356, 0.1192), 2: (0.1547, 0.1112), 3: (0.1739, 0.1077),
