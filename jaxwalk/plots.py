@@ -648,11 +648,13 @@ def convergence(cm, out: str) -> str:
         k = np.arange(1, steps[i] + 1) / 2.0  # gait cycles: two steps each
         ax.plot(k, speeds[i, 1: steps[i] + 1],
                 color=_gait_colour(gid[i]) if gid[i] >= 0 else NO_GAIT_LINE,
-                lw=1.0 if gid[i] >= 0 else 0.7, alpha=0.5 if gid[i] >= 0 else 0.7)
+                lw=1.0 if gid[i] >= 0 else 0.7, alpha=0.5 if gid[i] >= 0 else 0.7,
+                # a cell that fell after one step is one point: a line shows nothing
+                marker="o" if gid[i] < 0 else None, ms=2.5)
     for g in range(d.n_gaits):
         ax.plot([], [], color=_gait_colour(g),
                 label=f"{_gait_name(d, g)} ({int(np.sum(gid == g))} cells)")
-    ax.plot([], [], color=NO_GAIT_LINE, label="no gait")
+    ax.plot([], [], color=NO_GAIT_LINE, marker="o", ms=2.5, label="no gait")
     ax.set_xlabel("gait cycle (one point per step, a half cycle)")
     ax.set_ylabel("average speed of the step (m/s)")
     ax.set_title(f"{d.walker} walker: convergence of the {len(walked)} cells that walked"

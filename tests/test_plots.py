@@ -81,6 +81,26 @@ def test_cellmap_writes_its_images_and_convergence(results):
         assert np.array_equal(np.asarray(a), np.asarray(b))
 
 
+def test_convergence_shows_a_cell_of_one_step(results, monkeypatch):
+    # A cell that fell after its first step has one speed: drawn as a line alone
+    # it would be invisible, so the no-gait curves carry markers.
+    import dataclasses
+
+    d = plots.load_cellmap(str(results / "map"))
+    n_steps, gait_id = d.n_steps.copy(), d.gait_id.copy()
+    i = int(np.argmax(n_steps))  # a cell that walked: its first speed is a number
+    n_steps.flat[i], gait_id.flat[i] = 1, -1
+    d = dataclasses.replace(d, n_steps=n_steps, gait_id=gait_id)
+    figs = []
+    monkeypatch.setattr(plots, "_save", lambda fig, out: figs.append(fig) or out)
+    plots.convergence(d, "unused.png")
+    (ax,) = figs[0].axes
+    alone = [ln for ln in ax.lines if len(ln.get_xdata()) == 1]
+    first = d.step_speed.reshape(-1, d.step_speed.shape[-1])[i, 1]
+    assert any(ln.get_ydata()[0] == first for ln in alone)
+    assert all(ln.get_marker() not in (None, "None", "") for ln in alone)
+
+
 def test_energy_plot(tmp_path):
     out = tmp_path / "energy.png"
     assert main(["plot", "energy", "configs/compass.toml", "--out", str(out)]) == 0
