@@ -677,11 +677,13 @@ def step_energy_breakdown(cfg, *, save_dt: float = 2e-4):
     from ._sim._energy import n_inputs, source_names, with_energy
     from ._sim._rollout import simulate
     from ._sim._strategies import footfall_phase
-    from ._studies._report import gait_section, step_report
+    from ._studies._report import step_report
+    from ._studies._stepmap import walk_to_gait
 
     model = cfg.model()
-    y_s, lead, _, period_hint = gait_section(cfg, "the energy plot needs a gait")
-    report = step_report(cfg, y_s, lead, period_hint=period_hint)
+    gait = walk_to_gait(cfg, "the energy plot needs a gait")
+    y_s, lead = gait.section_state, gait.lead
+    report = step_report(cfg, y_s, lead, period_hint=gait.step_period)
     period = report["step_period"]
     opts = dataclasses.replace(cfg.options, max_steps=1, stop_when_periodic=False,
                                t_max=4 * period, save_dt=save_dt,

@@ -10,7 +10,8 @@ import pytest
 
 import jaxwalk as jw
 from jaxwalk import main
-from jaxwalk._studies._robustness import _gait_start, block_models
+from jaxwalk._studies._robustness import block_models
+from jaxwalk._studies._stepmap import walk_to_gait
 
 
 def _landing_x(model, y, lead):
@@ -39,7 +40,9 @@ def test_brackets_hold_and_json(capsys, block, resolution):
     # by --set-style overrides (not the batched program): survival at the lower
     # end of each bracket, a fall (or no completed steps) at the upper end.
     cfg = jw.load_config("configs/compass.toml")
-    y_s, phase0, lead, length, period = _gait_start(cfg)
+    g = walk_to_gait(cfg, "the reference")
+    y_s, phase0, lead, length, period = (g.section_state, g.phase, g.lead, g.step_length,
+                                         g.step_period)
     model = cfg.model()
     x_f = float(_landing_x(model, y_s, lead).mean())
     span = (x_f + 0.5 * length, x_f + (1.5 * length if block == "stone" else 1e3))
@@ -81,7 +84,9 @@ def test_brackets_hold_and_json(capsys, block, resolution):
 def test_zero_height_stone_leaves_the_gait_unchanged():
     # A stone of zero height is flat ground: every footfall the same to round-off.
     cfg = jw.load_config("configs/compass.toml")
-    y_s, phase0, lead, length, period = _gait_start(cfg)
+    g = walk_to_gait(cfg, "the reference")
+    y_s, phase0, lead, length, period = (g.section_state, g.phase, g.lead, g.step_length,
+                                         g.step_period)
     x_f = float(_landing_x(cfg.model(), y_s, lead).mean())
     # the config's own program (its time budget traced): on the gait, both end
     # periodic after the periodicity test's five footfalls

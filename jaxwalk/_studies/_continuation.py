@@ -97,11 +97,7 @@ def _valid(target: Target, value: float) -> bool:
     return bool(check(value)) if check is not None else True
 
 
-def _gait_start(cfg):
-    """The config's gait: (left-footfall state with hip x = 0, step period)."""
-    footfall_mode_only(cfg.options, "continuation")
-    model, walk = walk_to_gait(cfg, "continuation starts from a known gait")
-    return left_footfall(model, walk), float(walk.gait_period)
+KNOWN_GAIT = "continuation starts from a known gait"
 
 
 def _with(cfg, values: dict):
@@ -172,8 +168,9 @@ def study_continuation(cfg, name: str, to: float, *, sensitivity_value=None,
     `step_length`, `step_period`), `reached` (the target has a stable periodic
     gait) and `failed_at` (the first point without one, or None)."""
     target = parameter_target(cfg, name, to)
+    footfall_mode_only(cfg.options, "continuation")
     r = sensitivity(cfg, target.key, target.start, sensitivity_value)
-    y, _ = _gait_start(cfg)
+    y = walk_to_gait(cfg, KNOWN_GAIT).left_footfall
     walk = study_walk(cfg, [target.key], [target.start], y, [target.to], [r],
                       progress=progress)
     points = [{"param": p["x"][0], **{k: p[k] for k in (
@@ -351,7 +348,9 @@ def arclength_continuation(cfg, name: str, to: float, *, ds: float = 0.1,
         raise ConfigError(f"--step {ds}: must be in [{ds_min}, {ds_max}]")
     if max_points < 1:
         raise ConfigError(f"--max-points {max_points}: must be >= 1")
-    y, period = _gait_start(cfg)
+    footfall_mode_only(cfg.options, "continuation")
+    gait = walk_to_gait(cfg, KNOWN_GAIT)
+    y, period = gait.left_footfall, gait.step_period
     opts = step_options(cfg.options, period)
     step_map = parametric_map(cfg, [target.key], [target.start],
                               [target.to - target.start], opts)

@@ -39,7 +39,6 @@ import numpy as np
 from .._config import ConfigError, check_values, resolve_param
 from ._continuation import (
     NOISE_MAX,
-    _gait_start,
     _multipliers,
     _unstable,
     no_convergence,
@@ -48,7 +47,9 @@ from ._continuation import (
     sensitivity,
     study_walk,
 )
-from ._stepmap import footfall_mode_only, step_options
+from ._stepmap import footfall_mode_only, step_options, walk_to_gait
+
+KNOWN_GAIT = "the gait design starts from a known gait"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -152,7 +153,7 @@ def nelder_mead(cfg, prob: Problem | None = None, *, progress=None) -> dict:
     prob = prob or design_problem(cfg)
     t0 = time.perf_counter()
     r = np.array([sensitivity(cfg, k, x) for k, x in zip(prob.keys, prob.x0)])
-    y0, _ = _gait_start(cfg)
+    y0 = walk_to_gait(cfg, KNOWN_GAIT).left_footfall
     known = [(prob.x0.copy(), y0)]
     state = {"evals": 0, "rollouts": 0, "best": math.inf}
     path = []
@@ -209,7 +210,8 @@ def gradient_design(cfg, prob: Problem | None = None, *, tol: float = 1e-10,
     the optimum), `multipliers` and `stable` of the optimum's gait."""
     prob = prob or design_problem(cfg)
     t0 = time.perf_counter()
-    y0, period = _gait_start(cfg)
+    gait = walk_to_gait(cfg, KNOWN_GAIT)
+    y0, period = gait.left_footfall, gait.step_period
     step_map = parametric_map(cfg, prob.keys, prob.lo, prob.hi - prob.lo,
                               step_options(cfg.options, period))
 

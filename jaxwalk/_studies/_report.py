@@ -41,7 +41,7 @@ from .._physics._dynamics import Gates
 from .._sim._energy import n_inputs, source_names, stored_energy, with_energy
 from .._sim._rollout import simulate
 from .._sim._strategies import OUTCOME_NAMES, PHASE_NAMES, footfall_phase
-from ._stepmap import map_stats
+from ._stepmap import map_stats, walk_to_gait
 
 
 def step_report(cfg, section_state, lead: int = 0, *, period_hint: float | None = None):
@@ -134,24 +134,11 @@ def loss_groups(st, losses, total) -> dict:
     return {k: (v / total if total else None) for k, v in out.items()}
 
 
-def gait_section(cfg, needed_for: str):
-    """(section state, lead foot, step length, step period) of the periodic gait
-    that the config's initial state walks into; a ConfigError naming what it was
-    `needed_for` when it reaches none (as [`walk_to_gait`][jaxwalk._studies._stepmap.
-    walk_to_gait])."""
-    from ._stepmap import walk_to_gait
-
-    _, res = walk_to_gait(cfg, needed_for)
-    n = int(res.n_steps)
-    return (np.asarray(res.section_y[n]), int(res.section_lead[n]), float(res.gait_length),
-            float(res.gait_period))
-
-
 def config_report(cfg):
     """Reports of the gait the config's initial state walks into (a list of one),
     or a ConfigError when it reaches none."""
-    y_s, lead, _, period = gait_section(cfg, "report a cell map result instead")
-    return [step_report(cfg, y_s, lead, period_hint=period)]
+    g = walk_to_gait(cfg, "report a cell map result instead")
+    return [step_report(cfg, g.section_state, g.lead, period_hint=g.step_period)]
 
 
 def cellmap_report(cfg, gaits: list):

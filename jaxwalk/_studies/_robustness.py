@@ -42,16 +42,9 @@ from .._io import LOG
 from .._physics._dynamics import Gates, contact_state
 from .._sim._batch import batched_rollout
 from .._sim._strategies import PERIODIC, WALKING, footfall_phase
-from ._report import gait_section
-from ._stepmap import footfall_mode_only
+from ._stepmap import footfall_mode_only, walk_to_gait
 
 BLOCKS = ("stone", "plateau")
-
-
-def _gait_start(cfg):
-    """(section state, phase, lead foot, step length, step period) of the gait."""
-    y_s, lead, length, period = gait_section(cfg, "robustness needs one")
-    return y_s, footfall_phase(lead), lead, length, period
 
 
 def _height(h: float) -> str:
@@ -135,7 +128,9 @@ def robustness(cfg, *, resolution: float = 1e-3, per_round: int = 16,
     if per_round < 3:
         raise ConfigError(f"per_round = {per_round}: must be >= 3")
     if section is None:
-        y_s, phase0, lead, length, period = _gait_start(cfg)
+        g = walk_to_gait(cfg, "robustness needs one")
+        y_s, phase0, lead, length, period = (g.section_state, g.phase, g.lead,
+                                             g.step_length, g.step_period)
     else:
         y_s, length, period = section
         y_s, phase0, lead = np.asarray(y_s, float), footfall_phase(0), 0

@@ -208,8 +208,51 @@ def refine(model, opts: RolloutOptions, u0, *, iterations: int = 8, progress=Non
             "stable": stable}
 
 
-def walk_to_gait(cfg, needed_for: str):
-    """(model, rollout) of the config's initial state walked into its gait; a
+@dataclasses.dataclass(frozen=True)
+class Gait:
+    """The config's initial state walked into its periodic gait
+    ([`walk_to_gait`][]): the `model`, the rollout `walk`, and from its last
+    footfall the section state, the lead foot (0 left, 1 right), the phase that
+    starts there, the gait's step length and period (per cycle of two footfalls
+    with `periodicity.per = "cycle"`)."""
+
+    model: object
+    walk: object
+
+    @property
+    def n(self) -> int:
+        return int(self.walk.n_steps)
+
+    @property
+    def section_state(self) -> np.ndarray:
+        return np.asarray(self.walk.section_y[self.n])
+
+    @property
+    def lead(self) -> int:
+        return int(self.walk.section_lead[self.n])
+
+    @property
+    def phase(self) -> int:
+        from .._sim._strategies import footfall_phase
+
+        return footfall_phase(self.lead)
+
+    @property
+    def step_length(self) -> float:
+        return float(self.walk.gait_length)
+
+    @property
+    def step_period(self) -> float:
+        return float(self.walk.gait_period)
+
+    @property
+    def left_footfall(self) -> np.ndarray:
+        """The last footfall as a left one, hip at x = 0 ([`left_footfall`][])."""
+        return left_footfall(self.model, self.walk)
+
+
+def walk_to_gait(cfg, needed_for: str) -> Gait:
+    """The config's initial state walked into its gait (a [`Gait`][]); a
     ConfigError saying what it was `needed_for` when it reaches none."""
     from .._config import ConfigError
     from .._sim._rollout import simulate
@@ -221,7 +264,7 @@ def walk_to_gait(cfg, needed_for: str):
         raise ConfigError(f"{cfg.path}: the initial state reaches no periodic gait "
                           f"({OUTCOME_NAMES[int(walk.outcome)]} after "
                           f"{int(walk.n_steps)} steps); {needed_for}")
-    return model, walk
+    return Gait(model, walk)
 
 
 def left_footfall(model, walk) -> np.ndarray:
@@ -249,7 +292,8 @@ def config_fixed_point(cfg, *, iterations: int = 6, progress=None) -> dict:
     step figures are the cycle's."""
     from .._sim._rollout import simulate
 
-    model, walk = walk_to_gait(cfg, "refine a state that reaches a gait")
+    gait = walk_to_gait(cfg, "refine a state that reaches a gait")
+    model, walk = gait.model, gait.walk
     n = int(walk.n_steps)
     opts = step_options(cfg.options, float(walk.gait_period))
     k_map = map_footfalls(opts)
