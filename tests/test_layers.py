@@ -19,7 +19,7 @@ import pytest
 ROOT = pathlib.Path(__file__).resolve().parents[1] / "jaxwalk"
 
 LAYERS = [
-    ("utilities", ["_io", "_setup"]),
+    ("utilities", ["_io", "_setup", "_version"]),
     ("physics", ["_physics"]),
     ("simulation", ["_sim"]),
     ("walkers", ["walkers"]),
@@ -28,8 +28,8 @@ LAYERS = [
     ("studies", ["_studies"]),
     ("plots", ["plots"]),
     ("command line", ["_cli", "__main__"]),
-    # the package namespace: its lazy table names every layer's public names and
-    # holds the version, which the command line prints; it stands outside the order
+    # the package namespace: its lazy table names every layer's public names (the
+    # command line among them); it stands outside the order
     ("package", ["__init__"]),
 ]
 LEVEL = {m: i for i, (_, mods) in enumerate(LAYERS) for m in mods}

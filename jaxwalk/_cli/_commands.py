@@ -1,0 +1,569 @@
+"""The commands: each reads its arguments, runs the library and prints or writes
+the results."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import sys
+import time
+
+import numpy as np
+
+from ._text import print_branch, print_cellmap, print_multipliers, print_sweep
+
+EXIT_USAGE = 2
+
+
+def log(msg: str) -> None:
+    print(f"jaxwalk: {msg}", file=sys.stderr, flush=True)
+
+
+def cmd_simulate(args) -> int:
+    import jax
+    import numpy as np
+
+    from .. import _io
+    from .._sim._rollout import compile_simulate
+
+    cfg = _load(args.config, args.set)
+    if args.out:
+        _io.check_writable(args.out)
+    model = cfg.model()
+    y0 = cfg.initial_state()
+    log(f"{cfg.walker.name}: compiling the rollout ...")
+    t0 = time.perf_counter()
+    run = compile_simulate(model, y0, cfg.options)
+    compile_s = time.perf_counter() - t0
+    log(f"rollout program ready in {compile_s:.1f} s (compiled, or loaded from the "
+         f"compile cache); simulating up to {cfg.options.t_max:g} s ...")
+    t0 = time.perf_counter()
+    res = jax.block_until_ready(run(model, y0, cfg.options))
+    wall_s = time.perf_counter() - t0
+    from .._studies._report import result_summary
+
+    summary = result_summary(cfg, res)
+    summary["wall_s"] = wall_s
+    summary["compile_s"] = compile_s
+    log(f"done in {wall_s:.2f} s: {summary['outcome']} after {len(summary['steps'])} steps")
+    if args.out:
+        arrays = {
+            k: getattr(res, k)
+            for k in (
+                "outcome", "reason", "t_end", "y_end", "n_steps", "step_length",
+                "step_period", "step_speed", "section_t", "section_y", "section_lead",
+            )
+        }
+        tr = res.trajectory
+        count = int(tr.count)
+        if cfg.options.n_save > 0:
+            arrays.update(
+                traj_t=np.asarray(tr.t)[:count], traj_y=np.asarray(tr.y)[:count],
+                traj_phase=np.asarray(tr.phase)[:count],
+                traj_contact_on=np.asarray(tr.contact_on)[:count],
+            )
+        _io.write_npz(
+            args.out, arrays,
+            meta={"kind": "jaxwalk.simulate", "config": cfg.raw, "summary": summary},
+        )
+        log(f"wrote {args.out}")
+    if args.json:
+        print(json.dumps(summary))
+        return 0
+    where = f"   ({cfg.path})" if cfg.path != cfg.walker.name else ""
+    print(f"walker: {cfg.walker.name}{where}")
+    print(f"{'step':>4}  {'length (m)':>11}  {'period (s)':>11}  {'speed (m/s)':>11}")
+    for k, s in enumerate(summary["steps"], 1):
+        cells = [s["length"], s["period"], s["speed"]]
+        print(f"{k:>4}  " + "  ".join(f"{c:11.5f}" if c is not None else f"{'nan':>11}"
+                                     for c in cells))
+    why = f" ({summary['reason']})" if summary["reason"] != summary["outcome"] else ""
+    print(f"outcome: {summary['outcome']}{why} at t = {summary['t_end']:.3f} s")
+    if summary["gait"]:
+        g = summary["gait"]
+        step = "cycle" if summary["per"] == "cycle" else "step"
+        print(
+            f"gait: {step} length {g['step_length']:.4f} m, {step} period "
+            f"{g['step_period']:.4f} s, speed {g['speed']:.4f} m/s"
+        )
+    return 0
+
+
+LOADED: dict = {}
+
+
+def _load(src: str, sets):
+    """The config `src` (a path or a bundled name) with `--set` overrides, read and
+    checked once per command line: [`precheck`][] reads it before JAX starts,
+    the command gets the same object."""
+    from .._config import load_config, resolve_path
+
+    key = (resolve_path(src), tuple(sets or ()))
+    if key not in LOADED:
+        LOADED[key] = load_config(key[0], list(key[1]))
+    return LOADED[key]
+
+
+def precheck(args) -> None:
+    """Read and check the command's config (and `simulate --out`) before JAX is
+    imported, so that a bad one answers at once: a ConfigError or OSError."""
+    import os
+
+    from .._config import bundled_configs
+
+    src = getattr(args, "config", None)
+    if args.func is cmd_plot:
+        src = args.input
+        if not (os.path.isfile(src) or os.path.splitext(src)[0] in bundled_configs()):
+            return  # the plot command says what it takes
+    if src is None or os.path.isdir(src) or src.endswith(".npz"):
+        return  # a results folder or file: its command reads it
+    cfg = _load(src, getattr(args, "set", None))
+    if args.func is cmd_cellmap:
+        from .._config import parse_grid
+
+        parse_grid(cfg)
+    if args.func is cmd_simulate and args.out:
+        from .. import _io
+
+        _io.check_writable(args.out)
+
+
+def _run_config(args, command):
+    """(config, results folder or None for the default) of a resumable command:
+    from CONFIG, or with `--resume DIR` (and no CONFIG) from the run's record."""
+    import os
+
+    from .._config import ConfigError, apply_overrides, config_from_dict
+    from .._runs._folder import MANIFEST, read_manifest
+
+    if args.resume:
+        if args.out and os.path.abspath(args.out) != os.path.abspath(args.resume):
+            raise ConfigError(f"--out {args.out} and --resume {args.resume}: a resumed run "
+                              "writes into the folder it resumes; give one of them")
+        if args.config is None:
+            man = read_manifest(args.resume) if os.path.isdir(args.resume) else None
+            if man is None:
+                raise ConfigError(f"--resume {args.resume}: not a jaxwalk results folder "
+                                  f"(no {MANIFEST})")
+            cfg = config_from_dict(apply_overrides(man.get("config") or {}, args.set),
+                                   path=os.path.join(args.resume, MANIFEST))
+        else:
+            cfg = _load(args.config, args.set)
+        out = args.resume
+    else:
+        if args.config is None:
+            raise ConfigError(f"jaxwalk {command}: give a CONFIG (or --resume DIR)")
+        cfg = _load(args.config, args.set)
+        out = None
+    return cfg, out
+
+
+def _open_run(args, command, cfg, out, options):
+    """The checked RunFolder of this run, its manifest written (by process 0)."""
+    from .._runs import _distributed as dist
+    from .._runs._folder import RunFolder
+
+    run = RunFolder(out, command, cfg.raw, options)
+    if args.resume:
+        run.check_resume()
+    else:
+        run.check_fresh()
+    dist.barrier(f"{command}/checked")  # every process checked before the manifest changes
+    if not args.resume:
+        run.begin(dist.process_count(), write=dist.process_index() == 0)
+    dist.barrier(f"{command}/begun")
+    return run
+
+
+@contextlib.contextmanager
+def _resumable(command, out):
+    """On Ctrl-C, say how to carry on with the stopped run."""
+    try:
+        yield
+    except KeyboardInterrupt:
+        log(f"the run in {out} stopped; carry on with: jaxwalk {command} --resume {out}")
+        raise
+
+
+def cmd_cellmap(args) -> int:
+    import os
+
+    from .._runs import _distributed as dist
+    from .._studies._cellmap import (
+        RESULTS_NPZ,
+        SUMMARY_JSON,
+        cellmap,
+        parse_grid,
+        read_result_files,
+        stderr_progress,
+    )
+
+    cfg, out = _run_config(args, "cellmap")
+    axes = parse_grid(cfg)  # grid errors before any work
+    if args.format == "netcdf":
+        from .._studies._cellmap import netcdf_available
+
+        missing = netcdf_available()
+        if missing:
+            from .._config import ConfigError
+
+            raise ConfigError(f"--format netcdf: needs xarray and h5netcdf: {missing}")
+    n_cells = int(np.prod([len(a.values) for a in axes]))
+    out = out or _results_dir(cfg, args.out)
+    run = _open_run(args, "cellmap", cfg, out, {"first": bool(args.first)})
+    me, procs = dist.process_index(), dist.process_count()
+    if run.manifest.get("status") == "complete":
+        summary = read_result_files(out)[2]
+        log(f"{out}: the run is complete; nothing to resume")
+        if me == 0:
+            print_cellmap(summary, args.json)
+        return 0
+    log(f"{cfg.walker.name}: cell map of {n_cells} cells over "
+         + " x ".join(f"{a.name}[{len(a.values)}]" for a in axes)
+         + (" (stopping at the first gait)" if args.first else "")
+         + (f" on {procs} processes (this is process {me})" if procs > 1 else ""))
+    with _resumable("cellmap", out):
+        res = cellmap(cfg, first=args.first,
+                      progress=(stderr_progress(n_cells, float(cfg.options.t_max))
+                                if me == 0 else None),
+                      run=run, resume=bool(args.resume), log=log)
+    summary = res.summary()
+    if me != 0:
+        log(f"process {me}: done; process 0 writes the results")
+        return 0
+    res.save(out)
+    files = [os.path.join(out, RESULTS_NPZ), os.path.join(out, SUMMARY_JSON)]
+    log(f"wrote {files[0]} and {files[1]} "
+         f"({res.wall_s:.1f} s run, {res.compile_s:.1f} s compile)")
+    if args.format == "netcdf":
+        res.save_netcdf(os.path.join(out, "results.nc"))
+        files.append(os.path.join(out, "results.nc"))
+        log(f"wrote {out}/results.nc")
+    if not args.no_plot:
+        from .. import plots
+
+        for by in ("outcome", "gait"):
+            plots.cellmap_image(res, os.path.join(out, f"cellmap_{by}.png"), by=by)
+            files.append(os.path.join(out, f"cellmap_{by}.png"))
+        log(f"wrote {out}/cellmap_outcome.png and {out}/cellmap_gait.png")
+    run.complete(files)
+    print_cellmap(summary, args.json)
+    return 0
+
+
+PLOT_KINDS = {
+    "stick": "stick figure of the last gait cycle (.png)",
+    "animate": "animation of the rollout (.gif, or .mp4 with ffmpeg)",
+    "history": "angles and foot forces over the gait cycle (.png)",
+    "cellmap": "cell-map slices by outcome (--by gait: by gait) (.png)",
+    "convergence": "average speed per step of every cell that walked (.png)",
+    "energy": "cumulative energy loss by source within one step (.png)",
+}
+GAIT_PLOTS = ("stick", "animate", "history")  # and energy: from a config
+
+
+def cmd_plot(args) -> int:
+    import os
+
+    from .. import plots
+    from .._config import ConfigError
+
+    kind = args.kind
+    if kind not in PLOT_KINDS:
+        raise ConfigError(f"plot kind {kind!r}: unknown; allowed: {', '.join(PLOT_KINDS)}")
+    ext = ".gif" if kind == "animate" else ".png"
+    src = args.input
+    if args.out:
+        out = args.out
+    elif os.path.isdir(src):
+        out = os.path.join(src, f"{kind}{ext}")
+    else:
+        stem = os.path.splitext(os.path.basename(src))[0] or kind
+        folder = os.path.dirname(src) if src.endswith(".npz") else os.path.join("results", stem)
+        out = os.path.join(folder or ".", f"{kind}{ext}")
+    from .. import _io
+
+    # before any work: a default folder is made, a given one must exist
+    _io.check_writable(out, create_folder=not args.out)
+    try:
+        if kind == "energy":
+            if src.endswith(".npz") or os.path.isdir(src):
+                raise ConfigError(f"{src}: the energy plot needs a config (its gait is "
+                                  "walked to and one step accounted)")
+
+            cfg = _load(src, args.set)
+            log(f"{cfg.walker.name}: walking to the gait, then one step with energy "
+                 "accounting ...")
+            breakdown, rep = plots.step_energy_breakdown(cfg)
+            plots.energy(breakdown, out, title=plots._title(
+                cfg, f"energy loss by source over one step ({rep['step_period']:.3f} s)"))
+        elif kind in GAIT_PLOTS:
+            if args.by is not None:
+                raise ConfigError(f"--by: only for the cellmap plot, not {kind}")
+            rec = plots.load_gait(src, args.set, progress=log)
+            if kind == "stick":
+                plots.stick(rec, out)
+            elif kind == "history":
+                plots.history(rec, out)
+            else:
+                _, frames = plots.animate(rec, out, fps=args.fps, speed=args.speed)
+                log(f"{frames} frames")
+        else:
+            if args.set:
+                raise ConfigError(f"--set: a {kind} plot reads a saved result, not a config")
+            data = plots.load_cellmap(src)
+            if kind == "cellmap":
+                plots.cellmap_image(data, out, by=args.by or "outcome")
+            else:
+                plots.convergence(data, out)
+    except plots.PlotError as e:
+        raise ConfigError(str(e)) from None
+    log(f"wrote {out}")
+    return 0
+
+
+def cmd_report(args) -> int:
+    import os
+
+    from .._config import ConfigError
+    from .._studies._report import cellmap_report, config_report, format_report
+
+    src = args.config
+    if os.path.isdir(src) or src.endswith(".npz"):
+        from .._studies._cellmap import load_result
+
+        cfg, _, summary = load_result(src, args.set)
+        gaits = summary["gaits"]
+        if not gaits:
+            raise ConfigError(f"{src}: the cell map found no periodic gait")
+        log(f"{cfg.walker.name}: energy of one step of each of {len(gaits)} gaits ...")
+        reports = cellmap_report(cfg, gaits)
+    else:
+        cfg = _load(src, args.set)
+        log(f"{cfg.walker.name}: walking to the gait, then one step with energy "
+             "accounting ...")
+        reports = config_report(cfg)
+    if args.json:
+        print(json.dumps({"gaits": reports}))
+    else:
+        print(format_report(reports))
+    return 0
+
+
+def cmd_refine(args) -> int:
+    import os
+
+    from .._config import ConfigError
+    from .._studies._stepmap import cellmap_fixed_points, config_fixed_point
+
+    if not 1 <= args.iterations <= 50:
+        raise ConfigError(f"--iterations = {args.iterations}: must be in 1..50")
+    src = args.config
+    if os.path.isdir(src) or src.endswith(".npz"):
+        from .._studies._cellmap import load_result
+
+        cfg, arrays, _ = load_result(src, args.set)
+        log(f"{cfg.walker.name}: Newton on the step map from every periodic cell at "
+             "once (derivatives by forward-mode autodiff) ...")
+        r = cellmap_fixed_points(cfg, arrays, iterations=args.iterations, progress=log)
+        if args.json:
+            print(json.dumps(r))
+            return 0
+        print(f"walker: {r['walker']}   {r['candidates']} periodic cells refined, "
+              f"{r['converged']} converged, {len(r['gaits'])} distinct fixed points")
+        step = "cycle" if r["per"] == "cycle" else "step"
+        for k, g in enumerate(r["gaits"]):
+            print(f"gait {k}: {g['cells']} cells, residual {g['residual']:.1e}; {step} "
+                  f"{g['step_length']:.6f} m in {g['step_period']:.6f} s, speed "
+                  f"{g['speed']:.6f} m/s")
+            print_multipliers(g)
+        return 0
+    cfg = _load(src, args.set)
+    log(f"{cfg.walker.name}: walking to the gait, then Newton on the step map "
+         "(derivatives by forward-mode autodiff) ...")
+    r = config_fixed_point(cfg, iterations=args.iterations, progress=log)
+    if args.json:
+        print(json.dumps(r))
+        return 0
+    cycle = r["per"] == "cycle"
+    print(f"walker: {r['walker']}   fixed point of the {'stride' if cycle else 'step'} "
+          "map (left footfall)")
+    print("Newton |P(u) - u|: " + ", ".join(f"{v:.2e}" for v in r["residual"]))
+    step = "cycle" if cycle else "step"
+    print(f"gait: {step} length {r['step_length']:.6f} m, {step} period "
+          f"{r['step_period']:.6f} s, speed {r['speed']:.6f} m/s")
+    print_multipliers(r)
+    print(f"  the rollout's periodicity test had std {r['periodicity_std']:.1e} m/s")
+    return 0
+
+
+def cmd_robustness(args) -> int:
+    from .._studies._robustness import robustness
+
+    cfg = _load(args.config, args.set)
+    log(f"{cfg.walker.name}: walking to the gait, then bisecting step heights ...")
+    r = robustness(cfg, resolution=args.resolution, per_round=args.per_round,
+                   steps_after=args.steps_after, progress=log, block=args.block)
+    if args.json:
+        print(json.dumps(r))
+        return 0
+    leg = r["leg_length"]
+    x0, x1 = (x - r["foot_x"] for x in r["block_span"])
+    where = (f"a stone from {x0:.4f} to {x1:.4f} m ahead of the foot that landed (one "
+             "footfall on it)" if r["block"] == "stone" else
+             f"a plateau from {x0:.4f} m ahead of the foot that landed")
+    print(f"walker: {cfg.walker.name}   leg length {leg:.4f} m   resolution "
+          f"{r['resolution']:g} m   survival: {r['steps_after']} steps after the block")
+    print(f"block: {where}")
+    print(f"largest step-up:   {r['step_up']:+.4f} m ({100 * r['step_up_fraction']:.2f} % "
+          "of the leg)")
+    print(f"deepest step-down: {r['step_down']:+.4f} m ({100 * r['step_down_fraction']:.2f} % "
+          "of the leg)")
+    return 0
+
+
+def _results_dir(cfg, out) -> str:
+    """The results folder (default results/CONFIG_NAME), created and writable."""
+    import os
+
+    out = out or os.path.join(
+        "results", os.path.splitext(os.path.basename(cfg.path))[0] or "results")
+    from .. import _io
+
+    _io.make_folder(out, f"output folder {out!r} cannot be created or written")
+    return out
+
+
+def cmd_continue(args) -> int:
+    import os
+
+    from .._studies._continuation import (
+        arclength_continuation,
+        parameter_target,
+        save_branch,
+        study_continuation,
+    )
+
+    cfg = _load(args.config, args.set)
+    target = parameter_target(cfg, args.param, args.to)  # bad input before any work
+    out = _results_dir(cfg, args.out)
+    log(f"{cfg.walker.name}: walking to the gait, then continuing {target.name} from "
+         f"{target.start:g} to {target.to:g} ({args.method}) ...")
+    if args.method == "study":
+        r = study_continuation(cfg, args.param, args.to,
+                               sensitivity_value=args.sensitivity, progress=log)
+    else:
+        r = arclength_continuation(cfg, args.param, args.to, ds=args.step,
+                                   max_points=args.max_points, progress=log)
+    stem = os.path.join(out, f"continue_{args.method}_{target.key}")
+    from .. import plots
+
+    save_branch(r, stem)
+    plots.branch(r, stem + ".png")
+    log(f"wrote {stem}.csv, {stem}.json and {stem}.png")
+    if args.json:
+        print(json.dumps(r))
+        return 0
+    print_branch(r)
+    return 0
+
+
+def cmd_optimize(args) -> int:
+    import os
+
+    from .. import _io
+    from .._studies._design import (
+        design_problem,
+        gradient_design,
+        nelder_mead,
+        save_design,
+    )
+
+    cfg = _load(args.config, args.set)
+    prob = design_problem(cfg)  # bad input before any work
+    out = _results_dir(cfg, args.out)
+    methods = ("nelder-mead", "gradient") if args.method == "both" else (args.method,)
+    results = {}
+    for method in methods:
+        log(f"{cfg.walker.name}: {method} over " + ", ".join(
+            f"{n} in [{a:g}, {b:g}]" for n, a, b in zip(prob.names, prob.lo, prob.hi))
+            + f"; target step {prob.step_length:g} m in {prob.step_period:g} s ...")
+        run = nelder_mead if method == "nelder-mead" else gradient_design
+        results[method] = r = run(cfg, prob, progress=log)
+        stem = os.path.join(out, f"optimize_{method.replace('-', '_')}")
+        save_design(r, stem)
+        log(f"wrote {stem}.csv and {stem}.json")
+        _io.check_interrupt()
+    if args.json:
+        print(json.dumps(results if len(results) > 1 else results[methods[0]]))
+        return 0
+    for method, r in results.items():
+        print(f"{method}: {r['evaluations']} evaluations, {r['rollouts']} rollouts, "
+              f"{r['wall_s']:.1f} s")
+        for k, p in enumerate(r["path"]):
+            gait = ("no gait" if p["step_length"] is None else
+                    f"step {p['step_length']:.5f} m in {p['step_period']:.5f} s")
+            print(f"  {k:>3}  f = {p['objective']:<12.6g} " + ", ".join(
+                f"{n} = {v:.6g}" for n, v in p["x"].items()) + f"   {gait}"
+                f"   (after {p['evaluations']} evaluations)")
+        best = r["optimum"]
+        print("  optimum: f = {:.6g} at {}".format(best["objective"], ", ".join(
+            f"{n} = {v:.6g}" for n, v in best["x"].items()))
+            + ("" if "stable" not in r else
+               f"; gait {'stable' if r['stable'] else 'unstable'} (Floquet multipliers)"))
+    return 0
+
+
+def cmd_sweep(args) -> int:
+    import os
+
+    from .._runs import _distributed as dist
+    from .._studies._sweep import save_sweep, sweep, sweep_points
+
+    cfg, out = _run_config(args, "sweep")
+    name, values, start, _ = sweep_points(cfg)  # bad input before any work
+    out = out or _results_dir(cfg, args.out)
+    run = _open_run(args, "sweep", cfg, out, {})
+    me, procs = dist.process_index(), dist.process_count()
+    stem = os.path.join(out, f"sweep_{name.rpartition('.')[2]}")
+    if run.manifest.get("status") == "complete":
+        with open(stem + ".json") as f:
+            r = json.load(f)
+        log(f"{out}: the run is complete; nothing to resume")
+    else:
+        origin = {"nearest": "the gait of the nearest value solved", "previous":
+                  "the previous value's gait", "config": "the config's initial state"}
+        log(f"{cfg.walker.name}: sweep of {name} over {len(values)} values (each from "
+             f"{origin[start]})" + (f" on {procs} processes (this is process {me})"
+                                   if procs > 1 else "") + " ...")
+        with _resumable("sweep", out):
+            r = sweep(cfg, progress=log, run=run, resume=bool(args.resume))
+        if me != 0:
+            log(f"process {me}: done; process 0 writes the results")
+            return 0
+        from .. import plots
+
+        files = save_sweep(r, stem)
+        plots.sweep(r, stem + ".png")
+        run.complete([*files, stem + ".png"])
+        log(f"wrote {stem}.csv, {stem}.json and {stem}.png")
+    if me != 0:
+        return 0
+    if args.json:
+        print(json.dumps(r))
+    else:
+        print_sweep(r, cfg, name)
+    return 0
+
+
+def cmd_keys(args) -> int:
+    from .._config import ConfigError, describe_keys
+    from ..walkers import WALKERS
+
+    if args.walker not in WALKERS:
+        raise ConfigError(
+            f"walker {args.walker!r}: unknown; allowed: {', '.join(sorted(WALKERS))}"
+        )
+    print(describe_keys(args.walker))
+    return 0

@@ -1,0 +1,4 @@
+"""The package version (one place: the package namespace and `jaxwalk --version`
+read it)."""
+
+__version__ = "0.1.0"
