@@ -36,7 +36,7 @@ def cmd_simulate(args) -> int:
     run = compile_simulate(model, y0, cfg.options)
     compile_s = time.perf_counter() - t0
     log(f"rollout program ready in {compile_s:.1f} s (compiled, or loaded from the "
-         f"compile cache); simulating up to {cfg.options.t_max:g} s ...")
+        f"compile cache); simulating up to {cfg.options.t_max:g} s ...")
     t0 = time.perf_counter()
     res = jax.block_until_ready(run(model, y0, cfg.options))
     wall_s = time.perf_counter() - t0
@@ -220,9 +220,9 @@ def cmd_cellmap(args) -> int:
             print_cellmap(summary, args.json)
         return 0
     log(f"{cfg.walker.name}: cell map of {n_cells} cells over "
-         + " x ".join(f"{a.name}[{len(a.values)}]" for a in axes)
-         + (" (stopping at the first gait)" if args.first else "")
-         + (f" on {procs} processes (this is process {me})" if procs > 1 else ""))
+        + " x ".join(f"{a.name}[{len(a.values)}]" for a in axes)
+        + (" (stopping at the first gait)" if args.first else "")
+        + (f" on {procs} processes (this is process {me})" if procs > 1 else ""))
     with _resumable("cellmap", out):
         res = cellmap(cfg, first=args.first,
                       progress=(stderr_progress(n_cells, float(cfg.options.t_max))
@@ -235,7 +235,7 @@ def cmd_cellmap(args) -> int:
     res.save(out)
     files = [os.path.join(out, RESULTS_NPZ), os.path.join(out, SUMMARY_JSON)]
     log(f"wrote {files[0]} and {files[1]} "
-         f"({res.wall_s:.1f} s run, {res.compile_s:.1f} s compile)")
+        f"({res.wall_s:.1f} s run, {res.compile_s:.1f} s compile)")
     if args.format == "netcdf":
         res.save_netcdf(os.path.join(out, "results.nc"))
         files.append(os.path.join(out, "results.nc"))
@@ -294,7 +294,7 @@ def cmd_plot(args) -> int:
 
             cfg = _load(src, args.set)
             log(f"{cfg.walker.name}: walking to the gait, then one step with energy "
-                 "accounting ...")
+                "accounting ...")
             breakdown, rep = plots.step_energy_breakdown(cfg)
             plots.energy(breakdown, out, title=plots._title(
                 cfg, f"energy loss by source over one step ({rep['step_period']:.3f} s)"))
@@ -342,7 +342,7 @@ def cmd_report(args) -> int:
     else:
         cfg = _load(src, args.set)
         log(f"{cfg.walker.name}: walking to the gait, then one step with energy "
-             "accounting ...")
+            "accounting ...")
         reports = config_report(cfg)
     if args.json:
         print(json.dumps({"gaits": reports}))
@@ -365,7 +365,7 @@ def cmd_refine(args) -> int:
 
         cfg, arrays, _ = load_result(src, args.set)
         log(f"{cfg.walker.name}: Newton on the step map from every periodic cell at "
-             "once (derivatives by forward-mode autodiff) ...")
+            "once (derivatives by forward-mode autodiff) ...")
         r = cellmap_fixed_points(cfg, arrays, iterations=args.iterations, progress=log)
         if args.json:
             print(json.dumps(r))
@@ -381,7 +381,7 @@ def cmd_refine(args) -> int:
         return 0
     cfg = _load(src, args.set)
     log(f"{cfg.walker.name}: walking to the gait, then Newton on the step map "
-         "(derivatives by forward-mode autodiff) ...")
+        "(derivatives by forward-mode autodiff) ...")
     r = config_fixed_point(cfg, iterations=args.iterations, progress=log)
     if args.json:
         print(json.dumps(r))
@@ -449,7 +449,7 @@ def cmd_continue(args) -> int:
     target = parameter_target(cfg, args.param, args.to)  # bad input before any work
     out = _results_dir(cfg, args.out)
     log(f"{cfg.walker.name}: walking to the gait, then continuing {target.name} from "
-         f"{target.start:g} to {target.to:g} ({args.method}) ...")
+        f"{target.start:g} to {target.to:g} ({args.method}) ...")
     if args.method == "study":
         r = study_continuation(cfg, args.param, args.to,
                                sensitivity_value=args.sensitivity, progress=log)
@@ -535,7 +535,7 @@ def cmd_sweep(args) -> int:
         origin = {"nearest": "the gait of the nearest value solved", "previous":
                   "the previous value's gait", "config": "the config's initial state"}
         log(f"{cfg.walker.name}: sweep of {name} over {len(values)} values (each from "
-             f"{origin[start]})" + (f" on {procs} processes (this is process {me})"
+            f"{origin[start]})" + (f" on {procs} processes (this is process {me})"
                                    if procs > 1 else "") + " ...")
         with _resumable("sweep", out):
             r = sweep(cfg, progress=log, run=run, resume=bool(args.resume))
