@@ -72,7 +72,8 @@ def test_sweep_bad_input(tmp_path, capsys, sets, key):
 def test_study_configs_build_on_their_walker(tmp_path):
     """The study configs name their walker's config as `base` and change only
     their [sweep]; a `base` loop is refused."""
-    from jaxwalk._config import ConfigError, load_config, read_toml
+    from jaxwalk import ConfigError, load_config
+    from jaxwalk._config import read_toml
 
     ff = read_toml("configs/flatfoot.toml")
     for name, param in (("flatfoot_stiffness", "contact.k_c"),
