@@ -265,3 +265,19 @@ def test_knee_unlocks_at_the_event_it_is_set_to(unlock):
     assert strike == ([True, True] if unlock == "foot_off" else [False, True])
     # a right foot-on in single support (a scuff) frees nothing
     assert locks_after(LFS, on=(False, True)) == [True, True]
+
+
+def test_the_study_config_walks_its_first_footfalls():
+    # configs/kneed.toml at the Table VII values (hip law on the leg lines) from its
+    # own initial state: three footfalls in its first 3 s, each a step forward of
+    # about a leg's length (0.5 to 0.7 m in about 0.9 to 1 s). Only the first
+    # footfalls are asked for: the motion after them is not periodic, and how it
+    # goes on can hang on the last bits of the state (see the README).
+    cfg = load_config("configs/kneed.toml", ["integrate.t_max=3.0"])
+    r = jax.device_get(jw.simulate(cfg.model(), cfg.initial_state(), cfg.options))
+    assert jw.OUTCOME_NAMES[int(r.outcome)] == "walking"
+    n = int(r.n_steps)
+    assert n >= 3
+    lengths, periods = np.asarray(r.step_length)[1:n + 1], np.asarray(r.step_period)[1:n + 1]
+    assert np.all((0.5 < lengths) & (lengths < 0.7)), lengths
+    assert np.all((0.85 < periods) & (periods < 1.05)), periods
