@@ -3,7 +3,8 @@ is exercised on any machine) and jaxwalk's CPU compiler options; compiled
 programs kept in a folder of the test run (never the user's
 `~/.cache/jaxwalk`), shared by the tests, the parallel
 workers (`-n 2`, set in pyproject.toml; `-n 0` runs in one process) and the
-subprocesses of the multi-process tests. Slow, exhaustive
+subprocesses of the multi-process tests; one thread runs each process's
+programs. Slow, exhaustive
 checks run with --runslow; the multi-process tests carry the `distributed`
 marker (`pytest -m distributed` runs them alone, `-m "not distributed"` skips
 them)."""
@@ -32,10 +33,18 @@ jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 # as `jaxwalk.configure` does: XLA's CPU options (in XLA_FLAGS, which the
 # workers and subprocesses inherit), and the second device loads what the first
 # compiled
-from jaxwalk._setup import share_programs_across_devices, use_cpu_compiler_options  # noqa: E402
+from jaxwalk._setup import (  # noqa: E402
+    share_programs_across_devices,
+    use_cpu_compiler_options,
+    use_cpu_threads,
+)
 
 use_cpu_compiler_options()
 share_programs_across_devices()
+# one thread runs each process's programs (XLA's CPU backend starts later, at the
+# first computation): the two workers, and the subprocesses, which inherit it,
+# share two cores without handing their small steps between them
+use_cpu_threads(1)
 
 
 def pytest_addoption(parser):

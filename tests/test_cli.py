@@ -164,22 +164,24 @@ def test_second_run_compiles_nothing():
 
 def test_configure_sets_up_jax(tmp_path):
     # In a fresh process: float64, the CPU devices asked for, the compile cache,
-    # XLA's CPU options (added to XLA_FLAGS; a value the user gave is kept).
+    # XLA's CPU options (added to XLA_FLAGS) and its CPU threads (PJRT_NPROC,
+    # which XLA reads as its backend starts); a value the user gave is kept.
     cache = str(tmp_path / "cache")
-    code = (f"import jaxwalk as jw; jw.configure(cpu_devices=3, cache_dir={cache!r}); "
-            "import jax, os; print(jax.config.jax_enable_x64, len(jax.devices()), "
-            "jax.config.jax_compilation_cache_dir, os.environ.get('XLA_FLAGS'))")
-    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    code = (f"import jaxwalk as jw; jw.configure(cpu_devices=3, cache_dir={cache!r}, "
+            "cpu_threads=1); import jax, os; print(jax.config.jax_enable_x64, "
+            "len(jax.devices()), jax.config.jax_compilation_cache_dir, "
+            "os.environ.get('PJRT_NPROC'), os.environ.get('XLA_FLAGS'))")
+    env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "PJRT_NPROC")}
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                        env=env)
     assert p.returncode == 0, p.stderr
-    assert p.stdout.split() == ["True", "3", str(tmp_path / "cache"),
+    assert p.stdout.split() == ["True", "3", str(tmp_path / "cache"), "1",
                                 "--xla_cpu_use_fusion_emitters=false"]
     mine = "--xla_cpu_use_fusion_emitters=true"
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                       env=dict(env, XLA_FLAGS=mine))
+                       env=dict(env, XLA_FLAGS=mine, PJRT_NPROC="2"))
     assert p.returncode == 0, p.stderr
-    assert p.stdout.split()[-1] == mine
+    assert p.stdout.split()[-2:] == ["2", mine]
     import jaxwalk as jw
 
     # the studies are public names

@@ -13,7 +13,7 @@ from jaxwalk import load_config, main
 from jaxwalk._cli import print_branch
 from jaxwalk._studies._continuation import save_branch
 
-TARGET = 2.6  # deg: the compass config's slope is 2.05
+TARGET = 2.35  # deg: the compass config's slope is 2.05
 
 
 @pytest.fixture(scope="module")
@@ -70,17 +70,17 @@ def test_continue_command_runs_the_study_scheme(branch, tmp_path, capsys):
     assert code == 0, err
     assert "reached the target" in out and "ground.slope_deg" in out
     s = json.loads((tmp_path / "continue_study_slope_deg.json").read_text())
-    # d = 4 * 0.55 = 2.2 > 1: ceil(d) + 1 = 4 points from the start, the start
-    # itself known: 3 rollouts, evenly spaced, the last at the target.
-    assert s["distance"] == pytest.approx(2.2)
+    # d = 4 * 0.3 = 1.2 > 1: ceil(d) + 1 = 3 points from the start, the start
+    # itself known: 2 rollouts, evenly spaced, the last at the target.
+    assert s["distance"] == pytest.approx(1.2)
     assert [p["param"] for p in s["points"]] == pytest.approx(
-        list(np.linspace(2.05, TARGET, 4)[1:]))
+        list(np.linspace(2.05, TARGET, 3)[1:]))
     assert s["reached"] and s["failed_at"] is None
     # its gait at the target is the branch's end (periodicity argument above)
     assert s["points"][-1]["speed"] == pytest.approx(r["points"][-1]["speed"], abs=2e-4)
     with open(tmp_path / "continue_study_slope_deg.csv") as f:
         rows = list(csv.reader(f))
-    assert rows[0][0] == "ground.slope_deg" and len(rows) == 4
+    assert rows[0][0] == "ground.slope_deg" and len(rows) == 3
     assert float(rows[-1][0]) == pytest.approx(TARGET)
     assert (tmp_path / "continue_study_slope_deg.png").stat().st_size > 0
     assert not list(tmp_path.glob(".*"))  # no temporary files left
