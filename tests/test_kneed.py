@@ -144,16 +144,17 @@ def test_locked_unpowered_kneed_walker_is_the_flatfoot_walker():
         "strategies.ankle_actuation=false", "strategies.hip_actuation=false",
         "strategies.ground_clearance=true",
         *[f"initial.{k}={v}" for k, v in ff.initial.items() if v is not None]])
-    # The states at 0.1, 0.2, ..., 0.6 s, each the end of a rollout with that time
-    # budget (traced: each walker's config program, no program of this test's own).
+    # The states at 0.1, 0.2, ..., 0.6 s: the samples of one rollout each (its
+    # dense output at those times; the budget a little past the last, whose time
+    # 6 * 0.1 rounds above 0.6).
     ends = {}
     for name, c in (("ff", ff), ("kn", kn)):
-        model, y0 = c.model(), c.initial_state()
-        ends[name] = []
-        for t in np.arange(1, 7) / 10:
-            r = jw.simulate(model, y0, dataclasses.replace(c.options, t_max=float(t)))
-            assert float(r.t_end) == pytest.approx(t, abs=1e-9), name  # no event ends it
-            ends[name].append(np.asarray(r.y_end))
+        opts = dataclasses.replace(c.options, t_max=0.605, n_save=7, save_dt=0.1)
+        r = jax.device_get(jw.simulate(c.model(), c.initial_state(), opts))
+        assert float(r.t_end) == pytest.approx(0.605, abs=1e-9), name  # no event ends it
+        assert int(r.trajectory.count) == 7, name
+        np.testing.assert_allclose(r.trajectory.t[1:], np.arange(1, 7) / 10, atol=1e-12)
+        ends[name] = np.asarray(r.trajectory.y[1:])
     ya, yb = np.stack(ends["ff"]), np.stack(ends["kn"])
     # The locked knee rests 0.03 deg past straight (a 0.2 mm shorter leg) and
     # gives by 1e-5 rad under load: hip and leg motions agree to 1 mm and 2 mrad.
