@@ -22,10 +22,11 @@ LEFT_LOCK, RIGHT_LOCK, LEFT_ANKLE, RIGHT_ANKLE, LEFT_HIP, RIGHT_HIP = range(6)
 
 @pytest.fixture(scope="module")
 def recorded():
-    """Two steps of the gait, sampled every millisecond."""
-    cfg = load_config(WALK, ["output.n_save=1700", "output.save_dt=0.001",
-                                    "integrate.t_max=1.65",
-                                    "periodicity.stop_when_periodic=false"])
+    """configs/kneed.toml (the study's values) from its own initial state, its
+    first 3 s sampled every millisecond: three footfalls (checked below)."""
+    cfg = load_config("configs/kneed.toml", ["output.n_save=3001", "output.save_dt=0.001",
+                                             "integrate.t_max=3.0",
+                                             "periodicity.stop_when_periodic=false"])
     r = jax.device_get(jw.simulate(cfg.model(), cfg.initial_state(), cfg.options))
     c = int(r.trajectory.count)
     tr = r.trajectory
@@ -41,7 +42,7 @@ def _first(mask, start=0):
 
 def test_strategies_switch_at_their_events_in_order(recorded):
     cfg, r, t, y, phase, act = recorded
-    assert int(r.n_steps) == 2
+    assert int(r.n_steps) >= 2  # the first two footfalls are read below
     on = act > 0.5
     # start: both knees locked, the trailing (right) ankle armed, no hip torque
     assert on[0, LEFT_LOCK] and on[0, RIGHT_LOCK] and not on[0, [LEFT_HIP, RIGHT_HIP]].any()
@@ -268,14 +269,13 @@ def test_knee_unlocks_at_the_event_it_is_set_to(unlock):
     assert locks_after(LFS, on=(False, True)) == [True, True]
 
 
-def test_the_study_config_walks_its_first_footfalls():
+def test_the_study_config_walks_its_first_footfalls(recorded):
     # configs/kneed.toml at the Table VII values (hip law on the leg lines) from its
     # own initial state: three footfalls in its first 3 s, each a step forward of
     # about a leg's length (0.5 to 0.7 m in about 0.9 to 1 s). Only the first
     # footfalls are asked for: the motion after them is not periodic, and how it
     # goes on can hang on the last bits of the state (see the README).
-    cfg = load_config("configs/kneed.toml", ["integrate.t_max=3.0"])
-    r = jax.device_get(jw.simulate(cfg.model(), cfg.initial_state(), cfg.options))
+    _, r, _, _, _, _ = recorded
     assert jw.OUTCOME_NAMES[int(r.outcome)] == "walking"
     n = int(r.n_steps)
     assert n >= 3
