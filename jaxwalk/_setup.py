@@ -76,11 +76,11 @@ def use_cpu_threads(n: int) -> bool:
     than it gains. One rollout of the compass walker (5 s simulated, on two idle
     cores) ran in 0.78 to 0.85 s on one thread against 1.63 to 1.86 s on two,
     the flat-foot walker's (3 s) in 0.84 against 1.30 s; the kneed walker's,
-    whose step is four times as large, in 6.5 to 8.8 s against 5.5 to 5.8 s.
+    whose step is four times as large, in 6.5 to 9.2 s against 5.5 to 7.6 s.
     The main job (384 compass cells on two devices, its programs loaded from the
-    compile cache) took 19.9 and 21.5 s with one thread against 26.4 and 21.4 s. Where several processes share the
-    cores (the test suite's parallel workers), one thread each keeps them from
-    taking turns on the same cores."""
+    compile cache) took 19.9 and 21.5 s with one thread against 26.4 and 21.4 s.
+    Where several processes share the cores (the test suite's parallel workers),
+    one thread each keeps them from taking turns on the same cores."""
     if os.environ.get("PJRT_NPROC"):
         return False
     os.environ["PJRT_NPROC"] = str(int(n))
