@@ -38,7 +38,13 @@ def configure(*, cpu_devices: int | None = None, cache_dir: str | None = None,
     - the threads that run the CPU devices' programs: `cpu_threads` (default: the
       `JAXWALK_CPU_THREADS` environment variable, else XLA's own choice, one per
       core); see [`use_cpu_threads`][].
+
+    A value of those environment variables that is not a whole number >= 1
+    raises a ValueError that names it, before anything is set.
     """
+    n = cpu_devices or _count_from_env("JAXWALK_CPU_DEVICES", "CPU devices") or (
+        os.cpu_count() or 1)
+    threads = cpu_threads or _count_from_env("JAXWALK_CPU_THREADS", "CPU threads")
     import jax
 
     jax.config.update("jax_enable_x64", True)
@@ -53,16 +59,28 @@ def configure(*, cpu_devices: int | None = None, cache_dir: str | None = None,
             share_programs_across_devices()
         except OSError:  # an unwritable home: compile every time
             pass
-    n = cpu_devices or int(os.environ.get("JAXWALK_CPU_DEVICES", "0") or 0) or (
-        os.cpu_count() or 1)
     try:
         jax.config.update("jax_num_cpu_devices", int(n))
     except RuntimeError:  # backends already initialised (embedded use): keep them
         return
     use_cpu_compiler_options()
-    threads = cpu_threads or int(os.environ.get("JAXWALK_CPU_THREADS", "0") or 0)
     if threads:
         use_cpu_threads(threads)
+
+
+def _count_from_env(name: str, what: str) -> int:
+    """The whole number >= 1 in environment variable `name`, 0 where it is unset
+    or empty; a ValueError that says what is wrong otherwise."""
+    value = os.environ.get(name, "").strip()
+    if not value:
+        return 0
+    try:
+        n = int(value)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise ValueError(f"{name}={value!r}: must be a whole number >= 1 (the {what})")
+    return n
 
 
 def use_cpu_threads(n: int) -> bool:
@@ -81,6 +99,8 @@ def use_cpu_threads(n: int) -> bool:
     compile cache) took 19.9 and 21.5 s with one thread against 26.4 and 21.4 s.
     Where several processes share the cores (the test suite's parallel workers),
     one thread each keeps them from taking turns on the same cores."""
+    if int(n) < 1:
+        raise ValueError(f"cpu_threads={n!r}: must be >= 1")
     if os.environ.get("PJRT_NPROC"):
         return False
     os.environ["PJRT_NPROC"] = str(int(n))

@@ -189,6 +189,17 @@ def test_configure_sets_up_jax(tmp_path):
                                                    "cellmap_report", "configure"))
 
 
+@pytest.mark.parametrize("name, value", [("JAXWALK_CPU_THREADS", "two"),
+                                         ("JAXWALK_CPU_DEVICES", "0")])
+def test_bad_device_settings_are_one_line(monkeypatch, capsys, name, value):
+    # before any work: the variable, its value and what is allowed
+    monkeypatch.setenv(name, value)
+    assert main(["simulate", CONFIG, "--set", "integrate.t_max=0.01"]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err.count("\n") == 1
+    assert f"{name}={value!r}" in err and "whole number >= 1" in err
+
+
 def test_an_xla_option_this_jaxlib_does_not_know_is_left_out(monkeypatch):
     # XLA stops the program on an unknown flag in XLA_FLAGS: such an option is
     # never added (nothing starts a backend here: only the variable is read).

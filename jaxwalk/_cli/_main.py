@@ -109,7 +109,11 @@ def main(argv=None) -> int:
         return EXIT_USAGE
     from .._setup import configure
 
-    configure()
+    try:
+        configure()
+    except ValueError as e:  # JAXWALK_CPU_DEVICES or JAXWALK_CPU_THREADS
+        print(f"jaxwalk: error: {e}", file=sys.stderr)
+        return EXIT_USAGE
     status = _join(args)
     if status:
         return status
