@@ -200,6 +200,19 @@ def test_bad_device_settings_are_one_line(monkeypatch, capsys, name, value):
     assert f"{name}={value!r}" in err and "whole number >= 1" in err
 
 
+@pytest.mark.parametrize("name, value", [("JAXWALK_JOIN_TIMEOUT", "soon"),
+                                         ("JAXWALK_STALL_TIMEOUT", "-5")])
+def test_bad_timeouts_are_one_line_before_joining(monkeypatch, capsys, name, value):
+    # a multi-process run's timeouts are read before it joins the others (no
+    # coordinator is reached here: the error comes first)
+    monkeypatch.setenv(name, value)
+    code = main(["cellmap", CONFIG, "--no-plot", "--coordinator", "127.0.0.1:9",
+                 "--num-processes", "2", "--process-id", "1"])
+    out, err = capsys.readouterr()
+    assert code == 2 and out == "" and err.count("\n") == 1, err
+    assert f"{name}={value!r}" in err and "seconds > 0" in err
+
+
 def test_an_xla_option_this_jaxlib_does_not_know_is_left_out(monkeypatch):
     # XLA stops the program on an unknown flag in XLA_FLAGS: such an option is
     # never added (nothing starts a backend here: only the variable is read).

@@ -52,8 +52,6 @@ def _on_sigint(signum, frame):
 def _join(args) -> int:
     """Join a multi-process run when the command asks for one (before any other
     JAX work); returns 0, or the exit status of a failure (printed)."""
-    import os
-
     from .._runs import _distributed as dist
 
     if not hasattr(args, "coordinator"):
@@ -66,12 +64,35 @@ def _join(args) -> int:
     if cluster is None:
         return 0
     try:
-        dist.start(cluster, init_timeout_s=float(os.environ.get("JAXWALK_JOIN_TIMEOUT", 120)),
-                   stall_s=float(os.environ.get("JAXWALK_STALL_TIMEOUT", 30)))
+        join_s = _seconds_from_env("JAXWALK_JOIN_TIMEOUT", 120.0)
+        stall_s = _seconds_from_env("JAXWALK_STALL_TIMEOUT", 30.0)
+    except ValueError as e:
+        print(f"jaxwalk: error: {e}", file=sys.stderr)
+        return EXIT_USAGE
+    try:
+        dist.start(cluster, init_timeout_s=join_s, stall_s=stall_s)
     except ConnectionError as e:
         print(f"jaxwalk: error: {e}", file=sys.stderr)
         return dist.EXIT_LOST_PEER
     return 0
+
+
+def _seconds_from_env(name: str, default: float) -> float:
+    """The positive number of seconds in environment variable `name` (`default`
+    where it is unset or empty); a ValueError that says what is wrong otherwise."""
+    import math
+    import os
+
+    value = os.environ.get(name, "").strip()
+    if not value:
+        return default
+    try:
+        seconds = float(value)
+    except ValueError:
+        seconds = math.nan
+    if not seconds > 0 or math.isinf(seconds):
+        raise ValueError(f"{name}={value!r}: must be a number of seconds > 0")
+    return seconds
 
 
 def _reader_gone() -> int:
