@@ -68,19 +68,26 @@ def configure(*, cpu_devices: int | None = None, cache_dir: str | None = None,
         use_cpu_threads(threads)
 
 
-def _count_from_env(name: str, what: str) -> int:
-    """The whole number >= 1 in environment variable `name`, 0 where it is unset
-    or empty; a ValueError that says what is wrong otherwise."""
+def env_number(name: str, default, parse, valid, allowed: str):
+    """The number in environment variable `name`, read by `parse` (int, float)
+    and accepted by `valid`; `default` where the variable is unset or empty; a
+    ValueError naming the variable, its value and what is `allowed` otherwise."""
     value = os.environ.get(name, "").strip()
     if not value:
-        return 0
+        return default
     try:
-        n = int(value)
+        x = parse(value)
     except ValueError:
-        n = 0
-    if n < 1:
-        raise ValueError(f"{name}={value!r}: must be a whole number >= 1 (the {what})")
-    return n
+        x = None
+    if x is None or not valid(x):
+        raise ValueError(f"{name}={value!r}: must be {allowed}")
+    return x
+
+
+def _count_from_env(name: str, what: str) -> int:
+    """The whole number >= 1 in environment variable `name`, 0 where it is unset
+    or empty ([`env_number`][])."""
+    return env_number(name, 0, int, lambda n: n >= 1, f"a whole number >= 1 (the {what})")
 
 
 def use_cpu_threads(n: int) -> bool:

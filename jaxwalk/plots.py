@@ -676,20 +676,18 @@ def step_energy_breakdown(cfg, *, save_dt: float = 2e-4):
 
     from ._sim._energy import n_inputs, source_names, with_energy
     from ._sim._rollout import simulate
-    from ._sim._strategies import footfall_phase
     from ._studies._report import step_report
     from ._studies._stepmap import walk_to_gait
 
-    model = cfg.model()
     gait = walk_to_gait(cfg, "the energy plot needs a gait")
-    y_s, lead = gait.section_state, gait.lead
-    report = step_report(cfg, y_s, lead, period_hint=gait.step_period)
+    y_s = gait.section_state
+    report = step_report(cfg, y_s, gait.lead, period_hint=gait.step_period)
     period = report["step_period"]
     opts = dataclasses.replace(cfg.options, max_steps=1, stop_when_periodic=False,
                                t_max=4 * period, save_dt=save_dt,
                                n_save=save_slots(math.ceil(4 * period / save_dt) + 2))
-    me = with_energy(model)
-    res = jax.device_get(simulate(me, jnp.asarray(y_s), opts, footfall_phase(lead)))
+    me = with_energy(gait.model)
+    res = jax.device_get(simulate(me, jnp.asarray(y_s), opts, gait.phase))
     tr = res.trajectory
     k = int(tr.count)
     t, cum = np.asarray(tr.t)[:k], np.asarray(tr.energy)[:k]

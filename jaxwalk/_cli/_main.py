@@ -79,20 +79,13 @@ def _join(args) -> int:
 
 def _seconds_from_env(name: str, default: float) -> float:
     """The positive number of seconds in environment variable `name` (`default`
-    where it is unset or empty); a ValueError that says what is wrong otherwise."""
+    where it is unset or empty; [`env_number`][jaxwalk._setup.env_number])."""
     import math
-    import os
 
-    value = os.environ.get(name, "").strip()
-    if not value:
-        return default
-    try:
-        seconds = float(value)
-    except ValueError:
-        seconds = math.nan
-    if not seconds > 0 or math.isinf(seconds):
-        raise ValueError(f"{name}={value!r}: must be a number of seconds > 0")
-    return seconds
+    from .._setup import env_number
+
+    return env_number(name, default, float, lambda x: x > 0 and math.isfinite(x),
+                      "a number of seconds > 0")
 
 
 def _reader_gone() -> int:

@@ -293,9 +293,8 @@ def config_fixed_point(cfg, *, iterations: int = 6, progress=None) -> dict:
     from .._sim._rollout import simulate
 
     gait = walk_to_gait(cfg, "refine a state that reaches a gait")
-    model, walk = gait.model, gait.walk
-    n = int(walk.n_steps)
-    opts = step_options(cfg.options, float(walk.gait_period))
+    model, walk, n = gait.model, gait.walk, gait.n
+    opts = step_options(cfg.options, gait.step_period)
     k_map = map_footfalls(opts)
     perm = mirror_permutation(model.structure)
     if k_map == 1:  # the last two footfalls, the right one mirrored
