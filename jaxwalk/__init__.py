@@ -61,6 +61,16 @@ _WHERE = {
     "Strategy": "_sim._strategies",
     "WALKERS": "walkers",
     # the studies
+    "Record": "_studies._record",
+    "RobustnessResult": "_studies._robustness",
+    "SweepResult": "_studies._sweep",
+    "StudyBranch": "_studies._continuation",
+    "ArclengthBranch": "_studies._continuation",
+    "DesignResult": "_studies._design",
+    "GradientDesignResult": "_studies._design",
+    "GaitReport": "_studies._report",
+    "NewtonResult": "_studies._stepmap",
+    "FixedPoint": "_studies._stepmap",
     "robustness": "_studies._robustness",
     "sweep": "_studies._sweep",
     "config_report": "_studies._report",
@@ -129,17 +139,27 @@ if TYPE_CHECKING:  # what static tools see: the same names, imported
     from ._sim._strategies import Strategy as Strategy
     from ._studies._cellmap import CellMapResult as CellMapResult
     from ._studies._cellmap import cellmap as cellmap
+    from ._studies._continuation import ArclengthBranch as ArclengthBranch
+    from ._studies._continuation import StudyBranch as StudyBranch
     from ._studies._continuation import arclength_continuation as arclength_continuation
     from ._studies._continuation import study_continuation as study_continuation
+    from ._studies._design import DesignResult as DesignResult
+    from ._studies._design import GradientDesignResult as GradientDesignResult
     from ._studies._design import design_problem as design_problem
     from ._studies._design import gradient_design as gradient_design
     from ._studies._design import nelder_mead as nelder_mead
+    from ._studies._record import Record as Record
+    from ._studies._report import GaitReport as GaitReport
     from ._studies._report import cellmap_report as cellmap_report
     from ._studies._report import config_report as config_report
     from ._studies._report import step_report as step_report
+    from ._studies._robustness import RobustnessResult as RobustnessResult
     from ._studies._robustness import robustness as robustness
+    from ._studies._stepmap import FixedPoint as FixedPoint
+    from ._studies._stepmap import NewtonResult as NewtonResult
     from ._studies._stepmap import config_fixed_point as config_fixed_point
     from ._studies._stepmap import refine as refine
     from ._studies._stepmap import section_map as section_map
+    from ._studies._sweep import SweepResult as SweepResult
     from ._studies._sweep import sweep as sweep
     from .walkers import WALKERS as WALKERS

@@ -47,10 +47,23 @@ def atomic_path(path: str):
         raise
 
 
+def plain(obj):
+    """`json`'s fallback for the studies' result records (their `to_dict()`)."""
+    to_dict = getattr(obj, "to_dict", None)
+    if to_dict is None:
+        raise TypeError(f"{type(obj).__name__} is not JSON serializable")
+    return to_dict()
+
+
+def json_text(obj, **kw) -> str:
+    """`json.dumps` that also writes the studies' result records."""
+    return json.dumps(obj, default=plain, **kw)
+
+
 def write_json(path: str, obj) -> None:
     with atomic_path(path) as tmp:
         with open(tmp, "w") as f:
-            json.dump(obj, f, indent=2)
+            json.dump(obj, f, indent=2, default=plain)
             f.write("\n")
 
 

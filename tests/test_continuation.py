@@ -3,6 +3,7 @@ at intermediate values, the study's scheme walks its scaled steps and declares a
 failure, the command writes its table, and bad input is refused."""
 
 import csv
+import dataclasses
 import json
 
 import numpy as np
@@ -11,7 +12,6 @@ import pytest
 import jaxwalk as jw
 from jaxwalk import load_config, main
 from jaxwalk._cli import print_branch
-from jaxwalk._studies._continuation import save_branch
 
 TARGET = 2.35  # deg: the compass config's slope is 2.05
 
@@ -88,8 +88,18 @@ def test_continue_command_runs_the_study_scheme(branch, tmp_path, capsys):
 
 def test_branch_files_and_table(branch, tmp_path, capsys):
     _, r = branch
-    paths = save_branch(r, str(tmp_path / "b"))
+    paths = r.save(str(tmp_path / "b"))
     assert [p.rsplit(".", 1)[1] for p in paths] == ["csv", "json"]  # the picture is the CLI's
+    # the result is a record: its fields are its keys, and its JSON file reads back
+    # as the same mapping (so plots and tables take either)
+    assert isinstance(r, jw.ArclengthBranch) and r.points is r["points"]
+    with open(paths[1]) as f:
+        doc = json.load(f)
+    assert list(doc) == list(r) and doc == r
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        r.reached = False
+    with pytest.raises(KeyError):
+        r["no such field"]
     with open(paths[0]) as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == len(r["points"])

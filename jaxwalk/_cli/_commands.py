@@ -10,6 +10,7 @@ import time
 
 import numpy as np
 
+from .. import _io
 from ._text import print_branch, print_cellmap, print_multipliers, print_sweep
 
 EXIT_USAGE = 2
@@ -23,7 +24,6 @@ def cmd_simulate(args) -> int:
     import jax
     import numpy as np
 
-    from .. import _io
     from .._sim._rollout import compile_simulate
 
     cfg = _load(args.config, args.set)
@@ -124,7 +124,6 @@ def precheck(args) -> None:
 
         parse_grid(cfg)
     if args.func is cmd_simulate and args.out:
-        from .. import _io
 
         _io.check_writable(args.out)
 
@@ -282,7 +281,6 @@ def cmd_plot(args) -> int:
         stem = os.path.splitext(os.path.basename(src))[0] or kind
         folder = os.path.dirname(src) if src.endswith(".npz") else os.path.join("results", stem)
         out = os.path.join(folder or ".", f"{kind}{ext}")
-    from .. import _io
 
     # before any work: a default folder is made, a given one must exist
     _io.check_writable(out, create_folder=not args.out)
@@ -345,7 +343,7 @@ def cmd_report(args) -> int:
             "accounting ...")
         reports = config_report(cfg)
     if args.json:
-        print(json.dumps({"gaits": reports}))
+        print(_io.json_text({"gaits": reports}))
     else:
         print(format_report(reports))
     return 0
@@ -368,7 +366,7 @@ def cmd_refine(args) -> int:
             "once (derivatives by forward-mode autodiff) ...")
         r = cellmap_fixed_points(cfg, arrays, iterations=args.iterations, progress=log)
         if args.json:
-            print(json.dumps(r))
+            print(_io.json_text(r))
             return 0
         print(f"walker: {r['walker']}   {r['candidates']} periodic cells refined, "
               f"{r['converged']} converged, {len(r['gaits'])} distinct fixed points")
@@ -384,7 +382,7 @@ def cmd_refine(args) -> int:
         "(derivatives by forward-mode autodiff) ...")
     r = config_fixed_point(cfg, iterations=args.iterations, progress=log)
     if args.json:
-        print(json.dumps(r))
+        print(_io.json_text(r))
         return 0
     cycle = r["per"] == "cycle"
     print(f"walker: {r['walker']}   fixed point of the {'stride' if cycle else 'step'} "
@@ -406,7 +404,7 @@ def cmd_robustness(args) -> int:
     r = robustness(cfg, resolution=args.resolution, per_round=args.per_round,
                    steps_after=args.steps_after, progress=log, block=args.block)
     if args.json:
-        print(json.dumps(r))
+        print(_io.json_text(r))
         return 0
     leg = r["leg_length"]
     x0, x1 = (x - r["foot_x"] for x in r["block_span"])
@@ -429,7 +427,6 @@ def _results_dir(cfg, out) -> str:
 
     out = out or os.path.join(
         "results", os.path.splitext(os.path.basename(cfg.path))[0] or "results")
-    from .. import _io
 
     _io.make_folder(out, f"output folder {out!r} cannot be created or written")
     return out
@@ -441,7 +438,6 @@ def cmd_continue(args) -> int:
     from .._studies._continuation import (
         arclength_continuation,
         parameter_target,
-        save_branch,
         study_continuation,
     )
 
@@ -459,11 +455,11 @@ def cmd_continue(args) -> int:
     stem = os.path.join(out, f"continue_{args.method}_{target.key}")
     from .. import plots
 
-    save_branch(r, stem)
+    r.save(stem)
     plots.branch(r, stem + ".png")
     log(f"wrote {stem}.csv, {stem}.json and {stem}.png")
     if args.json:
-        print(json.dumps(r))
+        print(_io.json_text(r))
         return 0
     print_branch(r)
     return 0
@@ -472,13 +468,7 @@ def cmd_continue(args) -> int:
 def cmd_optimize(args) -> int:
     import os
 
-    from .. import _io
-    from .._studies._design import (
-        design_problem,
-        gradient_design,
-        nelder_mead,
-        save_design,
-    )
+    from .._studies._design import design_problem, gradient_design, nelder_mead
 
     cfg = _load(args.config, args.set)
     prob = design_problem(cfg)  # bad input before any work
@@ -492,11 +482,11 @@ def cmd_optimize(args) -> int:
         run = nelder_mead if method == "nelder-mead" else gradient_design
         results[method] = r = run(cfg, prob, progress=log)
         stem = os.path.join(out, f"optimize_{method.replace('-', '_')}")
-        save_design(r, stem)
+        r.save(stem)
         log(f"wrote {stem}.csv and {stem}.json")
         _io.check_interrupt()
     if args.json:
-        print(json.dumps(results if len(results) > 1 else results[methods[0]]))
+        print(_io.json_text(results if len(results) > 1 else results[methods[0]]))
         return 0
     for method, r in results.items():
         print(f"{method}: {r['evaluations']} evaluations, {r['rollouts']} rollouts, "
@@ -519,7 +509,7 @@ def cmd_sweep(args) -> int:
     import os
 
     from .._runs import _distributed as dist
-    from .._studies._sweep import save_sweep, sweep, sweep_points
+    from .._studies._sweep import sweep, sweep_points
 
     cfg, out = _run_config(args, "sweep")
     name, values, start, _ = sweep_points(cfg)  # bad input before any work
@@ -544,14 +534,14 @@ def cmd_sweep(args) -> int:
             return 0
         from .. import plots
 
-        files = save_sweep(r, stem)
+        files = r.save(stem)
         plots.sweep(r, stem + ".png")
         run.complete([*files, stem + ".png"])
         log(f"wrote {stem}.csv, {stem}.json and {stem}.png")
     if me != 0:
         return 0
     if args.json:
-        print(json.dumps(r))
+        print(_io.json_text(r))
     else:
         print_sweep(r, cfg, name)
     return 0

@@ -51,6 +51,7 @@ from .._sim._strategies import (
     RolloutOptions,
     footfall_phase,
 )
+from ._record import Record
 from ._stepmap import mirror_permutation
 
 # The results folder: per-cell arrays and the summary
@@ -435,7 +436,7 @@ class RunChunks(Chunks):
 
 
 @dataclasses.dataclass
-class CellMapResult:
+class CellMapResult(Record):
     """A cell map over a grid (arrays shaped like the grid, C order of `axes`).
 
     - `walker`, `axes` (names), `axis_values`: the grid.
@@ -454,6 +455,8 @@ class CellMapResult:
       lanes of the program calls (a lane idles once its cell is done until the
       block's longest cell is; this process's calls).
     - `config`: the merged config document (also in the results file's meta).
+
+    Its fields also read as keys, as every study's result does ([`Record`][jaxwalk.Record]).
     """
 
     walker: str

@@ -43,6 +43,7 @@ import numpy as np
 from .._config import ConfigError, check_values, resolve_param
 from .._sim._rollout import simulate
 from .._sim._strategies import DSLF, OUTCOME_NAMES, PERIODIC
+from ._record import Record
 from ._stepmap import (
     floquet_multipliers,
     footfall_mode_only,
@@ -63,6 +64,82 @@ ANGLE_SENSITIVITY = 20.0  # per degree of slope, for every walker (as the study'
 
 COLUMNS = ("param", "speed", "step_length", "step_period", "max_modulus", "stable",
            "event")
+
+
+class Branch(Record):
+    """What both continuation methods share: `walker`, `method` (`study` or
+    `arclength`), `param`, `start`, `to`, `points` (one dict per point, first the
+    start), `reached` (the target has a stable periodic gait), and `save`."""
+
+    def save(self, stem: str) -> list[str]:
+        """Write `stem.csv` (the columns of `COLUMNS`, the parameter's column named
+        after it; the study's scheme has no multipliers: empty cells) and
+        `stem.json` (the whole result), each whole or not at all; returns the
+        paths (the picture is `jaxwalk.plots.branch`'s)."""
+        from .. import _io
+
+        _io.write_csv(stem + ".csv",
+                      [self.param if c == "param" else c for c in COLUMNS],
+                      branch_table(self))
+        _io.write_json(stem + ".json", self)
+        return [stem + ".csv", stem + ".json"]
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class StudyBranch(Branch):
+    """What [`study_continuation`][jaxwalk.study_continuation] found (fields also
+    read as keys, as in the JSON file of `jaxwalk continue --method study`).
+
+    - `walker`, `method` (`"study"`), `param`, `start`, `to`: the parameter and
+      its start and target values.
+    - `sensitivity`: the parameter's R; `distance`: |R (to - start)|, the scaled
+      distance walked.
+    - `points`: one dict per point (`param`, `outcome`, `steps`, `speed`,
+      `step_length`, `step_period`), first the start.
+    - `reached`: the target has a stable periodic gait; `failed_at`: the first
+      point without one, or None.
+    """
+
+    walker: str
+    method: str
+    param: str
+    start: float
+    to: float
+    sensitivity: float
+    distance: float
+    points: list
+    reached: bool
+    failed_at: float | None
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class ArclengthBranch(Branch):
+    """What [`arclength_continuation`][jaxwalk.arclength_continuation] found (fields
+    also read as keys, as in the JSON file of `jaxwalk continue`).
+
+    - `walker`, `method` (`"arclength"`), `param`, `start`, `to`: the parameter
+      and its start and target values.
+    - `points`: one dict per point: `param`, `speed`, `step_length`,
+      `step_period`, `residual`, `multipliers` as [re, im] pairs, `max_modulus`
+      (the flow multiplier left out), `stable`, `event` (fold, period doubling,
+      torus, or None: the change between the previous point and this one),
+      `section_state`.
+    - `reached`: the branch got to the target; `end`: why the branch ended;
+      `events`: the events' parameter values and kinds; `tol`: the corrector's
+      tolerance on |F| (raised to the map's noise floor where Newton stalled
+      above the one asked for).
+    """
+
+    walker: str
+    method: str
+    param: str
+    start: float
+    to: float
+    points: list
+    reached: bool
+    end: str
+    events: list
+    tol: float
 
 
 @dataclasses.dataclass(frozen=True)
@@ -161,12 +238,9 @@ def study_walk(cfg, keys, x_src, y_src, x_dst, r, progress=None) -> list[dict]:
 
 
 def study_continuation(cfg, name: str, to: float, *, sensitivity_value=None,
-                       progress=None) -> dict:
-    """The study's scheme from the config's gait to `name = to` (module doc).
-    Returns a dict: `param`, `start`, `to`, `sensitivity`, `distance` (scaled),
-    `points` (one dict per point: `param`, `outcome`, `steps`, `speed`,
-    `step_length`, `step_period`), `reached` (the target has a stable periodic
-    gait) and `failed_at` (the first point without one, or None)."""
+                       progress=None) -> StudyBranch:
+    """The study's scheme from the config's gait to `name = to` (module doc);
+    returns a [`StudyBranch`][jaxwalk.StudyBranch]."""
     target = parameter_target(cfg, name, to)
     footfall_mode_only(cfg.options, "continuation")
     r = sensitivity(cfg, target.key, target.start, sensitivity_value)
@@ -177,10 +251,10 @@ def study_continuation(cfg, name: str, to: float, *, sensitivity_value=None,
         "outcome", "steps", "speed", "step_length", "step_period")}} for p in walk]
     ok = walk[-1]["outcome"] == "periodic"
     reached = ok and points[-1]["param"] == target.to
-    return {"walker": cfg.walker.name, "method": "study", "param": target.name,
-            "start": target.start, "to": target.to, "sensitivity": r,
-            "distance": abs(r * (target.to - target.start)), "points": points,
-            "reached": reached, "failed_at": None if ok else points[-1]["param"]}
+    return StudyBranch(walker=cfg.walker.name, method="study", param=target.name,
+                       start=target.start, to=target.to, sensitivity=r,
+                       distance=abs(r * (target.to - target.start)), points=points,
+                       reached=reached, failed_at=None if ok else points[-1]["param"])
 
 
 # -- pseudo-arclength ------------------------------------------------------------------
@@ -332,17 +406,12 @@ def _event(t, t_new, w_new, m, m_prev):
 def arclength_continuation(cfg, name: str, to: float, *, ds: float = 0.1,
                            ds_min: float = 1e-3, ds_max: float = 0.3,
                            max_points: int = 100, tol: float = 1e-9,
-                           newton_max: int = 6, progress=None) -> dict:
+                           newton_max: int = 6, progress=None) -> ArclengthBranch:
     """Pseudo-arclength continuation of the config's gait to `name = to` (module
     doc). `ds` is the step in (u, w), w the parameter scaled to 0 at the start and 1
     at the target; Newton converges when |F| < `tol`.
 
-    Returns a dict: `param`, `start`, `to`, `points` (one dict per point: `param`,
-    `speed`, `step_length`, `step_period`, `residual`, `multipliers` as [re, im]
-    pairs, `max_modulus` (the flow multiplier left out), `stable`, `event` (fold,
-    period doubling, torus, or None: the change between the previous point and
-    this one), `section_state`), `reached`, `end` (why the branch ended) and
-    `events` (parameter values and kinds)."""
+    Returns an [`ArclengthBranch`][jaxwalk.ArclengthBranch]."""
     target = parameter_target(cfg, name, to)
     if not (0 < ds_min <= ds <= ds_max):
         raise ConfigError(f"--step {ds}: must be in [{ds_min}, {ds_max}]")
@@ -421,12 +490,13 @@ def arclength_continuation(cfg, name: str, to: float, *, ds: float = 0.1,
             break
         if new[5] <= 2:
             ds = min(1.5 * ds, ds_max)
-    return {"walker": cfg.walker.name, "method": "arclength", "param": target.name,
-            "start": target.start, "to": target.to, "points": points,
-            "reached": reached, "end": end, "events": events, "tol": tol}
+    return ArclengthBranch(walker=cfg.walker.name, method="arclength",
+                           param=target.name, start=target.start, to=target.to,
+                           points=points, reached=reached, end=end, events=events,
+                           tol=tol)
 
 
-def branch_table(result: dict) -> list[list]:
+def branch_table(result) -> list[list]:
     """Rows of the CSV: the columns of `COLUMNS` (the study's scheme has no
     multipliers: empty cells)."""
     rows = []
@@ -435,17 +505,3 @@ def branch_table(result: dict) -> list[list]:
                      p.get("step_period"), p.get("max_modulus"),
                      p.get("stable", p.get("outcome") == "periodic"), p.get("event")])
     return rows
-
-
-def save_branch(result: dict, stem: str) -> list[str]:
-    """Write a continuation result as `stem.csv` (the columns of `COLUMNS`, the
-    parameter's column named after it) and `stem.json` (the whole result),
-    each whole or not at all; returns the paths (the picture is
-    `jaxwalk.plots.branch`'s)."""
-    from .. import _io
-
-    _io.write_csv(stem + ".csv",
-                  [result["param"] if c == "param" else c for c in COLUMNS],
-                  branch_table(result))
-    _io.write_json(stem + ".json", result)
-    return [stem + ".csv", stem + ".json"]

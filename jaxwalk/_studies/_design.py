@@ -47,9 +47,65 @@ from ._continuation import (
     sensitivity,
     study_walk,
 )
+from ._record import Record
 from ._stepmap import footfall_mode_only, step_options, walk_to_gait
 
 KNOWN_GAIT = "the gait design starts from a known gait"
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class DesignResult(Record):
+    """What [`nelder_mead`][jaxwalk.nelder_mead] found (fields also read as keys, as
+    in the JSON file of `jaxwalk optimize`).
+
+    - `walker`, `method` (`"nelder-mead"` or `"gradient"`).
+    - `path`: every new best point, a dict each: `x` (the design, by name),
+      `objective`, `step_length`, `step_period` (None where no gait was found),
+      `evaluations` (so far), `wall_s` (since the start).
+    - `optimum`: the best point (the path's last); `found`: it has a gait.
+    - `evaluations`: objective evaluations (the gradient method: step-map
+      evaluations with their Jacobians); `rollouts`: the study walks' rollouts;
+      `wall_s`: the whole time (s).
+    """
+
+    walker: str
+    method: str
+    path: list
+    optimum: dict
+    evaluations: int
+    rollouts: int
+    wall_s: float
+    found: bool
+
+    def save(self, stem: str) -> list[str]:
+        """Write `stem.json` (all of it) and `stem.csv` (the path: one row per new
+        best point), each whole or not at all; returns the paths."""
+        from .. import _io
+
+        names = list(self.path[0]["x"])
+        _io.write_csv(stem + ".csv", ["evaluations", *names, "objective", "step_length",
+                                      "step_period", "wall_s"],
+                      [[p["evaluations"], *p["x"].values(), p["objective"],
+                        p["step_length"], p["step_period"], p["wall_s"]]
+                       for p in self.path])
+        _io.write_json(stem + ".json", self)
+        return [stem + ".csv", stem + ".json"]
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class GradientDesignResult(DesignResult):
+    """What [`gradient_design`][jaxwalk.gradient_design] found: the fields of
+    [`DesignResult`][jaxwalk.DesignResult] plus `gradient` (df/dx at the optimum,
+    by name), `multipliers` (the optimum's gait's Floquet multipliers as [re, im]
+    pairs), `stable`, `tol` (Newton's tolerance on |P(u) - u|, raised to the
+    map's noise floor where it stalled above the one asked for) and
+    `section_state` (the optimum's gait at its left footfall, hip at x = 0)."""
+
+    gradient: dict
+    multipliers: list
+    stable: bool
+    tol: float
+    section_state: list
 
 
 @dataclasses.dataclass(frozen=True)
@@ -142,12 +198,10 @@ def _entry(prob, x, f, length, period, evals, t0, **more):
 # -- Nelder-Mead over the study's walks ------------------------------------------------
 
 
-def nelder_mead(cfg, prob: Problem | None = None, *, progress=None) -> dict:
+def nelder_mead(cfg, prob: Problem | None = None, *, progress=None) -> DesignResult:
     """Minimise the objective with Nelder-Mead (scipy, bounded), each evaluation a
-    study walk from the nearest known gait. Returns a dict: `method`, `path` (every
-    new best point: `x`, `objective`, `step_length`, `step_period`,
-    `evaluations`, `wall_s`), `optimum` (the best), `evaluations`, `rollouts`,
-    `wall_s`, `found` (a gait at the optimum)."""
+    study walk from the nearest known gait; returns a
+    [`DesignResult`][jaxwalk.DesignResult]."""
     from scipy.optimize import minimize
 
     prob = prob or design_problem(cfg)
@@ -192,22 +246,20 @@ def nelder_mead(cfg, prob: Problem | None = None, *, progress=None) -> dict:
              options={"maxfev": prob.max_evals, "initial_simplex": np.array(simplex),
                       "xatol": 1e-4 * float(span.min()), "fatol": 1e-10})
     best = path[-1]
-    return {"walker": cfg.walker.name, "method": "nelder-mead", "path": path,
-            "optimum": best, "evaluations": state["evals"],
-            "rollouts": state["rollouts"], "wall_s": time.perf_counter() - t0,
-            "found": best["step_length"] is not None}
+    return DesignResult(walker=cfg.walker.name, method="nelder-mead", path=path,
+                        optimum=best, evaluations=state["evals"],
+                        rollouts=state["rollouts"], wall_s=time.perf_counter() - t0,
+                        found=best["step_length"] is not None)
 
 
 # -- gradient through the differentiable fixed point -----------------------------------
 
 
 def gradient_design(cfg, prob: Problem | None = None, *, tol: float = 1e-10,
-                    newton_max: int = 8, progress=None) -> dict:
+                    newton_max: int = 8, progress=None) -> GradientDesignResult:
     """Minimise the objective by Levenberg-Marquardt on the fixed point's
-    metrics with implicit-function derivatives (module doc). Returns the dict of
-    [`nelder_mead`][] (`evaluations` counts step-map evaluations with their
-    Jacobians, `rollouts` the study walks' rollouts) plus `gradient` (df/dx at
-    the optimum), `multipliers` and `stable` of the optimum's gait."""
+    metrics with implicit-function derivatives (module doc); returns a
+    [`GradientDesignResult`][jaxwalk.GradientDesignResult]."""
     prob = prob or design_problem(cfg)
     t0 = time.perf_counter()
     gait = walk_to_gait(cfg, KNOWN_GAIT)
@@ -314,25 +366,11 @@ def gradient_design(cfg, prob: Problem | None = None, *, tol: float = 1e-10,
         if np.linalg.norm(cur["grad"][free]) < 1e-9 or moved < 1e-5:
             break
     m = _multipliers(cur["jac"][:, :n])
-    return {"walker": cfg.walker.name, "method": "gradient", "path": path,
-            "optimum": path[-1], "evaluations": state["evals"],
-            "rollouts": state["rollouts"], "wall_s": time.perf_counter() - t0,
-            "found": True,
-            "gradient": dict(zip(prob.names, map(float, cur["grad"] / span))),
-            "multipliers": [[float(v.real), float(v.imag)] for v in m],
-            "stable": _unstable(m) == 0, "tol": state["tol"],
-            "section_state": [0.0, *map(float, cur["u"])]}
-
-
-def save_design(result: dict, stem: str) -> list[str]:
-    """Write an optimisation result as `stem.json` (all of it) and `stem.csv` (the
-    path: one row per new best point), each whole or not at all."""
-    from .. import _io
-
-    names = list(result["path"][0]["x"])
-    _io.write_csv(stem + ".csv", ["evaluations", *names, "objective", "step_length",
-                                  "step_period", "wall_s"],
-                  [[p["evaluations"], *p["x"].values(), p["objective"], p["step_length"],
-                    p["step_period"], p["wall_s"]] for p in result["path"]])
-    _io.write_json(stem + ".json", result)
-    return [stem + ".csv", stem + ".json"]
+    return GradientDesignResult(
+        walker=cfg.walker.name, method="gradient", path=path, optimum=path[-1],
+        evaluations=state["evals"], rollouts=state["rollouts"],
+        wall_s=time.perf_counter() - t0, found=True,
+        gradient=dict(zip(prob.names, map(float, cur["grad"] / span))),
+        multipliers=[[float(v.real), float(v.imag)] for v in m],
+        stable=_unstable(m) == 0, tol=state["tol"],
+        section_state=[0.0, *map(float, cur["u"])])

@@ -41,11 +41,39 @@ from .._physics._dynamics import Gates
 from .._sim._energy import n_inputs, source_names, stored_energy, with_energy
 from .._sim._rollout import simulate
 from .._sim._strategies import OUTCOME_NAMES, PHASE_NAMES, footfall_phase
+from ._record import Record
 from ._stepmap import map_stats, walk_to_gait
 
 
-def step_report(cfg, section_state, lead: int = 0, *, period_hint: float | None = None):
-    """The report (a dict, see the module doc) of the step that starts at
+@dataclasses.dataclass(frozen=True, eq=False)
+class GaitReport(Record):
+    """The report of one periodic step or cycle (fields also read as keys, as in
+    the JSON of `jaxwalk report --json`): `walker`, `per` (`footfall`: one step;
+    `cycle`: the gait cycle of two footfalls, every figure the cycle's), and the
+    figures of the module doc: `speed`, `step_length`, `step_period`, `mcot`,
+    `mcot_expected`, `froude`, `double_support`, `inputs`, `actuators`,
+    `actuator_shares`, `losses`, `loss_shares`, `balance`."""
+
+    walker: str
+    per: str
+    speed: float
+    step_length: float
+    step_period: float
+    mcot: float
+    mcot_expected: float | None
+    froude: float
+    double_support: float
+    inputs: dict
+    actuators: dict
+    actuator_shares: dict
+    losses: dict
+    loss_shares: dict
+    balance: dict
+
+
+def step_report(cfg, section_state, lead: int = 0, *,
+                period_hint: float | None = None) -> GaitReport:
+    """The report ([`GaitReport`][jaxwalk.GaitReport]) of the step that starts at
     `section_state` (lead 0: the left foot just landed, 1: the right). With
     `periodicity.per = "cycle"` it is the report of the gait cycle of two
     footfalls from there, in one rollout (works, losses and double support over
@@ -96,25 +124,25 @@ def step_report(cfg, section_state, lead: int = 0, *, period_hint: float | None 
         side_free = _side(name)
         groups[side_free] = groups.get(side_free, 0.0) + float(pos[j])
 
-    return {
-        "walker": cfg.walker.name,
-        "per": cfg.options.per,
-        "speed": speed,
-        "step_length": length,
-        "step_period": period,
-        "mcot": work / (weight * distance),
-        "mcot_expected": math.sin(float(model.ground.slope)) if passive else None,
-        "froude": speed / math.sqrt(float(model.ground.gravity) * float(model.ref_length)),
-        "double_support": ds,
-        "inputs": shares(zip(names[:n_in], e[:n_in]), w_in),
-        "actuators": actuators,
-        "actuator_shares": {g: (v / work if work else None) for g, v in groups.items()},
-        "losses": shares(zip(names[n_in:], e[n_in:]), loss),
-        "loss_shares": loss_groups(st, e[n_in:], loss),
-        "balance": {"input": w_in, "dissipation": loss, "stored_change": change,
-                    "residual": w_in - loss - change,
-                    "relative_residual": (w_in - loss - change) / w_in if w_in else None},
-    }
+    return GaitReport(
+        walker=cfg.walker.name,
+        per=cfg.options.per,
+        speed=speed,
+        step_length=length,
+        step_period=period,
+        mcot=work / (weight * distance),
+        mcot_expected=math.sin(float(model.ground.slope)) if passive else None,
+        froude=speed / math.sqrt(float(model.ground.gravity) * float(model.ref_length)),
+        double_support=ds,
+        inputs=shares(zip(names[:n_in], e[:n_in]), w_in),
+        actuators=actuators,
+        actuator_shares={g: (v / work if work else None) for g, v in groups.items()},
+        losses=shares(zip(names[n_in:], e[n_in:]), loss),
+        loss_shares=loss_groups(st, e[n_in:], loss),
+        balance={"input": w_in, "dissipation": loss, "stored_change": change,
+                 "residual": w_in - loss - change,
+                 "relative_residual": (w_in - loss - change) / w_in if w_in else None},
+    )
 
 
 def _side(name: str) -> str:
@@ -134,14 +162,14 @@ def loss_groups(st, losses, total) -> dict:
     return {k: (v / total if total else None) for k, v in out.items()}
 
 
-def config_report(cfg):
+def config_report(cfg) -> list[GaitReport]:
     """Reports of the gait the config's initial state walks into (a list of one),
     or a ConfigError when it reaches none."""
     g = walk_to_gait(cfg, "report a cell map result instead")
     return [step_report(cfg, g.section_state, g.lead, period_hint=g.step_period)]
 
 
-def cellmap_report(cfg, gaits: list):
+def cellmap_report(cfg, gaits: list) -> list[GaitReport]:
     """Reports of the gaits of a cell map summary (their section states)."""
     return [step_report(cfg, g["section_state"], 1 if g["section_phase"] == "DSRF" else 0,
                         period_hint=g["step_period"]) for g in gaits]

@@ -42,9 +42,43 @@ from .._io import LOG
 from .._physics._dynamics import Gates, contact_state
 from .._sim._batch import batched_rollout
 from .._sim._strategies import PERIODIC, WALKING, footfall_phase
+from ._record import Record
 from ._stepmap import footfall_mode_only, walk_to_gait
 
 BLOCKS = ("stone", "plateau")
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class RobustnessResult(Record):
+    """What [`robustness`][jaxwalk.robustness] found (fields also read as keys, as in
+    the JSON file of `jaxwalk robustness`).
+
+    - `step_up`, `step_down` (negative): the largest step-up and deepest
+      step-down survived (m); `step_up_fraction`, `step_down_fraction`: the same
+      over `leg_length` (m); `resolution` (m): the final brackets' width bound.
+    - `brackets`: per limit (`step_up`, `step_down`) the final [survived, failed]
+      heights; a failed end of None means every height up to the search's
+      `max_fraction` leg lengths survived.
+    - `steps_after`: the steps walked after the block to count as survived;
+      `block`: `stone` or `plateau`; `block_span`: [start, end] slope x of the
+      block; `foot_x`: x of the foot that had just landed.
+    - `footfalls`: per limit, the landing foot's mean x at the first two
+      footfalls of the rollouts at the two ends of the bracket: [[survived 1st,
+      2nd], [failed 1st, 2nd]], None where there was none.
+    """
+
+    step_up: float
+    step_down: float
+    leg_length: float
+    resolution: float
+    step_up_fraction: float
+    step_down_fraction: float
+    brackets: dict
+    steps_after: int
+    block: str
+    block_span: list
+    foot_x: float
+    footfalls: dict
 
 
 def _height(h: float) -> str:
@@ -102,23 +136,16 @@ def stone_holds(fx, x0, x1) -> np.ndarray:
 
 def robustness(cfg, *, resolution: float = 1e-3, per_round: int = 16,
                steps_after: int = 6, max_fraction: float = 0.3, progress=None,
-               section=None, block: str = "stone") -> dict:
+               section=None, block: str = "stone") -> RobustnessResult:
     """Largest step-up and deepest step-down (m) the config's gait survives:
     the gait its initial state walks into, or the one whose left footfall is
     `section` (a state on the start of DSLF, its step length and period), on a
     `block` of kind `stone` (one footfall wide, the study's test) or `plateau`
     (see the module doc).
 
-    **Returns** a dict: `step_up`, `step_down` (negative), `leg_length`,
-    `resolution`, `step_up_fraction`, `step_down_fraction` (of the leg length),
-    `brackets` (the final [survived, failed] heights; a failed end of None means
-    every height up to `max_fraction` leg lengths survived), `steps_after`,
-    `block`, `block_span` ([start, end] slope x of the block), `foot_x` (x of
-    the foot that had just landed) and `footfalls` (per limit, the landing
-    foot's mean x at the first two footfalls of the rollouts at the two ends of
-    the bracket: [[survived 1st, 2nd], [failed 1st, 2nd]], None where there was
-    none). `progress(message)` hears of each round (default: the logger
-    `"jaxwalk"` at INFO)."""
+    **Returns** a [`RobustnessResult`][jaxwalk.RobustnessResult].
+    `progress(message)` hears of each round (default: the logger `"jaxwalk"` at
+    INFO)."""
     if block not in BLOCKS:
         raise ConfigError(f"block = {block!r}: must be one of {', '.join(BLOCKS)}")
     footfall_mode_only(cfg.options, "robustness (the stone is one footfall wide)")
@@ -179,13 +206,12 @@ def robustness(cfg, *, resolution: float = 1e-3, per_round: int = 16,
         means = [[None if np.all(np.isnan(f[k])) else float(np.nanmean(f[k]))
                   for k in (1, 2)] for f in fx]
         out.setdefault("footfalls", {})[name] = means + [[None, None]] * (2 - len(means))
-    return {
-        "step_up": out["step_up"], "step_down": out["step_down"], "leg_length": leg,
-        "resolution": resolution, "step_up_fraction": out["step_up"] / leg,
-        "step_down_fraction": out["step_down"] / leg, "brackets": out["brackets"],
-        "steps_after": steps_after, "block": block, "block_span": [x0, x1],
-        "foot_x": x_f, "footfalls": out["footfalls"],
-    }
+    return RobustnessResult(
+        step_up=out["step_up"], step_down=out["step_down"], leg_length=leg,
+        resolution=resolution, step_up_fraction=out["step_up"] / leg,
+        step_down_fraction=out["step_down"] / leg, brackets=out["brackets"],
+        steps_after=steps_after, block=block, block_span=[x0, x1],
+        foot_x=x_f, footfalls=out["footfalls"])
 
 
 def _bisect(survives, name: str, limit: float, per_round: int, resolution: float,

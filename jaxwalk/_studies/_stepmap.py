@@ -52,6 +52,7 @@ import numpy as np
 from .._io import LOG
 from .._sim._rollout import rollout
 from .._sim._strategies import DSLF, RolloutOptions, cycle_stats
+from ._record import Record
 
 
 def mirror_permutation(structure) -> np.ndarray:
@@ -167,7 +168,68 @@ def _settled(norm, prev):
     return ~np.isfinite(norm) | (norm < ROUND_OFF) | stalled
 
 
-def refine(model, opts: RolloutOptions, u0, *, iterations: int = 8, progress=None):
+@dataclasses.dataclass(frozen=True, eq=False)
+class NewtonResult(Record):
+    """What [`refine`][jaxwalk.refine] found for k candidates (numpy arrays; fields
+    also read as keys): `u (k, n)` the last iterate, `residual (k, passes)` the
+    norm of P(u) - u before each update and at the last iterate, `jacobian (k, n,
+    n)` dP/du at the last iterate, `multipliers (k, n)` its eigenvalues (largest
+    modulus first), `stable (k,)` all but the flow multiplier inside the unit
+    circle."""
+
+    u: np.ndarray
+    residual: np.ndarray
+    jacobian: np.ndarray
+    multipliers: np.ndarray
+    stable: np.ndarray
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class FixedPoint(Record):
+    """The fixed point of [`config_fixed_point`][jaxwalk.config_fixed_point]
+    (fields also read as keys, as in the JSON of `jaxwalk refine --json`):
+    `walker`, `per` (`footfall`: the step map; `cycle`: the stride map, the step
+    figures the cycle's), `residual` (|P(u) - u| per iteration), `speed`,
+    `step_length`, `step_period` of one step from the fixed point,
+    `section_state` (a left footfall, hip at x = 0), `multipliers` as [re, im]
+    pairs, `moduli`, `stable`, `footfalls_agree` (both footfalls refined to the
+    same point, to 1e-9) and `periodicity_std` (the rollout's own periodicity
+    residual for comparison: the speeds' standard deviation over its last N_c
+    steps)."""
+
+    walker: str
+    per: str
+    residual: list
+    speed: float
+    step_length: float
+    step_period: float
+    section_state: list
+    multipliers: list
+    moduli: list
+    stable: bool
+    footfalls_agree: bool
+    periodicity_std: float
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class FixedPoints(Record):
+    """The distinct fixed points of a cell map's periodic cells
+    ([`cellmap_fixed_points`][]; fields also read as keys, as in the JSON of
+    `jaxwalk refine FOLDER --json`): `walker`, `per`, `candidates` (cells
+    refined), `converged` (final residual below 1e-9) and `gaits`: one dict per
+    distinct fixed point (`cells`, `residual`, `section_state`, `multipliers`,
+    `moduli`, `stable`, `speed`, `step_length`, `step_period`), most cells
+    first."""
+
+    walker: str
+    per: str
+    candidates: int
+    converged: int
+    gaits: list
+
+
+def refine(model, opts: RolloutOptions, u0, *, iterations: int = 8,
+           progress=None) -> NewtonResult:
     """Newton's method on P(u) - u from the candidates `u0 (k, 2 n_q - 1)` (left
     footfalls without the hip's x), all at once, for at most `iterations`
     updates: it stops as soon as every candidate's residual is at round-off
@@ -175,11 +237,7 @@ def refine(model, opts: RolloutOptions, u0, *, iterations: int = 8, progress=Non
     program serves any number of iterations; `progress(message)` hears of each
     pass (default: the logger `"jaxwalk"` at INFO).
 
-    Returns a dict of numpy arrays: `u (k, n)` the last iterate, `residual (k,
-    passes)` the norm of P(u) - u before each update and at the last iterate,
-    `jacobian (k, n, n)` dP/du at the last iterate, `multipliers (k, n)` its
-    eigenvalues (largest modulus first), `stable (k,)` all but the flow multiplier
-    inside the unit circle."""
+    Returns a [`NewtonResult`][jaxwalk.NewtonResult]."""
     progress = progress or LOG.info  # from Python: the logger "jaxwalk", at INFO
     u = jnp.asarray(u0, dtype=float)
     topts = opts.traced()
@@ -204,8 +262,8 @@ def refine(model, opts: RolloutOptions, u0, *, iterations: int = 8, progress=Non
     mult = floquet_multipliers(jac)
     # the flow multiplier is the smallest: stability asks the others inside
     stable = np.all(np.abs(mult[:, :-1]) < 1.0, axis=1)
-    return {"u": u, "residual": res, "jacobian": jac, "multipliers": mult,
-            "stable": stable}
+    return NewtonResult(u=u, residual=res, jacobian=jac, multipliers=mult,
+                        stable=stable)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -279,17 +337,11 @@ def left_footfall(model, walk) -> np.ndarray:
     return y
 
 
-def config_fixed_point(cfg, *, iterations: int = 6, progress=None) -> dict:
+def config_fixed_point(cfg, *, iterations: int = 6, progress=None) -> FixedPoint:
     """Walk the config's initial state into its gait, refine the gait's fixed point
     from its last two footfalls (one mirrored) by Newton's method and report it (a
-    dict, JSON-ready): `residual` per iteration, `speed`, `step_length`,
-    `step_period` of one step from the fixed point, `section_state` (a left
-    footfall, hip at x = 0), `multipliers` as [re, im] pairs, `moduli`, `stable`,
-    `footfalls_agree` (both footfalls refined to the same point, to 1e-9), and the
-    rollout's own periodicity residual for comparison (`periodicity_std`, the
-    speeds' standard deviation over its last N_c steps). Per cycle
-    (`periodicity.per`), the stride map from the last two left footfalls, and the
-    step figures are the cycle's."""
+    [`FixedPoint`][jaxwalk.FixedPoint]). Per cycle (`periodicity.per`), the stride
+    map from the last two left footfalls, and the step figures are the cycle's."""
     from .._sim._rollout import simulate
 
     gait = walk_to_gait(cfg, "refine a state that reaches a gait")
@@ -315,30 +367,28 @@ def config_fixed_point(cfg, *, iterations: int = 6, progress=None) -> dict:
     if k_map == 2:  # the cycles ending at each footfall from the second on
         steps = np.asarray(cycle_stats(steps[:-1], steps[1:]))
     speeds = steps[-k:, 2]
-    return {
-        "walker": cfg.walker.name,
-        "per": opts.per,
-        "residual": [float(v) for v in r["residual"][0]],
-        "speed": speed,
-        "step_length": length,
-        "step_period": period,
-        "section_state": [float(v) for v in y_star],
-        "multipliers": [[float(z.real), float(z.imag)] for z in mult],
-        "moduli": [float(abs(z)) for z in mult],
-        "stable": bool(r["stable"][0]),
-        "footfalls_agree": bool(np.abs(r["u"][0] - r["u"][1]).max() < 1e-9),
-        "periodicity_std": float(np.std(speeds)),
-    }
+    return FixedPoint(
+        walker=cfg.walker.name,
+        per=opts.per,
+        residual=[float(v) for v in r["residual"][0]],
+        speed=speed,
+        step_length=length,
+        step_period=period,
+        section_state=[float(v) for v in y_star],
+        multipliers=[[float(z.real), float(z.imag)] for z in mult],
+        moduli=[float(abs(z)) for z in mult],
+        stable=bool(r["stable"][0]),
+        footfalls_agree=bool(np.abs(r["u"][0] - r["u"][1]).max() < 1e-9),
+        periodicity_std=float(np.std(speeds)),
+    )
 
 
 def cellmap_fixed_points(cfg, arrays: dict, *, iterations: int = 6,
-                         tol: float = 1e-6, progress=None) -> dict:
+                         tol: float = 1e-6, progress=None) -> FixedPoints:
     """Refine every periodic cell of a cell map at once (`arrays` as
     `jaxwalk._studies._cellmap.load_result` gives them) and merge the fixed points that
-    agree to `tol` (max-norm, relative to 1 + |u|). Returns a dict: `candidates`,
-    `converged` (final residual below 1e-9), and `gaits`: one dict per distinct
-    fixed point (`cells`, `residual`, `section_state`, `multipliers`, `moduli`,
-    `stable`, `speed`, `step_length`, `step_period`), most cells first. Per cycle
+    agree to `tol` (max-norm, relative to 1 + |u|); returns their
+    [`FixedPoints`][jaxwalk._studies._stepmap.FixedPoints]. Per cycle
     (`periodicity.per`) the stride map's fixed points, a gait and its mirror
     image merged, and the step figures are the cycle's."""
     from .._config import ConfigError
@@ -399,5 +449,5 @@ def cellmap_fixed_points(cfg, arrays: dict, *, iterations: int = 6,
             "moduli": [float(abs(z)) for z in mult], "stable": bool(r["stable"][i]),
             "speed": speed, "step_length": length, "step_period": period,
         })
-    return {"walker": cfg.walker.name, "per": opts.per, "candidates": int(cells.size),
-            "converged": int(ok.sum()), "gaits": gaits}
+    return FixedPoints(walker=cfg.walker.name, per=opts.per, candidates=int(cells.size),
+                       converged=int(ok.sum()), gaits=gaits)

@@ -18,6 +18,7 @@ For powered walkers the fit of step length against speed, l ~ v^a, is reported
 from __future__ import annotations
 
 import copy
+import dataclasses
 import time
 
 import jax
@@ -27,11 +28,57 @@ import numpy as np
 from .._config import ConfigError, apply_overrides, config_from_dict, resolve_param
 from .._sim._rollout import simulate
 from .._sim._strategies import OUTCOME_NAMES, PERIODIC
+from ._record import Record
 from ._report import step_report
 from ._stepmap import left_footfall
 
 COLUMNS = ("value", "outcome", "steps", "speed", "step_length", "step_period", "mcot",
            "mcot_expected", "froude", "double_support")
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class SweepResult(Record):
+    """What [`sweep`][jaxwalk.sweep] found (fields also read as keys, as in the JSON
+    file of `jaxwalk sweep`).
+
+    - `walker`; `param`: the swept parameter; `start`: `nearest`, `previous` or
+      `config` (module doc).
+    - `points`: one dict per value, in the order given: `value`, `outcome`,
+      `steps`, and for a gait `speed`, `step_length`, `step_period`, `mcot`,
+      `mcot_expected`, `froude`, `double_support`, plus the walker's headline
+      parameters. A redesign sweep's points have the `DESIGN_COLUMNS` instead
+      (the optimum's objective, gait, step-height limits on a stone, stability,
+      evaluations, and its design variables).
+    - `length_exponent`: the fitted a of l ~ v^a over the gaits (None with fewer
+      than 3, or speeds within 1 % of each other).
+    - `redesign`: whether each value was re-optimised; `columns`: the table's
+      columns; `block`: the step-height columns' block (`stone`) or None.
+    - `wall_s`: this process's time (s).
+    """
+
+    walker: str
+    param: str
+    start: str
+    points: list
+    length_exponent: float | None
+    redesign: bool
+    columns: list
+    block: str | None
+    wall_s: float
+
+    def save(self, stem: str) -> list[str]:
+        """Write `stem.csv` (one row per value) and `stem.json`, each whole or not at
+        all; returns the paths (the picture is `jaxwalk.plots.sweep`'s)."""
+        from .. import _io
+
+        columns = list(self.columns or COLUMNS)
+        extra = []
+        for p in self.points:
+            extra += [k for k in p if k not in columns and k not in extra]
+        _io.write_csv(stem + ".csv", [self.param, *columns[1:], *extra],
+                      [[p.get(k) for k in (*columns, *extra)] for p in self.points])
+        _io.write_json(stem + ".json", self)
+        return [stem + ".csv", stem + ".json"]
 
 
 def sweep_points(cfg):
@@ -96,13 +143,9 @@ def length_exponent(gaits) -> float | None:
     return float(np.polyfit(v, np.log([p["step_length"] for p in gaits]), 1)[0])
 
 
-def sweep(cfg, *, progress=None, run=None, resume=False) -> dict:
-    """Run the config's `[sweep]` (module doc). Returns a dict: `param`, `start`,
-    `points` (one dict per value: `value`, `outcome`, `steps`, and for a gait
-    `speed`, `step_length`, `step_period`, `mcot`, `mcot_expected`, `froude`,
-    `double_support`, plus the walker's headline parameters), `length_exponent`
-    (the fitted a of l ~ v^a over the gaits, None with fewer than 3 or speeds
-    within 1 % of each other) and `wall_s`.
+def sweep(cfg, *, progress=None, run=None, resume=False) -> SweepResult:
+    """Run the config's `[sweep]` (module doc); returns a
+    [`SweepResult`][jaxwalk.SweepResult].
 
     With `run` (a [`jaxwalk._runs._folder.RunFolder`][]) every finished value is
     checkpointed; with `resume` the values finished before are taken from there.
@@ -151,11 +194,10 @@ def sweep(cfg, *, progress=None, run=None, resume=False) -> dict:
     exponent = length_exponent(gaits)
     columns = (DESIGN_COLUMNS[:3] + tuple(design_names) + DESIGN_COLUMNS[3:]
                if sw_redesign else COLUMNS)
-    return {"walker": cfg.walker.name, "param": name, "start": start, "points": points,
-            "length_exponent": exponent, "redesign": sw_redesign, "columns": list(columns),
-            # the block of the step-up / step-down columns (jaxwalk._studies._robustness)
-            "block": "stone" if sw_redesign else None,
-            "wall_s": time.perf_counter() - t0}
+    return SweepResult(walker=cfg.walker.name, param=name, start=start, points=points,
+                       length_exponent=exponent, redesign=sw_redesign,
+                       columns=list(columns), block="stone" if sw_redesign else None,
+                       wall_s=time.perf_counter() - t0)
 
 
 def _point_message(pt: dict, design_names) -> str:
@@ -272,18 +314,3 @@ def _restore(run, n, progress) -> dict:
     if progress:
         progress(f"{run.folder}: resuming with {len(done)} of the {n} values finished")
     return done
-
-
-def save_sweep(result: dict, stem: str) -> list[str]:
-    """Write a sweep as `stem.csv` (one row per value) and `stem.json`, each whole
-    or not at all; returns the paths (the picture is `jaxwalk.plots.sweep`'s)."""
-    from .. import _io
-
-    columns = list(result.get("columns") or COLUMNS)
-    extra = []
-    for p in result["points"]:
-        extra += [k for k in p if k not in columns and k not in extra]
-    _io.write_csv(stem + ".csv", [result["param"], *columns[1:], *extra],
-                  [[p.get(k) for k in (*columns, *extra)] for p in result["points"]])
-    _io.write_json(stem + ".json", result)
-    return [stem + ".csv", stem + ".json"]
