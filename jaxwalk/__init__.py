@@ -6,9 +6,9 @@ command line and `import jaxwalk` itself start without importing JAX.
 
 from __future__ import annotations
 
-import importlib
 from typing import TYPE_CHECKING
 
+from ._lazy import attach
 from ._version import __version__ as __version__
 
 # public name -> the module that defines it
@@ -84,17 +84,7 @@ _WHERE = {
 __all__ = sorted(_WHERE)
 
 
-def __getattr__(name: str):
-    mod = _WHERE.get(name)
-    if mod is None:
-        raise AttributeError(f"module 'jaxwalk' has no attribute {name!r}")
-    value = getattr(importlib.import_module(f".{mod}", __name__), name)
-    globals()[name] = value  # later lookups skip this function
-    return value
-
-
-def __dir__():
-    return sorted(set(globals()) | set(_WHERE))
+__getattr__, __dir__ = attach(__name__, _WHERE)
 
 
 if TYPE_CHECKING:  # what static tools see: the same names, imported

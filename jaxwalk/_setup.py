@@ -114,8 +114,9 @@ def use_cpu_threads(n: int) -> bool:
     return True
 
 
-def use_cpu_compiler_options() -> list[str]:
-    """Add [`CPU_COMPILER_OPTIONS`][jaxwalk.CPU_COMPILER_OPTIONS] to the `XLA_FLAGS`
+def use_cpu_compiler_options(options: dict | None = None) -> list[str]:
+    """Add `options` (default: [`CPU_COMPILER_OPTIONS`][jaxwalk.CPU_COMPILER_OPTIONS],
+    name -> value) to the `XLA_FLAGS`
     environment variable, which XLA reads when JAX's backends start: call it
     before any JAX computation (as [`configure`][] does). An option the variable
     already names keeps its value, and one this jaxlib does not know is left out
@@ -123,7 +124,8 @@ def use_cpu_compiler_options() -> list[str]:
     program by `XLA_FLAGS`, so programs compiled with other options are never
     loaded in their place. Returns the flags added."""
     present = os.environ.get("XLA_FLAGS", "")
-    added = [f"--{k}={v}" for k, v in CPU_COMPILER_OPTIONS.items()
+    options = CPU_COMPILER_OPTIONS if options is None else options
+    added = [f"--{k}={v}" for k, v in options.items()
              if k not in present and _jaxlib_knows(k)]
     if added:
         os.environ["XLA_FLAGS"] = " ".join([present, *added]).strip()

@@ -33,7 +33,7 @@ jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 # as `jaxwalk.configure` does: XLA's CPU options (in XLA_FLAGS, which the
 # workers and subprocesses inherit), and the second device loads what the first
 # compiled
-from jaxwalk._setup import (  # noqa: E402
+from jaxwalk.internal import (  # noqa: E402
     share_programs_across_devices,
     use_cpu_compiler_options,
     use_cpu_threads,

@@ -6,12 +6,12 @@ import jax
 import jax.numpy as jnp
 
 import jaxwalk as jw
-from jaxwalk.walkers import _compass as compass
-from jaxwalk.walkers._base import CONTACT_PARAMS, GROUND_PARAMS
+from jaxwalk.internal import CONTACT_PARAMS, GROUND_PARAMS
+from jaxwalk.walkers import COMPASS as compass
 
 
 def compass_params(**kw):
-    p = {k: v.default for k, v in {**compass.PARAMS, **CONTACT_PARAMS, **GROUND_PARAMS}.items()}
+    p = {k: v.default for k, v in {**compass.params, **CONTACT_PARAMS, **GROUND_PARAMS}.items()}
     p.update(k_c=9.392e5, c_c=1.6879e7, slope_deg=2.05)
     p.update(kw)
     return p

@@ -10,7 +10,7 @@ import pytest
 
 import jaxwalk as jw
 from jaxwalk import cellmap, load_config, main
-from jaxwalk._studies._cellmap import grid_states, parse_grid, run_cells
+from jaxwalk.internal import grid_states, parse_grid, run_cells
 
 CONFIG = "configs/compass.toml"
 SMALL = [
@@ -269,7 +269,7 @@ class _Stream:
 
 
 def test_progress_lines_and_the_terminal_bar():
-    from jaxwalk._studies._cellmap import stderr_progress
+    from jaxwalk.internal import stderr_progress
 
     counts = np.array([0, 0, 1, 0, 0])
     # a log file or a pipe: one plain line per chunk, the estimate from the second

@@ -216,15 +216,14 @@ def test_bad_timeouts_are_one_line_before_joining(monkeypatch, capsys, name, val
 def test_an_xla_option_this_jaxlib_does_not_know_is_left_out(monkeypatch):
     # XLA stops the program on an unknown flag in XLA_FLAGS: such an option is
     # never added (nothing starts a backend here: only the variable is read).
-    from jaxwalk import _setup
+    from jaxwalk.internal import use_cpu_compiler_options
 
     monkeypatch.delenv("XLA_FLAGS", raising=False)
-    monkeypatch.setattr(_setup, "CPU_COMPILER_OPTIONS",
-                        {"xla_cpu_no_such_option_in_any_jaxlib": "true",
-                         "xla_cpu_use_fusion_emitters": "false"})
-    assert _setup.use_cpu_compiler_options() == ["--xla_cpu_use_fusion_emitters=false"]
+    options = {"xla_cpu_no_such_option_in_any_jaxlib": "true",
+               "xla_cpu_use_fusion_emitters": "false"}
+    assert use_cpu_compiler_options(options) == ["--xla_cpu_use_fusion_emitters=false"]
     assert os.environ["XLA_FLAGS"] == "--xla_cpu_use_fusion_emitters=false"
-    assert _setup.use_cpu_compiler_options() == []  # named already: kept
+    assert use_cpu_compiler_options(options) == []  # named already: kept
 
 
 def test_console_script_exit_status():

@@ -55,7 +55,7 @@ def test_batched_model_refuses_bad_values(cfg, values, message):
 def test_every_option_key_reaches_the_rollout_options():
     import dataclasses
 
-    from jaxwalk._config import OPTION_FIELDS, OPTION_KEYS
+    from jaxwalk.internal import OPTION_FIELDS, OPTION_KEYS
 
     fields = {f.name for f in dataclasses.fields(jw.RolloutOptions)}
     for sec, keys in OPTION_KEYS.items():

@@ -11,7 +11,7 @@ import pytest
 
 import jaxwalk as jw
 from jaxwalk import load_config, main
-from jaxwalk._cli import print_branch
+from jaxwalk.internal import print_branch
 
 TARGET = 2.35  # deg: the compass config's slope is 2.05
 

@@ -8,9 +8,8 @@ from helpers import compass_params, gates, solve
 
 import jaxwalk as jw
 from jaxwalk import HIP, ModelBuilder
-from jaxwalk._physics._dynamics import contact_state
-from jaxwalk.walkers import _compass as compass
-from jaxwalk.walkers._base import contact_law, ground
+from jaxwalk.internal import contact_law, contact_state, ground
+from jaxwalk.walkers import COMPASS as compass
 
 
 def test_mass_matrix_is_hessian_of_kinetic_energy():

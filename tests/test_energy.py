@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from jaxwalk import config_report, load_config, main
-from jaxwalk._sim._energy import powers, source_names
+from jaxwalk.internal import powers, source_names
 
 
 @pytest.fixture(scope="module", params=["compass", "flatfoot"])
@@ -52,7 +52,8 @@ def test_powers_against_hand_formulas():
     # Compass at a state with one foot in contact, sliding: gravity power
     # m g . v summed by hand, friction |F_t v_t|, contact damping
     # c_c delta^1.5 delta_dot^2 (F_n > 0) from the contact law's own quantities.
-    from jaxwalk._physics._dynamics import Gates, contact_state
+    from jaxwalk import Gates
+    from jaxwalk.internal import contact_state
 
     cfg = load_config("configs/compass.toml", ["contact.smooth_depth=0",
                                                "contact.smooth_rate=0"])

@@ -9,7 +9,7 @@ from helpers import gates, solve
 
 import jaxwalk as jw
 from jaxwalk import load_config
-from jaxwalk._physics._dynamics import contact_state
+from jaxwalk.internal import contact_state
 
 
 def test_reduced_initial_state_construction():

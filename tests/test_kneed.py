@@ -12,9 +12,15 @@ import pytest
 
 import jaxwalk as jw
 from jaxwalk import load_config, main
-from jaxwalk._physics._dynamics import Kinematics, stop_elastic, stop_state
-from jaxwalk._sim._strategies import DSRF, LFS, RFS
-from jaxwalk.walkers._kneed import lock_equilibrium
+from jaxwalk.internal import (
+    DSRF,
+    LFS,
+    RFS,
+    Kinematics,
+    lock_equilibrium,
+    stop_elastic,
+    stop_state,
+)
 
 WALK = "configs/kneed_walking.toml"  # on its gait; periodicity.eps = 5e-4 (see there)
 LEFT_LOCK, RIGHT_LOCK, LEFT_ANKLE, RIGHT_ANKLE, LEFT_HIP, RIGHT_HIP = range(6)
@@ -201,7 +207,8 @@ def test_hip_law_reads_the_angle_it_is_set_to(reading):
     # further along the shank), or the thighs' angles; the torque is the study's
     # eq. 12, max(-k_h (theta - theta_h0), 0), on the swing thigh, its reaction
     # on the stance thigh. Both legs bent differently so the readings differ.
-    from jaxwalk._physics._dynamics import Gates, actuator_angles, actuator_torques
+    from jaxwalk import Gates
+    from jaxwalk.internal import actuator_angles, actuator_torques
 
     cfg = load_config("configs/kneed.toml", [f"strategies.hip_angle='{reading}'"])
     model, p = cfg.model(), cfg.params
@@ -237,10 +244,15 @@ def test_knee_unlocks_at_the_event_it_is_set_to(unlock):
     # locked knee frees at its own foot's foot-off, or with heel_strike at the
     # other foot's heel strike that starts the double support it trails in, and
     # at nothing else (a foot-on outside that phase, a scuff, leaves it locked).
-    from jaxwalk._physics._dynamics import Gates
-    from jaxwalk._sim._actuation import KneeLock
-    from jaxwalk._sim._rollout import observe
-    from jaxwalk._sim._strategies import DSLF, Events, StepInfo, initial_switches
+    from jaxwalk import Gates
+    from jaxwalk.internal import (
+        DSLF,
+        Events,
+        KneeLock,
+        StepInfo,
+        initial_switches,
+        observe,
+    )
 
     cfg = load_config("configs/kneed.toml", [f"strategies.knee_unlock={unlock}"])
     model, opts = cfg.model(), cfg.options

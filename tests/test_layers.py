@@ -17,9 +17,13 @@ import sys
 import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[1] / "jaxwalk"
+TESTS = ROOT.parent / "tests"
+# what a test may import: the package's public modules (no underscore module, no
+# underscore name), so that the files behind them can move without a test noticing
+PUBLIC_MODULES = {"jaxwalk", "jaxwalk.internal", "jaxwalk.plots", "jaxwalk.walkers"}
 
 LAYERS = [
-    ("utilities", ["_io", "_setup", "_version"]),
+    ("utilities", ["_io", "_lazy", "_setup", "_version"]),
     ("physics", ["_physics"]),
     ("simulation", ["_sim"]),
     ("walkers", ["walkers"]),
@@ -28,9 +32,10 @@ LAYERS = [
     ("studies", ["_studies"]),
     ("plots", ["plots"]),
     ("command line", ["_cli", "__main__"]),
-    # the package namespace: its lazy table names every layer's public names (the
-    # command line among them); it stands outside the order
-    ("package", ["__init__"]),
+    # the package namespace and `jaxwalk.internal`: their lazy tables name every
+    # layer's public names and building blocks (the command line among them);
+    # they stand outside the order
+    ("package", ["__init__", "internal"]),
 ]
 LEVEL = {m: i for i, (_, mods) in enumerate(LAYERS) for m in mods}
 
@@ -110,3 +115,59 @@ def test_the_check_sees_an_upward_import(tmp_path, monkeypatch):
     monkeypatch.setattr(sys.modules[__name__], "ROOT", pkg)
     found = [(a, b) for a, b, _, _ in _imports()]
     assert ("_physics", "_cli") in found
+
+
+def _private_uses(source: str, name: str):
+    """Imports of jaxwalk's underscore modules or names, and attributes with an
+    underscore read from a jaxwalk module, in one test file's `source`."""
+    tree = ast.parse(source)
+    aliases = {"jaxwalk"}
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for a in node.names:
+                if a.name.split(".")[0] != "jaxwalk":
+                    continue
+                if a.name not in PUBLIC_MODULES:
+                    yield f"{name}:{node.lineno}: import {a.name}"
+                aliases.add(a.asname or a.name.split(".")[0])
+        elif isinstance(node, ast.ImportFrom) and (node.module or "").split(".")[0] == "jaxwalk":
+            if node.module not in PUBLIC_MODULES:
+                yield f"{name}:{node.lineno}: from {node.module}"
+            for a in node.names:
+                if a.name.startswith("_") and not a.name.startswith("__"):
+                    yield f"{name}:{node.lineno}: {a.name} from {node.module}"
+                if f"{node.module}.{a.name}" in PUBLIC_MODULES:
+                    aliases.add(a.asname or a.name)
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Attribute) and node.attr.startswith("_") \
+                and not node.attr.startswith("__"):
+            chain, root = [node.attr], node.value
+            while isinstance(root, ast.Attribute):
+                chain.append(root.attr)
+                root = root.value
+            if isinstance(root, ast.Name) and root.id in aliases:
+                yield f"{name}:{node.lineno}: {'.'.join([root.id, *chain[::-1]])}"
+
+
+def test_the_tests_use_public_modules_only():
+    bad = [u for f in sorted(TESTS.glob("*.py"))
+           for u in _private_uses(f.read_text(encoding="utf-8"), f.name)]
+    assert bad == []
+
+
+def test_the_public_check_sees_a_private_import():
+    src = ("import jaxwalk as jw\nimport jaxwalk.internal as jwi\n"
+           "from jaxwalk._sim._strategies import DSLF\nfrom jaxwalk.internal import _x\n"
+           "jw.walkers._compass\njwi._WHERE\njw.__version__\n")
+    assert [u.split(": ", 1)[1] for u in _private_uses(src, "t.py")] == [
+        "from jaxwalk._sim._strategies", "_x from jaxwalk.internal", "jw.walkers._compass",
+        "jwi._WHERE"]
+
+
+def test_the_namespaces_name_what_exists():
+    import jaxwalk
+    import jaxwalk.internal
+
+    for ns in (jaxwalk, jaxwalk.internal):
+        missing = [n for n in ns.__all__ if not hasattr(ns, n)]
+        assert missing == [], ns.__name__

@@ -10,7 +10,7 @@ import pytest
 
 import jaxwalk as jw
 from jaxwalk import ConfigError, load_config
-from jaxwalk._sim._strategies import cycle_stats, periodicity_test
+from jaxwalk.internal import cycle_stats, periodicity_test
 
 CYCLE = ["periodicity.per='cycle'"]
 

@@ -11,7 +11,7 @@ from scipy.optimize import fsolve
 
 import jaxwalk as jw
 from jaxwalk import config_fixed_point
-from jaxwalk._config import config_from_dict
+from jaxwalk.internal import config_from_dict
 
 L, M_HIP, M_LEG, B, GAMMA = 1.0, 10.0, 5.0, 0.5, np.radians(3.0)
 G = 9.81

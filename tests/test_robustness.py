@@ -10,14 +10,13 @@ import pytest
 
 import jaxwalk as jw
 from jaxwalk import main
-from jaxwalk._studies._robustness import block_models
-from jaxwalk._studies._stepmap import walk_to_gait
+from jaxwalk.internal import block_models, walk_to_gait
 
 
 def _landing_x(model, y, lead):
     """Mean slope x of the landing foot's contact points at a section state
     (written here from the contact geometry, apart from the code under test)."""
-    from jaxwalk._physics._dynamics import contact_state
+    from jaxwalk.internal import contact_state
 
     st = model.structure
     n = st.n_q
@@ -119,7 +118,7 @@ def test_block_models_keep_the_configs_strategies():
 def test_stone_property_on_constructed_footfalls():
     # What robustness checks at each end of a stone's bracket (and refuses the
     # bracket when it fails): the first footfall on the stone, the next past it.
-    from jaxwalk._studies._robustness import stone_holds
+    from jaxwalk.internal import stone_holds
 
     fx = np.full((3, 4, 1), np.nan)
     fx[0, 1], fx[0, 2] = 0.5, 1.5     # on the stone [0.3, 1.0], then past it

@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 import jaxwalk as jw
+import jaxwalk.internal as jwi
 from jaxwalk import load_config
-from jaxwalk._sim._strategies import DSLF, DSRF, LFS, RFS
+from jaxwalk.internal import DSLF, DSRF, LFS, RFS
 
 FIELDS = ("outcome", "reason", "n_steps", "step_length", "step_period", "step_speed",
           "section_t", "section_y", "t_end", "y_end")
@@ -62,6 +63,15 @@ def test_strategies_switch_in_order(compass_cfg):
     assert abs(off - t_lfs) < 2e-3 and off < back < t_dsrf
     assert np.all(on[(t > t_lfs + 2e-3) & (t < back - 2e-3), 1] == False)  # noqa: E712
     assert np.all(on[t < t_lfs - 2e-3])
+
+
+def test_footfall_phase_and_lead_are_inverse():
+    # the phase a footfall starts and, from a result's `section_phase`, its foot
+    assert [jwi.footfall_phase(k) for k in (0, 1)] == [DSLF, DSRF]
+    for lead in (0, 1):
+        assert jwi.footfall_lead(jw.PHASE_NAMES[jwi.footfall_phase(lead)]) == lead
+    with pytest.raises(ValueError, match="'LFS': must be one of DSLF, DSRF"):
+        jwi.footfall_lead("LFS")
 
 
 def test_tolerance_convergence(compass_cfg):
@@ -147,7 +157,7 @@ def test_vmap_over_parameter_sets_equals_single_rollouts(compass_cfg, short_opts
     walker = compass_cfg.walker
     base = dict(compass_cfg.params)
     base.pop("case")
-    cases = jw.walkers._compass.CASES
+    cases = jwi.COMPASS_CASES
     params = {k: jnp.full(8, v) for k, v in base.items()}
     params["b"] = jnp.array([cases[i][0] for i in range(1, 7)] + [0.18, 0.2])
     params["r_g"] = jnp.array([cases[i][1] for i in range(1, 7)] + [0.11, 0.1])

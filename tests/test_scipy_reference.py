@@ -8,7 +8,7 @@ from helpers import compass_params, solve
 from scipy.integrate import solve_ivp
 
 import jaxwalk as jw
-from jaxwalk.walkers import _compass as compass
+from jaxwalk.walkers import COMPASS as compass
 
 
 def compass_rhs(p, gates):

@@ -9,9 +9,8 @@ import pytest
 from helpers import compass_params, gates
 
 import jaxwalk as jw
-from jaxwalk._physics._linalg import materialize
-from jaxwalk._sim._solvers import Unrolled
-from jaxwalk.walkers import _compass as compass
+from jaxwalk.internal import Unrolled, materialize
+from jaxwalk.walkers import COMPASS as compass
 
 
 @pytest.mark.parametrize("solver", [diffrax.Dopri5, diffrax.Tsit5, diffrax.Bosh3])

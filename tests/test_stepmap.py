@@ -9,14 +9,13 @@ import numpy as np
 import pytest
 
 import jaxwalk as jw
-from jaxwalk import OUTCOME_NAMES, load_config, main
-from jaxwalk._physics._dynamics import contact_state, foot_max
-from jaxwalk._studies._stepmap import (
-    _settled,
+from jaxwalk import OUTCOME_NAMES, load_config, main, refine, section_map
+from jaxwalk.internal import (
     cellmap_fixed_points,
+    contact_state,
+    foot_max,
     mirror_permutation,
-    refine,
-    section_map,
+    newton_settled,
     step_options,
 )
 
@@ -73,7 +72,7 @@ def test_newton_stops_when_nothing_is_left_to_gain():
     norm = np.array([1e-13, 8e-11, 1e-12, np.nan, 0.8])
     # round-off; stalled on the floor (no halving below 1e-9); still gaining
     # (halved); not finite; far off and slow (above 1e-9: keeps iterating)
-    np.testing.assert_array_equal(_settled(norm, prev), [True, True, False, True, False])
+    np.testing.assert_array_equal(newton_settled(norm, prev), [True, True, False, True, False])
 
 
 def test_floquet_multipliers_of_the_stable_compass_gait(compass_refined):

@@ -73,7 +73,7 @@ def test_study_configs_build_on_their_walker(tmp_path):
     """The study configs name their walker's config as `base` and change only
     their [sweep]; a `base` loop is refused."""
     from jaxwalk import ConfigError, load_config
-    from jaxwalk._config import read_toml
+    from jaxwalk.internal import read_toml
 
     ff = read_toml("configs/flatfoot.toml")
     for name, param in (("flatfoot_stiffness", "contact.k_c"),
@@ -100,7 +100,7 @@ def test_study_configs_build_on_their_walker(tmp_path):
 
 def test_follow_sets_the_offset_parameter():
     from jaxwalk import load_config
-    from jaxwalk._studies._sweep import sweep_points
+    from jaxwalk.internal import sweep_points
 
     _, values, _, cfgs = sweep_points(load_config("configs/flatfoot_friction.toml"))
     assert [c.params["mu_s"] for c in cfgs] == values
@@ -133,7 +133,7 @@ def test_redesign_sweep(tmp_path, capsys):
 def test_length_exponent_closed_form_and_redesign():
     """l = c v^a exactly gives a back; speeds within 1 % (a redesign sweep holds
     the speed) or fewer than 3 gaits give no fit."""
-    from jaxwalk._studies._sweep import length_exponent
+    from jaxwalk.internal import length_exponent
 
     gaits = [{"speed": v, "step_length": 0.3 * v**0.42} for v in (0.5, 0.8, 1.1, 1.4)]
     assert length_exponent(gaits) == pytest.approx(0.42, rel=1e-12)

@@ -48,6 +48,16 @@ def footfall_phase(lead) -> int:
     right: DSRF), the phase a rollout from that section starts in."""
     return DSRF if int(lead) == 1 else DSLF
 
+
+def footfall_lead(phase_name: str) -> int:
+    """The foot whose footfall starts phase `phase_name` (`"DSLF"`: 0, left;
+    `"DSRF"`: 1, right): [`footfall_phase`][] the other way, from a result's
+    `section_phase`."""
+    leads = {PHASE_NAMES[footfall_phase(k)]: k for k in (0, 1)}
+    if phase_name not in leads:
+        raise ValueError(f"section phase {phase_name!r}: must be one of {', '.join(leads)}")
+    return leads[phase_name]
+
 # Outcome codes.
 WALKING, PERIODIC, FELL, TIMEOUT, DIVERGED = 0, 1, 2, 3, 4
 OUTCOME_NAMES = ("walking", "periodic", "fell", "timeout", "diverged")

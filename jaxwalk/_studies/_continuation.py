@@ -45,11 +45,17 @@ from .._sim._rollout import simulate
 from .._sim._strategies import DSLF, OUTCOME_NAMES, PERIODIC
 from ._record import Record
 from ._stepmap import (
-    floquet_multipliers,
+    NOISE_MAX,
     footfall_mode_only,
     left_footfall,
-    section_step,
+    map_multipliers,
+    multiplier_pairs,
+    newton_correct,
+    no_convergence,
+    noisy_tolerance,
+    parametric_map,
     step_options,
+    unstable_count,
     walk_to_gait,
 )
 
@@ -260,91 +266,12 @@ def study_continuation(cfg, name: str, to: float, *, sensitivity_value=None,
 # -- pseudo-arclength ------------------------------------------------------------------
 
 
-_MAPS: dict = {}
-
-
-def parametric_map(cfg, keys, lo, span, opts):
-    """The step map with parameters: a function of z = (u, s), u the left
-    footfall without the hip's x, s the parameters `keys` scaled as
-    x = lo + span * s, returning (F, dF/dz, g, dg/dz) as numpy arrays, F = P(u; x)
-    - u and g = (speed, step length, step period) of that step (P and the step
-    from [`section_step`][jaxwalk._studies._stepmap.section_step], the step map of
-    every study); one `jax.jacfwd` through the rollout gives both Jacobians. The
-    config's real parameters, `lo` and `span` are arguments of the compiled
-    program, so that it is compiled once per walker, strategies, `keys` and
-    options (a sweep re-designing at every value reuses it)."""
-    keys = tuple(keys)
-    traced = {k: float(v) for k, v in cfg.params.items()
-              if isinstance(v, float) and k not in keys}
-    fixed = tuple(sorted((k, v) for k, v in cfg.params.items()
-                         if k not in traced and k not in keys))
-    key = (cfg.walker.name, repr(sorted(cfg.strategies.items())), keys, fixed,
-           tuple(sorted(traced)), opts.static_key())
-    ev = _MAPS.get(key)
-    if ev is None:
-        walker, strategies = cfg.walker, dict(cfg.strategies)
-        n = 2 * walker.n_q - 1
-
-        def fg(z, params, lo, span, opts):
-            u, x = z[:n], lo + span * z[n:]
-            model = walker.build({**params, **dict(fixed), **dict(zip(keys, x))},
-                                 strategies)
-            pu, res = section_step(model, opts)(u)
-            out = jnp.concatenate([
-                pu - u,
-                jnp.stack([res.step_speed[1], res.step_length[1], res.step_period[1]])])
-            return out, out
-
-        @jax.jit
-        def ev(z, params, lo, span, opts):
-            jac, out = jax.jacfwd(fg, has_aux=True)(z, params, lo, span, opts)
-            return out[:n], jac[:n], out[n:], jac[n:]
-
-        _MAPS[key] = ev
-    lo, span = jnp.asarray(lo, dtype=float), jnp.asarray(span, dtype=float)
-    return lambda z: jax.device_get(ev(jnp.asarray(z, dtype=float), traced, lo, span,
-                                       opts))
-
-
-NOISE_MAX = 1e-3  # a residual floor above this is no fixed point at all
-
-
-def noisy_tolerance(cfg, floor: float, progress=None) -> float:
-    """Newton's tolerance on a step map that is smooth only to `floor` (its
-    residual stalls there: the integration tolerance's doing), 3 x the floor."""
-    tol = 3.0 * floor
-    if progress:
-        progress(f"the step map is smooth to about {floor:.1e} at integrate.rtol = "
-                 f"{cfg.options.rtol:g}: Newton stops at |P(u) - u| < {tol:.1e} (tighten "
-                 "integrate.rtol and integrate.atol for sharper fixed points)")
-    return tol
-
-
-def no_convergence(cfg, residual: float, tol: float) -> str:
-    """The error of a fixed point that Newton cannot sharpen from the config's
-    gait: the step map is smooth only to the integration tolerance."""
-    return (f"{cfg.path}: Newton on the step map does not converge from the config's "
-            f"gait (|P(u) - u| = {residual:.1e} after the last iteration, {tol:g} "
-            "needed); the map is smooth only to the integration tolerance: tighten "
-            f"integrate.rtol and integrate.atol (now {cfg.options.rtol:g}, "
-            f"{cfg.options.atol:g})")
-
-
 def _null(jac, previous=None):
     """Unit null vector of the n x (n + 1) matrix, oriented along `previous` (or
     towards the target, w increasing)."""
     t = np.linalg.svd(jac)[2][-1]
     ref = previous if previous is not None else np.eye(jac.shape[1])[-1]
     return -t if float(t @ ref) < 0 else t
-
-
-def _multipliers(jf_u):
-    """Eigenvalues of dP/du from dF/du = dP/du - I, largest modulus first."""
-    return floquet_multipliers(jf_u + np.eye(jf_u.shape[0]))
-
-
-def _unstable(m) -> int:
-    return int(np.sum(np.abs(m[:-1]) > 1.0))  # the smallest is the flow's
 
 
 def _crossing(m) -> str:
@@ -354,41 +281,16 @@ def _crossing(m) -> str:
     return "fold" if z.real > 0 else "period doubling"
 
 
-def _correct(step_map, zp, t, tol, newton_max, last):
-    """Newton's method on (F(z), t . (z - zp)) = 0 from the predictor `zp`: the
-    solution (z, F, dF/dz, metrics, |F|, iterations) once |F| < `tol`, or None
-    (diverged, not finite, singular, or `newton_max` updates). `last` keeps the
-    latest and the best residual seen."""
-    z = zp.copy()
-    for k in range(newton_max + 1):
-        fz, jac, metrics, _ = step_map(z)
-        res = last["residual"] = float(np.linalg.norm(fz))
-        last["best"] = min(last["best"], res)
-        if not np.all(np.isfinite(jac)) or not math.isfinite(res):
-            return None
-        if res < tol:
-            return z, fz, jac, metrics, res, k
-        if k == newton_max:
-            return None
-        a = np.vstack([jac, t[None]])
-        b = np.concatenate([-fz, [-(t @ (z - zp))]])
-        try:
-            z = z + np.linalg.solve(a, b)
-        except np.linalg.LinAlgError:
-            return None
-    return None
-
-
 def _branch_point(target, sol, event) -> dict:
     """A point of the branch's result from a corrector solution."""
-    z, _, jac, metrics, res, _ = sol
-    m = _multipliers(jac[:, :-1])
+    z, jac, metrics, res = sol.z, sol.jac, sol.g, sol.residual
+    m = map_multipliers(jac[:, :-1])
     lam = target.start + (target.to - target.start) * z[-1]
     return {"param": float(lam), "speed": float(metrics[0]),
             "step_length": float(metrics[1]), "step_period": float(metrics[2]),
-            "residual": res, "multipliers": [[float(v.real), float(v.imag)] for v in m],
+            "residual": res, "multipliers": multiplier_pairs(m),
             "max_modulus": float(np.abs(m[:-1]).max()),
-            "stable": _unstable(m) == 0, "event": event,
+            "stable": unstable_count(m) == 0, "event": event,
             "section_state": [0.0, *map(float, z[:-1])]}
 
 
@@ -398,7 +300,7 @@ def _event(t, t_new, w_new, m, m_prev):
     fold or torus by the crossing multiplier), or None."""
     if np.sign(t_new[-1]) != np.sign(t[-1]) and w_new < 1.0:
         return "fold"
-    if _unstable(m) != _unstable(m_prev):
+    if unstable_count(m) != unstable_count(m_prev):
         return _crossing(m)
     return None
 
@@ -428,7 +330,7 @@ def arclength_continuation(cfg, name: str, to: float, *, ds: float = 0.1,
     last = {"residual": math.nan, "best": math.inf}
 
     def correct(zp, t):
-        return _correct(step_map, zp, t, tol, newton_max, last)
+        return newton_correct(step_map, zp, t, tol, newton_max, last)
 
     e_w = np.eye(y.size)[-1]  # y has n + 1 entries: (x, u); z = (u, w) the same
     first = correct(np.concatenate([y[1:], [0.0]]), e_w)
@@ -448,14 +350,14 @@ def arclength_continuation(cfg, name: str, to: float, *, ds: float = 0.1,
             progress(f"point {len(points)}: {target.name} = {pt['param']:.6g}, speed "
                      f"{pt['speed']:.4f} m/s, max |multiplier| {pt['max_modulus']:.3f}"
                      + (f"  <- {event}" if event else ""))
-        return _multipliers(sol[2][:, :-1])
+        return map_multipliers(sol.jac[:, :-1])
 
     sol = first
     m_prev = record(sol, None)
-    t = _null(sol[2])
+    t = _null(sol.jac)
     end, reached = "the most points (max_points) before the target", False
     while len(points) < max_points:
-        z = sol[0]
+        z = sol.z
         new = correct(z + ds * t, t)
         if new is None:
             ds *= 0.5
@@ -463,10 +365,10 @@ def arclength_continuation(cfg, name: str, to: float, *, ds: float = 0.1,
                 end = "the corrector failed at the smallest step"
                 break
             continue
-        t_new = _null(new[2], t)
-        w0, w1 = z[-1], new[0][-1]
+        t_new = _null(new.jac, t)
+        w0, w1 = z[-1], new.z[-1]
         if w1 >= 1.0:  # past the target: correct at w = 1 exactly
-            zl = z + (1.0 - w0) / (w1 - w0) * (new[0] - z)
+            zl = z + (1.0 - w0) / (w1 - w0) * (new.z - z)
             zl[-1] = 1.0
             final = correct(zl, e_w)
             if final is None:
@@ -476,19 +378,19 @@ def arclength_continuation(cfg, name: str, to: float, *, ds: float = 0.1,
                     break
                 continue
             new = final
-        m_prev = record(new, _event(t, t_new, new[0][-1], _multipliers(new[2][:, :-1]),
+        m_prev = record(new, _event(t, t_new, new.z[-1], map_multipliers(new.jac[:, :-1]),
                                     m_prev))
         sol, t = new, t_new
-        if new[0][-1] >= 1.0:
+        if new.z[-1] >= 1.0:
             end, reached = "reached the target", True
             break
-        if new[0][-1] < 0.0 and t[-1] < 0:
+        if new.z[-1] < 0.0 and t[-1] < 0:
             end = "the branch turned back past its start"
             break
-        if not _valid(target, target.start + span * new[0][-1]):
+        if not _valid(target, target.start + span * new.z[-1]):
             end = "the branch left the parameter's physical range"
             break
-        if new[5] <= 2:
+        if new.iterations <= 2:
             ds = min(1.5 * ds, ds_max)
     return ArclengthBranch(walker=cfg.walker.name, method="arclength",
                            param=target.name, start=target.start, to=target.to,

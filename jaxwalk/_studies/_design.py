@@ -37,18 +37,21 @@ import time
 import numpy as np
 
 from .._config import ConfigError, check_values, resolve_param
-from ._continuation import (
+from ._continuation import sensitivity, study_walk
+from ._record import Record
+from ._stepmap import (
     NOISE_MAX,
-    _multipliers,
-    _unstable,
+    footfall_mode_only,
+    map_multipliers,
+    multiplier_pairs,
+    newton_correct,
     no_convergence,
     noisy_tolerance,
     parametric_map,
-    sensitivity,
-    study_walk,
+    step_options,
+    unstable_count,
+    walk_to_gait,
 )
-from ._record import Record
-from ._stepmap import footfall_mode_only, step_options, walk_to_gait
 
 KNOWN_GAIT = "the gait design starts from a known gait"
 
@@ -267,42 +270,27 @@ def gradient_design(cfg, prob: Problem | None = None, *, tol: float = 1e-10,
     step_map = parametric_map(cfg, prob.keys, prob.lo, prob.hi - prob.lo,
                               step_options(cfg.options, period))
 
-    def ev(u, s):  # metrics g = (step length, step period)
-        fz, jf, g, jg = step_map(np.concatenate([u, s]))
-        return fz, jf, g[1:], jg[1:]
     n = y0.size - 1
     span = prob.hi - prob.lo
     r = np.array([sensitivity(cfg, k, x) for k, x in zip(prob.keys, prob.x0)])
-    state = {"evals": 0, "rollouts": 0, "residual": math.nan, "best": math.inf,
+    # `evaluations`, `residual`, `best`: newton_correct's count across solves
+    state = {"evaluations": 0, "rollouts": 0, "residual": math.nan, "best": math.inf,
              "tol": tol}
     w = np.array([prob.slope_weight * span[i] if k == "slope_deg" else 0.0
                   for i, k in enumerate(prob.keys)])  # d(w gamma)/ds
 
+    def stalled(current):
+        # Newton stopped converging below NOISE_MAX: the map's noise floor
+        # (integration tolerance). Adopt its tolerance now rather than after a
+        # failed solve, a study walk and another failed solve.
+        if state["tol"] == tol and state["best"] < NOISE_MAX:
+            state["tol"] = noisy_tolerance(cfg, state["best"], progress)
+        return state["tol"]
+
     def solve(u, s):
-        """Newton on P(u; s) = u from u; (u*, the evaluation there) or None."""
-        previous = math.inf
-        for _ in range(newton_max + 1):
-            fz, jf, g, jg = ev(u, s)
-            state["evals"] += 1
-            res = float(np.linalg.norm(fz))
-            state["residual"] = res
-            state["best"] = min(state["best"], res)
-            if not (np.all(np.isfinite(jf)) and np.all(np.isfinite(jg))):
-                return None
-            if (res > 0.5 * previous and state["tol"] == tol
-                    and state["best"] < NOISE_MAX):
-                # Newton stopped converging below NOISE_MAX: the map's noise floor
-                # (integration tolerance). Adopt its tolerance now rather than
-                # after a failed solve, a study walk and another failed solve.
-                state["tol"] = noisy_tolerance(cfg, state["best"], progress)
-            if res < state["tol"]:
-                return u, (fz, jf, g, jg)
-            previous = res
-            try:
-                u = u - np.linalg.solve(jf[:, :n], fz)  # dF/du = dP/du - I
-            except np.linalg.LinAlgError:
-                return None
-        return None
+        """Newton on P(u; s) = u from u at fixed s: the Correction, or None."""
+        return newton_correct(step_map, np.concatenate([u, s]), None, state["tol"],
+                              newton_max, state, on_stall=stalled)
 
     def at(s, u_from, x_from):
         sol = solve(u_from, s)
@@ -316,7 +304,7 @@ def gradient_design(cfg, prob: Problem | None = None, *, tol: float = 1e-10,
             sol = solve(walk[-1]["y"][1:], s)
         if sol is None:
             return None
-        u, (fz, jf, g, jg) = sol
+        u, jf, g, jg = sol.z[:n], sol.jac, sol.g[1:], sol.jg[1:]  # g: length, period
         du_ds = -np.linalg.solve(jf[:, :n], jf[:, n:])  # (dP/du - I)^-1 dP/ds
         dg_ds = jg[:, n:] + jg[:, :n] @ du_ds  # total derivative (implicit function)
         res = prob.residuals(g[0], g[1])
@@ -335,9 +323,35 @@ def gradient_design(cfg, prob: Problem | None = None, *, tol: float = 1e-10,
     if cur is None:
         raise ConfigError(no_convergence(cfg, state["residual"], state["tol"]))
     path = [_entry(prob, cur["x"], cur["f"], float(cur["g"][0]), float(cur["g"][1]),
-                   state["evals"], t0)]
+                   state["evaluations"], t0)]
+
+    def on_step(it, point):
+        path.append(_entry(prob, point["x"], point["f"], float(point["g"][0]),
+                           float(point["g"][1]), state["evaluations"], t0))
+        if progress:
+            progress(f"iteration {it + 1}: f = {point['f']:.6g} at " + ", ".join(
+                f"{nm} = {v:.6g}" for nm, v in zip(prob.names, point["x"])))
+
+    cur = _levenberg_marquardt(at, cur, prob.iterations, on_step)
+    m = map_multipliers(cur["jac"][:, :n])
+    return GradientDesignResult(
+        walker=cfg.walker.name, method="gradient", path=path, optimum=path[-1],
+        evaluations=state["evaluations"], rollouts=state["rollouts"],
+        wall_s=time.perf_counter() - t0, found=True,
+        gradient=dict(zip(prob.names, map(float, cur["grad"] / span))),
+        multipliers=multiplier_pairs(m), stable=unstable_count(m) == 0, tol=state["tol"],
+        section_state=[0.0, *map(float, cur["u"])])
+
+
+def _levenberg_marquardt(at, cur: dict, iterations: int, on_step) -> dict:
+    """Levenberg-Marquardt steps on the objective in the scaled variables s
+    (projected onto [0, 1]) from the point `cur`, a point being `at(s, u_from,
+    x_from)`'s dict (None where no fixed point was found); `on_step(k, point)`
+    hears of each accepted step. Returns the last point: where no step lowers the
+    objective, the free gradient vanishes, or a step is below 1e-5 of the bounds'
+    width (the fixed points are only as smooth as the integration tolerance)."""
     mu = 1e-3 * float(np.trace(2 * cur["jr"].T @ cur["jr"])) + 1e-12
-    for it in range(prob.iterations):
+    for it in range(iterations):
         h = 2.0 * cur["jr"].T @ cur["jr"]
         step = None
         for _ in range(12):
@@ -355,22 +369,8 @@ def gradient_design(cfg, prob: Problem | None = None, *, tol: float = 1e-10,
             break
         moved = float(np.linalg.norm(step["s"] - cur["s"]))
         cur = step
-        path.append(_entry(prob, cur["x"], cur["f"], float(cur["g"][0]),
-                           float(cur["g"][1]), state["evals"], t0))
-        if progress:
-            progress(f"iteration {it + 1}: f = {cur['f']:.6g} at "
-                     + ", ".join(f"{nm} = {v:.6g}" for nm, v in zip(prob.names, cur["x"])))
+        on_step(it, cur)
         free = ~(((cur["s"] <= 0) & (cur["grad"] > 0)) | ((cur["s"] >= 1) & (cur["grad"] < 0)))
-        # converged: no free gradient, or a step below 1e-5 of the bounds' width
-        # (the fixed points are only as smooth as the integration tolerance)
         if np.linalg.norm(cur["grad"][free]) < 1e-9 or moved < 1e-5:
             break
-    m = _multipliers(cur["jac"][:, :n])
-    return GradientDesignResult(
-        walker=cfg.walker.name, method="gradient", path=path, optimum=path[-1],
-        evaluations=state["evals"], rollouts=state["rollouts"],
-        wall_s=time.perf_counter() - t0, found=True,
-        gradient=dict(zip(prob.names, map(float, cur["grad"] / span))),
-        multipliers=[[float(v.real), float(v.imag)] for v in m],
-        stable=_unstable(m) == 0, tol=state["tol"],
-        section_state=[0.0, *map(float, cur["u"])])
+    return cur

@@ -40,7 +40,7 @@ from .._config import ConfigError
 from .._physics._dynamics import Gates
 from .._sim._energy import n_inputs, source_names, stored_energy, with_energy
 from .._sim._rollout import simulate
-from .._sim._strategies import OUTCOME_NAMES, PHASE_NAMES, footfall_phase
+from .._sim._strategies import OUTCOME_NAMES, PHASE_NAMES, footfall_lead, footfall_phase
 from ._record import Record
 from ._stepmap import map_stats, walk_to_gait
 
@@ -171,7 +171,7 @@ def config_report(cfg) -> list[GaitReport]:
 
 def cellmap_report(cfg, gaits: list) -> list[GaitReport]:
     """Reports of the gaits of a cell map summary (their section states)."""
-    return [step_report(cfg, g["section_state"], 1 if g["section_phase"] == "DSRF" else 0,
+    return [step_report(cfg, g["section_state"], footfall_lead(g["section_phase"]),
                         period_hint=g["step_period"]) for g in gaits]
 
 

@@ -37,11 +37,17 @@ batched over any number of candidates at once. The **Floquet multipliers** are
 the eigenvalues of $\partial P / \partial u$ at the fixed point: one is about 0
 (the direction along the flow, which the section removes), and the gait is
 stable when all others lie inside the unit circle.
+
+The same map with parameters, $P(u; x)$ ([`parametric_map`][]: its Jacobian in u
+and x from one `jax.jacfwd`), and Newton's method on it ([`newton_correct`][]:
+in u at fixed x, or bordered by a tangent) serve the continuation of a gait in a
+parameter and the gradient design of one.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 
 import equinox as eqx
@@ -157,11 +163,16 @@ def floquet_multipliers(jac) -> np.ndarray:
     return np.take_along_axis(m, np.argsort(-np.abs(m), axis=-1), -1)
 
 
+def multiplier_pairs(m) -> list:
+    """Multipliers as [re, im] pairs of floats (the results' JSON form)."""
+    return [[float(z.real), float(z.imag)] for z in m]
+
+
 ROUND_OFF = 1e-12  # |P(u) - u| below this: the fixed point is exact to round-off
 STALL = 1e-9  # below this, a residual that no longer halves sits on the map's floor
 
 
-def _settled(norm, prev):
+def newton_settled(norm, prev):
     """Candidates whose Newton iteration has nothing more to gain: residual at
     round-off, stalled on the map's noise floor, or not finite."""
     stalled = (norm < STALL) & (norm > 0.5 * prev)
@@ -254,7 +265,7 @@ def refine(model, opts: RolloutOptions, u0, *, iterations: int = 8,
             worst = f"{finite.max():.1e}" if finite.size else "nan"
             progress(f"Newton pass {k}: largest |P(u) - u| {worst} over {len(norm)} "
                      f"candidate(s) ({time.perf_counter() - t0:.1f} s)")
-        if k == iterations or np.all(_settled(norm, prev)):
+        if k == iterations or np.all(newton_settled(norm, prev)):
             break
         u, prev = jnp.asarray(nxt), norm
     u = np.asarray(u)
@@ -375,7 +386,7 @@ def config_fixed_point(cfg, *, iterations: int = 6, progress=None) -> FixedPoint
         step_length=length,
         step_period=period,
         section_state=[float(v) for v in y_star],
-        multipliers=[[float(z.real), float(z.imag)] for z in mult],
+        multipliers=multiplier_pairs(mult),
         moduli=[float(abs(z)) for z in mult],
         stable=bool(r["stable"][0]),
         footfalls_agree=bool(np.abs(r["u"][0] - r["u"][1]).max() < 1e-9),
@@ -445,9 +456,149 @@ def cellmap_fixed_points(cfg, arrays: dict, *, iterations: int = 6,
         gaits.append({
             "cells": len(g), "residual": float(final[i]),
             "section_state": [float(v) for v in y_star],
-            "multipliers": [[float(z.real), float(z.imag)] for z in mult],
+            "multipliers": multiplier_pairs(mult),
             "moduli": [float(abs(z)) for z in mult], "stable": bool(r["stable"][i]),
             "speed": speed, "step_length": length, "step_period": period,
         })
     return FixedPoints(walker=cfg.walker.name, per=opts.per, candidates=int(cells.size),
                        converged=int(ok.sum()), gaits=gaits)
+
+
+# -- the step map with parameters, and Newton on it (continuation, design) ---------
+
+
+_MAPS: dict = {}
+
+
+def parametric_map(cfg, keys, lo, span, opts):
+    """The step map with parameters: a function of z = (u, s), u the left
+    footfall without the hip's x, s the parameters `keys` scaled as
+    x = lo + span * s, returning (F, dF/dz, g, dg/dz) as numpy arrays, F = P(u; x)
+    - u and g = (speed, step length, step period) of that step (P and the step
+    from [`section_step`][jaxwalk._studies._stepmap.section_step], the step map of
+    every study); one `jax.jacfwd` through the rollout gives both Jacobians. The
+    config's real parameters, `lo` and `span` are arguments of the compiled
+    program, so that it is compiled once per walker, strategies, `keys` and
+    options (a sweep re-designing at every value reuses it)."""
+    keys = tuple(keys)
+    traced = {k: float(v) for k, v in cfg.params.items()
+              if isinstance(v, float) and k not in keys}
+    fixed = tuple(sorted((k, v) for k, v in cfg.params.items()
+                         if k not in traced and k not in keys))
+    key = (cfg.walker.name, repr(sorted(cfg.strategies.items())), keys, fixed,
+           tuple(sorted(traced)), opts.static_key())
+    ev = _MAPS.get(key)
+    if ev is None:
+        walker, strategies = cfg.walker, dict(cfg.strategies)
+        n = 2 * walker.n_q - 1
+
+        def fg(z, params, lo, span, opts):
+            u, x = z[:n], lo + span * z[n:]
+            model = walker.build({**params, **dict(fixed), **dict(zip(keys, x))},
+                                 strategies)
+            pu, res = section_step(model, opts)(u)
+            out = jnp.concatenate([
+                pu - u,
+                jnp.stack([res.step_speed[1], res.step_length[1], res.step_period[1]])])
+            return out, out
+
+        @jax.jit
+        def ev(z, params, lo, span, opts):
+            jac, out = jax.jacfwd(fg, has_aux=True)(z, params, lo, span, opts)
+            return out[:n], jac[:n], out[n:], jac[n:]
+
+        _MAPS[key] = ev
+    lo, span = jnp.asarray(lo, dtype=float), jnp.asarray(span, dtype=float)
+    return lambda z: jax.device_get(ev(jnp.asarray(z, dtype=float), traced, lo, span,
+                                       opts))
+
+
+NOISE_MAX = 1e-3  # a residual floor above this is no fixed point at all
+
+
+def noisy_tolerance(cfg, floor: float, progress=None) -> float:
+    """Newton's tolerance on a step map that is smooth only to `floor` (its
+    residual stalls there: the integration tolerance's doing), 3 x the floor."""
+    tol = 3.0 * floor
+    if progress:
+        progress(f"the step map is smooth to about {floor:.1e} at integrate.rtol = "
+                 f"{cfg.options.rtol:g}: Newton stops at |P(u) - u| < {tol:.1e} (tighten "
+                 "integrate.rtol and integrate.atol for sharper fixed points)")
+    return tol
+
+
+def no_convergence(cfg, residual: float, tol: float) -> str:
+    """The error of a fixed point that Newton cannot sharpen from the config's
+    gait: the step map is smooth only to the integration tolerance."""
+    return (f"{cfg.path}: Newton on the step map does not converge from the config's "
+            f"gait (|P(u) - u| = {residual:.1e} after the last iteration, {tol:g} "
+            "needed); the map is smooth only to the integration tolerance: tighten "
+            f"integrate.rtol and integrate.atol (now {cfg.options.rtol:g}, "
+            f"{cfg.options.atol:g})")
+
+
+def map_multipliers(jf_u):
+    """Eigenvalues of dP/du from dF/du = dP/du - I, largest modulus first."""
+    return floquet_multipliers(jf_u + np.eye(jf_u.shape[0]))
+
+
+def unstable_count(m) -> int:
+    """Multipliers outside the unit circle, the flow's (the smallest) left out."""
+    return int(np.sum(np.abs(m[:-1]) > 1.0))
+
+
+@dataclasses.dataclass(frozen=True)
+class Correction:
+    """A converged Newton solve on a [`parametric_map`][]: `z`, and there `f` (F),
+    `jac` (dF/dz), `g` (the metrics), `jg` (dg/dz), `residual` (|F|),
+    `iterations` (updates made) and `tol` (the tolerance it met)."""
+
+    z: np.ndarray
+    f: np.ndarray
+    jac: np.ndarray
+    g: np.ndarray
+    jg: np.ndarray
+    residual: float
+    iterations: int
+    tol: float
+
+
+def newton_correct(step_map, zp, tangent, tol: float, newton_max: int, seen: dict,
+                   on_stall=None) -> Correction | None:
+    """Newton's method on a [`parametric_map`][] from `zp`: on F(z) = 0 and
+    `tangent` . (z - zp) = 0 (continuation's corrector, the bordered system), or,
+    with `tangent` None, on F(u; s) = 0 in u with the parameters s of `zp` fixed
+    (dF/du alone). Returns the [`Correction`][] once |F| < `tol`, or None (not
+    finite, singular, or still above `tol` after `newton_max` updates).
+
+    `seen` keeps count across calls: `residual` (the latest |F|), `best` (the
+    smallest) and `evaluations` (of the map, each with its Jacobians). Where a
+    residual fails to halve, `on_stall(tol)` (if given) returns the tolerance to
+    use from then on (the map's noise floor: [`noisy_tolerance`][])."""
+    z, n, previous = np.array(zp, dtype=float), None, math.inf
+    for k in range(newton_max + 1):
+        fz, jac, g, jg = step_map(z)
+        n = fz.size
+        seen["evaluations"] = seen.get("evaluations", 0) + 1
+        res = seen["residual"] = float(np.linalg.norm(fz))
+        seen["best"] = min(seen.get("best", math.inf), res)
+        if not (math.isfinite(res) and np.all(np.isfinite(jac))
+                and np.all(np.isfinite(jg))):
+            return None
+        if on_stall is not None and res > 0.5 * previous:
+            tol = on_stall(tol)
+        if res < tol:
+            return Correction(z, fz, jac, g, jg, res, k, tol)
+        if k == newton_max:
+            return None
+        previous = res
+        try:
+            if tangent is None:  # dF/du = dP/du - I
+                z[:n] = z[:n] - np.linalg.solve(jac[:, :n], fz)
+            else:
+                a = np.vstack([jac, tangent[None]])
+                b = np.concatenate([-fz, [-(tangent @ (z - zp))]])
+                z = z + np.linalg.solve(a, b)
+        except np.linalg.LinAlgError:
+            return None
+    return None

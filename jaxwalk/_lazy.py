@@ -1,0 +1,27 @@
+"""Namespaces that import their names on first use (`jaxwalk`, `jaxwalk.internal`),
+so that importing them imports neither JAX nor matplotlib."""
+
+from __future__ import annotations
+
+import importlib
+
+
+def attach(package: str, where: dict):
+    """`(__getattr__, __dir__)` for a module `package` whose names are those of
+    `where` (name -> the module that defines it, relative to `jaxwalk`, or
+    `module:attribute` where the name there differs)."""
+    namespace = importlib.import_module(package)
+
+    def __getattr__(name: str):
+        mod = where.get(name)
+        if mod is None:
+            raise AttributeError(f"module {package!r} has no attribute {name!r}")
+        mod, _, attr = mod.partition(":")
+        value = getattr(importlib.import_module(f"jaxwalk.{mod}"), attr or name)
+        setattr(namespace, name, value)  # later lookups skip this function
+        return value
+
+    def __dir__():
+        return sorted(set(vars(namespace)) | set(where))
+
+    return __getattr__, __dir__

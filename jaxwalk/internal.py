@@ -1,0 +1,84 @@
+"""The building blocks beneath the public API, in one namespace.
+
+`jaxwalk` itself holds what users need; this module gathers the pieces below
+it that extensions (a new walker, a new strategy) and the package's own tests
+build on: the contact kinematics, the strategies' phase codes and event logic,
+the step map's helpers, the config's tables. Unlike the public names, these may
+change between versions; unlike the underscore modules they come from, their
+home here does not move when the package's files do.
+
+`import jaxwalk.internal as jwi` imports nothing heavy: each name is loaded on
+first use.
+"""
+
+from __future__ import annotations
+
+from ._lazy import attach
+
+# name -> the module that defines it
+_WHERE = {
+    # set-up
+    "share_programs_across_devices": "_setup",
+    "use_cpu_compiler_options": "_setup",
+    "use_cpu_threads": "_setup",
+    # physics
+    "Kinematics": "_physics._dynamics",
+    "actuator_angles": "_physics._dynamics",
+    "actuator_torques": "_physics._dynamics",
+    "contact_state": "_physics._dynamics",
+    "foot_max": "_physics._dynamics",
+    "stop_elastic": "_physics._dynamics",
+    "stop_state": "_physics._dynamics",
+    "materialize": "_physics._linalg",
+    # simulation
+    "powers": "_sim._energy",
+    "source_names": "_sim._energy",
+    "Unrolled": "_sim._solvers",
+    "DSLF": "_sim._strategies",
+    "DSRF": "_sim._strategies",
+    "LFS": "_sim._strategies",
+    "RFS": "_sim._strategies",
+    "Events": "_sim._strategies",
+    "StepInfo": "_sim._strategies",
+    "cycle_stats": "_sim._strategies",
+    "footfall_lead": "_sim._strategies",
+    "footfall_phase": "_sim._strategies",
+    "initial_switches": "_sim._strategies",
+    "periodicity_test": "_sim._strategies",
+    "KneeLock": "_sim._actuation",
+    "observe": "_sim._rollout",
+    # walkers
+    "CONTACT_PARAMS": "walkers._base",
+    "GROUND_PARAMS": "walkers._base",
+    "contact_law": "walkers._base",
+    "ground": "walkers._base",
+    "lock_equilibrium": "walkers._kneed",
+    "COMPASS_CASES": "walkers._compass:CASES",  # the study's Table III
+    # configs
+    "OPTION_FIELDS": "_config",
+    "OPTION_KEYS": "_config",
+    "config_from_dict": "_config",
+    "parse_grid": "_config",
+    "read_toml": "_config",
+    # studies
+    "grid_states": "_studies._cellmap",
+    "run_cells": "_studies._cellmap",
+    "stderr_progress": "_studies._cellmap",
+    "block_models": "_studies._robustness",
+    "stone_holds": "_studies._robustness",
+    "FixedPoints": "_studies._stepmap",
+    "Gait": "_studies._stepmap",
+    "cellmap_fixed_points": "_studies._stepmap",
+    "mirror_permutation": "_studies._stepmap",
+    "newton_settled": "_studies._stepmap",
+    "step_options": "_studies._stepmap",
+    "walk_to_gait": "_studies._stepmap",
+    "length_exponent": "_studies._sweep",
+    "sweep_points": "_studies._sweep",
+    # the command line's text
+    "print_branch": "_cli._text",
+}
+
+__all__ = sorted(_WHERE)
+
+__getattr__, __dir__ = attach(__name__, _WHERE)
