@@ -19,6 +19,9 @@ or a results folder (see [`load_cellmap`][]).
 
 Colours are the same in every picture: left blue, right red; outcomes and gaits
 as `OUTCOME_COLOURS` and `GAIT_COLOURS`. The same input gives the same file.
+
+Importing the module loads neither JAX nor matplotlib: each function imports what
+it needs where it runs.
 """
 
 from __future__ import annotations

@@ -1,5 +1,6 @@
 """The commands: each reads its arguments, runs the library and prints or writes
-the results."""
+the results. Each imports JAX and the library's numerics where it runs, so that
+`jaxwalk --help`, `jaxwalk keys` and a wrong argument answer before JAX loads."""
 
 from __future__ import annotations
 
@@ -22,7 +23,6 @@ def log(msg: str) -> None:
 
 def cmd_simulate(args) -> int:
     import jax
-    import numpy as np
 
     from .._sim._rollout import compile_simulate
 

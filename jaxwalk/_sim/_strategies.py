@@ -35,6 +35,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
+from .._physics._dynamics import contact_state, foot_max
 from ._options import STATIC_OPTIONS, TRACED_OPTIONS
 from ._options import RolloutOptions as RolloutOptions
 
@@ -309,8 +310,6 @@ def _depth_root(model, step, lead, t_lin, iterations: int = 4):
     time derivative by forward-mode autodiff), kept inside the step. Derivatives
     of the result with respect to the state are those of the root (the implicit
     function), to the convergence of the iteration."""
-    from .._physics._dynamics import contact_state, foot_max
-
     n = model.structure.n_q
 
     def depth(t):

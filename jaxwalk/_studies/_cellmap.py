@@ -37,7 +37,16 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import _io
-from .._config import CELLMAP_KEYS, Axis, Config, ConfigError, parse_grid
+from .._config import (
+    CELLMAP_KEYS,
+    Axis,
+    Config,
+    ConfigError,
+    apply_overrides,
+    config_from_dict,
+    parse_grid,
+)
+from .._runs import _distributed
 from .._sim._batch import BlockRunner, round_block
 from .._sim._rollout import finalize, running
 from .._sim._strategies import (
@@ -51,6 +60,7 @@ from .._sim._strategies import (
     RolloutOptions,
     footfall_phase,
 )
+from ..walkers import WALKERS
 from ._record import Record
 from ._stepmap import mirror_permutation
 
@@ -377,8 +387,6 @@ class RunChunks(Chunks):
     stand-in cell when it owns none)."""
 
     def __init__(self, run, mine, ran, n, resume, log=None):
-        from .._runs import _distributed
-
         self.run, self.n, self.resume = run, n, resume
         self.mine, self.ran = np.asarray(mine, np.int64), np.asarray(ran, np.int64)
         self.dist = _distributed
@@ -547,7 +555,6 @@ class CellMapResult(Record):
         except ImportError:
             raise ImportError("CellMapResult.to_xarray needs xarray: pip install "
                               "'jaxwalk[xarray]'") from None
-        from ..walkers import WALKERS
 
         spec = WALKERS[self.walker].initial if self.walker in WALKERS else {}
         dims = list(self.axes)
@@ -686,8 +693,6 @@ def load_result(src: str, overrides=()):
     """(config, arrays, summary) of a `jaxwalk cellmap` results folder (or its
     `results.npz`): the config it ran (with `overrides`), the per-cell arrays (flat,
     C order of the grid) and `summary.json`; a ConfigError when it is not one."""
-    from .._config import apply_overrides, config_from_dict
-
     meta, arrays, summary = read_result_files(src)
     if not meta.get("config"):
         raise ConfigError(f"{src}: not a cell map result of this jaxwalk version")
@@ -724,8 +729,6 @@ def cellmap(cfg: Config, *, first=False, progress=None, run=None, resume=False,
 
     **Returns:** a [`CellMapResult`][].
     """
-    from .._runs import _distributed
-
     axes = parse_grid(cfg)
     opts_cm = cfg.extra.get("cellmap") or {k: p.default for k, p in CELLMAP_KEYS.items()}
     pts, ys = grid_states(cfg, axes)

@@ -40,19 +40,18 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .. import _io
 from .._config import ConfigError, check_values, resolve_param
 from .._sim._rollout import simulate
 from .._sim._strategies import DSLF, OUTCOME_NAMES, PERIODIC
 from ._record import Record
 from ._stepmap import (
-    NOISE_MAX,
+    first_fixed_point,
     footfall_mode_only,
     left_footfall,
     map_multipliers,
     multiplier_pairs,
     newton_correct,
-    no_convergence,
-    noisy_tolerance,
     parametric_map,
     step_options,
     unstable_count,
@@ -82,8 +81,6 @@ class Branch(Record):
         after it; the study's scheme has no multipliers: empty cells) and
         `stem.json` (the whole result), each whole or not at all; returns the
         paths (the picture is `jaxwalk.plots.branch`'s)."""
-        from .. import _io
-
         _io.write_csv(stem + ".csv",
                       [self.param if c == "param" else c for c in COLUMNS],
                       branch_table(self))
@@ -326,19 +323,14 @@ def arclength_continuation(cfg, name: str, to: float, *, ds: float = 0.1,
     step_map = parametric_map(cfg, [target.key], [target.start],
                               [target.to - target.start], opts)
 
-    span = target.to - target.start
-    last = {"residual": math.nan, "best": math.inf}
+    last = {"residual": math.nan, "best": math.inf, "tol": tol}
 
     def correct(zp, t):
-        return newton_correct(step_map, zp, t, tol, newton_max, last)
+        return newton_correct(step_map, zp, t, last["tol"], newton_max, last)
 
     e_w = np.eye(y.size)[-1]  # y has n + 1 entries: (x, u); z = (u, w) the same
-    first = correct(np.concatenate([y[1:], [0.0]]), e_w)
-    if first is None and last["best"] < NOISE_MAX:
-        tol = noisy_tolerance(cfg, last["best"], progress)
-        first = correct(np.concatenate([y[1:], [0.0]]), e_w)
-    if first is None:
-        raise ConfigError(no_convergence(cfg, last["residual"], tol))
+    z0 = np.concatenate([y[1:], [0.0]])
+    sol = first_fixed_point(cfg, lambda: correct(z0, e_w), last, progress)
     points, events = [], []
 
     def record(sol, event):
@@ -352,50 +344,63 @@ def arclength_continuation(cfg, name: str, to: float, *, ds: float = 0.1,
                      + (f"  <- {event}" if event else ""))
         return map_multipliers(sol.jac[:, :-1])
 
-    sol = first
     m_prev = record(sol, None)
     t = _null(sol.jac)
-    end, reached = "the most points (max_points) before the target", False
+    end = "the most points (max_points) before the target"
     while len(points) < max_points:
-        z = sol.z
-        new = correct(z + ds * t, t)
+        new, failed = _predict_correct(correct, sol.z, t, ds, e_w)
         if new is None:
             ds *= 0.5
             if ds < ds_min:
-                end = "the corrector failed at the smallest step"
+                end = f"the corrector failed {failed}"
                 break
             continue
         t_new = _null(new.jac, t)
-        w0, w1 = z[-1], new.z[-1]
-        if w1 >= 1.0:  # past the target: correct at w = 1 exactly
-            zl = z + (1.0 - w0) / (w1 - w0) * (new.z - z)
-            zl[-1] = 1.0
-            final = correct(zl, e_w)
-            if final is None:
-                ds *= 0.5
-                if ds < ds_min:
-                    end = "the corrector failed at the target"
-                    break
-                continue
-            new = final
         m_prev = record(new, _event(t, t_new, new.z[-1], map_multipliers(new.jac[:, :-1]),
                                     m_prev))
         sol, t = new, t_new
-        if new.z[-1] >= 1.0:
-            end, reached = "reached the target", True
-            break
-        if new.z[-1] < 0.0 and t[-1] < 0:
-            end = "the branch turned back past its start"
-            break
-        if not _valid(target, target.start + span * new.z[-1]):
-            end = "the branch left the parameter's physical range"
+        stop = _branch_end(target, new.z[-1], t)
+        if stop:
+            end = stop
             break
         if new.iterations <= 2:
             ds = min(1.5 * ds, ds_max)
+    reached = end == _REACHED
     return ArclengthBranch(walker=cfg.walker.name, method="arclength",
                            param=target.name, start=target.start, to=target.to,
                            points=points, reached=reached, end=end, events=events,
-                           tol=tol)
+                           tol=last["tol"])
+
+
+def _predict_correct(correct, z, t, ds: float, e_w):
+    """One predictor-corrector step from `z` along the tangent `t`, landed on w = 1
+    exactly where it passes the target: (the Correction, None), or (None, where the
+    corrector failed)."""
+    new = correct(z + ds * t, t)
+    if new is None:
+        return None, "at the smallest step"
+    w0, w1 = z[-1], new.z[-1]
+    if w1 < 1.0:
+        return new, None
+    zl = z + (1.0 - w0) / (w1 - w0) * (new.z - z)  # past the target: correct at w = 1
+    zl[-1] = 1.0
+    final = correct(zl, e_w)
+    return final, (None if final is not None else "at the target")
+
+
+_REACHED = "reached the target"
+
+
+def _branch_end(target, w: float, t) -> str | None:
+    """Why the branch ends at the point of scaled parameter `w` and tangent `t`, or
+    None where it goes on."""
+    if w >= 1.0:
+        return _REACHED
+    if w < 0.0 and t[-1] < 0:
+        return "the branch turned back past its start"
+    if not _valid(target, target.start + (target.to - target.start) * w):
+        return "the branch left the parameter's physical range"
+    return None
 
 
 def branch_table(result) -> list[list]:

@@ -36,16 +36,17 @@ import time
 
 import numpy as np
 
+from .. import _io
 from .._config import ConfigError, check_values, resolve_param
 from ._continuation import sensitivity, study_walk
 from ._record import Record
 from ._stepmap import (
     NOISE_MAX,
+    first_fixed_point,
     footfall_mode_only,
     map_multipliers,
     multiplier_pairs,
     newton_correct,
-    no_convergence,
     noisy_tolerance,
     parametric_map,
     step_options,
@@ -83,8 +84,6 @@ class DesignResult(Record):
     def save(self, stem: str) -> list[str]:
         """Write `stem.json` (all of it) and `stem.csv` (the path: one row per new
         best point), each whole or not at all; returns the paths."""
-        from .. import _io
-
         names = list(self.path[0]["x"])
         _io.write_csv(stem + ".csv", ["evaluations", *names, "objective", "step_length",
                                       "step_period", "wall_s"],
@@ -316,12 +315,7 @@ def gradient_design(cfg, prob: Problem | None = None, *, tol: float = 1e-10,
                 "grad": grad, "jac": jf}
 
     s = (prob.x0 - prob.lo) / span
-    cur = at(s, y0[1:], prob.x0)
-    if cur is None and state["best"] < NOISE_MAX:
-        state["tol"] = noisy_tolerance(cfg, state["best"], progress)
-        cur = at(s, y0[1:], prob.x0)
-    if cur is None:
-        raise ConfigError(no_convergence(cfg, state["residual"], state["tol"]))
+    cur = first_fixed_point(cfg, lambda: at(s, y0[1:], prob.x0), state, progress)
     path = [_entry(prob, cur["x"], cur["f"], float(cur["g"][0]), float(cur["g"][1]),
                    state["evaluations"], t0)]
 

@@ -40,7 +40,13 @@ from .._config import ConfigError
 from .._physics._dynamics import Gates
 from .._sim._energy import n_inputs, source_names, stored_energy, with_energy
 from .._sim._rollout import simulate
-from .._sim._strategies import OUTCOME_NAMES, PHASE_NAMES, footfall_lead, footfall_phase
+from .._sim._strategies import (
+    OUTCOME_NAMES,
+    PHASE_NAMES,
+    REASON_NAMES,
+    footfall_lead,
+    footfall_phase,
+)
 from ._record import Record
 from ._stepmap import map_stats, walk_to_gait
 
@@ -217,8 +223,6 @@ def _num(x):
 
 def result_summary(cfg, res) -> dict:
     """The JSON-ready summary of one rollout (see `jaxwalk simulate --json`)."""
-    from .._sim._strategies import REASON_NAMES
-
     n = int(res.n_steps)
     steps = [
         {

@@ -154,13 +154,7 @@ def robustness(cfg, *, resolution: float = 1e-3, per_round: int = 16,
         raise ConfigError(f"resolution = {resolution}: must be > 0")
     if per_round < 3:
         raise ConfigError(f"per_round = {per_round}: must be >= 3")
-    if section is None:
-        g = walk_to_gait(cfg, "robustness needs one")
-        y_s, phase0, lead, length, period = (g.section_state, g.phase, g.lead,
-                                             g.step_length, g.step_period)
-    else:
-        y_s, length, period = section
-        y_s, phase0, lead = np.asarray(y_s, float), footfall_phase(0), 0
+    y_s, phase0, lead, length, period = _start(cfg, section)
     model = cfg.model()
     st = model.structure
     n = st.n_q
@@ -203,15 +197,31 @@ def robustness(cfg, *, resolution: float = 1e-3, per_round: int = 16,
         fx = footfall_x(model, ys, leads, steps)
         if block == "stone":
             _check_stone(cfg, name, hs, fx, x0, x1, x_f)
-        means = [[None if np.all(np.isnan(f[k])) else float(np.nanmean(f[k]))
-                  for k in (1, 2)] for f in fx]
-        out.setdefault("footfalls", {})[name] = means + [[None, None]] * (2 - len(means))
+        out.setdefault("footfalls", {})[name] = _footfall_means(fx)
     return RobustnessResult(
         step_up=out["step_up"], step_down=out["step_down"], leg_length=leg,
         resolution=resolution, step_up_fraction=out["step_up"] / leg,
         step_down_fraction=out["step_down"] / leg, brackets=out["brackets"],
         steps_after=steps_after, block=block, block_span=[x0, x1],
         foot_x=x_f, footfalls=out["footfalls"])
+
+
+def _start(cfg, section):
+    """(section state, phase, lead foot, step length, step period) of the gait the
+    study tests: the config's, or the given `section` (a left footfall)."""
+    if section is None:
+        g = walk_to_gait(cfg, "robustness needs one")
+        return g.section_state, g.phase, g.lead, g.step_length, g.step_period
+    y_s, length, period = section
+    return np.asarray(y_s, float), footfall_phase(0), 0, length, period
+
+
+def _footfall_means(fx) -> list:
+    """The landing foot's mean x at the first two footfalls (None where a rollout
+    made none) of each rollout at the bracket's ends, padded to two rollouts."""
+    means = [[None if np.all(np.isnan(f[k])) else float(np.nanmean(f[k]))
+              for k in (1, 2)] for f in fx]
+    return means + [[None, None]] * (2 - len(means))
 
 
 def _bisect(survives, name: str, limit: float, per_round: int, resolution: float,

@@ -55,9 +55,17 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._config import ConfigError
 from .._io import LOG
-from .._sim._rollout import rollout
-from .._sim._strategies import DSLF, RolloutOptions, cycle_stats
+from .._sim._rollout import rollout, simulate
+from .._sim._strategies import (
+    DSLF,
+    OUTCOME_NAMES,
+    PERIODIC,
+    RolloutOptions,
+    cycle_stats,
+    footfall_phase,
+)
 from ._record import Record
 
 
@@ -129,8 +137,6 @@ def map_stats(res, k: int):
 def footfall_mode_only(opts: RolloutOptions, what: str):
     """A ConfigError for a study that works on the one-footfall step map when the
     config's periodicity is per cycle."""
-    from .._config import ConfigError
-
     if opts.per != "footfall":
         raise ConfigError(f"periodicity.per = {opts.per!r}: {what} works on the step "
                           "map of one footfall; set periodicity.per = \"footfall\" "
@@ -302,8 +308,6 @@ class Gait:
 
     @property
     def phase(self) -> int:
-        from .._sim._strategies import footfall_phase
-
         return footfall_phase(self.lead)
 
     @property
@@ -323,10 +327,6 @@ class Gait:
 def walk_to_gait(cfg, needed_for: str) -> Gait:
     """The config's initial state walked into its gait (a [`Gait`][]); a
     ConfigError saying what it was `needed_for` when it reaches none."""
-    from .._config import ConfigError
-    from .._sim._rollout import simulate
-    from .._sim._strategies import OUTCOME_NAMES, PERIODIC
-
     model = cfg.model()
     walk = jax.device_get(simulate(model, cfg.initial_state(), cfg.options))
     if int(walk.outcome) != PERIODIC:
@@ -353,8 +353,6 @@ def config_fixed_point(cfg, *, iterations: int = 6, progress=None) -> FixedPoint
     from its last two footfalls (one mirrored) by Newton's method and report it (a
     [`FixedPoint`][jaxwalk.FixedPoint]). Per cycle (`periodicity.per`), the stride
     map from the last two left footfalls, and the step figures are the cycle's."""
-    from .._sim._rollout import simulate
-
     gait = walk_to_gait(cfg, "refine a state that reaches a gait")
     model, walk, n = gait.model, gait.walk, gait.n
     opts = step_options(cfg.options, gait.step_period)
@@ -402,10 +400,6 @@ def cellmap_fixed_points(cfg, arrays: dict, *, iterations: int = 6,
     [`FixedPoints`][jaxwalk._studies._stepmap.FixedPoints]. Per cycle
     (`periodicity.per`) the stride map's fixed points, a gait and its mirror
     image merged, and the step figures are the cycle's."""
-    from .._config import ConfigError
-    from .._sim._rollout import simulate
-    from .._sim._strategies import PERIODIC
-
     model = cfg.model()
     perm = mirror_permutation(model.structure)
     cells = np.flatnonzero(arrays["outcome"] == PERIODIC)
@@ -535,6 +529,20 @@ def no_convergence(cfg, residual: float, tol: float) -> str:
             "needed); the map is smooth only to the integration tolerance: tighten "
             f"integrate.rtol and integrate.atol (now {cfg.options.rtol:g}, "
             f"{cfg.options.atol:g})")
+
+
+def first_fixed_point(cfg, solve, seen: dict, progress=None):
+    """A study's first Newton solve, `solve()` (reading its tolerance from
+    `seen["tol"]`), with one retry at the map's noise floor ([`noisy_tolerance`][],
+    stored in `seen["tol"]`) where it fails with its smallest residual below
+    `NOISE_MAX`. Returns the solve's result; a ConfigError where none is found."""
+    sol = solve()
+    if sol is None and seen["best"] < NOISE_MAX:
+        seen["tol"] = noisy_tolerance(cfg, seen["best"], progress)
+        sol = solve()
+    if sol is None:
+        raise ConfigError(no_convergence(cfg, seen["residual"], seen["tol"]))
+    return sol
 
 
 def map_multipliers(jf_u):

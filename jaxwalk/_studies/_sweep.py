@@ -25,11 +25,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .. import _io
 from .._config import ConfigError, apply_overrides, config_from_dict, resolve_param
+from .._runs import _distributed
 from .._sim._rollout import simulate
 from .._sim._strategies import OUTCOME_NAMES, PERIODIC
+from ._design import design_problem, gradient_design
 from ._record import Record
 from ._report import step_report
+from ._robustness import robustness
 from ._stepmap import left_footfall
 
 COLUMNS = ("value", "outcome", "steps", "speed", "step_length", "step_period", "mcot",
@@ -69,8 +73,6 @@ class SweepResult(Record):
     def save(self, stem: str) -> list[str]:
         """Write `stem.csv` (one row per value) and `stem.json`, each whole or not at
         all; returns the paths (the picture is `jaxwalk.plots.sweep`'s)."""
-        from .. import _io
-
         columns = list(self.columns or COLUMNS)
         extra = []
         for p in self.points:
@@ -104,13 +106,11 @@ def sweep_points(cfg):
             raise ConfigError(f"sweep.follow: {full} is the swept parameter itself")
         follow[f"{s2}.{k2}"] = float(offset)
     if sw.get("redesign"):
-        from ._design import design_problem
 
         prob = design_problem(cfg)  # the [optimize] section, checked
         if full in prob.names:
             raise ConfigError(f"sweep.param = {full}: also an optimize variable; sweep "
                               "a parameter the design does not set")
-    from .._runs import _distributed
 
     if _distributed.process_count() > 1 and start != "config":
         raise ConfigError(f"sweep.start = {start!r} chains each value to the gaits solved "
@@ -151,12 +151,9 @@ def sweep(cfg, *, progress=None, run=None, resume=False) -> SweepResult:
     checkpointed; with `resume` the values finished before are taken from there.
     In a multi-process run the values are dealt out over the processes (only with
     `start = "config"`: the other starts chain each value to those before it)."""
-    from .._runs import _distributed
-
     name, values, start, cfgs = sweep_points(cfg)
     sw_redesign = bool(cfg.extra.get("sweep", {}).get("redesign"))
     if sw_redesign:
-        from ._design import design_problem
 
         design_names = list(design_problem(cfg).names)
     me, procs = _distributed.process_index(), _distributed.process_count()
@@ -218,8 +215,6 @@ def _point_message(pt: dict, design_names) -> str:
 def _gather(done: dict, mine, n: int, procs: int) -> list:
     """Every value's point in order: this process's (`done`, the values `mine`),
     and in a multi-process run the others' too (an exchange across processes)."""
-    from .._runs import _distributed
-
     if procs == 1:
         return [done[k][0] for k in range(n)]
     shares = _distributed.exchange({str(k): done[k][0] for k in mine})
@@ -269,9 +264,6 @@ def _design_point(cfg, c, v, origin, progress=None):
     by the gradient method from the design `origin` (another value's optimum;
     None: the config's design), its gait's report and step-height limits;
     (point dict, the optimum's design vector or None)."""
-    from ._design import design_problem, gradient_design
-    from ._robustness import robustness
-
     prob = design_problem(c)
     if origin is not None:
         c = point_config(c, dict(zip(prob.names, map(float, origin))))
