@@ -785,6 +785,7 @@ def sweep(result: dict, out: str) -> str:
     numeric = all(isinstance(p["value"], int | float) for p in pts)
     xs = [p["value"] for p in pts] if numeric else list(range(len(pts)))
     xg = [x for x, p in zip(xs, pts) if p["outcome"] == "periodic"]
+
     def no_gait(ax):  # the values without a gait, marked on the value axis
         for x, p in zip(xs, pts):
             if p["outcome"] != "periodic":

@@ -59,6 +59,7 @@ def footfall_lead(phase_name: str) -> int:
         raise ValueError(f"section phase {phase_name!r}: must be one of {', '.join(leads)}")
     return leads[phase_name]
 
+
 # Outcome codes.
 WALKING, PERIODIC, FELL, TIMEOUT, DIVERGED = 0, 1, 2, 3, 4
 OUTCOME_NAMES = ("walking", "periodic", "fell", "timeout", "diverged")

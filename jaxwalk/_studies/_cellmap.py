@@ -540,7 +540,6 @@ class CellMapResult(Record):
         )
         _io.write_json(os.path.join(folder, SUMMARY_JSON), self.summary())
 
-
     def to_xarray(self):
         """The map as an `xarray.Dataset` (needs the `xarray` extra: `pip install
         "jaxwalk[xarray]"`): the grid axes as coordinates (with their units), one
