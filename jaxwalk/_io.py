@@ -81,6 +81,14 @@ def write_csv(path: str, header, rows) -> None:
             f.write(buf.getvalue())
 
 
+def write_table_and_json(stem: str, header, rows, doc) -> list[str]:
+    """A study's files: `stem.csv` (the table `header`, `rows`) and `stem.json`
+    (the whole result `doc`), each whole or not at all; returns their paths."""
+    write_csv(stem + ".csv", header, rows)
+    write_json(stem + ".json", doc)
+    return [stem + ".csv", stem + ".json"]
+
+
 def write_npz(path: str, arrays: dict, meta: dict | None = None) -> None:
     """Write arrays (and a JSON `meta` string) as .npz, atomically."""
     data = {k: np.asarray(v) for k, v in arrays.items()}

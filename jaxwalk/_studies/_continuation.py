@@ -81,11 +81,9 @@ class Branch(Record):
         after it; the study's scheme has no multipliers: empty cells) and
         `stem.json` (the whole result), each whole or not at all; returns the
         paths (the picture is `jaxwalk.plots.branch`'s)."""
-        _io.write_csv(stem + ".csv",
-                      [self.param if c == "param" else c for c in COLUMNS],
-                      branch_table(self))
-        _io.write_json(stem + ".json", self)
-        return [stem + ".csv", stem + ".json"]
+        return _io.write_table_and_json(
+            stem, [self.param if c == "param" else c for c in COLUMNS],
+            branch_table(self), self)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

@@ -85,13 +85,11 @@ class DesignResult(Record):
         """Write `stem.json` (all of it) and `stem.csv` (the path: one row per new
         best point), each whole or not at all; returns the paths."""
         names = list(self.path[0]["x"])
-        _io.write_csv(stem + ".csv", ["evaluations", *names, "objective", "step_length",
-                                      "step_period", "wall_s"],
-                      [[p["evaluations"], *p["x"].values(), p["objective"],
-                        p["step_length"], p["step_period"], p["wall_s"]]
-                       for p in self.path])
-        _io.write_json(stem + ".json", self)
-        return [stem + ".csv", stem + ".json"]
+        return _io.write_table_and_json(
+            stem, ["evaluations", *names, "objective", "step_length", "step_period",
+                   "wall_s"],
+            [[p["evaluations"], *p["x"].values(), p["objective"], p["step_length"],
+              p["step_period"], p["wall_s"]] for p in self.path], self)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

@@ -77,10 +77,9 @@ class SweepResult(Record):
         extra = []
         for p in self.points:
             extra += [k for k in p if k not in columns and k not in extra]
-        _io.write_csv(stem + ".csv", [self.param, *columns[1:], *extra],
-                      [[p.get(k) for k in (*columns, *extra)] for p in self.points])
-        _io.write_json(stem + ".json", self)
-        return [stem + ".csv", stem + ".json"]
+        return _io.write_table_and_json(
+            stem, [self.param, *columns[1:], *extra],
+            [[p.get(k) for k in (*columns, *extra)] for p in self.points], self)
 
 
 def sweep_points(cfg):
