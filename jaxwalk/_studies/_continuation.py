@@ -276,10 +276,10 @@ def _crossing(m) -> str:
     return "fold" if z.real > 0 else "period doubling"
 
 
-def _branch_point(target, sol, event) -> dict:
-    """A point of the branch's result from a corrector solution."""
-    z, jac, metrics, res = sol.z, sol.jac, sol.g, sol.residual
-    m = map_multipliers(jac[:, :-1])
+def _branch_point(target, sol, event, m) -> dict:
+    """A point of the branch's result from a corrector solution and its
+    multipliers `m`."""
+    z, metrics, res = sol.z, sol.g, sol.residual
     lam = target.start + (target.to - target.start) * z[-1]
     return {"param": float(lam), "speed": float(metrics[0]),
             "step_length": float(metrics[1]), "step_period": float(metrics[2]),
@@ -331,8 +331,8 @@ def arclength_continuation(cfg, name: str, to: float, *, ds: float = 0.1,
     sol = first_fixed_point(cfg, lambda: correct(z0, e_w), last, progress)
     points, events = [], []
 
-    def record(sol, event):
-        pt = _branch_point(target, sol, event)
+    def record(sol, event, m):
+        pt = _branch_point(target, sol, event, m)
         points.append(pt)
         if event:
             events.append({"param": pt["param"], "kind": event})
@@ -340,9 +340,9 @@ def arclength_continuation(cfg, name: str, to: float, *, ds: float = 0.1,
             progress(f"point {len(points)}: {target.name} = {pt['param']:.6g}, speed "
                      f"{pt['speed']:.4f} m/s, max |multiplier| {pt['max_modulus']:.3f}"
                      + (f"  <- {event}" if event else ""))
-        return map_multipliers(sol.jac[:, :-1])
+        return m
 
-    m_prev = record(sol, None)
+    m_prev = record(sol, None, map_multipliers(sol.jac[:, :-1]))
     t = _null(sol.jac)
     end = "the most points (max_points) before the target"
     while len(points) < max_points:
@@ -354,8 +354,8 @@ def arclength_continuation(cfg, name: str, to: float, *, ds: float = 0.1,
                 break
             continue
         t_new = _null(new.jac, t)
-        m_prev = record(new, _event(t, t_new, new.z[-1], map_multipliers(new.jac[:, :-1]),
-                                    m_prev))
+        m = map_multipliers(new.jac[:, :-1])
+        m_prev = record(new, _event(t, t_new, new.z[-1], m, m_prev), m)
         sol, t = new, t_new
         stop = _branch_end(target, new.z[-1], t)
         if stop:
