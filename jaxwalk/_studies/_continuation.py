@@ -373,14 +373,19 @@ def arclength_continuation(cfg, name: str, to: float, *, ds: float = 0.1,
 def _predict_correct(correct, z, t, ds: float, e_w):
     """One predictor-corrector step from `z` along the tangent `t`, landed on w = 1
     exactly where it passes the target: (the Correction, None), or (None, where the
-    corrector failed)."""
-    new = correct(z + ds * t, t)
-    if new is None:
-        return None, "at the smallest step"
-    w0, w1 = z[-1], new.z[-1]
-    if w1 < 1.0:
-        return new, None
-    zl = z + (1.0 - w0) / (w1 - w0) * (new.z - z)  # past the target: correct at w = 1
+    corrector failed). A prediction past the target is cut back along the tangent
+    to w = 1 and corrected there (no corrector solve past the target); a
+    corrected point past it, to the secant's crossing of w = 1."""
+    zp = z + ds * t
+    w0 = z[-1]
+    if zp[-1] < 1.0:
+        new = correct(zp, t)
+        if new is None:
+            return None, "at the smallest step"
+        if new.z[-1] < 1.0:
+            return new, None
+        zp = new.z  # the corrector crossed the target: land on the secant
+    zl = z + (1.0 - w0) / (zp[-1] - w0) * (zp - z)
     zl[-1] = 1.0
     final = correct(zl, e_w)
     return final, (None if final is not None else "at the target")
