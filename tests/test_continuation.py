@@ -54,7 +54,9 @@ def test_study_scheme_declares_a_failure(branch):
     cfg, _ = branch
     # A passive walker cannot walk on level ground: the walk to 0 deg stops at
     # the first point whose rollout is not periodic, and the target has no gait.
-    s = jw.study_continuation(cfg, "slope_deg", 0.0, sensitivity_value=1.0)
+    # d = 0.5 * 2.05 = 1.025: two points, 1.025 deg (periodic) and 0 deg.
+    s = jw.study_continuation(cfg, "slope_deg", 0.0, sensitivity_value=0.5)
+    assert len(s["points"]) == 2 and s["points"][0]["outcome"] == "periodic"
     assert not s["reached"] and s["failed_at"] is not None
     outcomes = [p["outcome"] for p in s["points"]]
     assert outcomes[-1] != "periodic" and set(outcomes[:-1]) <= {"periodic"}

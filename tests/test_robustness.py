@@ -10,7 +10,7 @@ import pytest
 
 import jaxwalk as jw
 from jaxwalk import main
-from jaxwalk.internal import block_models, walk_to_gait
+from jaxwalk.internal import Gait, block_models
 
 
 def _landing_x(model, y, lead):
@@ -25,9 +25,11 @@ def _landing_x(model, y, lead):
     return np.asarray(info.x)[np.asarray(st.contact_feet) == lead]
 
 
-# brackets of 4 mm: the same program as any resolution, fewer rounds
-@pytest.mark.parametrize("block,resolution", [("stone", 4e-3), ("plateau", 4e-3)])
-def test_brackets_hold_and_json(capsys, block, resolution):
+# The same program serves any resolution. Brackets of 4 mm on the stone: two
+# rounds each way (the first round's 8 heights are 17.8 mm apart); 20 mm on the
+# plateau: one round.
+@pytest.mark.parametrize("block,resolution", [("stone", 4e-3), ("plateau", 2e-2)])
+def test_brackets_hold_and_json(capsys, compass_cfg, compass_walk, block, resolution):
     assert main(["robustness", "configs/compass.toml", "--json", "--resolution",
                  str(resolution), "--per-round", "8", "--block", block]) == 0
     r = json.loads(capsys.readouterr().out)
@@ -38,8 +40,8 @@ def test_brackets_hold_and_json(capsys, block, resolution):
     # Reference: one rollout per height, built from a config with the block set
     # by --set-style overrides (not the batched program): survival at the lower
     # end of each bracket, a fall (or no completed steps) at the upper end.
-    cfg = jw.load_config("configs/compass.toml")
-    g = walk_to_gait(cfg, "the reference")
+    cfg = compass_cfg
+    g = Gait(cfg.model(), compass_walk)  # the config's walk into its gait
     y_s, phase0, lead, length, period = (g.section_state, g.phase, g.lead, g.step_length,
                                          g.step_period)
     model = cfg.model()
@@ -80,10 +82,10 @@ def test_brackets_hold_and_json(capsys, block, resolution):
                                            rtol=1e-9)
 
 
-def test_zero_height_stone_leaves_the_gait_unchanged():
+def test_zero_height_stone_leaves_the_gait_unchanged(compass_cfg, compass_walk):
     # A stone of zero height is flat ground: every footfall the same to round-off.
-    cfg = jw.load_config("configs/compass.toml")
-    g = walk_to_gait(cfg, "the reference")
+    cfg = compass_cfg
+    g = Gait(cfg.model(), compass_walk)  # the config's walk into its gait
     y_s, phase0, lead, length, period = (g.section_state, g.phase, g.lead, g.step_length,
                                          g.step_period)
     x_f = float(_landing_x(cfg.model(), y_s, lead).mean())
