@@ -2,9 +2,10 @@
 equals a 1-process one; a run killed with SIGKILL resumes to the same results bit
 for bit; a changed config is refused; a process that dies ends the others.
 
-The runs are real `python -m jaxwalk` processes. They share one persistent
-compilation cache (in the test's temporary folder), so that only the first of
-them compiles. The grid is small (32 compass cells, the last decided at about
+The runs are real `python -m jaxwalk` processes, against a reference mapped
+in the test process itself (on its two CPU devices: the same results bit for
+bit, whatever the devices). They load the programs that run compiled from the
+test session's persistent compilation cache instead of compiling their own. The grid is small (32 compass cells, the last decided at about
 7 s simulated) so that each run takes seconds. Its first cell is the config's
 initial state, which lies on the stable gait: it is periodic on any machine,
 whatever the cells at basin boundaries do there (XLA compiles for the host's
@@ -27,8 +28,9 @@ from jaxwalk import main
 
 CONFIG = "configs/compass.toml"
 # Blocks of 16 cells: the 16 cells of each of two processes make one block, as the
-# 32 of one process make two, so every run here calls the programs the first one
-# compiled (and loads them from the shared cache instead of compiling its own).
+# 32 of one process make two (one on each of its devices in the reference), so
+# every run here calls the programs the reference compiled (and loads them from
+# the shared cache instead of compiling its own).
 GRID = ["--set", "grid.theta_h={lo=0.51049, hi=0.7, count=2}",
         "--set", "grid.omega_right_leg={lo=-2.30649, hi=-0.5, count=4}",
         "--set", "grid.omega_left_leg={lo=-1.99915, hi=1.0, count=4}",
@@ -47,11 +49,10 @@ def _port():
 
 
 @pytest.fixture(scope="module")
-def env(tmp_path_factory):
+def env():
     e = dict(os.environ)
-    e.update(JAXWALK_CPU_DEVICES="1", JAXWALK_STALL_TIMEOUT="10", JAXWALK_JOIN_TIMEOUT="120",
-             JAXWALK_CACHE_DIR=str(tmp_path_factory.mktemp("jit-cache")))
-    return e
+    e.update(JAXWALK_CPU_DEVICES="1", JAXWALK_STALL_TIMEOUT="10", JAXWALK_JOIN_TIMEOUT="120")
+    return e  # and the session's JAXWALK_CACHE_DIR (tests/conftest.py)
 
 
 def _start(args, env, log):
@@ -72,11 +73,11 @@ def _same(a, b):
 
 
 @pytest.fixture(scope="module")
-def reference(tmp_path_factory, env):
-    """The grid mapped by one uninterrupted single-process run."""
+def reference(tmp_path_factory):
+    """The grid mapped by one uninterrupted single-process run (this process, two
+    devices: a block of 16 cells on each)."""
     out = str(tmp_path_factory.mktemp("one") / "run")
-    p = _start(["cellmap", CONFIG, *GRID, "--out", out], env, out + ".log")
-    assert p.wait(RUN_S) == 0, open(out + ".log").read()
+    assert main(["cellmap", CONFIG, *GRID, "--out", out]) == 0
     summary = json.load(open(os.path.join(out, "summary.json")))
     assert len(summary["gaits"]) >= 1
     # the grid exercises a gait: its first cell starts on the stable gait
