@@ -107,7 +107,7 @@ def test_two_processes_equal_one(reference, env, tmp_path):
     assert summary["outcomes"] == ref["outcomes"] and summary["gaits"] == ref["gaits"]
 
 
-def test_sigkill_resume_is_bit_identical(reference, env, tmp_path):
+def test_sigkill_resume_is_bit_identical(reference, env, tmp_path, capsys):
     out = str(tmp_path / "killed")
     p = _start(["cellmap", CONFIG, *GRID, "--out", out], env, tmp_path / "k.log")
     part = os.path.join(out, "checkpoint", "part-0.0.npz")  # chunk 2 written
@@ -119,15 +119,15 @@ def test_sigkill_resume_is_bit_identical(reference, env, tmp_path):
     p.send_signal(signal.SIGKILL)
     p.wait(30)
     assert not os.path.exists(os.path.join(out, "results.npz"))
-    # a fresh run may not overwrite the unfinished one
-    q = subprocess.run([sys.executable, "-m", "jaxwalk", "cellmap", CONFIG, *GRID,
-                        "--out", out], env=env, capture_output=True, text=True, timeout=RUN_S)
-    assert q.returncode == 2 and "--resume" in q.stderr and q.stderr.count("\n") == 1
-    # resume from the folder alone (the config comes from the run's record)
-    r = subprocess.run([sys.executable, "-m", "jaxwalk", "cellmap", "--resume", out,
-                        "--no-plot"], env=env, capture_output=True, text=True, timeout=RUN_S)
-    assert r.returncode == 0, r.stderr
-    assert "resuming after chunk" in r.stderr
+    # a fresh run may not overwrite the unfinished one (here, in this process)
+    capsys.readouterr()
+    assert main(["cellmap", CONFIG, *GRID, "--out", out]) == 2
+    err = capsys.readouterr().err
+    assert "--resume" in err and err.count("\n") == 1
+    # resume from the folder alone (the config comes from the run's record), in
+    # this process: two devices carry on what one began
+    assert main(["cellmap", "--resume", out, "--no-plot"]) == 0
+    assert "resuming after chunk" in capsys.readouterr().err
     _same(_arrays(out), _arrays(reference))
     assert json.load(open(os.path.join(out, "run.json")))["status"] == "complete"
     assert not [f for f in os.listdir(out) if f.endswith(".part")]
