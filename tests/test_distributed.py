@@ -5,8 +5,9 @@ for bit; a changed config is refused; a process that dies ends the others.
 The runs are real `python -m jaxwalk` processes, against a reference mapped
 in the test process itself (on its two CPU devices: the same results bit for
 bit, whatever the devices). They load the programs that run compiled from the
-test session's persistent compilation cache instead of compiling their own. The grid is small (32 compass cells, the last decided at about
-7 s simulated) so that each run takes seconds. Its first cell is the config's
+test session's persistent compilation cache instead of compiling their own.
+The grid is small (32 compass cells, the last decided at about 5 s simulated)
+so that each run takes seconds. Its first cell is the config's
 initial state, which lies on the stable gait: it is periodic on any machine,
 whatever the cells at basin boundaries do there (XLA compiles for the host's
 instruction set, so those may decide differently on another CPU; every check
@@ -51,7 +52,8 @@ def _port():
 @pytest.fixture(scope="module")
 def env():
     e = dict(os.environ)
-    e.update(JAXWALK_CPU_DEVICES="1", JAXWALK_STALL_TIMEOUT="10", JAXWALK_JOIN_TIMEOUT="120")
+    e.update(JAXWALK_CPU_DEVICES="1", JAXWALK_STALL_TIMEOUT="10",
+             JAXWALK_JOIN_TIMEOUT="120")
     return e  # and the session's JAXWALK_CACHE_DIR (tests/conftest.py)
 
 

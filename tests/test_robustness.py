@@ -25,6 +25,13 @@ def _landing_x(model, y, lead):
     return np.asarray(info.x)[np.asarray(st.contact_feet) == lead]
 
 
+def _gait(cfg, walk):
+    """(section state, phase, lead, step length, step period) of the config's walk
+    into its gait (the session's `compass_walk`)."""
+    g = Gait(cfg.model(), walk)
+    return g.section_state, g.phase, g.lead, g.step_length, g.step_period
+
+
 # The same program serves any resolution. Brackets of 4 mm on the stone: two
 # rounds each way (the first round's 8 heights are 17.8 mm apart); 20 mm on the
 # plateau: one round.
@@ -41,9 +48,7 @@ def test_brackets_hold_and_json(capsys, compass_cfg, compass_walk, block, resolu
     # by --set-style overrides (not the batched program): survival at the lower
     # end of each bracket, a fall (or no completed steps) at the upper end.
     cfg = compass_cfg
-    g = Gait(cfg.model(), compass_walk)  # the config's walk into its gait
-    y_s, phase0, lead, length, period = (g.section_state, g.phase, g.lead, g.step_length,
-                                         g.step_period)
+    y_s, phase0, lead, length, period = _gait(cfg, compass_walk)
     model = cfg.model()
     x_f = float(_landing_x(model, y_s, lead).mean())
     span = (x_f + 0.5 * length, x_f + (1.5 * length if block == "stone" else 1e3))
@@ -85,9 +90,7 @@ def test_brackets_hold_and_json(capsys, compass_cfg, compass_walk, block, resolu
 def test_zero_height_stone_leaves_the_gait_unchanged(compass_cfg, compass_walk):
     # A stone of zero height is flat ground: every footfall the same to round-off.
     cfg = compass_cfg
-    g = Gait(cfg.model(), compass_walk)  # the config's walk into its gait
-    y_s, phase0, lead, length, period = (g.section_state, g.phase, g.lead, g.step_length,
-                                         g.step_period)
+    y_s, phase0, lead, length, period = _gait(cfg, compass_walk)
     x_f = float(_landing_x(cfg.model(), y_s, lead).mean())
     # the config's own program (its time budget traced): on the gait, both end
     # periodic after the periodicity test's five footfalls

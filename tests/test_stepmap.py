@@ -1,6 +1,7 @@
 """The step map: forward-mode derivatives against finite differences, Newton
 refinement of the compass gait, Floquet multipliers, the refine command."""
 
+import dataclasses
 import json
 
 import jax
@@ -177,8 +178,6 @@ def test_refine_refuses_a_folder_that_is_no_cell_map(capsys, tmp_path):
 def _cycle_options(cfg, period):
     """The stride map's options (periodicity.per = "cycle") at rtol = atol = 1e-9
     (traced tolerances), for the gait of step period `period`."""
-    import dataclasses
-
     cycle = dataclasses.replace(cfg.options, per="cycle", rtol=1e-9, atol=1e-9)
     return step_options(cycle, 2 * period)
 
