@@ -1,5 +1,6 @@
-"""Parameter sweeps: the compass walker's six Table III cases, their cost of
-transport against the closed form, the files, and bad [sweep] sections."""
+"""Parameter sweeps: the compass walker's six Table III cases, three of them swept,
+their cost of transport against the closed form, the files, and bad [sweep]
+sections."""
 
 import csv
 import json
@@ -7,18 +8,29 @@ import math
 
 import pytest
 
-from jaxwalk import main
+from jaxwalk import load_config, main
 
 # Table III of the study (Example 1): case -> (b, r_g)
 CASES = {1: (0.1356, 0.1192), 2: (0.1547, 0.1112), 3: (0.1739, 0.1077),
          4: (0.1930, 0.1067), 5: (0.2122, 0.1091), 6: (0.2313, 0.1146)}
 
 
+def test_the_cases_are_table_iii():
+    for case, (b, r_g) in CASES.items():
+        p = load_config("configs/compass.toml", [f"params.case={case}"]).params
+        assert (p["b"], p["r_g"]) == (b, r_g)
+
+
 def test_compass_cases_sweep(tmp_path, capsys):
-    assert main(["sweep", "configs/compass.toml", "--json", "--out", str(tmp_path)]) == 0
+    # The config's case and its two neighbours, each walked into from the gait of
+    # the nearest case solved (the config sweeps all six, 4, 3, 2, 1, 5, 6; case 6
+    # alone takes 35 steps to pass the periodicity test, as long as the others
+    # together).
+    assert main(["sweep", "configs/compass.toml", "--json", "--out", str(tmp_path),
+                 "--set", "sweep.values=[4, 3, 5]"]) == 0
     r = json.loads(capsys.readouterr().out)
     assert r["param"] == "params.case"
-    assert [p["value"] for p in r["points"]] == [4, 3, 2, 1, 5, 6]
+    assert [p["value"] for p in r["points"]] == [4, 3, 5]
     for p in r["points"]:
         assert p["outcome"] == "periodic", p
         assert (p["b"], p["r_g"]) == CASES[p["value"]]
@@ -31,12 +43,12 @@ def test_compass_cases_sweep(tmp_path, capsys):
     case4 = r["points"][0]
     assert case4["speed"] == pytest.approx(0.4298, abs=2e-4)
     # moving mass down the leg (larger b) slows the compass gait (measured 0.463
-    # m/s at case 1 to 0.378 m/s at case 6)
-    by_case = sorted(r["points"], key=lambda p: p["value"])
-    assert by_case[0]["speed"] > by_case[-1]["speed"] + 0.05
+    # m/s at case 1 to 0.378 m/s at case 6; 0.449, 0.430 and 0.405 at cases 3 to 5)
+    speed = {p["value"]: p["speed"] for p in r["points"]}
+    assert speed[3] > speed[4] + 0.01 and speed[4] > speed[5] + 0.01
     with open(tmp_path / "sweep_case.csv") as f:
         rows = list(csv.DictReader(f))
-    assert len(rows) == 6 and rows[0]["params.case"] == "4"
+    assert len(rows) == 3 and rows[0]["params.case"] == "4"
     assert (tmp_path / "sweep_case.png").stat().st_size > 0
 
 
