@@ -194,8 +194,8 @@ def test_stride_map_of_a_symmetric_gait_is_the_step_map_twice(compass_refined):
     u = r1["u"][0]
     # h = 1e-4: the stride map's values are noisy to ~1e-7 at 1e-9 (the test
     # below), 1e-3 of the differences at this h, and its curvature shows at 1e-3
-    # (measured: the multipliers' moduli within 0.2 % of the squares at 1e-4, 7 %
-    # off at 1e-3 and at 1e-5)
+    # (measured: the multipliers' moduli within 0.02 % (the real one) and 0.2 %
+    # (the complex pair) of the squares at 1e-4, 7 % off at 1e-3 and at 1e-5)
     h, eye = 1e-4, np.eye(u.size)
     v = np.asarray(p2(jnp.asarray(np.concatenate([u[None], u + h * eye, u - h * eye]))))
     # the step map's fixed point carries its discretisation (1e-5): 2e-5
@@ -203,8 +203,10 @@ def test_stride_map_of_a_symmetric_gait_is_the_step_map_twice(compass_refined):
     jac = (v[1:1 + u.size] - v[1 + u.size:]).T / (2 * h)
     m1 = np.abs(r1["multipliers"][0])
     m2 = np.sort(np.abs(np.linalg.eigvals(jac)))[::-1]
-    np.testing.assert_allclose(m2[:3], m1[:3] ** 2, rtol=2e-2)
-    assert (m2[0] < 1) == bool(r1["stable"][0])  # the flow's multiplier is the smallest
+    np.testing.assert_allclose(m2[0], m1[0] ** 2, rtol=1e-2)
+    np.testing.assert_allclose(m2[1:3], m1[1:3] ** 2, rtol=2e-2)
+    # stable: every multiplier but the flow's (the smallest) inside the unit circle
+    assert (m2[0] < 1) == bool(r1["stable"][0])
 
 
 @pytest.mark.slow
