@@ -105,7 +105,6 @@ def sweep_points(cfg):
             raise ConfigError(f"sweep.follow: {full} is the swept parameter itself")
         follow[f"{s2}.{k2}"] = float(offset)
     if sw.get("redesign"):
-
         prob = design_problem(cfg)  # the [optimize] section, checked
         if full in prob.names:
             raise ConfigError(f"sweep.param = {full}: also an optimize variable; sweep "
@@ -153,7 +152,6 @@ def sweep(cfg, *, progress=None, run=None, resume=False) -> SweepResult:
     name, values, start, cfgs = sweep_points(cfg)
     sw_redesign = bool(cfg.extra.get("sweep", {}).get("redesign"))
     if sw_redesign:
-
         design_names = list(design_problem(cfg).names)
     me, procs = _distributed.process_index(), _distributed.process_count()
     mine = _distributed.deal(len(values), [1] * procs)[me]
