@@ -76,6 +76,7 @@ _WHERE = {
     "config_report": "_studies._report",
     "cellmap_report": "_studies._report",
     "step_report": "_studies._report",
+    "step_energy_breakdown": "_studies._report",
     "configure": "_setup",
     "main": "_cli",
     "CPU_COMPILER_OPTIONS": "_setup",
@@ -142,6 +143,7 @@ if TYPE_CHECKING:  # what static tools see: the same names, imported
     from ._studies._report import GaitReport as GaitReport
     from ._studies._report import cellmap_report as cellmap_report
     from ._studies._report import config_report as config_report
+    from ._studies._report import step_energy_breakdown as step_energy_breakdown
     from ._studies._report import step_report as step_report
     from ._studies._robustness import RobustnessResult as RobustnessResult
     from ._studies._robustness import robustness as robustness

@@ -15,7 +15,7 @@ or a results folder (see [`load_cellmap`][]).
 - [`convergence`][]: average speed of every step of every cell that walked,
   coloured by the gait it reached.
 - [`energy`][]: cumulative energy loss by source within one step (the breakdown
-  from [`step_energy_breakdown`][], or any of the same form).
+  from [`jaxwalk.step_energy_breakdown`][], or any of the same form).
 
 Colours are the same in every picture: left blue, right red; outcomes and gaits
 as `OUTCOME_COLOURS` and `GAIT_COLOURS`. The same input gives the same file.
@@ -665,41 +665,6 @@ def convergence(cm, out: str) -> str:
     ax.legend(loc="best")
     fig.tight_layout()
     return _save(fig, out)
-
-
-def step_energy_breakdown(cfg, *, save_dt: float = 2e-4):
-    """Cumulative loss by source over one periodic step of the gait that the
-    config's initial state walks into: `({source: (t, joules)}, report)`.
-
-    The curves are the accounting's cumulative energies (see `jaxwalk._sim._energy`)
-    sampled every `save_dt` seconds and at the end of the step, so they end at the
-    report's totals."""
-    import jax
-    import jax.numpy as jnp
-
-    from ._sim._energy import n_inputs, source_names, with_energy
-    from ._sim._rollout import simulate
-    from ._studies._report import step_report
-    from ._studies._stepmap import walk_to_gait
-
-    gait = walk_to_gait(cfg, "the energy plot needs a gait")
-    y_s = gait.section_state
-    report = step_report(cfg, y_s, gait.lead, period_hint=gait.step_period)
-    period = report["step_period"]
-    opts = dataclasses.replace(cfg.options, max_steps=1, stop_when_periodic=False,
-                               t_max=4 * period, save_dt=save_dt,
-                               n_save=save_slots(math.ceil(4 * period / save_dt) + 2))
-    me = with_energy(gait.model)
-    res = jax.device_get(simulate(me, jnp.asarray(y_s), opts, gait.phase))
-    tr = res.trajectory
-    k = int(tr.count)
-    t, cum = np.asarray(tr.t)[:k], np.asarray(tr.energy)[:k]
-    keep = t <= float(res.section_t[1])
-    t = np.append(t[keep], float(res.section_t[1]))
-    cum = np.concatenate([cum[keep], np.asarray(res.memory["energy_sections"])[1:2]])
-    names = source_names(me.structure)
-    n_in = n_inputs(me.structure)
-    return {names[i]: (t - t[0], cum[:, i]) for i in range(n_in, len(names))}, report
 
 
 def energy(breakdown: dict, out: str, *, title: str = "") -> str:

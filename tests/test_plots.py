@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
+import jaxwalk as jw
 from jaxwalk import load_config, main, plots
 
 # names of the functions traced in this process (a program is traced whenever it
@@ -109,11 +110,14 @@ def test_energy_plot(tmp_path):
     # (traced) and the samples (rounded up to the same power of two), and its
     # footfall the starting phase (traced).
     before = len(_TRACED)
-    loss, report = plots.step_energy_breakdown(
+    loss, report = jw.step_energy_breakdown(
         load_config("configs/compass.toml", ["ground.slope_deg=2.2"]))
     # another gait: faster down the steeper slope (0.4425 m/s against 0.4298)
     assert report["speed"] > 0.4298 + 5e-3
     assert loss and all(len(t) > 100 for t, _ in loss.values())
+    # the curves and the report come from one rollout: they end at its losses
+    assert {n: j[-1] for n, (_, j) in loss.items()} == {
+        n: v["joules"] for n, v in report["losses"].items()}
     assert [n for n in _TRACED[before:] if "rollout" in n] == []
 
 

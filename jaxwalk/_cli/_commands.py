@@ -290,10 +290,12 @@ def cmd_plot(args) -> int:
                 raise ConfigError(f"{src}: the energy plot needs a config (its gait is "
                                   "walked to and one step accounted)")
 
+            from .._studies._report import step_energy_breakdown
+
             cfg = _load(src, args.set)
             log(f"{cfg.walker.name}: walking to the gait, then one step with energy "
                 "accounting ...")
-            breakdown, rep = plots.step_energy_breakdown(cfg)
+            breakdown, rep = step_energy_breakdown(cfg)
             plots.energy(breakdown, out, title=plots._title(
                 cfg, f"energy loss by source over one step ({rep['step_period']:.3f} s)"))
         elif kind in GAIT_PLOTS:

@@ -39,6 +39,7 @@ import numpy as np
 from .._config import ConfigError
 from .._physics._dynamics import Gates
 from .._sim._energy import n_inputs, source_names, stored_energy, with_energy
+from .._sim._options import save_slots
 from .._sim._rollout import simulate
 from .._sim._strategies import (
     OUTCOME_NAMES,
@@ -84,14 +85,26 @@ def step_report(cfg, section_state, lead: int = 0, *,
     `periodicity.per = "cycle"` it is the report of the gait cycle of two
     footfalls from there, in one rollout (works, losses and double support over
     both; `period_hint`: the cycle's period), and `per` says which."""
+    return _report(cfg, *_step_rollout(cfg, section_state, lead, period_hint))
+
+
+def _step_rollout(cfg, section_state, lead, period_hint, save_dt=None):
+    """The rollout of the report's step or cycle (its trajectory sampled every
+    `save_dt` seconds, or not at all): (model with the energy accounting, start
+    state, rollout result, footfalls)."""
     model = with_energy(cfg.model())
-    st = model.structure
     y0 = jnp.asarray(section_state, dtype=float)
     k = 2 if cfg.options.per == "cycle" else 1
     t_max = 4.0 * period_hint if period_hint else cfg.options.t_max
+    saving = {"n_save": 0} if save_dt is None else {
+        "save_dt": save_dt, "n_save": save_slots(math.ceil(t_max / save_dt) + 2)}
     opts = dataclasses.replace(cfg.options, max_steps=k, stop_when_periodic=False,
-                               t_max=t_max, n_save=0)
-    res = jax.device_get(simulate(model, y0, opts, footfall_phase(lead)))
+                               t_max=t_max, **saving)
+    return model, y0, jax.device_get(simulate(model, y0, opts, footfall_phase(lead))), k
+
+
+def _report(cfg, model, y0, res, k: int) -> GaitReport:
+    st = model.structure
     if int(res.n_steps) < k:
         raise ConfigError(f"{cfg.walker.name}: the {'cycle' if k == 2 else 'step'} from "
                           "this section state did not complete "
@@ -166,6 +179,32 @@ def loss_groups(st, losses, total) -> dict:
     for key, v in zip(keys, losses):
         out[key] = out.get(key, 0.0) + float(v)
     return {k: (v / total if total else None) for k, v in out.items()}
+
+
+def step_energy_breakdown(cfg, *, save_dt: float = 2e-4):
+    """Cumulative loss by source over one periodic step of the gait that the
+    config's initial state walks into, and that gait's report (one rollout for
+    both): `({source: (t, joules)}, report)`, the input of
+    [`jaxwalk.plots.energy`][].
+
+    The curves are the accounting's cumulative energies (see
+    `jaxwalk._sim._energy`) sampled every `save_dt` seconds and at the end of the
+    step, so they end at the step's totals (the report's, or with
+    `periodicity.per = "cycle"` those of the cycle's first footfall)."""
+    g = walk_to_gait(cfg, "the energy plot needs a gait")
+    model, y0, res, k = _step_rollout(cfg, g.section_state, g.lead, g.step_period,
+                                      save_dt)
+    report = _report(cfg, model, y0, res, k)
+    tr = res.trajectory
+    n = int(tr.count)
+    t, cum = np.asarray(tr.t)[:n], np.asarray(tr.energy)[:n]
+    end = float(res.section_t[1])
+    keep = t <= end
+    t = np.append(t[keep], end)
+    cum = np.concatenate([cum[keep], np.asarray(res.memory["energy_sections"])[1:2]])
+    names = source_names(model.structure)
+    n_in = n_inputs(model.structure)
+    return {names[i]: (t - t[0], cum[:, i]) for i in range(n_in, len(names))}, report
 
 
 def config_report(cfg) -> list[GaitReport]:
