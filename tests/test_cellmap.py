@@ -13,11 +13,17 @@ from jaxwalk import cellmap, load_config, main
 from jaxwalk.internal import grid_states, parse_grid, run_cells
 
 CONFIG = "configs/compass.toml"
+# Eight cells: four fall within a second, four walk into the gait (one of them
+# decided early) by 7 s. The study's largest step (1e-4 s) is what sets the
+# compass walker's step count; at 3e-4 s these cells end the same way at the same
+# times, on the same gait (speeds agree to 1e-6 m/s, measured), in a third of the
+# steps: the tests of the map's mechanism use it.
 SMALL = [
     "grid.theta_h={lo=0.5,hi=0.52,count=2}",
     "grid.omega_right_leg={lo=-2.3,hi=-1.5,count=2}",
     "grid.omega_left_leg={lo=-2.0,hi=1.0,count=2}",
     "integrate.t_max=10.0",
+    "integrate.dt_max=3e-4",
 ]
 
 
@@ -26,20 +32,39 @@ def small_cfg():
     return load_config(CONFIG, SMALL)
 
 
+class _Lines(logging.Handler):
+    def __init__(self):
+        super().__init__(logging.INFO)
+        self.text = ""
+
+    def emit(self, record):
+        self.text += record.getMessage() + "\n"
+
+
 @pytest.fixture(scope="module")
-def small_map(small_cfg):
-    return cellmap(small_cfg)
+def small_run(small_cfg):
+    """The small grid's map from Python without a progress callback, and what it
+    logged (the progress goes to the logger "jaxwalk")."""
+    log, lines = logging.getLogger("jaxwalk"), _Lines()
+    level = log.level
+    log.addHandler(lines)
+    log.setLevel(logging.INFO)
+    try:
+        cm = cellmap(small_cfg)
+    finally:
+        log.removeHandler(lines)
+        log.setLevel(level)
+    return cm, lines.text
 
 
-def test_small_grid_is_deterministic_and_matches_single_rollouts(small_cfg, small_map,
-                                                                   caplog):
-    # from Python without a progress callback, the progress goes to the logger
-    with caplog.at_level(logging.INFO, logger="jaxwalk"):
-        again = cellmap(small_cfg)
-    assert "cells decided" in caplog.text and "compiling the rollout" in caplog.text
-    for name in ("outcome", "n_steps", "gait_speed", "section_state", "final_speed"):
-        np.testing.assert_array_equal(getattr(small_map, name), getattr(again, name),
-                                      err_msg=f"mismatch: {name}")
+@pytest.fixture(scope="module")
+def small_map(small_run):
+    return small_run[0]
+
+
+def test_small_grid_matches_single_rollouts(small_cfg, small_run, small_map):
+    # (its determinism: the command line maps the same grid bit for bit below)
+    assert "cells decided" in small_run[1] and "compiling the rollout" in small_run[1]
     assert small_map.outcome.shape == (2, 2, 2)
     pts, ys = grid_states(small_cfg, parse_grid(small_cfg))
     model = small_cfg.model()
@@ -85,12 +110,13 @@ FLATFOOT_SMALL = [
     # (slow: the mechanism is the walker's own; the compass cells check it)
     pytest.param("configs/flatfoot.toml", FLATFOOT_SMALL, marks=pytest.mark.slow),
 ], ids=["compass", "flatfoot"])
-def test_early_decisions_agree_with_the_study_test(config, sets):
+def test_early_decisions_agree_with_the_study_test(config, sets, request):
     # The reference is the study's own test run on the same cells: a cell decided
     # early (its footfalls contracting onto a gait found) must end in the outcome
     # and the gait that the study's test gives it.
     study = cellmap(load_config(config, [*sets, "cellmap.decide=study"]))
-    fast = cellmap(load_config(config, sets))
+    fast = (request.getfixturevalue("small_map") if sets == SMALL
+            else cellmap(load_config(config, sets)))
     early = fast.reason == jw.REASON_NAMES.index("contracting")
     assert early.sum() >= 1 and study.summary()["decided_early"] == 0
     np.testing.assert_array_equal(fast.outcome, study.outcome)
@@ -128,7 +154,7 @@ def test_retiring_cells_changes_nothing(small_cfg):
                                       err_msg=f"mismatch: {name}")
 
 
-def test_cli_cellmap_outputs(capsys, tmp_path):
+def test_cli_cellmap_outputs(capsys, tmp_path, small_map):
     out = tmp_path / "run"
     code = main(["cellmap", CONFIG, *sum([["--set", s] for s in SMALL], []),
                  "--out", str(out), "--json", "--format", "netcdf"])
@@ -153,6 +179,12 @@ def test_cli_cellmap_outputs(capsys, tmp_path):
     with np.load(out / "results.npz") as f, xr.open_dataset(out / "results.nc",
                                                             engine="h5netcdf") as ds:
         assert f["outcome"].shape == (2, 2, 2)
+        # the same grid mapped again (from the command line): the same cells bit
+        # for bit
+        for name in ("outcome", "reason", "n_steps", "t_end", "gait_speed",
+                     "section_state", "final_speed"):
+            np.testing.assert_array_equal(f[name], getattr(small_map, name),
+                                          err_msg=f"mismatch: {name}")
         assert list(f["axis_theta_h"]) == [0.5, 0.52]
         # the codes' names travel with the codes
         assert list(f["outcome_names"]) == list(jw.OUTCOME_NAMES)

@@ -4,6 +4,7 @@ at both ends of each bracket; the command's JSON and bad input."""
 import dataclasses
 import json
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -32,13 +33,27 @@ def _gait(cfg, walk):
     return g.section_state, g.phase, g.lead, g.step_length, g.step_period
 
 
+# The study's largest step (1e-4 s) sets the compass walker's step count; at
+# 3e-4 s its gait is the same to 1e-8 m/s (measured) in a third of the steps: the
+# brackets' tests use it, the command and the references alike.
+COARSE = ["integrate.dt_max=3e-4"]
+
+
+@pytest.fixture(scope="module")
+def coarse():
+    """The compass config on the larger step, and its walk into its gait."""
+    cfg = jw.load_config("configs/compass.toml", COARSE)
+    return cfg, jax.device_get(jw.simulate(cfg.model(), cfg.initial_state(), cfg.options))
+
+
 # The same program serves any resolution. Brackets of 4 mm on the stone: two
 # rounds each way (the first round's 8 heights are 17.8 mm apart); 20 mm on the
 # plateau: one round.
 @pytest.mark.parametrize("block,resolution", [("stone", 4e-3), ("plateau", 2e-2)])
-def test_brackets_hold_and_json(capsys, compass_cfg, compass_walk, block, resolution):
-    assert main(["robustness", "configs/compass.toml", "--json", "--resolution",
-                 str(resolution), "--per-round", "8", "--block", block]) == 0
+def test_brackets_hold_and_json(capsys, coarse, block, resolution):
+    assert main(["robustness", "configs/compass.toml", "--set", COARSE[0], "--json",
+                 "--resolution", str(resolution), "--per-round", "8", "--block",
+                 block]) == 0
     r = json.loads(capsys.readouterr().out)
     assert set(r) >= {"step_up", "step_down", "leg_length", "resolution", "block",
                       "block_span", "footfalls"}
@@ -47,8 +62,8 @@ def test_brackets_hold_and_json(capsys, compass_cfg, compass_walk, block, resolu
     # Reference: one rollout per height, built from a config with the block set
     # by --set-style overrides (not the batched program): survival at the lower
     # end of each bracket, a fall (or no completed steps) at the upper end.
-    cfg = compass_cfg
-    y_s, phase0, lead, length, period = _gait(cfg, compass_walk)
+    cfg, walk = coarse
+    y_s, phase0, lead, length, period = _gait(cfg, walk)
     model = cfg.model()
     x_f = float(_landing_x(model, y_s, lead).mean())
     span = (x_f + 0.5 * length, x_f + (1.5 * length if block == "stone" else 1e3))
@@ -58,7 +73,7 @@ def test_brackets_hold_and_json(capsys, compass_cfg, compass_walk, block, resolu
         assert abs(hi - lo) < resolution
         for h, alive in ((lo, True), (hi, False)):
             c = jw.load_config("configs/compass.toml", [
-                f"ground.step_height={h}", f"ground.step_x0={span[0]}",
+                *COARSE, f"ground.step_height={h}", f"ground.step_x0={span[0]}",
                 f"ground.step_x1={span[1]}"])
             # the config's own program (its time budget traced): survival is six
             # footfalls before any fall within the command's eight periods, or
