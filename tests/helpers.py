@@ -2,7 +2,7 @@
 vector field with fixed gates."""
 
 import diffrax
-import jax
+import equinox as eqx
 import jax.numpy as jnp
 
 import jaxwalk as jw
@@ -26,17 +26,24 @@ def gates(model, contact=1.0):
 
 
 def solve(model, y0, g, ts, rtol=1e-11, atol=1e-11, dt=None):
-    """Integrate with fixed gates and save at `ts`."""
+    """Integrate with fixed gates and save at `ts`: Dopri8 with error control at
+    `rtol`, `atol`, or Dopri5 at the fixed step `dt`. One compiled program per walker
+    structure, solver and number of times: the parameters, state, gates, times,
+    tolerances and step are its arguments."""
+    adaptive = dt is None
+    return _solve(model, jnp.asarray(y0, dtype=float), g, jnp.asarray(ts, dtype=float),
+                  jnp.asarray(rtol, dtype=float), jnp.asarray(atol, dtype=float),
+                  jnp.asarray(1e-4 if adaptive else dt, dtype=float), adaptive)
+
+
+@eqx.filter_jit
+def _solve(model, y0, g, ts, rtol, atol, dt0, adaptive: bool):
     term = diffrax.ODETerm(lambda t, y, a: jw.vector_field(model, y, a))
-    if dt is None:
-        solver, ctrl, dt0 = diffrax.Dopri8(), diffrax.PIDController(rtol=rtol, atol=atol), 1e-4
+    if adaptive:
+        solver, ctrl = diffrax.Dopri8(), diffrax.PIDController(rtol=rtol, atol=atol)
     else:
-        solver, ctrl, dt0 = diffrax.Dopri5(), diffrax.ConstantStepSize(), dt
-    sol = jax.jit(
-        lambda y: diffrax.diffeqsolve(
-            term, solver, float(ts[0]), float(ts[-1]), dt0, y, args=g,
-            stepsize_controller=ctrl, saveat=diffrax.SaveAt(ts=jnp.asarray(ts)),
-            max_steps=2_000_000,
-        ).ys
-    )
-    return sol(y0)
+        solver, ctrl = diffrax.Dopri5(), diffrax.ConstantStepSize()
+    return diffrax.diffeqsolve(
+        term, solver, ts[0], ts[-1], dt0, y0, args=g, stepsize_controller=ctrl,
+        saveat=diffrax.SaveAt(ts=ts), max_steps=2_000_000,
+    ).ys

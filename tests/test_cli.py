@@ -146,10 +146,11 @@ def test_bad_output_paths_fail_before_any_work(capsys, tmp_path, command, out, w
     assert err.strip().splitlines() == [err.strip()] and err.startswith("jaxwalk: error:")
 
 
-def test_second_run_compiles_nothing():
+def test_second_run_compiles_nothing(compass_walk):
     # Every command reports its compilation apart from its run; with the compile
-    # cache of the first run (the tests' own, which may already hold some of its
-    # programs), the second compiles no program at all.
+    # cache of the first run (the tests' own, which already holds its rollout
+    # program: the session's compass walk compiled it), the second compiles no
+    # program at all.
     env = dict(os.environ, JAXWALK_CPU_DEVICES="1")
     lines = []
     for _ in range(2):

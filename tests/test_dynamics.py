@@ -137,7 +137,7 @@ def test_fixed_step_convergence_order():
     model = compass.build(compass_params())
     g = gates(model, 0.0)
     y0 = jnp.array([0.0, 1.0, 0.4, -0.3, 0.5, 2.0, 3.0, -4.0])
-    ts = np.array([0.0, 0.4])
+    ts = np.linspace(0.0, 0.4, 41)  # the free-motion test's program; the end is read
     ref = solve(model, y0, g, ts, rtol=1e-13, atol=1e-13)[-1]
     hs = np.array([4e-2, 2e-2, 1e-2, 5e-3])
     errs = [float(jnp.max(jnp.abs(solve(model, y0, g, ts, dt=h)[-1] - ref))) for h in hs]

@@ -68,7 +68,7 @@ def test_compass_trajectory_matches_scipy(compass_cfg, gates):
     p = compass_params(smooth_depth=0.0, smooth_rate=0.0)
     model = compass.build(p)
     y0 = np.asarray(compass_cfg.initial_state())
-    ts = np.linspace(0.0, 0.3, 31)
+    ts = np.linspace(0.0, 0.3, 41)  # as many times as the dynamics tests': their program
     ref = solve_ivp(compass_rhs(p, gates), (0, 0.3), y0, method="DOP853", t_eval=ts,
                     rtol=1e-11, atol=1e-12).y.T
     g = jw.Gates(contact=jnp.asarray(gates, float), actuator=jnp.zeros(0))
