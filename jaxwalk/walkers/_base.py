@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
@@ -82,14 +83,39 @@ class Walker:
 
     def state(self, p, init):
         """The full initial state: `init["q"]`, `init["qd"]` when given, else the
-        walker's reduced state construction."""
+        walker's reduced state construction, compiled once per walker (and integer
+        or text settings): its float parameters and reduced state are arguments,
+        so a config with other values runs the same program instead of solving op
+        by op."""
         import jax.numpy as jnp
 
         if init.get("q") is not None:
             return jnp.concatenate(
                 [jnp.asarray(init["q"], float), jnp.asarray(init["qd"], float)]
             )
-        return self.initial_state(p, init)
+        return _reduced_state(self.initial_state, _floats_traced(p), _floats_traced(init))
+
+
+def _floats_traced(d: dict) -> dict:
+    """`d` with its float values as float64 arrays (traced by `eqx.filter_jit`,
+    which keeps Python numbers static)."""
+    import jax.numpy as jnp
+
+    return {k: jnp.asarray(v, dtype=float) if isinstance(v, float) else v
+            for k, v in d.items()}
+
+
+def _reduced_state(construct, p, init):
+    """`construct(p, init)`, compiled."""
+    return _reduced_state_program()(construct, p, init)
+
+
+@functools.cache
+def _reduced_state_program():
+    # made on first use: importing a walker needs no JAX
+    import equinox as eqx
+
+    return eqx.filter_jit(lambda construct, p, init: construct(p, init))
 
 
 STRATEGY_KEYS = {
