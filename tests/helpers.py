@@ -1,5 +1,5 @@
-"""Shared pieces of the tests: parameter dicts and a plain diffrax solve of the
-vector field with fixed gates."""
+"""Shared pieces of the tests: parameter dicts, the compass walker's coarser step
+cap and a plain diffrax solve of the vector field with fixed gates."""
 
 import diffrax
 import equinox as eqx
@@ -8,6 +8,13 @@ import jax.numpy as jnp
 import jaxwalk as jw
 from jaxwalk.internal import CONTACT_PARAMS, GROUND_PARAMS
 from jaxwalk.walkers import COMPASS as compass
+
+# The study's largest step (1e-4 s) is what sets the compass walker's step count:
+# its config's walk into the gait takes 39 118 steps at 1e-4 s and 13 293 at
+# 3e-4 s, on the same gait to 2e-9 m/s (measured). The tests of a mechanism (maps,
+# continuation, robustness brackets, multi-process runs, sweeps) set this larger
+# cap; the physics oracles keep the config's.
+COMPASS_COARSE = "integrate.dt_max=3e-4"
 
 
 def compass_params(**kw):

@@ -7,6 +7,7 @@ import os
 
 import numpy as np
 import pytest
+from helpers import COMPASS_COARSE
 
 import jaxwalk as jw
 from jaxwalk import cellmap, load_config, main
@@ -14,16 +15,15 @@ from jaxwalk.internal import grid_states, parse_grid, run_cells
 
 CONFIG = "configs/compass.toml"
 # Eight cells: four fall within a second, four walk into the gait (one of them
-# decided early) by 7 s. The study's largest step (1e-4 s) is what sets the
-# compass walker's step count; at 3e-4 s these cells end the same way at the same
-# times, on the same gait (speeds agree to 1e-6 m/s, measured), in a third of the
-# steps: the tests of the map's mechanism use it.
+# decided early) by 7 s. On the coarser step cap (tests/helpers.py) they end the
+# same way at the same times as on the config's, on the same gait (speeds within
+# 1e-6 m/s, measured).
 SMALL = [
     "grid.theta_h={lo=0.5,hi=0.52,count=2}",
     "grid.omega_right_leg={lo=-2.3,hi=-1.5,count=2}",
     "grid.omega_left_leg={lo=-2.0,hi=1.0,count=2}",
     "integrate.t_max=10.0",
-    "integrate.dt_max=3e-4",
+    COMPASS_COARSE,
 ]
 
 

@@ -8,16 +8,16 @@ import json
 
 import numpy as np
 import pytest
+from helpers import COMPASS_COARSE
 
 import jaxwalk as jw
 from jaxwalk import load_config, main
 from jaxwalk.internal import print_branch
 
 TARGET = 2.35  # deg: the compass config's slope is 2.05
-# The study's largest step (1e-4 s) sets the compass walker's step count; at
-# 3e-4 s its gait is the same to 1e-8 m/s (measured) in a third of the steps, and
-# so is every step map evaluation here: the continuation's tests use it.
-COARSE = ["integrate.dt_max=3e-4"]
+# on the coarser step cap (tests/helpers.py): the same gait, a third of the steps
+# in every step map evaluation
+COARSE = [COMPASS_COARSE]
 
 
 @pytest.fixture(scope="module")

@@ -24,6 +24,7 @@ import time
 
 import numpy as np
 import pytest
+from helpers import COMPASS_COARSE
 
 from jaxwalk import main
 
@@ -32,13 +33,12 @@ CONFIG = "configs/compass.toml"
 # 32 of one process make two (one on each of its devices in the reference), so
 # every run here calls the programs the reference compiled (and loads them from
 # the shared cache instead of compiling its own).
-# The study's largest step (1e-4 s) sets the compass walker's step count; at
-# 3e-4 s the cells end the same way in a third of the steps (the comparisons
-# below are between runs of one config).
+# On the coarser step cap (tests/helpers.py): the comparisons below are between
+# runs of one config.
 GRID = ["--set", "grid.theta_h={lo=0.51049, hi=0.7, count=2}",
         "--set", "grid.omega_right_leg={lo=-2.30649, hi=-0.5, count=4}",
         "--set", "grid.omega_left_leg={lo=-1.99915, hi=1.0, count=4}",
-        "--set", "integrate.dt_max=3e-4", "--set", "cellmap.block=16", "--no-plot"]
+        "--set", COMPASS_COARSE, "--set", "cellmap.block=16", "--no-plot"]
 # Every bound below is generous for this 2-core machine under load: a run of
 # this grid takes 10..40 s including compilation; a hang would take forever.
 RUN_S = 240

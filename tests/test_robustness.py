@@ -8,6 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import COMPASS_COARSE
 
 import jaxwalk as jw
 from jaxwalk import main
@@ -33,10 +34,9 @@ def _gait(cfg, walk):
     return g.section_state, g.phase, g.lead, g.step_length, g.step_period
 
 
-# The study's largest step (1e-4 s) sets the compass walker's step count; at
-# 3e-4 s its gait is the same to 1e-8 m/s (measured) in a third of the steps: the
-# brackets' tests use it, the command and the references alike.
-COARSE = ["integrate.dt_max=3e-4"]
+# the brackets' tests on the coarser step cap (tests/helpers.py), the command and
+# the references alike
+COARSE = [COMPASS_COARSE]
 
 
 @pytest.fixture(scope="module")

@@ -7,6 +7,7 @@ import json
 import math
 
 import pytest
+from helpers import COMPASS_COARSE
 
 from jaxwalk import load_config, main
 
@@ -25,11 +26,11 @@ def test_compass_cases_sweep(tmp_path, capsys):
     # The config's case and its two neighbours, each walked into from the gait of
     # the nearest case solved (the config sweeps all six, 4, 3, 2, 1, 5, 6; case 6
     # alone takes 35 steps to pass the periodicity test, as long as the others
-    # together). On the 3e-4 s step cap, not the study's 1e-4 s (which sets the
-    # compass walker's step count): the same gaits to 1e-6 m/s and mCOTs within
-    # 1.2e-5 of sin(gamma), as on 1e-4 s (measured), in a third of the steps.
+    # together). On the coarser step cap (tests/helpers.py): the same gaits to
+    # 1e-6 m/s and mCOTs within 1.2e-5 of sin(gamma), as on the config's
+    # (measured).
     assert main(["sweep", "configs/compass.toml", "--json", "--out", str(tmp_path),
-                 "--set", "sweep.values=[4, 3, 5]", "--set", "integrate.dt_max=3e-4"]) == 0
+                 "--set", "sweep.values=[4, 3, 5]", "--set", COMPASS_COARSE]) == 0
     r = json.loads(capsys.readouterr().out)
     assert r["param"] == "params.case"
     assert [p["value"] for p in r["points"]] == [4, 3, 5]
