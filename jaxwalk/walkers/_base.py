@@ -93,7 +93,8 @@ class Walker:
             return jnp.concatenate(
                 [jnp.asarray(init["q"], float), jnp.asarray(init["qd"], float)]
             )
-        return _reduced_state(self.initial_state, _floats_traced(p), _floats_traced(init))
+        return _reduced_state_program()(self.initial_state, _floats_traced(p),
+                                        _floats_traced(init))
 
 
 def _floats_traced(d: dict) -> dict:
@@ -105,14 +106,10 @@ def _floats_traced(d: dict) -> dict:
             for k, v in d.items()}
 
 
-def _reduced_state(construct, p, init):
-    """`construct(p, init)`, compiled."""
-    return _reduced_state_program()(construct, p, init)
-
-
 @functools.cache
 def _reduced_state_program():
-    # made on first use: importing a walker needs no JAX
+    """`(construct, p, init) -> construct(p, init)`, compiled (made on first use:
+    importing a walker needs no JAX)."""
     import equinox as eqx
 
     return eqx.filter_jit(lambda construct, p, init: construct(p, init))
