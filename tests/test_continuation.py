@@ -15,14 +15,13 @@ from jaxwalk import load_config, main
 from jaxwalk.internal import print_branch
 
 TARGET = 2.35  # deg: the compass config's slope is 2.05
-# on the coarser step cap (tests/helpers.py): the same gait, a third of the steps
-# in every step map evaluation
-COARSE = [COMPASS_COARSE]
+# The tests below run on the coarser step cap (COMPASS_COARSE, tests/helpers.py):
+# the same gait, a third of the steps in every step map evaluation.
 
 
 @pytest.fixture(scope="module")
 def branch():
-    cfg = load_config("configs/compass.toml", COARSE)
+    cfg = load_config("configs/compass.toml", [COMPASS_COARSE])
     # the largest step the predictor allows (0.3 in (u, w)): the fewest points
     return cfg, jw.arclength_continuation(cfg, "slope_deg", TARGET, ds=0.3)
 
@@ -47,7 +46,8 @@ def test_branch_reproduces_the_rollout_gait_at_an_intermediate_slope(branch):
     # slope (what a cell map finds), periodic by the study's test (std of the
     # speed < 5e-5 m/s over 5 steps): the branch's fixed point is its limit, so
     # they agree to a few times that test's tolerance.
-    sim = load_config("configs/compass.toml", [*COARSE, f"ground.slope_deg={mid['param']!r}"])
+    sim = load_config("configs/compass.toml",
+                      [COMPASS_COARSE, f"ground.slope_deg={mid['param']!r}"])
     walk = jw.simulate(sim.model(), sim.initial_state(), sim.options)
     assert jw.OUTCOME_NAMES[int(walk.outcome)] == "periodic"
     assert float(walk.gait_speed) == pytest.approx(mid["speed"], abs=2e-4)
@@ -69,7 +69,7 @@ def test_study_scheme_declares_a_failure(branch):
 
 def test_continue_command_runs_the_study_scheme(branch, tmp_path, capsys):
     _, r = branch
-    code = main(["continue", "configs/compass.toml", "--set", COARSE[0], "--param",
+    code = main(["continue", "configs/compass.toml", "--set", COMPASS_COARSE, "--param",
                  "slope_deg", "--to", str(TARGET), "--method", "study", "--sensitivity",
                  "4", "--out", str(tmp_path)])
     out, err = capsys.readouterr()

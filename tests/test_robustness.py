@@ -34,15 +34,14 @@ def _gait(cfg, walk):
     return g.section_state, g.phase, g.lead, g.step_length, g.step_period
 
 
-# the brackets' tests on the coarser step cap (tests/helpers.py), the command and
-# the references alike
-COARSE = [COMPASS_COARSE]
+# The brackets' tests run on the coarser step cap (COMPASS_COARSE,
+# tests/helpers.py), the command and the references alike.
 
 
 @pytest.fixture(scope="module")
 def coarse():
     """The compass config on the larger step, and its walk into its gait."""
-    cfg = jw.load_config("configs/compass.toml", COARSE)
+    cfg = jw.load_config("configs/compass.toml", [COMPASS_COARSE])
     return cfg, jax.device_get(jw.simulate(cfg.model(), cfg.initial_state(), cfg.options))
 
 
@@ -51,7 +50,7 @@ def coarse():
 # plateau: one round.
 @pytest.mark.parametrize("block,resolution", [("stone", 4e-3), ("plateau", 2e-2)])
 def test_brackets_hold_and_json(capsys, coarse, block, resolution):
-    assert main(["robustness", "configs/compass.toml", "--set", COARSE[0], "--json",
+    assert main(["robustness", "configs/compass.toml", "--set", COMPASS_COARSE, "--json",
                  "--resolution", str(resolution), "--per-round", "8", "--block",
                  block]) == 0
     r = json.loads(capsys.readouterr().out)
@@ -73,7 +72,7 @@ def test_brackets_hold_and_json(capsys, coarse, block, resolution):
         assert abs(hi - lo) < resolution
         for h, alive in ((lo, True), (hi, False)):
             c = jw.load_config("configs/compass.toml", [
-                *COARSE, f"ground.step_height={h}", f"ground.step_x0={span[0]}",
+                COMPASS_COARSE, f"ground.step_height={h}", f"ground.step_x0={span[0]}",
                 f"ground.step_x1={span[1]}"])
             # the config's own program (its time budget traced): survival is six
             # footfalls before any fall within the command's eight periods, or
