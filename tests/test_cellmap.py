@@ -104,13 +104,33 @@ FLATFOOT_SMALL = [
 ]
 
 
-@pytest.mark.parametrize("config,sets", [
-    (CONFIG, SMALL),
+# Sixteen cells of the kneed walker's grid (configs/kneed_walking.toml): two
+# values of omega_right_foot, the whole omega_left_leg axis, omega_right_leg and
+# theta_h at one value each. One falls, two time out, thirteen walk into its gait;
+# on this machine one of them (the fifteenth) is decided early, 3 s before the
+# study's test decides it. The walker's transients are sensitive to rounding: the
+# same cells in a grid of two end at other times (another CPU may decide another
+# cell early, or none).
+KNEED_SMALL = [
+    "grid.omega_right_foot={lo=-4.5,hi=-3.928571428571429,count=2}",
+    "grid.omega_right_leg={lo=-1.0714285714285716,hi=-1.0714285714285716,count=1}",
+    "grid.theta_h={lo=0.7853981633974483,hi=0.7853981633974483,count=1}",
+]
+
+
+# rtol: the early cells carry the statistics of a cell that passed the study's
+# test, and the study's test on each cell reproduces its gait's mean speed to the
+# test's eps_c: the two agree to twice eps_c relative to the speed (compass and
+# flat-foot: 5e-5 m/s of 0.43 and 1.25 m/s, 2e-4 relative kept from before;
+# kneed walker: 5e-4 m/s of 0.794 m/s, 1.3e-3).
+@pytest.mark.parametrize("config,sets,rtol", [
+    (CONFIG, SMALL, 2e-4),
     # eight cells of the study's flat-foot grid: two fall, six walk into its gait
     # (slow: the mechanism is the walker's own; the compass cells check it)
-    pytest.param("configs/flatfoot.toml", FLATFOOT_SMALL, marks=pytest.mark.slow),
-], ids=["compass", "flatfoot"])
-def test_early_decisions_agree_with_the_study_test(config, sets, request):
+    pytest.param("configs/flatfoot.toml", FLATFOOT_SMALL, 2e-4, marks=pytest.mark.slow),
+    pytest.param("configs/kneed_walking.toml", KNEED_SMALL, 1.3e-3, marks=pytest.mark.slow),
+], ids=["compass", "flatfoot", "kneed"])
+def test_early_decisions_agree_with_the_study_test(config, sets, rtol, request):
     # The reference is the study's own test run on the same cells: a cell decided
     # early (its footfalls contracting onto a gait found) must end in the outcome
     # and the gait that the study's test gives it.
@@ -122,14 +142,12 @@ def test_early_decisions_agree_with_the_study_test(config, sets, request):
     np.testing.assert_array_equal(fast.outcome, study.outcome)
     np.testing.assert_array_equal(fast.gait_id, study.gait_id)
     assert len(fast.gaits) == len(study.gaits)
-    # gait_tol (1e-3) groups the cells; the early cells carry the statistics of a
-    # cell that passed the study's test, which agree with their own final ones to
-    # the test's eps_c (5e-5 m/s, about 1e-4 relative)
-    np.testing.assert_allclose(fast.gait_speed[early], study.gait_speed[early], rtol=2e-4)
-    np.testing.assert_allclose(fast.gait_period[early], study.gait_period[early], rtol=2e-4)
+    # (gait_tol groups the cells)
+    np.testing.assert_allclose(fast.gait_speed[early], study.gait_speed[early], rtol=rtol)
+    np.testing.assert_allclose(fast.gait_period[early], study.gait_period[early], rtol=rtol)
     for a, b in zip(fast.gaits, study.gaits):
         assert a["cells"] == b["cells"]
-        np.testing.assert_allclose(a["speed"], b["speed"], rtol=2e-4)
+        np.testing.assert_allclose(a["speed"], b["speed"], rtol=rtol)
     # they stop sooner; the others run exactly as under the study's test
     assert np.all(fast.t_end[early] < study.t_end[early])
     np.testing.assert_array_equal(fast.t_end[~early], study.t_end[~early])
