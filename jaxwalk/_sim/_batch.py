@@ -115,6 +115,10 @@ def _devices(devices):
     return devs[: max(1, min(devices or len(devs), len(devs)))]
 
 
+def _head(tree, n):
+    return jax.tree.map(lambda a: np.asarray(a)[:n], tree)
+
+
 def _pad(tree, n_to):
     def grow(a):
         a = np.asarray(a)
@@ -159,15 +163,27 @@ class BlockRunner:
         `n_blocks` blocks (default: every device): on the first, then on the others
         in parallel, which load it from the compile cache where it has one
         (`jaxwalk._setup.share_programs_across_devices`)."""
-        def one(device):
+        self.compile_many([(kind, sample_args, n_blocks)])
+
+    def compile_many(self, programs):
+        """[`compile`][] for several `(kind, sample_args, n_blocks)` at once: each
+        on its first device in parallel (XLA compiles a program on one core, so two
+        programs take about the time of one on two cores), then on the others."""
+        def one(job):
+            (kind, sample_args, _), device = job
             return _executable(kind, self.static, sample_args, self.model_batched,
                                self.opts, self.phase0, device)[1]
 
-        devs = self._used(n_blocks)
+        first = [(p, self._used(p[2])[0]) for p in programs]
+        rest = [(p, d) for p in programs for d in self._used(p[2])[1:]]
         t0 = time.perf_counter()
-        spent = [one(devs[0])]
-        with concurrent.futures.ThreadPoolExecutor(max_workers=len(devs)) as pool:
-            spent += list(pool.map(one, devs[1:]))
+        spent = []
+        for jobs in (first, rest):
+            if len(jobs) == 1:  # (on this thread: nothing to overlap)
+                spent.append(one(jobs[0]))
+            elif jobs:
+                with concurrent.futures.ThreadPoolExecutor(max_workers=len(jobs)) as pool:
+                    spent += list(pool.map(one, jobs))
         if any(s > 0 for s in spent):
             self.compile_s += time.perf_counter() - t0
 
@@ -178,13 +194,9 @@ class BlockRunner:
             return self.devs
         return self.devs[: max(1, min(len(self.devs), n_blocks))]
 
-    def map(self, kind, rows, per_cell, extra=(), blk=None):
-        """Run program `kind` on the cells `rows` (indices into the model's cell
-        axis when `model_batched`) with per-cell inputs `per_cell` (a pytree with
-        a leading axis of len(rows)) and shared scalars `extra`; returns the
-        outputs as numpy arrays, in the order of `rows`."""
+    def _jobs(self, rows, per_cell, extra, blk):
+        """The argument tuples of the blocks of `blk` cells that run cells `rows`."""
         n = len(rows)
-        blk = blk or round_block(n, self.block)
         n_blocks = -(-n // blk)
         rows = np.asarray(rows)
         rows_p = np.concatenate([rows, np.repeat(rows[-1:], n_blocks * blk - n)])
@@ -192,9 +204,26 @@ class BlockRunner:
         jobs = []
         for b in range(n_blocks):
             sl = slice(b * blk, (b + 1) * blk)
-            args = (self._dyn_rows(rows_p[sl]), jax.tree.map(lambda a: a[sl], per_cell),
-                    self.opts_args, *extra)
-            jobs.append(args)
+            jobs.append((self._dyn_rows(rows_p[sl]), jax.tree.map(lambda a: a[sl], per_cell),
+                         self.opts_args, *extra))
+        return jobs
+
+    def prepare(self, kind, rows, per_cell, extra, sizes):
+        """Compile `kind` at each block size of `sizes` ahead of its first call, all
+        at once ([`compile_many`][]), for the cells `rows` with inputs `per_cell`
+        as [`map`][] takes them."""
+        self.compile_many([(kind, self._jobs(rows[:blk], _head(per_cell, blk), extra, blk)[0],
+                            None) for blk in dict.fromkeys(sizes)])
+
+    def map(self, kind, rows, per_cell, extra=(), blk=None):
+        """Run program `kind` on the cells `rows` (indices into the model's cell
+        axis when `model_batched`) with per-cell inputs `per_cell` (a pytree with
+        a leading axis of len(rows)) and shared scalars `extra`; returns the
+        outputs as numpy arrays, in the order of `rows`."""
+        n = len(rows)
+        blk = blk or round_block(n, self.block)
+        jobs = self._jobs(rows, per_cell, extra, blk)
+        n_blocks = len(jobs)
         self.compile(kind, blk, jobs[0], n_blocks)
         devs = self._used(n_blocks)
         n_dev = len(devs)

@@ -311,6 +311,11 @@ class EarlyDecision:
         return states, len(cells)
 
 
+def _big_blocks(n_active, small, n_devices) -> bool:
+    """Whether a chunk of `n_active` cells runs in big blocks (else small ones)."""
+    return n_active > 4 * small * n_devices
+
+
 def run_cells(model, y0s, opts: RolloutOptions, *, model_batched=False, chunk_steps=2500,
               block=256, first=False, progress=None, chunks_io: Chunks | None = None,
               real=None, log=None, early: EarlyDecision | None = None):
@@ -341,6 +346,10 @@ def run_cells(model, y0s, opts: RolloutOptions, *, model_batched=False, chunk_st
     big = round_block(n, block)
     small = max(8, big // 8)
     run = _running(states, opts)  # which cells still run (after each chunk)
+    if not first and _big_blocks(run.sum(), small, len(runner.devs)):
+        # the first chunks run in big blocks, the last ones in small blocks:
+        # both programs compiled now, side by side
+        runner.prepare("resume", rows, states, (np.int32(chunk_steps),), (big, small))
     while True:
         _io.check_interrupt()
         active = np.flatnonzero(run)
@@ -357,7 +366,7 @@ def run_cells(model, y0s, opts: RolloutOptions, *, model_batched=False, chunk_st
         if len(active):
             # Few cells left: small blocks, so that every device gets some and few
             # lanes idle; two block sizes only, to bound the compilations.
-            blk = big if len(active) > 4 * small * len(runner.devs) else small
+            blk = big if _big_blocks(len(active), small, len(runner.devs)) else small
             before = np.asarray(states.n_iter)[active]
             sub = runner.map("resume", rows[active], _take(states, active),
                              extra=(np.int32(steps),), blk=blk)
