@@ -30,6 +30,7 @@ _WHERE = {
     "stop_elastic": "_physics._dynamics",
     "stop_state": "_physics._dynamics",
     "materialize": "_physics._linalg",
+    "MATERIALIZE_GROUP": "_physics._linalg:GROUP",
     # simulation
     "powers": "_sim._energy",
     "source_names": "_sim._energy",

@@ -9,7 +9,7 @@ import pytest
 from helpers import compass_params, gates
 
 import jaxwalk as jw
-from jaxwalk.internal import Unrolled, materialize
+from jaxwalk.internal import MATERIALIZE_GROUP, Unrolled, materialize
 from jaxwalk.walkers import COMPASS as compass
 
 
@@ -47,12 +47,19 @@ def test_unrolled_step_matches_diffrax(solver):
 
 def test_materialize_is_exact():
     # Every output is its input times 1 plus exact zeros: bit-identical, also under
-    # vmap and for values of very different magnitude.
+    # vmap, for values of very different magnitude and for more scalars than one
+    # identity product takes; a non-finite value stays in its own cell.
     rng = np.random.default_rng(0)
-    x = jnp.asarray(rng.normal(size=(16, 5)) * 10.0 ** rng.integers(-200, 200, size=(16, 5)))
+    n = 2 * MATERIALIZE_GROUP + 3
+    x = rng.normal(size=(16, n)) * 10.0 ** rng.integers(-200, 200, size=(16, n))
 
     def f(row):
-        a, (b, c) = materialize((row[0], [row[1], (row[2], row[3], row[4])]))
+        a, (b, c) = materialize((row[0], [row[1], tuple(row[i] for i in range(2, n))]))
         return jnp.stack([a, b, *c])
 
-    np.testing.assert_array_equal(jax.jit(jax.vmap(f))(x), x)
+    np.testing.assert_array_equal(jax.jit(jax.vmap(f))(jnp.asarray(x)), x)
+    x[3, 5], x[7, 0] = np.inf, np.nan
+    out = np.asarray(jax.jit(jax.vmap(f))(jnp.asarray(x)))
+    finite = np.ones(16, bool)
+    finite[[3, 7]] = False
+    np.testing.assert_array_equal(out[finite], x[finite])

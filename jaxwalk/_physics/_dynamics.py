@@ -343,9 +343,12 @@ def accelerations(model: Model, q, qd, gates: Gates):
         b = st.contact_bodies[i]
         if b != HIP:  # friction acts radius r below the arc centre: torque r * F_t
             force[2 + b] = force[2 + b] + model.contact_radius[i] * ft
-    # M and the force computed once (see Kinematics); the solve then reads them.
-    mm, force = materialize((mm, force))
-    qdd = cholesky_solve(mm, force)
+    # M's lower triangle (what the solve reads) and the force computed once (see
+    # Kinematics); the solve then reads them.
+    n = st.n_q
+    low, force = materialize(([mm[i][j] for i in range(n) for j in range(i + 1)], force))
+    qdd = cholesky_solve([low[i * (i + 1) // 2:(i + 1) * (i + 2) // 2] for i in range(n)],
+                         force)
     return qdd, info
 
 
