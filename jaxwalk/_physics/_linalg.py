@@ -72,6 +72,6 @@ def materialize(tree):
 # and timed in turn): with groups of 8 and the mass matrix's lower triangle only,
 # the flat-foot walker's evaluation took 385 ns against 535 ns with one identity
 # over its 42 scalars, the kneed walker's 873 against 1348 ns (72 scalars), the
-# compass walker's 150 against 171 ns; groups of 4 or 16 were slower than 8.
-# Bit for bit the same results (every bundled walker's rollouts compared).
+# compass walker's 150 against 171 ns; groups of 4 and 16 measured within 3 % of
+# 8. Bit for bit the same results (every bundled walker's rollouts compared).
 GROUP = 8
