@@ -158,17 +158,13 @@ class BlockRunner:
             return self.dyn
         return jax.tree.map(lambda a: np.asarray(a)[rows], self.dyn)
 
-    def compile(self, kind, blk, sample_args, n_blocks=None):
-        """Compile `kind` at block size `blk` on every device that gets one of
-        `n_blocks` blocks (default: every device): on the first, then on the others
-        in parallel, which load it from the compile cache where it has one
-        (`jaxwalk._setup.share_programs_across_devices`)."""
-        self.compile_many([(kind, sample_args, n_blocks)])
-
-    def compile_many(self, programs):
-        """[`compile`][] for several `(kind, sample_args, n_blocks)` at once: each
-        on its first device in parallel (XLA compiles a program on one core, so two
-        programs take about the time of one on two cores), then on the others."""
+    def compile(self, programs):
+        """Compile each `(kind, sample_args, n_blocks)` of `programs` (the block
+        size is that of `sample_args`) on every device that gets one of `n_blocks`
+        blocks (None: every device): on the first, all programs in parallel (XLA
+        compiles a program on one core, so two take about the time of one on two
+        cores), then on the others, which load it from the compile cache where it
+        has one (`jaxwalk._setup.share_programs_across_devices`)."""
         def one(job):
             (kind, sample_args, _), device = job
             return _executable(kind, self.static, sample_args, self.model_batched,
@@ -210,10 +206,10 @@ class BlockRunner:
 
     def prepare(self, kind, rows, per_cell, extra, sizes):
         """Compile `kind` at each block size of `sizes` ahead of its first call, all
-        at once ([`compile_many`][]), for the cells `rows` with inputs `per_cell`
+        at once ([`compile`][]), for the cells `rows` with inputs `per_cell`
         as [`map`][] takes them."""
-        self.compile_many([(kind, self._jobs(rows[:blk], _head(per_cell, blk), extra, blk)[0],
-                            None) for blk in dict.fromkeys(sizes)])
+        self.compile([(kind, self._jobs(rows[:blk], _head(per_cell, blk), extra, blk)[0], None)
+                      for blk in dict.fromkeys(sizes)])
 
     def map(self, kind, rows, per_cell, extra=(), blk=None):
         """Run program `kind` on the cells `rows` (indices into the model's cell
@@ -224,7 +220,7 @@ class BlockRunner:
         blk = blk or round_block(n, self.block)
         jobs = self._jobs(rows, per_cell, extra, blk)
         n_blocks = len(jobs)
-        self.compile(kind, blk, jobs[0], n_blocks)
+        self.compile([(kind, jobs[0], n_blocks)])
         devs = self._used(n_blocks)
         n_dev = len(devs)
 
@@ -301,6 +297,6 @@ def _whole_runner(model, y0s, opts, model_batched, phase0, block, devices):
     blk = round_block(n, block)
     sample = (runner._dyn_rows(np.zeros(blk, int)), y0s[:1].repeat(blk, 0),
               runner.opts_args)
-    runner.compile("whole", blk, sample, -(-n // blk))
+    runner.compile([("whole", sample, -(-n // blk))])
     return runner, blk
 
