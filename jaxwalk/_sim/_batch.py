@@ -115,8 +115,9 @@ def _devices(devices):
     return devs[: max(1, min(devices or len(devs), len(devs)))]
 
 
-def _head(tree, n):
-    return jax.tree.map(lambda a: np.asarray(a)[:n], tree)
+def take_cells(tree, idx):
+    """The cells `idx` (indices or a slice) of a pytree of per-cell arrays, as numpy."""
+    return jax.tree.map(lambda a: np.asarray(a)[idx], tree)
 
 
 def _pad(tree, n_to):
@@ -208,8 +209,9 @@ class BlockRunner:
         """Compile `kind` at each block size of `sizes` ahead of its first call, all
         at once ([`compile`][]), for the cells `rows` with inputs `per_cell`
         as [`map`][] takes them."""
-        self.compile([(kind, self._jobs(rows[:blk], _head(per_cell, blk), extra, blk)[0], None)
-                      for blk in dict.fromkeys(sizes)])
+        first_block = [self._jobs(rows[:blk], take_cells(per_cell, slice(blk)), extra, blk)[0]
+                       for blk in dict.fromkeys(sizes)]
+        self.compile([(kind, args, None) for args in first_block])
 
     def map(self, kind, rows, per_cell, extra=(), blk=None):
         """Run program `kind` on the cells `rows` (indices into the model's cell

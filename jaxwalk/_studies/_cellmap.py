@@ -47,7 +47,7 @@ from .._config import (
     parse_grid,
 )
 from .._runs import _distributed
-from .._sim._batch import BlockRunner, round_block
+from .._sim._batch import BlockRunner, round_block, take_cells
 from .._sim._rollout import finalize, running
 from .._sim._strategies import (
     OUTCOME_NAMES,
@@ -101,10 +101,6 @@ def _running(states, opts: RolloutOptions) -> np.ndarray:
     """`jaxwalk._sim._rollout.running` for every cell of a batch of loop states (one
     compiled program per static options and shapes)."""
     return np.asarray(_running_all(states, opts))
-
-
-def _take(tree, idx):
-    return jax.tree.map(lambda a: np.asarray(a)[idx], tree)
 
 
 def _put(tree, idx, sub):
@@ -368,7 +364,7 @@ def run_cells(model, y0s, opts: RolloutOptions, *, model_batched=False, chunk_st
             # lanes idle; two block sizes only, to bound the compilations.
             blk = big if _big_blocks(len(active), small, len(runner.devs)) else small
             before = np.asarray(states.n_iter)[active]
-            sub = runner.map("resume", rows[active], _take(states, active),
+            sub = runner.map("resume", rows[active], take_cells(states, active),
                              extra=(np.int32(steps),), blk=blk)
             states = _put(states, active, sub)
             # lanes: a program call computes every lane of its block until its
