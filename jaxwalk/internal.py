@@ -30,6 +30,8 @@ _WHERE = {
     "stop_elastic": "_physics._dynamics",
     "stop_state": "_physics._dynamics",
     "materialize": "_physics._linalg",
+    "cholesky_solve": "_physics._linalg",
+    "BACK_SUBSTITUTION_KEPT_FROM": "_physics._linalg",
     "MATERIALIZE_GROUP": "_physics._linalg:GROUP",
     # simulation
     "powers": "_sim._energy",

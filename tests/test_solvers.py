@@ -1,5 +1,6 @@
-"""The unrolled Runge-Kutta step against diffrax's own step, and the exactness of
-the identity product that keeps shared subexpressions from being recomputed."""
+"""The unrolled Runge-Kutta step against diffrax's own step, the exactness of the
+identity product that keeps shared subexpressions from being recomputed, and the
+written-out Cholesky solve against LAPACK's."""
 
 import diffrax
 import jax
@@ -9,7 +10,13 @@ import pytest
 from helpers import compass_params, gates
 
 import jaxwalk as jw
-from jaxwalk.internal import MATERIALIZE_GROUP, Unrolled, materialize
+from jaxwalk.internal import (
+    BACK_SUBSTITUTION_KEPT_FROM,
+    MATERIALIZE_GROUP,
+    Unrolled,
+    cholesky_solve,
+    materialize,
+)
 from jaxwalk.walkers import COMPASS as compass
 
 
@@ -63,3 +70,24 @@ def test_materialize_is_exact():
     finite = np.ones(16, bool)
     finite[[3, 7]] = False
     np.testing.assert_array_equal(out[finite], x[finite])
+
+
+@pytest.mark.parametrize("n", [2, 4, BACK_SUBSTITUTION_KEPT_FROM, 8, 11])
+def test_cholesky_solve_matches_lapack(n):
+    # Reference: numpy's LAPACK solve of the same symmetric positive definite
+    # systems, on both sides of the size from which the back substitution keeps
+    # its results. The matrices are R R^T + n I with R standard normal: condition
+    # numbers below ~50, so the two solves agree to ~50 * n * eps of the solution;
+    # 1e-12 relative leaves a factor of ten. A NaN in one cell's right-hand side
+    # stays in that cell.
+    rng = np.random.default_rng(n)
+    r = rng.normal(size=(32, n, n))
+    a = r @ np.swapaxes(r, 1, 2) + n * np.eye(n)
+    b = rng.normal(size=(32, n))
+    b[5, n - 1] = np.nan
+    x = np.asarray(jax.jit(jax.vmap(cholesky_solve))(jnp.asarray(a), jnp.asarray(b)))
+    ok = np.arange(32) != 5
+    ref = np.linalg.solve(a[ok], b[ok][..., None])[..., 0]
+    scale = np.abs(ref).max(1, keepdims=True)
+    np.testing.assert_array_less(np.abs(x[ok] - ref) / scale, 1e-12)
+    assert np.isnan(x[5]).all()

@@ -15,7 +15,12 @@ def cholesky_solve(a, b):
     """Solve `a @ x = b` for a symmetric positive definite `a` of static size n.
 
     `a` may be an array or a list of lists of scalars (only its lower triangle,
-    `a[i][j]` for j <= i, is read), `b` an array or a list."""
+    `a[i][j]` for j <= i, is read), `b` an array or a list.
+
+    From `BACK_SUBSTITUTION_KEPT_FROM` unknowns on, each unknown of the back
+    substitution is computed once and kept ([`materialize`][]): left to XLA, the
+    back substitution and the stacking of its results become one fusion that
+    evaluates every result's whole chain again, element by element."""
     n = len(b)
     el = [[None] * n for _ in range(n)]
     inv = [None] * n  # 1 / L[j][j]: one division per row, multiplications elsewhere
@@ -41,10 +46,21 @@ def cholesky_solve(a, b):
         for k in range(i + 1, n):
             s = s - el[k][i] * x[k]
         x[i] = s * inv[i]
+        if n >= BACK_SUBSTITUTION_KEPT_FROM:
+            x[i] = materialize(x[i], group=2)
     return jnp.stack(x)
 
 
-def materialize(tree):
+# Unknowns from which `cholesky_solve` keeps each result of its back substitution.
+# Measured on the cell maps' rollout program (256 cells, one device, the variants
+# compiled side by side in one process and timed in turn): the kneed walker's
+# (8 unknowns) chunk 0.72x to 0.90x the time in five runs, the flat-foot
+# walker's (6) 0.96x and 0.97x, the compass walker's (4) 1.12x, hence not kept
+# there. Bit for bit the same rollouts.
+BACK_SUBSTITUTION_KEPT_FROM = 6
+
+
+def materialize(tree, group=None):
     """The scalars of `tree`, each computed once and kept.
 
     XLA's CPU fusion duplicates a producer into every fused consumer, so that a
@@ -55,15 +71,17 @@ def materialize(tree):
     (non-finite values stay within the cell they belong to). The scalars go
     through it `GROUP` at a time, a product with a `GROUP`-square identity per
     group: n * GROUP multiply-adds per cell instead of the n^2 of one n-square
-    identity.
+    identity (`group`: another group size; 2 is the smallest that XLA keeps, a
+    product with a 1-square identity being folded away).
     """
     leaves, treedef = jax.tree.flatten(tree)
     n = len(leaves)
     if n == 0:
         return tree
     flat = [jnp.asarray(x, dtype=float) for x in leaves]
-    flat = jnp.stack(flat + [jnp.zeros_like(flat[0])] * (-n % GROUP)).reshape(-1, GROUP)
-    out = jnp.einsum("kj,ij->ki", flat, jnp.eye(GROUP, dtype=flat.dtype)).reshape(-1)
+    group = group or GROUP
+    flat = jnp.stack(flat + [jnp.zeros_like(flat[0])] * (-n % group)).reshape(-1, group)
+    out = jnp.einsum("kj,ij->ki", flat, jnp.eye(group, dtype=flat.dtype)).reshape(-1)
     return jax.tree.unflatten(treedef, [out[i] for i in range(n)])
 
 
