@@ -66,6 +66,9 @@ _WHERE = {
     # studies
     "grid_states": "_studies._cellmap",
     "run_cells": "_studies._cellmap",
+    "block_sizes": "_studies._cellmap",
+    "pick_block": "_studies._cellmap",
+    "BLOCK_OVERHEAD_LANES": "_studies._cellmap",
     "stderr_progress": "_studies._cellmap",
     "block_models": "_studies._robustness",
     "stone_holds": "_studies._robustness",

@@ -11,7 +11,14 @@ from helpers import COMPASS_COARSE
 
 import jaxwalk as jw
 from jaxwalk import cellmap, load_config, main
-from jaxwalk.internal import grid_states, parse_grid, run_cells
+from jaxwalk.internal import (
+    BLOCK_OVERHEAD_LANES,
+    block_sizes,
+    grid_states,
+    parse_grid,
+    pick_block,
+    run_cells,
+)
 
 CONFIG = "configs/compass.toml"
 # Eight cells: four fall within a second, four walk into the gait (one of them
@@ -340,3 +347,38 @@ def test_progress_lines_and_the_terminal_bar():
     show(5.0, 0, np.array([0, 0, 10, 0, 0]), 2.0)
     assert tty.text.count("\r") == 2 and tty.text.endswith("\n")
     assert "[##########----------]" in tty.text and "[####################]" in tty.text
+
+
+def test_block_policy():
+    # The block sizes are multiples of 8 and at most the cells (rounded up); the
+    # pick is checked against dealing the blocks round the devices one by one and
+    # costing each device's calls at its block's lanes plus the fixed overhead.
+    assert block_sizes(2560, 256) == (256, 160, 32)
+    assert block_sizes(384, 256) == (256, 32)  # fewer than MID_BLOCK_FROM blocks
+    assert block_sizes(16, 256) == (16, 8)
+    assert block_sizes(5, 256) == (8,)
+    for n in (2560, 700, 100, 40, 9):
+        assert all(b % 8 == 0 and b <= -(-n // 8) * 8 for b in block_sizes(n, 256))
+    over = BLOCK_OVERHEAD_LANES
+
+    def dealt(k, b, n_dev):
+        calls = [0] * n_dev
+        for i in range(-(-k // b)):
+            calls[i % n_dev] += 1
+        return max(calls) * (b + over)
+
+    sizes = block_sizes(2560, 256)
+    for n_dev in (1, 2, 3):
+        for k in range(1, 700):
+            best = min(dealt(k, b, n_dev) for b in sizes)
+            assert dealt(k, pick_block(k, sizes, n_dev), n_dev) == best, (k, n_dev)
+    # two sizes: big blocks while more than four small blocks per device run
+    two = block_sizes(384, 256)
+    for n_dev in (1, 2):
+        for k in range(1, 385):
+            assert pick_block(k, two, n_dev) == (256 if k > 4 * 32 * n_dev else 32), k
+    # the kneed map's long walkers (290 cells on two devices): one call of 160 on
+    # each device, not a full block on one and 34 cells padded to 256 on the other
+    assert pick_block(290, sizes, 2) == 160
+    assert pick_block(2560, sizes, 2) == 256
+    assert pick_block(40, sizes, 2) == 32

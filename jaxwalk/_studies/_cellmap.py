@@ -307,9 +307,43 @@ class EarlyDecision:
         return states, len(cells)
 
 
-def _big_blocks(n_active, small, n_devices) -> bool:
-    """Whether a chunk of `n_active` cells runs in big blocks (else small ones)."""
-    return n_active > 4 * small * n_devices
+# A program call's fixed cost per integration step, in lanes: a call on a block of
+# b cells costs about (b + BLOCK_OVERHEAD_LANES) lane-steps. Measured with one block
+# per device on this 2-core machine's two devices (the rollout program, timed per
+# integration step): kneed walker 439, 794, 1156 and 1886 us per step at 32, 96,
+# 160 and 256 cells (36 lanes), flat-foot walker 107, 192, 280 and 408 us (48).
+BLOCK_OVERHEAD_LANES = 40
+
+# Full blocks from which a map also has blocks of 5/8: a third program, whose
+# compilation (4 to 12 s on the 2-core machine) pays only over a long run.
+# Measured: the compass main job (384 cells) took 10.3 s of rollouts + 15.7 s
+# compiling with it against 10.1 s + 11.4 s without; the kneed map (2560 cells)
+# 214.5 s + 51.1 s against 299.0 s + 36.0 s.
+MID_BLOCK_FROM = 8
+
+
+def block_sizes(n_cells, block) -> tuple[int, ...]:
+    """The block sizes a map of `n_cells` cells runs its chunks in (largest first):
+    `block` and 1/8 of it, and for a map of at least `MID_BLOCK_FROM` full blocks
+    5/8 of it too; each at most the cells, at least 8 and rounded up to a multiple
+    of 8. Two calls of 5/8 hold what a full block and a nearly empty one did; the
+    smallest serves the last few cells."""
+    big = round_block(n_cells, block)
+    parts = (8, 5, 1) if n_cells >= MID_BLOCK_FROM * big else (8, 1)
+    return tuple(sorted({round_block(n_cells, max(8, big * k // 8)) for k in parts},
+                        reverse=True))
+
+
+def pick_block(n_active, sizes, n_devices) -> int:
+    """The block size of `sizes` that runs `n_active` cells soonest. The blocks go
+    round the devices, one call at a time on each, so a chunk lasts as many calls
+    as the busiest device makes, each costing its block's lanes plus
+    `BLOCK_OVERHEAD_LANES`; of equal costs, the larger block."""
+    def cost(b):
+        n_blocks = -(-n_active // b)
+        calls = -(-n_blocks // n_devices)
+        return calls * (b + BLOCK_OVERHEAD_LANES), -b
+    return min(sizes, key=cost)
 
 
 def run_cells(model, y0s, opts: RolloutOptions, *, model_batched=False, chunk_steps=2500,
@@ -339,13 +373,16 @@ def run_cells(model, y0s, opts: RolloutOptions, *, model_batched=False, chunk_st
     restored = io.restore(states)
     if restored is not None:
         states, t_shown, chunks = restored
-    big = round_block(n, block)
-    small = max(8, big // 8)
+    sizes = block_sizes(n, block)
+    n_dev = len(runner.devs)
     run = _running(states, opts)  # which cells still run (after each chunk)
-    if not first and _big_blocks(run.sum(), small, len(runner.devs)):
-        # the first chunks run in big blocks, the last ones in small blocks:
-        # both programs compiled now, side by side
-        runner.prepare("resume", rows, states, (np.int32(chunk_steps),), (big, small))
+    if not first:
+        # every block size the chunks can pick as cells retire, compiled now, side
+        # by side (a map stopping at its first gait compiles as it goes)
+        used = sorted({pick_block(k, sizes, n_dev) for k in range(1, int(run.sum()) + 1)},
+                      reverse=True)
+        if len(used) > 1:
+            runner.prepare("resume", rows, states, (np.int32(chunk_steps),), used)
     while True:
         _io.check_interrupt()
         active = np.flatnonzero(run)
@@ -360,9 +397,9 @@ def run_cells(model, y0s, opts: RolloutOptions, *, model_batched=False, chunk_st
         # count alone, so every process (and a resumed run) keeps the same one.
         steps = max(1, min(chunk_steps, chunk_steps * 2**chunks // 4))
         if len(active):
-            # Few cells left: small blocks, so that every device gets some and few
-            # lanes idle; two block sizes only, to bound the compilations.
-            blk = big if _big_blocks(len(active), small, len(runner.devs)) else small
+            # Fewer cells left: smaller blocks, so that every device gets some and
+            # few lanes idle; three block sizes only, to bound the compilations.
+            blk = pick_block(len(active), sizes, n_dev)
             before = np.asarray(states.n_iter)[active]
             sub = runner.map("resume", rows[active], take_cells(states, active),
                              extra=(np.int32(steps),), blk=blk)
