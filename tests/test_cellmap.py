@@ -353,12 +353,14 @@ def test_block_policy():
     # The block sizes are multiples of 8 and at most the cells (rounded up); the
     # pick is checked against dealing the blocks round the devices one by one and
     # costing each device's calls at its block's lanes plus the fixed overhead.
-    assert block_sizes(2560, 256) == (256, 160, 32)
-    assert block_sizes(384, 256) == (256, 32)  # fewer than MID_BLOCK_FROM blocks
-    assert block_sizes(16, 256) == (16, 8)
-    assert block_sizes(5, 256) == (8,)
+    assert block_sizes(2560, 256, 2) == (256, 160, 32)
+    assert block_sizes(384, 256, 2) == (256, 32)  # fewer than MID_BLOCK_FROM blocks
+    assert block_sizes(256, 256, 2) == (32,)  # four small blocks per device hold it
+    assert block_sizes(54, 256, 2) == (8,)
+    assert block_sizes(54, 256, 1) == (56, 8)
+    assert block_sizes(5, 256, 2) == (8,)
     for n in (2560, 700, 100, 40, 9):
-        assert all(b % 8 == 0 and b <= -(-n // 8) * 8 for b in block_sizes(n, 256))
+        assert all(b % 8 == 0 and b <= -(-n // 8) * 8 for b in block_sizes(n, 256, 1))
     over = BLOCK_OVERHEAD_LANES
 
     def dealt(k, b, n_dev):
@@ -367,13 +369,13 @@ def test_block_policy():
             calls[i % n_dev] += 1
         return max(calls) * (b + over)
 
-    sizes = block_sizes(2560, 256)
+    sizes = block_sizes(2560, 256, 2)
     for n_dev in (1, 2, 3):
         for k in range(1, 700):
             best = min(dealt(k, b, n_dev) for b in sizes)
             assert dealt(k, pick_block(k, sizes, n_dev), n_dev) == best, (k, n_dev)
     # two sizes: big blocks while more than four small blocks per device run
-    two = block_sizes(384, 256)
+    two = block_sizes(384, 256, 2)
     for n_dev in (1, 2):
         for k in range(1, 385):
             assert pick_block(k, two, n_dev) == (256 if k > 4 * 32 * n_dev else 32), k

@@ -322,13 +322,18 @@ BLOCK_OVERHEAD_LANES = 40
 MID_BLOCK_FROM = 8
 
 
-def block_sizes(n_cells, block) -> tuple[int, ...]:
-    """The block sizes a map of `n_cells` cells runs its chunks in (largest first):
-    `block` and 1/8 of it, and for a map of at least `MID_BLOCK_FROM` full blocks
-    5/8 of it too; each at most the cells, at least 8 and rounded up to a multiple
-    of 8. Two calls of 5/8 hold what a full block and a nearly empty one did; the
-    smallest serves the last few cells."""
+def block_sizes(n_cells, block, n_devices) -> tuple[int, ...]:
+    """The block sizes a map of `n_cells` cells on `n_devices` devices runs its
+    chunks in (largest first): `block` and 1/8 of it, and for a map of at least
+    `MID_BLOCK_FROM` full blocks 5/8 of it too; each at most the cells, at least 8
+    and rounded up to a multiple of 8. A map that four blocks of 1/8 per device
+    hold runs in those alone (one program to compile). Two calls of 5/8 hold what
+    a full block and a nearly empty one did; the smallest serves the last few
+    cells."""
     big = round_block(n_cells, block)
+    small = round_block(n_cells, max(8, big // 8))
+    if n_cells <= 4 * small * n_devices:
+        return (small,)
     parts = (8, 5, 1) if n_cells >= MID_BLOCK_FROM * big else (8, 1)
     return tuple(sorted({round_block(n_cells, max(8, big * k // 8)) for k in parts},
                         reverse=True))
@@ -373,8 +378,8 @@ def run_cells(model, y0s, opts: RolloutOptions, *, model_batched=False, chunk_st
     restored = io.restore(states)
     if restored is not None:
         states, t_shown, chunks = restored
-    sizes = block_sizes(n, block)
     n_dev = len(runner.devs)
+    sizes = block_sizes(n, block, n_dev)
     run = _running(states, opts)  # which cells still run (after each chunk)
     if not first:
         # every block size the chunks can pick as cells retire, compiled now, side
