@@ -334,9 +334,10 @@ def block_sizes(n_cells, block, n_devices) -> tuple[int, ...]:
     small = round_block(n_cells, max(8, big // 8))
     if n_cells <= 4 * small * n_devices:
         return (small,)
-    parts = (8, 5, 1) if n_cells >= MID_BLOCK_FROM * big else (8, 1)
-    return tuple(sorted({round_block(n_cells, max(8, big * k // 8)) for k in parts},
-                        reverse=True))
+    sizes = {big, small}
+    if n_cells >= MID_BLOCK_FROM * big:
+        sizes.add(round_block(n_cells, big * 5 // 8))
+    return tuple(sorted(sizes, reverse=True))
 
 
 def pick_block(n_active, sizes, n_devices) -> int:
