@@ -318,7 +318,9 @@ BLOCK_OVERHEAD_LANES = 40
 # compilation (4 to 12 s on the 2-core machine) pays only over a long run.
 # Measured: the compass main job (384 cells) took 10.3 s of rollouts + 15.7 s
 # compiling with it against 10.1 s + 11.4 s without; the kneed map (2560 cells)
-# 214.5 s + 51.1 s against 299.0 s + 36.0 s.
+# 214.5 s + 51.1 s against 299.0 s + 36.0 s. Not on every long map: the map of
+# configs/kneed.toml (2560 cells, its ~97 walkers in small blocks for most of
+# its 30 s) took 344.3 s + 50.3 s with it against 340.0 s + 34.2 s.
 MID_BLOCK_FROM = 8
 
 
