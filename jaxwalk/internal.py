@@ -32,7 +32,6 @@ _WHERE = {
     "materialize": "_physics._linalg",
     "cholesky_solve": "_physics._linalg",
     "BACK_SUBSTITUTION_KEPT_FROM": "_physics._linalg",
-    "MATERIALIZE_GROUP": "_physics._linalg:GROUP",
     # simulation
     "powers": "_sim._energy",
     "source_names": "_sim._energy",

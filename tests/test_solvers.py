@@ -1,5 +1,5 @@
 """The unrolled Runge-Kutta step against diffrax's own step, the exactness of the
-identity product that keeps shared subexpressions from being recomputed, and the
+barrier that keeps shared subexpressions from being recomputed, and the
 written-out Cholesky solve against LAPACK's."""
 
 import diffrax
@@ -12,7 +12,6 @@ from helpers import compass_params, gates
 import jaxwalk as jw
 from jaxwalk.internal import (
     BACK_SUBSTITUTION_KEPT_FROM,
-    MATERIALIZE_GROUP,
     Unrolled,
     cholesky_solve,
     materialize,
@@ -53,23 +52,21 @@ def test_unrolled_step_matches_diffrax(solver):
 
 
 def test_materialize_is_exact():
-    # Every output is its input times 1 plus exact zeros: bit-identical, also under
-    # vmap, for values of very different magnitude and for more scalars than one
-    # identity product takes; a non-finite value stays in its own cell.
+    # The scalars come back as they went in, bit for bit, also under vmap, for
+    # values of very different magnitude, a signed zero and non-finite values, each
+    # in its own cell and leaving its neighbours alone.
     rng = np.random.default_rng(0)
-    n = 2 * MATERIALIZE_GROUP + 3
+    n = 19
     x = rng.normal(size=(16, n)) * 10.0 ** rng.integers(-200, 200, size=(16, n))
+    x[3, 5], x[7, 0], x[7, 1], x[9, 2] = np.inf, np.nan, -np.inf, -0.0
 
     def f(row):
         a, (b, c) = materialize((row[0], [row[1], tuple(row[i] for i in range(2, n))]))
         return jnp.stack([a, b, *c])
 
-    np.testing.assert_array_equal(jax.jit(jax.vmap(f))(jnp.asarray(x)), x)
-    x[3, 5], x[7, 0] = np.inf, np.nan
     out = np.asarray(jax.jit(jax.vmap(f))(jnp.asarray(x)))
-    finite = np.ones(16, bool)
-    finite[[3, 7]] = False
-    np.testing.assert_array_equal(out[finite], x[finite])
+    np.testing.assert_array_equal(out, x)
+    assert np.signbit(out[9, 2])
 
 
 @pytest.mark.parametrize("n", [2, 4, BACK_SUBSTITUTION_KEPT_FROM, 8, 11])

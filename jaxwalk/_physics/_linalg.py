@@ -47,7 +47,7 @@ def cholesky_solve(a, b):
             s = s - el[k][i] * x[k]
         x[i] = s * inv[i]
         if n >= BACK_SUBSTITUTION_KEPT_FROM:
-            x[i] = materialize(x[i], group=2)
+            x[i] = materialize(x[i])
     return jnp.stack(x)
 
 
@@ -56,40 +56,34 @@ def cholesky_solve(a, b):
 # compiled side by side in one process and timed in turn): the kneed walker's
 # (8 unknowns) chunk 0.72x to 0.90x the time in five runs, the flat-foot
 # walker's (6) 0.96x and 0.97x, the compass walker's (4) 1.12x, hence not kept
-# there. Bit for bit the same rollouts.
+# there. Bit for bit the same rollouts. Measured again once `materialize` became
+# a barrier (the same way, five runs each): the flat-foot walker's chunk 1.08x
+# the time without keeping, the compass walker's 1.01x with it (no gain).
 BACK_SUBSTITUTION_KEPT_FROM = 6
 
 
-def materialize(tree, group=None):
+def materialize(tree):
     """The scalars of `tree`, each computed once and kept.
 
     XLA's CPU fusion duplicates a producer into every fused consumer, so that a
     sine read by twenty expressions is evaluated twenty times per call (and the
-    entries of a mass matrix once per use in the solve). A product with an
-    identity matrix is not fused into its consumers, so its inputs are computed
-    once. The product is exact: every output is one input times 1 plus zeros
-    (non-finite values stay within the cell they belong to). The scalars go
-    through it `GROUP` at a time, a product with a `GROUP`-square identity per
-    group: n * GROUP multiply-adds per cell instead of the n^2 of one n-square
-    identity (`group`: another group size; 2 is the smallest that XLA keeps, a
-    product with a 1-square identity being folded away).
+    entries of a mass matrix once per use in the solve). Fusion does not cross an
+    optimisation barrier: the scalars, stacked into one array that goes through
+    `jax.lax.optimization_barrier`, are computed once, and their consumers read
+    them. The values are unchanged (non-finite ones included, each in its cell).
     """
     leaves, treedef = jax.tree.flatten(tree)
-    n = len(leaves)
-    if n == 0:
+    if not leaves:
         return tree
-    flat = [jnp.asarray(x, dtype=float) for x in leaves]
-    group = group or GROUP
-    flat = jnp.stack(flat + [jnp.zeros_like(flat[0])] * (-n % group)).reshape(-1, group)
-    out = jnp.einsum("kj,ij->ki", flat, jnp.eye(group, dtype=flat.dtype)).reshape(-1)
-    return jax.tree.unflatten(treedef, [out[i] for i in range(n)])
+    flat = jax.lax.optimization_barrier(
+        jnp.stack([jnp.asarray(x, dtype=float) for x in leaves]))
+    return jax.tree.unflatten(treedef, [flat[i] for i in range(len(leaves))])
 
 
-# Scalars per identity product in `materialize`. Measured on the vector fields
-# alone at 256 cells (one device, the variants compiled side by side in one process
-# and timed in turn): with groups of 8 and the mass matrix's lower triangle only,
-# the flat-foot walker's evaluation took 385 ns against 535 ns with one identity
-# over its 42 scalars, the kneed walker's 873 against 1348 ns (72 scalars), the
-# compass walker's 150 against 171 ns; groups of 4 and 16 measured within 3 % of
-# 8. Bit for bit the same results (every bundled walker's rollouts compared).
-GROUP = 8
+# Measured on the vector fields alone at 256 cells (one device, the versions
+# compiled side by side in one process and timed in turn, medians of nine): the
+# barrier against the identity products of the version before (8 scalars each,
+# exact for finite values): flat-foot 438 against 572 ns per evaluation, kneed
+# 688 against 936 ns, compass 181 against 253 ns. The evaluations give the same
+# bits; XLA fuses the rest of a rollout step differently around them, so rollouts
+# round differently from that version in the last bits.
