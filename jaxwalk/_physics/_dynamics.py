@@ -26,6 +26,7 @@ integration.
 from __future__ import annotations
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
@@ -363,6 +364,18 @@ def vector_field(model: Model, y, gates: Gates):
     q, qd = y[:n], y[n:]
     qdd, _ = accelerations(model, q, qd, gates)
     return jnp.concatenate([qd, qdd])
+
+
+# [`vector_field`][] and [`contact_state`][] as programs of their own, for the
+# rollouts, which call them many times per step (every Runge-Kutta stage, the
+# strategies' observation and their reads of the contacts): inside a traced
+# program each is then traced once per argument signature however often it is
+# called, and XLA inlines the calls. Tracing the kneed walker's rollout program
+# took 5.2 to 9.1 s before, 1.0 to 1.9 s with both (flat-foot 1.8 to 2.2 s
+# against 0.8 to 1.2 s with the vector field's alone), the compilation itself
+# the same within the noise.
+vector_field_traced_once = jax.jit(vector_field)
+contact_state_traced_once = jax.jit(contact_state)
 
 
 def mass_matrix(model: Model, q):

@@ -24,11 +24,11 @@ from jaxtyping import Array, Bool, Float, Int
 
 from .._physics._dynamics import (
     Gates,
-    contact_state,
+    contact_state_traced_once,
     foot_max,
     foot_sums,
     guard_points,
-    vector_field,
+    vector_field_traced_once,
 )
 from .._physics._model import Model
 from ._solvers import Unrolled
@@ -125,7 +125,7 @@ def observe(model: Model, t, y, gates: Gates, opts: RolloutOptions) -> Observati
     st = model.structure
     n = st.n_q
     q, qd = y[:n], y[n:]
-    info = contact_state(model, q, qd, gates)
+    info = contact_state_traced_once(model, q, qd, gates)
     counts = foot_sums(model, jnp.ones(st.n_contacts))
     ground = model.ground
     if st.guard_bodies:
@@ -215,7 +215,7 @@ def _solver(opts: RolloutOptions):
 
 
 def _terms(model):
-    return diffrax.ODETerm(lambda t, y, gates: vector_field(model, y, gates))
+    return diffrax.ODETerm(lambda t, y, gates: vector_field_traced_once(model, y, gates))
 
 
 def _max_iters(opts: RolloutOptions):

@@ -35,7 +35,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
-from .._physics._dynamics import contact_state, foot_max
+from .._physics._dynamics import contact_state_traced_once, foot_max
 from ._options import STATIC_OPTIONS, TRACED_OPTIONS
 from ._options import RolloutOptions as RolloutOptions
 
@@ -315,7 +315,8 @@ def _depth_root(model, step, lead, t_lin, iterations: int = 4):
 
     def depth(t):
         y = step.interpolation.evaluate(t)
-        return foot_max(model, contact_state(model, y[:n], y[n:], step.gates).depth)[lead]
+        info = contact_state_traced_once(model, y[:n], y[n:], step.gates)
+        return foot_max(model, info.depth)[lead]
 
     def newton(t, _):
         d, dd = jax.jvp(depth, (t,), (jnp.ones_like(t),))
