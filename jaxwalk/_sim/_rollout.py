@@ -215,7 +215,8 @@ def _solver(opts: RolloutOptions):
 
 
 def _terms(model):
-    return diffrax.ODETerm(lambda t, y, gates: vector_field_traced_once(model, y, gates))
+    return diffrax.ODETerm(
+        lambda t, y, gates: vector_field_traced_once(model, y, gates))
 
 
 def _max_iters(opts: RolloutOptions):
