@@ -68,6 +68,8 @@ _WHERE = {
     "block_sizes": "_studies._cellmap",
     "pick_block": "_studies._cellmap",
     "BLOCK_OVERHEAD_LANES": "_studies._cellmap",
+    "EarlyDecision": "_studies._cellmap",
+    "RunChunks": "_studies._cellmap",
     "stderr_progress": "_studies._cellmap",
     "block_models": "_studies._robustness",
     "stone_holds": "_studies._robustness",

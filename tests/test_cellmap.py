@@ -5,6 +5,7 @@ import json
 import logging
 import os
 
+import jax
 import numpy as np
 import pytest
 from helpers import COMPASS_COARSE
@@ -13,6 +14,8 @@ import jaxwalk as jw
 from jaxwalk import cellmap, load_config, main
 from jaxwalk.internal import (
     BLOCK_OVERHEAD_LANES,
+    EarlyDecision,
+    RunChunks,
     block_sizes,
     grid_states,
     parse_grid,
@@ -177,6 +180,48 @@ def test_retiring_cells_changes_nothing(small_cfg):
         np.testing.assert_array_equal(np.asarray(getattr(once, name)),
                                       np.asarray(getattr(whole, name)),
                                       err_msg=f"mismatch: {name}")
+
+
+def test_checkpoints_written_in_the_background(small_cfg):
+    # Checkpoints are written in a thread of their own while the next chunk runs:
+    # each must hold its chunk's states as they were when the chunk ended (the
+    # reference: copies taken then, in the map's thread), and a write that fails
+    # must stop the map with its error.
+    pts, ys = grid_states(small_cfg, parse_grid(small_cfg))
+    model, n = small_cfg.model(), len(ys)
+    opts = dataclasses.replace(small_cfg.options, t_max=3.0)
+
+    class Copies(RunChunks):  # no folder: each chunk's states copied at its end
+        def __init__(self):
+            super().__init__(None, np.arange(n), np.arange(n), n, False)
+            self.saved = []
+
+        def save(self, states, t, chunks):
+            self.saved.append([np.array(a) for a in jax.tree.leaves(states)])
+
+    class Disk:  # a results folder's checkpoints, kept in memory
+        def __init__(self, full_after=None):
+            self.saved, self.full_after = [], full_after
+
+        def save_part(self, process, chunk, arrays, meta):
+            if self.full_after is not None and len(self.saved) >= self.full_after:
+                raise OSError(28, "No space left on device")
+            self.saved.append([np.array(arrays[f"s{i}"]) for i in range(len(arrays) - 1)])
+
+    ref = Copies()
+    run_cells(model, ys, opts, chunk_steps=2500, chunks_io=ref)
+    disk = Disk()
+    run_cells(model, ys, opts, chunk_steps=2500,
+              chunks_io=RunChunks(disk, np.arange(n), np.arange(n), n, False))
+    assert len(disk.saved) == len(ref.saved) > 3
+    for a, b in zip(disk.saved, ref.saved):
+        for x, y in zip(a, b):
+            np.testing.assert_array_equal(x, y)
+    full = Disk(full_after=2)
+    with pytest.raises(OSError, match="No space left"):
+        run_cells(model, ys, opts, chunk_steps=2500,
+                  chunks_io=RunChunks(full, np.arange(n), np.arange(n), n, False))
+    assert len(full.saved) == 2
 
 
 def test_cli_cellmap_outputs(capsys, tmp_path, small_map):
@@ -384,3 +429,43 @@ def test_block_policy():
     assert pick_block(290, sizes, 2) == 160
     assert pick_block(2560, sizes, 2) == 256
     assert pick_block(40, sizes, 2) == 32
+
+
+def test_early_rule_against_its_closed_form(small_cfg):
+    # The rule of an early decision on made-up footfalls, against its statement:
+    # within the radius of a target, each of the last distances at most 0.9 times
+    # the one before, and the study's test predicted to pass before t_max with
+    # twice the footfalls it needs (and one more) to spare. The spread of speeds
+    # shrinks by the slowest ratio seen per footfall: from s to eps_c takes
+    # ceil(log(eps_c / s) / log(ratio)) footfalls.
+    ed = EarlyDecision(small_cfg.model(), small_cfg.options, radius=0.1, steps=3,
+                       gait_tol=1e-3, index=np.arange(4), real=np.ones(4, bool))
+    eps, t_max = float(small_cfg.options.eps_check), float(small_cfg.options.t_max)
+    width = 5
+    target = np.zeros((1, width))
+
+    def footfalls(ds):  # the first component at distance d, the others on target
+        z = np.zeros((len(ds), width))
+        z[:, 0] = ds
+        return z
+
+    contracting = footfalls([0.08, 0.04, 0.02, 0.01])  # ratio 0.5 each footfall
+    spread = 50 * eps  # 5.6 halvings from eps_c
+    pattern = np.array([-1.0, 1.0, -1.0, 1.0, 0.0])
+    speeds = 1.0 + spread * pattern / np.std(pattern)
+    period = 0.5
+    recent = np.stack([np.ones(5), np.full(5, period), speeds], -1)
+    need = np.ceil(np.log(eps / np.std(speeds)) / np.log(0.5))
+    assert need == 6
+    t_last = t_max - (2 * need + 1) * period  # the latest footfall it may be decided at
+    z = np.stack([contracting, contracting, footfalls([0.08, 0.075, 0.07, 0.065]),
+                  footfalls([0.4, 0.2, 0.15, 0.11])])
+    t_sec = np.array([t_last, t_last + 0.01, t_last, t_last])
+    ok, d = ed.verdict(z, target, np.stack([recent] * 4), t_sec)
+    np.testing.assert_allclose(d[0, 0], [0.08, 0.04, 0.02, 0.01])
+    # decided; too late for the study's test to pass in time; contracting too
+    # slowly (ratio 0.94); beyond the radius (0.11)
+    assert ok[:, 0].tolist() == [True, False, False, False]
+    # a more generous spare needs more time
+    ok3, _ = ed.verdict(z[:1], target, recent[None], t_sec[:1], spare=3.0)
+    assert not ok3[0, 0]

@@ -29,6 +29,7 @@ import dataclasses
 import itertools
 import os
 import sys
+import threading
 import time
 
 import equinox as eqx
@@ -119,7 +120,10 @@ class Chunks:
 
     - `restore(states)`: (states, simulated time reached, chunks) to carry on
       from, or None.
-    - `save(states, t, chunks)`: after each chunk.
+    - `save(states, t, chunks)`: after each chunk (it may return before what it
+      keeps is written).
+    - `flush()`: once the chunks are done, or stopped: wait until everything
+      `save` began is written.
     - `totals(counts)`: the counts of every process summed (here: unchanged).
     - `gather(a)`: every process's array `a`, stacked (here: `a[None]`).
     """
@@ -128,6 +132,9 @@ class Chunks:
         return None
 
     def save(self, states, t, chunks):
+        pass
+
+    def flush(self):
         pass
 
     def totals(self, counts):
@@ -253,6 +260,31 @@ class EarlyDecision:
         ok = i_all >= 0
         return self._group(i_all[ok], z_all[ok], m_all[ok])
 
+    def verdict(self, z, z_t, recent, t_sec, spare=SPARE):
+        """Which of `c` walking cells contract onto which of `g` targets.
+
+        `z (c, m + 1, width)`: each cell's last `steps + 1` footfall states a step
+        (or a cycle) apart, oldest first, as `_canon` gives them; `z_t (g,
+        width)`: the targets; `recent (c, N_c, 3)`: each cell's last step
+        statistics; `t_sec (c,)`: the time of its last footfall. Returns `ok (c,
+        g)`, where every test of the class holds (with `spare` times the footfalls
+        the study's test is predicted to need), and the distances `d (c, g, m +
+        1)` to each target."""
+        d = np.max(np.abs(z[:, None] - z_t[None, :, None]), -1)  # (c, gaits, m + 1)
+        ok = (d[..., -1] <= self.radius) & np.isfinite(d).all(-1)
+        ok &= np.all(d[..., 1:] <= CONTRACTION * d[..., :-1], -1)
+        # ... and the study's test would pass before t_max: its std of the last N_c
+        # speeds shrinking by the observed ratio, with `spare` times the footfalls
+        # that takes (and one more) to spare
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = np.max(d[..., 1:] / d[..., :-1], -1)  # (c, gaits)
+            spread = np.std(recent[:, :, 2], 1)[:, None]
+            need = np.where(spread < self.eps, 0.0,
+                            np.ceil(np.log(self.eps / spread) / np.log(ratio)))
+            period = recent[:, :, 1].mean(1)[:, None]
+            ok &= np.asarray(t_sec)[:, None] + (spare * need + 1) * period <= self.t_max
+        return ok, d
+
     def apply(self, states, active):
         """The loop states with the `active` cells that contract onto a gait
         decided; and how many were. In a multi-process run every process calls
@@ -274,21 +306,8 @@ class EarlyDecision:
         rows = n[:, None] - self.stride * np.arange(m, -1, -1)[None, :]
         z = self._canon(np.asarray(rec.section_y)[cand[:, None], rows],
                         np.asarray(rec.section_lead)[cand[:, None], rows])
-        d = np.max(np.abs(z[:, None] - z_t[None, :, None]), -1)  # (c, gaits, m + 1)
-        ok = (d[..., -1] <= self.radius) & np.all(d[..., 1:] <= CONTRACTION * d[..., :-1], -1)
-        ok &= np.isfinite(d).all(-1)
-        # ... and the study's test would pass before t_max: its std of the last N_c
-        # speeds shrinking by the observed ratio, with twice the footfalls that
-        # takes (and one more) to spare
-        with np.errstate(divide="ignore", invalid="ignore"):
-            ratio = np.max(d[..., 1:] / d[..., :-1], -1)  # (c, gaits)
-            recent = np.asarray(sw.recent)[cand]
-            spread = np.std(recent[:, :, 2], 1)[:, None]
-            need = np.where(spread < self.eps, 0.0,
-                            np.ceil(np.log(self.eps / spread) / np.log(ratio)))
-            t_sec = np.asarray(rec.section_t)[cand, n][:, None]
-            period = recent[:, :, 1].mean(1)[:, None]
-            ok &= t_sec + (SPARE * need + 1) * period <= self.t_max
+        ok, d = self.verdict(z, z_t, np.asarray(sw.recent)[cand],
+                             np.asarray(rec.section_t)[cand, n])
         hit = ok.any(1)
         if not hit.any():
             return states, 0
@@ -391,39 +410,42 @@ def run_cells(model, y0s, opts: RolloutOptions, *, model_batched=False, chunk_st
                       reverse=True)
         if len(used) > 1:
             runner.prepare("resume", rows, states, (np.int32(chunk_steps),), used)
-    while True:
-        _io.check_interrupt()
-        active = np.flatnonzero(run)
-        counts = io.totals(_counts(states, run, real))
-        if progress is not None:
-            progress(t_shown, int(counts[0]), counts[1:],
-                     time.perf_counter() - t0 - runner.compile_s)
-        if counts[0] == 0 or (first and counts[1 + PERIODIC] > 0):
-            break
-        # Chunks grow from chunk_steps / 4 to chunk_steps: most cells that fall do
-        # so early, and are retired sooner. The schedule depends on the chunk
-        # count alone, so every process (and a resumed run) keeps the same one.
-        steps = max(1, min(chunk_steps, chunk_steps * 2**chunks // 4))
-        if len(active):
-            # Fewer cells left: smaller blocks, so that every device gets some and
-            # few lanes idle; three block sizes only, to bound the compilations.
-            blk = pick_block(len(active), sizes, n_dev)
-            before = np.asarray(states.n_iter)[active]
-            sub = runner.map("resume", rows[active], take_cells(states, active),
-                             extra=(np.int32(steps),), blk=blk)
-            states = _put(states, active, sub)
-            # lanes: a program call computes every lane of its block until its
-            # longest cell is done (padding lanes repeat the last cell)
-            did = np.asarray(sub.n_iter) - before
-            for b0 in range(0, len(did), blk):
-                useful += int(did[b0:b0 + blk].sum())
-                computed += blk * int(did[b0:b0 + blk].max())
-        if early is not None:  # every process, every chunk: the targets are gathered
-            states, _ = early.apply(states, active)
-        chunks += 1
-        run = _running(states, opts)
-        t_shown = _reached(io.gather(_slowest(states, run, real)))
-        io.save(states, t_shown, chunks)
+    try:
+        while True:
+            _io.check_interrupt()
+            active = np.flatnonzero(run)
+            counts = io.totals(_counts(states, run, real))
+            if progress is not None:
+                progress(t_shown, int(counts[0]), counts[1:],
+                         time.perf_counter() - t0 - runner.compile_s)
+            if counts[0] == 0 or (first and counts[1 + PERIODIC] > 0):
+                break
+            # Chunks grow from chunk_steps / 4 to chunk_steps: most cells that fall do
+            # so early, and are retired sooner. The schedule depends on the chunk
+            # count alone, so every process (and a resumed run) keeps the same one.
+            steps = max(1, min(chunk_steps, chunk_steps * 2**chunks // 4))
+            if len(active):
+                # Fewer cells left: smaller blocks, so that every device gets some and
+                # few lanes idle; three block sizes only, to bound the compilations.
+                blk = pick_block(len(active), sizes, n_dev)
+                before = np.asarray(states.n_iter)[active]
+                sub = runner.map("resume", rows[active], take_cells(states, active),
+                                 extra=(np.int32(steps),), blk=blk)
+                states = _put(states, active, sub)
+                # lanes: a program call computes every lane of its block until its
+                # longest cell is done (padding lanes repeat the last cell)
+                did = np.asarray(sub.n_iter) - before
+                for b0 in range(0, len(did), blk):
+                    useful += int(did[b0:b0 + blk].sum())
+                    computed += blk * int(did[b0:b0 + blk].max())
+            if early is not None:  # every process, every chunk: the targets are
+                states, _ = early.apply(states, active)  # gathered
+            chunks += 1
+            run = _running(states, opts)
+            t_shown = _reached(io.gather(_slowest(states, run, real)))
+            io.save(states, t_shown, chunks)
+    finally:
+        io.flush()  # the last checkpoint written, also when the run stops
     wall = time.perf_counter() - t0 - runner.compile_s  # compilation reported apart
     res = jax.device_get(_finalize_all(states, opts))
     return res, {"wall_s": wall, "compile_s": runner.compile_s, "chunks": chunks,
@@ -442,6 +464,7 @@ class RunChunks(Chunks):
         self.dist = _distributed
         self.me, self.procs = _distributed.process_index(), _distributed.process_count()
         self.log = log
+        self._writer = None  # (thread, outcome) of the checkpoint being written
 
     def restore(self, states):
         if not self.resume or self.run is None:
@@ -474,13 +497,37 @@ class RunChunks(Chunks):
         return jax.tree.unflatten(treedef, [a[self.ran] for a in full]), t_reached, int(chunk)
 
     def save(self, states, t_reached, chunks):
+        """Write the checkpoint of a chunk in a thread of its own, while the next
+        chunk runs (written as it was: the chunk loop never writes into the arrays
+        of a state it has passed on, it makes new ones); one at a time, in order,
+        so that the one before is always whole on disk."""
         if self.run is None:
             return
+        self.flush()
         keep = len(self.mine)  # the stand-in of a process without cells is not kept
-        arrays = {f"s{i}": np.asarray(a)[:keep] for i, a in enumerate(jax.tree.leaves(states))}
+        arrays = {f"s{i}": np.asarray(a)[:keep]
+                  for i, a in enumerate(jax.tree.leaves(states))}
         arrays["cells"] = self.mine
-        self.run.save_part(self.me, chunks, arrays,
-                           {"t_reached": float(t_reached), "processes": self.procs})
+        meta = {"t_reached": float(t_reached), "processes": self.procs}
+        failed = []
+
+        def write():
+            try:
+                self.run.save_part(self.me, chunks, arrays, meta)
+            except BaseException as e:  # raised in the map's thread, by flush
+                failed.append(e)
+
+        thread = threading.Thread(target=write, name="jaxwalk-checkpoint")
+        thread.start()
+        self._writer = (thread, failed)
+
+    def flush(self):
+        """Wait for the checkpoint being written; raise its error, if it failed."""
+        writer, self._writer = self._writer, None
+        if writer is not None:
+            writer[0].join()
+            if writer[1]:
+                raise writer[1][0]
 
     def totals(self, counts):
         if self.procs == 1:
