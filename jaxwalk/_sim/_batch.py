@@ -20,6 +20,7 @@ the cells still walking.
 from __future__ import annotations
 
 import concurrent.futures
+import threading
 import time
 
 import equinox as eqx
@@ -34,6 +35,12 @@ DEFAULT_BLOCK = 256
 
 _CACHE: dict = {}
 _JITTED: dict = {}
+# Tracing and lowering a program run in Python and hold the GIL; compiling it,
+# or loading it from the compile cache, does not. Programs prepared side by side
+# take this lock in turn to trace and lower, so that one program's compilation
+# or loading overlaps the next one's tracing, instead of all of them waiting for
+# the interleaved tracing of all.
+_LOWERING = threading.Lock()
 
 
 def round_block(n: int, block: int | None) -> int:
@@ -98,9 +105,11 @@ def _executable(kind, static, args, model_batched, opts, phase0, device):
     t0 = time.perf_counter()
     # one jitted function per program, whatever the device: the other devices
     # reuse its traced jaxpr and lower it for themselves
-    if program not in _JITTED:
-        _JITTED[program] = jax.jit(_programs(static, model_batched, phase0)[kind])
-    exe = _JITTED[program].lower(*jax.device_put(args, device)).compile()
+    with _LOWERING:
+        if program not in _JITTED:
+            _JITTED[program] = jax.jit(_programs(static, model_batched, phase0)[kind])
+        lowered = _JITTED[program].lower(*jax.device_put(args, device))
+    exe = lowered.compile()
     _CACHE[key] = exe
     return exe, time.perf_counter() - t0
 
@@ -162,25 +171,24 @@ class BlockRunner:
     def compile(self, programs):
         """Compile each `(kind, sample_args, n_blocks)` of `programs` (the block
         size is that of `sample_args`) on every device that gets one of `n_blocks`
-        blocks (None: every device): on the first, all programs in parallel (XLA
-        compiles a program on one core, so two take about the time of one on two
-        cores), then on the others, which load it from the compile cache where it
-        has one (`jaxwalk._setup.share_programs_across_devices`)."""
-        def one(job):
-            (kind, sample_args, _), device = job
-            return _executable(kind, self.static, sample_args, self.model_batched,
-                               self.opts, self.phase0, device)[1]
+        blocks (None: every device): the programs in parallel (XLA compiles a
+        program on one core, so two take about the time of one on two cores), each
+        on the first device, then on the others, which load it from the compile
+        cache where it has one (`jaxwalk._setup.share_programs_across_devices`);
+        a program goes on to the next device as soon as it is ready on one, while
+        the others are traced or compiled."""
+        def chain(p):
+            kind, sample_args, n_blocks = p
+            return [_executable(kind, self.static, sample_args, self.model_batched,
+                                self.opts, self.phase0, device)[1]
+                    for device in self._used(n_blocks)]
 
-        first = [(p, self._used(p[2])[0]) for p in programs]
-        rest = [(p, d) for p in programs for d in self._used(p[2])[1:]]
         t0 = time.perf_counter()
-        spent = []
-        for jobs in (first, rest):
-            if len(jobs) == 1:  # (on this thread: nothing to overlap)
-                spent.append(one(jobs[0]))
-            elif jobs:
-                with concurrent.futures.ThreadPoolExecutor(max_workers=len(jobs)) as pool:
-                    spent += list(pool.map(one, jobs))
+        if len(programs) == 1:  # (on this thread: nothing to overlap)
+            spent = chain(programs[0])
+        else:
+            with concurrent.futures.ThreadPoolExecutor(max_workers=len(programs)) as pool:
+                spent = [s for per_dev in pool.map(chain, programs) for s in per_dev]
         if any(s > 0 for s in spent):
             self.compile_s += time.perf_counter() - t0
 
