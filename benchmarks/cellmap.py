@@ -43,7 +43,9 @@ removed at the end; `--cache DIR` keeps it in DIR instead), so its compilation
 figure is that of a user's first run. With `--warm`, the same map then runs again
 as a new process (`jaxwalk cellmap CONFIG`) on the cache the first one filled:
 its wall time as a whole process, its compile (here: loading the programs) and
-rollout times, what a user's second run costs.
+rollout times, what a user's second run costs. The grid's initial states (every
+cell's reduced start solved, in a program traced and compiled on the empty cache)
+are timed apart, before the map.
 
 Cost against work: with `--finer K`, the grid's axis with the most values gets K
 times as many over the same range (a map of K times the cells; on grids of more
@@ -127,11 +129,14 @@ def run(args, cfg, cache, tmp):
         if m not in ("RK45", "RK23"):
             sys.exit(f"--scipy-methods: {m!r} is not one of RK45, RK23")
     axes = parse_grid(cfg)
+    t0 = time.perf_counter()
     _, ys = grid_states(cfg, axes)
+    states_s = time.perf_counter() - t0
     n = len(ys)
     n_dev = len(jax.local_devices())
     log(f"{cfg.walker.name}: {n} cells, {n_dev} devices ({jax.default_backend()}), "
-        f"{n_cpu} cores")
+        f"{n_cpu} cores; their initial states in {states_s:.2f} s (traced, compiled "
+        "and solved)")
 
     t0 = time.perf_counter()
     cm = jw.cellmap(cfg, progress=stderr_progress(n, float(o.t_max)))
@@ -141,7 +146,7 @@ def run(args, cfg, cache, tmp):
     figures = dict(
         walker=cfg.walker.name, cells=n, devices=n_dev, cores=n_cpu,
         solver=o.solver, rtol=o.rtol, atol=o.atol, dt_max=o.dt_max,
-        wall_s=cm.wall_s, compile_s=cm.compile_s, total_s=total_s,
+        wall_s=cm.wall_s, compile_s=cm.compile_s, total_s=total_s, initial_states_s=states_s,
         cells_per_s=n / cm.wall_s, ns_per_cell_step=cm.wall_s / steps.sum() * 1e9,
         integration_steps=int(steps.sum()), simulated_s=float(cm.t_end.sum()),
         outcomes=cm.outcome_counts(), gaits=len(cm.gaits),
@@ -250,7 +255,8 @@ def run(args, cfg, cache, tmp):
           f"({f['cores']} cores); {f['solver']} rtol={f['rtol']:g} atol={f['atol']:g} "
           f"dt_max={f['dt_max']:g} s")
     print(f"  wall {f['wall_s']:.1f} s + compile {f['compile_s']:.1f} s "
-          f"(= {f['wall_s'] + f['compile_s']:.1f} s; {f['total_s']:.1f} s with setup)")
+          f"(= {f['wall_s'] + f['compile_s']:.1f} s; {f['total_s']:.1f} s with setup); "
+          f"the grid's initial states {f['initial_states_s']:.2f} s before it")
     print(f"  {f['cells_per_s']:.1f} cells/s, {f['ns_per_cell_step']:.0f} ns per cell-step, "
           f"{f['integration_steps']} integration steps, {f['simulated_s']:.0f} s simulated, "
           f"lane occupancy {f['lane_occupancy']:.2f}")

@@ -143,3 +143,43 @@ def test_fixed_step_convergence_order():
     errs = [float(jnp.max(jnp.abs(solve(model, y0, g, ts, dt=h)[-1] - ref))) for h in hs]
     order = np.polyfit(np.log(hs), np.log(errs), 1)[0]
     assert 4.5 <= order <= 5.5, (errs, order)
+
+
+def test_compass_reduced_initial_state():
+    # The reduced start (theta_h, omega_R, omega_L) solved by Newton: the right
+    # foot at the depth where its elastic force carries the weight's normal part,
+    # the left foot just touching, the hip angle as given and the right foot's
+    # contact point at rest. Tolerances: the root is solved to 1e-13 in metres;
+    # the force balance is relative to the weight (k_c d^1.5 at d ~ 2.4e-3 m).
+    cfg = jw.load_config("configs/compass.toml")
+    model, y = cfg.model(), cfg.initial_state()
+    info = contact_state(model, y[:4], y[4:], gates(model))
+    weight = float(model.total_mass) * 9.81 * np.cos(np.radians(2.05))
+    np.testing.assert_allclose(float(info.depth[0]), 0.0, atol=1e-12)
+    np.testing.assert_allclose(9.392e5 * float(info.depth[1]) ** 1.5, weight, rtol=1e-9)
+    np.testing.assert_allclose(float(y[2] - y[3]), cfg.initial["theta_h"], atol=1e-14)
+    assert abs(float(info.slip[1])) < 1e-12 and abs(float(info.depth_rate[1])) < 1e-12
+    np.testing.assert_allclose(float(y[6]), cfg.initial["omega_left_leg"], atol=0)
+    np.testing.assert_allclose(float(y[7]), cfg.initial["omega_right_leg"], atol=0)
+
+
+def test_newton_root_against_closed_forms():
+    # jaxwalk.walkers._base.solve_root, batched: the scalar root of cos(y) = y
+    # (the Dottie number) and the vector root of (y0^2 + y1^2 - 4, y0 - y1) at
+    # (sqrt 2, sqrt 2), to the solver's 1e-13; a start with no root nearby
+    # (y^2 + 1) keeps a finite last iterate and does not raise; a NaN start stays NaN.
+    from jaxwalk.walkers._base import solve_root
+
+    dottie = 0.7390851332151607
+    ys = jax.vmap(lambda y0: solve_root(lambda y, _: jnp.cos(y) - y, y0))(
+        jnp.array([0.0, 0.5, 1.0, 2.0]))
+    np.testing.assert_allclose(np.asarray(ys), dottie, rtol=0, atol=1e-13)
+
+    def circle(y, _):
+        return jnp.stack([y[0] ** 2 + y[1] ** 2 - 4.0, y[0] - y[1]])
+
+    y = solve_root(circle, jnp.array([1.0, 2.0]))
+    np.testing.assert_allclose(np.asarray(y), np.sqrt(2.0), rtol=0, atol=1e-13)
+    stuck = solve_root(lambda y, _: y**2 + 1.0, jnp.asarray(0.5))
+    assert np.isfinite(float(stuck))
+    assert np.isnan(float(solve_root(lambda y, _: jnp.cos(y) - y, jnp.nan)))

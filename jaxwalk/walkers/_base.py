@@ -12,17 +12,43 @@ if TYPE_CHECKING:  # imported where used: reading a config needs no JAX
 
 
 def solve_root(f, y0, *, tol: float = 1e-13, max_steps: int = 40):
-    """The root of `f(y, None) = 0` near `y0` (a scalar or vector), by
-    optimistix's Newton method (the Jacobian by forward-mode autodiff), for the
+    """The root of `f(y, None) = 0` near `y0` (a scalar or vector) by Newton's
+    method (the Jacobian by forward-mode autodiff, the update by LU), for the
     reduced initial states: pure and batchable, so that every cell of a map solves
-    its own start inside one program. It stops when both the update and `f` are
-    below `tol` (relative and absolute); a start where it does not converge in
-    `max_steps` updates keeps its last iterate (the rollout then decides the
-    cell's outcome as for any other start)."""
-    import optimistix as optx
+    its own start inside one program. It stops after the update that finds both
+    that update below `tol` relative and absolute and `f` below `tol` where it was
+    taken (optimistix's Cauchy termination), at a non-finite iterate or update,
+    or after `max_steps` updates; a start where it does not converge keeps its
+    last iterate (the rollout then decides the cell's outcome as for any other
+    start). Hand-written (the same iterates as `optimistix.root_find` with
+    `optimistix.Newton`) because it is traced for every map and this loop traces
+    in a fraction of the time."""
+    import jax
+    import jax.numpy as jnp
 
-    solver = optx.Newton(rtol=tol, atol=tol)
-    return optx.root_find(f, solver, y0, max_steps=max_steps, throw=False).value
+    y0 = jnp.asarray(y0, dtype=float)
+
+    def update(y):
+        fy, lin = jax.linearize(lambda v: f(v, None), y)
+        if y.ndim == 0:
+            return fy, fy / lin(jnp.ones_like(y))
+        jac = jax.vmap(lin, out_axes=-1)(jnp.eye(y.size, dtype=y.dtype))
+        return fy, jax.scipy.linalg.lu_solve(jax.scipy.linalg.lu_factor(jac), fy)
+
+    def cond(carry):
+        _, k, stop = carry
+        return (k < max_steps) & ~stop
+
+    def body(carry):
+        y, k, _ = carry
+        fy, diff = update(y)
+        small = (jnp.max(jnp.abs(diff) / (tol + tol * jnp.abs(y))) < 1) & (
+            jnp.max(jnp.abs(fy)) / tol < 1
+        )
+        bad = ~jnp.all(jnp.isfinite(diff)) | ~jnp.all(jnp.isfinite(y))
+        return y - diff, k + 1, small | bad
+
+    return jax.lax.while_loop(cond, body, (y0, 0, jnp.asarray(False)))[0]
 
 
 @dataclasses.dataclass(frozen=True)
