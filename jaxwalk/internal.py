@@ -54,6 +54,7 @@ _WHERE = {
     "GROUND_PARAMS": "walkers._base",
     "contact_law": "walkers._base",
     "ground": "walkers._base",
+    "solve_root": "walkers._base",
     "lock_equilibrium": "walkers._kneed",
     "COMPASS_CASES": "walkers._compass:CASES",  # the study's Table III
     # configs

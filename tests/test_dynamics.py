@@ -164,11 +164,12 @@ def test_compass_reduced_initial_state():
 
 
 def test_newton_root_against_closed_forms():
-    # jaxwalk.walkers._base.solve_root, batched: the scalar root of cos(y) = y
-    # (the Dottie number) and the vector root of (y0^2 + y1^2 - 4, y0 - y1) at
-    # (sqrt 2, sqrt 2), to the solver's 1e-13; a start with no root nearby
-    # (y^2 + 1) keeps a finite last iterate and does not raise; a NaN start stays NaN.
-    from jaxwalk.walkers._base import solve_root
+    # jaxwalk.internal.solve_root (the walkers' Newton), batched: the scalar root
+    # of cos(y) = y (the Dottie number) and the vector root of (y0^2 + y1^2 - 4,
+    # y0 - y1) at (sqrt 2, sqrt 2), to the solver's 1e-13; a start with no root
+    # nearby (y^2 + 1) keeps a finite last iterate and does not raise; a NaN start
+    # stays NaN.
+    from jaxwalk.internal import solve_root
 
     dottie = 0.7390851332151607
     ys = jax.vmap(lambda y0: solve_root(lambda y, _: jnp.cos(y) - y, y0))(
