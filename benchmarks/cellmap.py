@@ -2,7 +2,9 @@
 
     python benchmarks/cellmap.py [CONFIG] [--scipy-cells 8] [--seed 0] [--set k=v ...]
                                  [--scipy-methods RK23,RK45] [--skip-scipy]
-                                 [--no-compare] [--finer K] [--cache DIR] [--warm]
+                                 [--no-compare] [--refine-cells 4] [--refine-tol 1e-9]
+                                 [--refine-walk 20] [--finer K]
+                                 [--cache DIR] [--warm]
                                  [--json]
 
 CONFIG defaults to the bundled flat-foot walker (configs/flatfoot.toml: the
@@ -35,8 +37,17 @@ Early decisions (`cellmap.decide = "early"`, the default) against the study's
 test alone: unless `--no-compare`, the same map runs again with `cellmap.decide =
 study` (the same compiled programs), and the benchmark prints both wall times,
 their ratio, the agreement of the outcomes and gaits cell by cell, and every cell
-that differs. The scipy estimate of the whole map uses the end times of the
-study's test, which the hand-written reference applies.
+that differs. Then the gaits after refinement: `--refine-cells` cells decided
+early (a seeded sample) and as many that passed the study's test in the second
+map walk on from their last footfalls `--refine-walk` footfalls (20) on the step
+map integrated at rtol = atol = `--refine-tol` (1e-9); for each gait, the refined
+speed, length and period, the largest residual |P(u) - u|, and the largest
+relative difference between a cell decided early and one that passed the study's
+test. (Newton's method on the step map stalls near 1e-4 at the map's tolerance
+and overshoots from the walks' end point at 1e-9: the contacts switch between
+integration steps, so the map is smooth only piecewise.) The scipy
+estimate of the whole map uses the end times of the study's test, which the
+hand-written reference applies.
 
 Compilation: the map runs on an empty compile cache (a fresh temporary folder,
 removed at the end; `--cache DIR` keeps it in DIR instead), so its compilation
@@ -84,6 +95,14 @@ def main():
     ap.add_argument("--skip-scipy", action="store_true", help="jaxwalk figures only")
     ap.add_argument("--no-compare", action="store_true",
                     help="skip the second map with the study's test alone")
+    ap.add_argument("--refine-cells", type=int, default=4, metavar="K",
+                    help="cells of each map refined for the gaits' agreement after "
+                         "refinement (0: none)")
+    ap.add_argument("--refine-tol", type=float, default=1e-9, metavar="TOL",
+                    help="rtol = atol of the step map in the refinement")
+    ap.add_argument("--refine-walk", type=int, default=20, metavar="N",
+                    help="footfalls (strides per cycle) each refined cell walks on the "
+                         "tight step map")
     ap.add_argument("--finer", type=int, default=0, metavar="K",
                     help="also map a grid with K times the values on its longest axis")
     ap.add_argument("--cache", default=None, metavar="DIR",
@@ -93,6 +112,12 @@ def main():
                     help="then run the same map again as a new process on the filled cache")
     ap.add_argument("--json", action="store_true", help="print the figures as JSON")
     args = ap.parse_args()
+    if args.refine_cells < 0:
+        ap.error(f"--refine-cells {args.refine_cells}: must be >= 0")
+    if args.refine_walk < 1:
+        ap.error(f"--refine-walk {args.refine_walk}: must be >= 1")
+    if not 0 < args.refine_tol < 1e-3:
+        ap.error(f"--refine-tol {args.refine_tol:g}: must be in (0, 1e-3)")
     if args.finer < 0 or args.finer == 1:
         ap.error(f"--finer {args.finer}: K must be >= 2 (0, the default, skips it)")
 
@@ -110,6 +135,86 @@ def main():
         run(args, cfg, cache, tmp)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def refined_gaits(cfg, cm, cs, k, tol, walk, seed, log):
+    """The gaits after refinement, from the last footfalls of up to `k` cells
+    decided early in the map `cm` and of up to `k` cells that passed the study's
+    test in the map `cs` (a seeded sample of each, all at once): each walks on
+    `walk` steps on the step map integrated at rtol = atol = `tol` (the step map
+    iterated; the gait is stable, so they converge onto its fixed point). Newton's
+    method is left out: with the contacts switched between integration steps the
+    map is smooth only piecewise, and from the point these walks reach, Newton's
+    steps overshoot (on eight flat-foot cells, from 7.6e-7 to 3e-4). For each
+    gait of `cs`: its candidates' largest residual |P(u) - u|, and the largest
+    relative difference of speed, length and period between a cell decided early
+    and a cell that passed the study's test."""
+    import dataclasses
+
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    import jaxwalk as jw
+    from jaxwalk._studies._stepmap import (
+        map_footfalls,
+        map_stats,
+        mirror_permutation,
+        section_map,
+        step_options,
+    )
+
+    PERIODIC = jw.OUTCOME_NAMES.index("periodic")
+    rng = np.random.default_rng(seed)
+    early = np.flatnonzero(cm.reason.ravel() == jw.REASON_NAMES.index("contracting"))
+    passed = np.flatnonzero(cs.reason.ravel() == jw.REASON_NAMES.index("periodic"))
+    if early.size == 0 or passed.size == 0:
+        return None
+    picks = [np.sort(rng.choice(c, size=min(k, c.size), replace=False))
+             for c in (early, passed)]
+    model = cfg.model()
+    perm = mirror_permutation(model.structure)
+    rows, gait = [], []
+    for res, pick in zip((cm, cs), picks):
+        n = res.outcome.size
+        ys = res.section_state.reshape(n, -1)[pick]
+        lead = res.n_steps.ravel()[pick] % 2  # sections alternate, 0 = DSLF
+        rows.append(np.where(lead[:, None] == 1, ys[:, perm], ys))
+        gait.append(res.gait_id.ravel()[pick])
+    period = float(np.nanmax(cs.gait_period.ravel()[cs.outcome.ravel() == PERIODIC]))
+    opts = step_options(dataclasses.replace(cfg.options, rtol=tol, atol=tol), period)
+    k_map = map_footfalls(opts)
+    log(f"refining the gaits of {len(picks[0])} cells decided early and "
+        f"{len(picks[1])} that passed the study's test: {walk} more "
+        f"{'strides' if k_map == 2 else 'footfalls'} each at rtol = atol = {tol:g} "
+        "(the first compiles the step map) ...")
+    step = jax.jit(jax.vmap(section_map(model, opts)))
+    u = jnp.asarray(np.concatenate(rows)[:, 1:])
+    t0 = time.perf_counter()
+    for i in range(walk):
+        u = jax.block_until_ready(step(u))
+        if (i + 1) % 5 == 0 or i + 1 == walk:
+            log(f"  {i + 1}/{walk} ({time.perf_counter() - t0:.1f} s)")
+    u = np.asarray(u)
+    residual = np.max(np.abs(np.asarray(step(jnp.asarray(u))) - u), axis=1)
+    stats = np.array([map_stats(jw.simulate(model, jnp.asarray(np.concatenate(
+        [[0.0], v])), opts), k_map) for v in u])  # (speed, length, period)
+    n_a = len(picks[0])
+    ids = np.concatenate(gait)
+    out = []
+    for g in sorted(set(ids[n_a:].tolist())):
+        a = np.flatnonzero(ids[:n_a] == g)
+        b = n_a + np.flatnonzero(ids[n_a:] == g)
+        both = np.concatenate([a, b])
+        diff = np.abs(stats[a][:, None] - stats[b][None]) / np.abs(stats[b][None])
+        out.append(dict(gait=int(g), early_cells=int(a.size), study_cells=int(b.size),
+                        largest_residual=float(np.max(residual[both])),
+                        not_finite=int(np.sum(~np.all(np.isfinite(stats[both]), axis=1))),
+                        speed=float(stats[b[0], 0]), step_length=float(stats[b[0], 1]),
+                        step_period=float(stats[b[0], 2]),
+                        rel_diff=float(np.max(diff)) if a.size else None))
+    return dict(tol=tol, walk=walk, early_cells=n_a, study_cells=len(picks[1]),
+                gaits=out)
 
 
 def run(args, cfg, cache, tmp):
@@ -191,6 +296,10 @@ def run(args, cfg, cache, tmp):
                          study_reason=jw.REASON_NAMES[int(cs.reason.ravel()[i])],
                          study_gait=int(gb[i])) for i in differ],
         )
+        if args.refine_cells:
+            figures["study"]["refined"] = refined_gaits(
+                cfg, cm, cs, args.refine_cells, args.refine_tol, args.refine_walk,
+                args.seed, log)
 
     if args.finer > 1:
         longest = max(axes, key=lambda a: len(a.values))
@@ -251,6 +360,9 @@ def run(args, cfg, cache, tmp):
             )
 
     f = figures
+    if args.json:  # the figures alone on stdout (the progress went to stderr)
+        print(json.dumps(f))
+        return
     print(f"{f['walker']} cell map: {f['cells']} cells on {f['devices']} devices "
           f"({f['cores']} cores); {f['solver']} rtol={f['rtol']:g} atol={f['atol']:g} "
           f"dt_max={f['dt_max']:g} s")
@@ -276,6 +388,22 @@ def run(args, cfg, cache, tmp):
         print(f"  agreement: {st['agree']}/{f['cells']} cells ({st['agree_pct']:.2f} %) in "
               f"outcome and gait; gaits' largest relative difference (speed, length, "
               f"period): {', '.join(f'{r:.1e}' for r in st['gait_rel_diff']) or '-'}")
+        if "refined" in st and st["refined"] is None:
+            print("  refined: none (no cell decided early, or none passed the study's "
+                  "test)")
+        if st.get("refined"):
+            rf = st["refined"]
+            print(f"  refined ({rf['early_cells']} cells decided early and "
+                  f"{rf['study_cells']} that passed the study's test, each walked on "
+                  f"{rf['walk']} footfalls at rtol = atol = {rf['tol']:g}):")
+            for g in rf["gaits"]:
+                print(f"    gait {g['gait']}: {g['speed']:.9f} m/s, {g['step_length']:.9f} "
+                      f"m in {g['step_period']:.9f} s; {g['early_cells']} + "
+                      f"{g['study_cells']} cells, largest residual "
+                      f"{g['largest_residual']:.1e} ({g['not_finite']} not finite); "
+                      "early against study: largest relative difference "
+                      + (f"{g['rel_diff']:.1e}" if g["rel_diff"] is not None
+                         else "- (no cell of it decided early in the sample)"))
         for r in st["differ"]:
             print(f"  cell {r['cell']}: early {r['early']} ({r['early_reason']}, gait "
                   f"{r['early_gait']}), study {r['study']} ({r['study_reason']}, gait "
@@ -304,8 +432,6 @@ def run(args, cfg, cache, tmp):
         print(f"  whole map by scipy {method} (estimated): {sc['map_estimate_s']:.0f} s")
         print(f"jaxwalk vs scipy {method} per cell: {sc['ratio_per_cell']:.0f}x "
               f"({sc['ratio_per_cell_with_compile']:.0f}x with compilation)")
-    if args.json:
-        print(json.dumps(f))
 
 
 if __name__ == "__main__":
