@@ -157,10 +157,10 @@ def refined_gaits(cfg, cm, cs, k, tol, walk, seed, log):
 
     import jaxwalk as jw
     from jaxwalk._studies._stepmap import (
+        left_footfalls,
         map_footfalls,
         map_stats,
-        mirror_permutation,
-        section_map,
+        section_step,
         step_options,
     )
 
@@ -173,13 +173,11 @@ def refined_gaits(cfg, cm, cs, k, tol, walk, seed, log):
     picks = [np.sort(rng.choice(c, size=min(k, c.size), replace=False))
              for c in (early, passed)]
     model = cfg.model()
-    perm = mirror_permutation(model.structure)
     rows, gait = [], []
     for res, pick in zip((cm, cs), picks):
         n = res.outcome.size
-        ys = res.section_state.reshape(n, -1)[pick]
-        lead = res.n_steps.ravel()[pick] % 2  # sections alternate, 0 = DSLF
-        rows.append(np.where(lead[:, None] == 1, ys[:, perm], ys))
+        rows.append(left_footfalls(model.structure, res.section_state.reshape(n, -1)[pick],
+                                   res.n_steps.ravel()[pick]))
         gait.append(res.gait_id.ravel()[pick])
     period = float(np.nanmax(cs.gait_period.ravel()[cs.outcome.ravel() == PERIODIC]))
     opts = step_options(dataclasses.replace(cfg.options, rtol=tol, atol=tol), period)
@@ -188,17 +186,17 @@ def refined_gaits(cfg, cm, cs, k, tol, walk, seed, log):
         f"{len(picks[1])} that passed the study's test: {walk} more "
         f"{'strides' if k_map == 2 else 'footfalls'} each at rtol = atol = {tol:g} "
         "(the first compiles the step map) ...")
-    step = jax.jit(jax.vmap(section_map(model, opts)))
+    step = jax.jit(jax.vmap(section_step(model, opts)))  # u -> (P(u), its rollout)
     u = jnp.asarray(np.concatenate(rows)[:, 1:])
     t0 = time.perf_counter()
     for i in range(walk):
-        u = jax.block_until_ready(step(u))
+        u = jax.block_until_ready(step(u)[0])
         if (i + 1) % 5 == 0 or i + 1 == walk:
             log(f"  {i + 1}/{walk} ({time.perf_counter() - t0:.1f} s)")
-    u = np.asarray(u)
-    residual = np.max(np.abs(np.asarray(step(jnp.asarray(u))) - u), axis=1)
-    stats = np.array([map_stats(jw.simulate(model, jnp.asarray(np.concatenate(
-        [[0.0], v])), opts), k_map) for v in u])  # (speed, length, period)
+    pu, res = jax.device_get(step(u))  # one more: the residual and the gait's figures
+    residual = np.max(np.abs(pu - np.asarray(u)), axis=1)
+    stats = np.array([map_stats(jax.tree_util.tree_map(lambda x, j=j: x[j], res), k_map)
+                      for j in range(len(pu))])  # (speed, length, period)
     n_a = len(picks[0])
     ids = np.concatenate(gait)
     out = []

@@ -86,6 +86,15 @@ def mirror_permutation(structure) -> np.ndarray:
     return np.array(perm + [n + i for i in perm])
 
 
+def left_footfalls(structure, section_state, n_steps) -> np.ndarray:
+    """The cells' last footfalls as left footfalls (a right one mirrored): the
+    starts of the step map from a cell map's `section_state (k, 2 n_q)` and
+    `n_steps (k,)` (the sections alternate from a left footfall at 0)."""
+    ys = np.asarray(section_state)
+    right = np.asarray(n_steps) % 2 == 1
+    return np.where(right[:, None], ys[:, mirror_permutation(structure)], ys)
+
+
 def map_footfalls(opts: RolloutOptions) -> int:
     """Footfalls in one application of the step map: 1, or 2 (the stride map)
     with `opts.per == "cycle"`."""
@@ -405,9 +414,8 @@ def cellmap_fixed_points(cfg, arrays: dict, *, iterations: int = 6,
     cells = np.flatnonzero(arrays["outcome"] == PERIODIC)
     if cells.size == 0:
         raise ConfigError("the cell map has no periodic cell to refine")
-    ys = np.asarray(arrays["section_state"])[cells]
-    lead = np.asarray(arrays["n_steps"])[cells] % 2  # sections alternate, 0 = DSLF
-    ys = np.where(lead[:, None] == 1, ys[:, perm], ys)
+    ys = left_footfalls(model.structure, np.asarray(arrays["section_state"])[cells],
+                        np.asarray(arrays["n_steps"])[cells])
     opts = step_options(cfg.options, float(np.nanmax(arrays["gait_period"][cells])))
     k_map = map_footfalls(opts)
     r = refine(model, opts, ys[:, 1:], iterations=iterations, progress=progress)
