@@ -162,6 +162,7 @@ def run(args, cfg, names):
     n = y0.shape[0]
     log(f"{cfg.walker.name}: {n} cells, {args.t_sim} s simulated, every contact on; "
         f"rtol {o.rtol}, atol {o.atol}, largest step {o.dt_max} s")
+    log("the reference (dopri8, rtol = atol = 1e-10, capped): compiling, running ...")
     t0 = time.perf_counter()
     ref = program("dopri8", 1e-10, 1e-10, float(o.dt_max))(y0)
     y_ref = np.asarray(ref[0])
@@ -175,6 +176,8 @@ def run(args, cfg, names):
     for name in names:
         cap = float(o.dt_max) if name.endswith("_cap") else None
         fn = program(name, float(o.rtol), float(o.atol), cap)
+        log(f"{name} ({len(rows) + 1}/{len(names)}): compiling (the implicit solvers "
+            "take up to a minute or two) ...")
         t0 = time.perf_counter()
         compiled = fn.lower(y0).compile()
         compile_s = time.perf_counter() - t0
