@@ -13,6 +13,7 @@ theme:
 nav:
   - Home: index.md
   - Getting started: getting-started.md
+  - User guide: guide.md
   - The study's walkers:
       - Round-foot compass walker: walkers/compass.md
       - Flat-foot walker with compliant ankles: walkers/flatfoot.md

@@ -74,6 +74,9 @@ OPTION_KEYS = {
         "max_steps": Param(64, "-", "steps recorded (the rollout ends when full)",
                            check=lambda v: 1 <= v <= 100_000, allowed="1..100000",
                            kind=int),
+        "locate": Param(True, "-", "switch at the time a condition changes, located "
+                        "inside the integration step (smooth step maps); false: at the "
+                        "end of the step (the study's scheme)", kind=bool),
     },
     "periodicity": {
         "n_check": Param(5, "-", "N_c: steps in the periodicity test",
@@ -163,10 +166,28 @@ SWEEP_KEYS = {
                       "optimum's largest step-up and step-down", kind=bool),
 }
 
+# The step map's integration for Newton's method (refine, continuation, the
+# gradient design, the sweeps): a tolerance of its own, far below the cell map's,
+# so that the map is smooth to well below the fixed point's tolerance. Traced: a
+# new tolerance compiles nothing.
+REFINE_KEYS = {
+    "solver": Param("dopri5", "-", "diffrax solver of the step map's integration (a "
+                    "fifth-order pair takes fewer steps, and so makes fewer step-size "
+                    "decisions, at a tight tolerance than the cell map's third-order "
+                    "one)", check=lambda v: v in _SOLVERS, allowed=" | ".join(_SOLVERS),
+                    kind=str),
+    "rtol": Param(1e-10, "-", "relative error tolerance of the step map's integration",
+                  **positive()),
+    "atol": Param(1e-10, "-", "absolute error tolerance of the step map's integration",
+                  **positive()),
+    "tol": Param(1e-10, "-", "Newton converged: |P(u) - u| below this",
+                 **positive()),
+}
+
 # Sections of the studies, read by their commands: [grid] is checked against the
 # walker by `jaxwalk cellmap` (its keys are the walker's initial variables).
 STUDY_SECTIONS = {"grid": None, "cellmap": CELLMAP_KEYS, "optimize": OPTIMIZE_KEYS,
-                  "sweep": SWEEP_KEYS}
+                  "sweep": SWEEP_KEYS, "refine": REFINE_KEYS}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -409,6 +430,7 @@ OPTION_FIELDS = {
     ("events", "min_hip_height"): "min_hip_height",
     ("events", "max_rate"): "max_rate",
     ("events", "max_steps"): "max_steps",
+    ("events", "locate"): "locate_events",
     ("periodicity", "n_check"): "n_check",
     ("periodicity", "eps"): "eps_check",
     ("periodicity", "stop_when_periodic"): "stop_when_periodic",

@@ -355,47 +355,71 @@ def cmd_refine(args) -> int:
     import os
 
     from .._config import ConfigError
-    from .._studies._stepmap import cellmap_fixed_points, config_fixed_point
+    from .._studies._stepmap import (
+        cellmap_fixed_points,
+        config_fixed_point,
+        no_fixed_point,
+        stability_verdict,
+    )
 
     if not 1 <= args.iterations <= 50:
         raise ConfigError(f"--iterations = {args.iterations}: must be in 1..50")
     src = args.config
     if os.path.isdir(src) or src.endswith(".npz"):
         from .._studies._cellmap import load_result
+        from .._studies._stepmap import config_step_options
 
         cfg, arrays, _ = load_result(src, args.set)
-        log(f"{cfg.walker.name}: Newton on the step map from every periodic cell at "
-            "once (derivatives by forward-mode autodiff) ...")
+        log(f"{cfg.walker.name}: Newton on the step map from one cell of each gait of "
+            "the map (derivatives by forward-mode autodiff) ...")
         r = cellmap_fixed_points(cfg, arrays, iterations=args.iterations, progress=log)
+        opts = config_step_options(cfg, 1.0)
+        for f in r["failed"]:
+            log(no_fixed_point(f"{src}: gait {f['gait_id']} ({f['cells']} cells)",
+                               f["residual"], r["tol"], opts, args.iterations))
         if args.json:
             print(_io.json_text(r))
-            return 0
-        print(f"walker: {r['walker']}   {r['candidates']} periodic cells refined, "
-              f"{r['converged']} converged, {len(r['gaits'])} distinct fixed points")
-        step = "cycle" if r["per"] == "cycle" else "step"
-        for k, g in enumerate(r["gaits"]):
-            print(f"gait {k}: {g['cells']} cells, residual {g['residual']:.1e}; {step} "
-                  f"{g['step_length']:.6f} m in {g['step_period']:.6f} s, speed "
-                  f"{g['speed']:.6f} m/s")
-            print_multipliers(g)
-        return 0
+        else:
+            print(f"walker: {r['walker']}   {r['candidates']} candidate cell(s) refined, "
+                  f"{r['converged']} gait(s) converged to |P(u) - u| < {r['tol']:g}, "
+                  f"{len(r['gaits'])} distinct fixed point(s), {len(r['failed'])} "
+                  "gait(s) without one")
+            step = "cycle" if r["per"] == "cycle" else "step"
+            for k, g in enumerate(r["gaits"]):
+                print(f"fixed point {k}: {g['cells']} cells, residual "
+                      f"{g['residual']:.1e}; {step} {g['step_length']:.6f} m in "
+                      f"{g['step_period']:.6f} s, speed {g['speed']:.6f} m/s")
+                print_multipliers(g)
+        return 1 if r["failed"] else 0
     cfg = _load(src, args.set)
     log(f"{cfg.walker.name}: walking to the gait, then Newton on the step map "
         "(derivatives by forward-mode autodiff) ...")
     r = config_fixed_point(cfg, iterations=args.iterations, progress=log)
+    if not r["converged"]:
+        from .._studies._stepmap import config_step_options
+
+        log(no_fixed_point(cfg.path, r["residual"][-1], r["tol"],
+                           config_step_options(cfg, r["step_period"]),
+                           len(r["residual"]) - 1))
     if args.json:
         print(_io.json_text(r))
-        return 0
+        return 0 if r["converged"] else 1
     cycle = r["per"] == "cycle"
-    print(f"walker: {r['walker']}   fixed point of the {'stride' if cycle else 'step'} "
-          "map (left footfall)")
-    print("Newton |P(u) - u|: " + ", ".join(f"{v:.2e}" for v in r["residual"]))
+    what = "stride" if cycle else "step"
+    print(f"walker: {r['walker']}   " + (
+        f"fixed point of the {what} map (left footfall)" if r["converged"] else
+        f"NO fixed point of the {what} map: Newton did not converge"))
+    print("Newton |P(u) - u|: " + ", ".join(f"{v:.2e}" for v in r["residual"]) +
+          f"   (converged: below {r['tol']:g})")
     step = "cycle" if cycle else "step"
-    print(f"gait: {step} length {r['step_length']:.6f} m, {step} period "
-          f"{r['step_period']:.6f} s, speed {r['speed']:.6f} m/s")
-    print_multipliers(r)
+    if r["converged"]:
+        print(f"gait: {step} length {r['step_length']:.6f} m, {step} period "
+              f"{r['step_period']:.6f} s, speed {r['speed']:.6f} m/s")
+        print_multipliers(r)
+    else:
+        print(f"  stability: {stability_verdict(r['moduli'], False)}")
     print(f"  the rollout's periodicity test had std {r['periodicity_std']:.1e} m/s")
-    return 0
+    return 0 if r["converged"] else 1
 
 
 def cmd_robustness(args) -> int:

@@ -20,10 +20,17 @@ def print_cellmap(summary, as_json) -> None:
 
 
 def print_multipliers(r):
+    """The Floquet multipliers of a converged fixed point and its stability (the
+    multipliers below 1e-6 in modulus, the flow's among them, counted, not
+    listed)."""
+    from .._studies._stepmap import stability_verdict
+
+    big = [(z, m) for z, m in zip(r["multipliers"], r["moduli"]) if m >= 1e-6]
+    small = len(r["moduli"]) - len(big)
     print("  Floquet multipliers (modulus): " + ", ".join(
-        f"{complex(*z):.4g} ({m:.3g})" for z, m in zip(r["multipliers"], r["moduli"])))
-    print(f"  stable: {'yes' if r['stable'] else 'no'} (all multipliers but the flow's "
-          "inside the unit circle)")
+        f"{complex(*z):.4g} ({m:.3g})" for z, m in big) +
+        (f", and {small} below 1e-6 (the flow's among them)" if small else ""))
+    print(f"  stability: {stability_verdict(r['moduli'])}")
 
 
 def print_branch(r: dict) -> None:

@@ -63,6 +63,18 @@ class KneeLock(Strategy):
     locks: tuple[int, ...]
     mode: str = "events"
     unlock: str = "foot_off"
+    event_key = "knee_stop"
+
+    def event_values(self, model, opts, y):
+        # the stops' depths: a knee reaches its stop where its depth turns positive
+        if self.mode != "events":
+            return jnp.zeros(0)
+        n = model.structure.n_q
+        stops = stop_state(Kinematics(model, y[:n], y[n:]))
+        return jnp.stack([stops.depth[s] for s in self.stops])
+
+    def event_active(self, model, sw):
+        return jnp.ones(len(self.stops) if self.mode == "events" else 0, dtype=bool)
 
     def init_memory(self, model):
         return {"knee_contact": jnp.ones(len(self.stops), dtype=bool)}
@@ -74,11 +86,7 @@ class KneeLock(Strategy):
     def update(self, model, opts, step, sw):
         if self.mode != "events":
             return sw
-        st = model.structure
-        n = st.n_q
-        y = step.obs.y
-        stops = stop_state(Kinematics(model, y[:n], y[n:]))
-        contact = jnp.stack([stops.depth[s] > 0 for s in self.stops])
+        contact = step.obs.own[self.event_key]
         before = sw.memory["knee_contact"]
         single = (sw.phase == LFS) | (sw.phase == RFS)
         locked = _gates(sw, self.locks)
@@ -104,6 +112,23 @@ class AnkleActuation(Strategy):
 
     ankles: tuple[int, ...]
     springs: tuple[int, ...]
+    event_key = "ankle"
+
+    def event_values(self, model, opts, y):
+        # per ankle: its rate (>= 0: no longer compressing further) and its
+        # compression below the rest angle (> 0: compressed)
+        st = model.structure
+        n = st.n_q
+        kin = Kinematics(model, y[:n], y[n:])
+        angles = _pair_angles(kin, [st.torsion_pairs[k] for k in self.springs])
+        rate = [thd for _, thd in angles]
+        comp = [model.torsion_theta0[k] - th for k, (th, _) in zip(self.springs, angles)]
+        return jnp.stack(rate + comp)
+
+    def event_active(self, model, sw):
+        # located only where an ankle is armed (its push-off can fire)
+        armed = sw.memory["ankle_armed"]
+        return jnp.concatenate([armed, armed])
 
     def init_memory(self, model):
         return {"ankle_armed": jnp.zeros(len(self.ankles), dtype=bool)}
@@ -116,21 +141,16 @@ class AnkleActuation(Strategy):
         return eqx.tree_at(lambda s: s.memory, sw, {**sw.memory, "ankle_armed": armed})
 
     def update(self, model, opts, step, sw):
-        st = model.structure
-        n = st.n_q
-        y = step.obs.y
-        kin = Kinematics(model, y[:n], y[n:])
-        pairs = [st.torsion_pairs[k] for k in self.springs]
-        angles = _pair_angles(kin, pairs)
+        cond = step.obs.own[self.event_key]
+        na = len(self.ankles)
         armed = sw.memory["ankle_armed"]
         on = _gates(sw, self.ankles)
         ev = step.events
         new_on, new_armed = [], []
         for i in range(len(self.ankles)):
             other = 1 - i
-            th, thd = angles[i]
             arm = armed[i] | ((sw.phase == _SINGLE_OF[i]) & ev.off[other])
-            fire = arm & (thd >= 0) & (th < model.torsion_theta0[self.springs[i]])
+            fire = arm & cond[i] & cond[na + i]
             o = on[i] | fire
             o = jnp.where(ev.off[i], False, o)
             arm = jnp.where(fire | ev.off[i], False, arm)

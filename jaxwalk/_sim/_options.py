@@ -14,7 +14,7 @@ TRACED_OPTIONS = ("rtol", "atol", "dt_max", "dt0", "dt_min", "t_max", "force_thr
                   "chunk")
 # The shapes and solver choices: static, a change compiles a new program.
 STATIC_OPTIONS = ("solver", "n_check", "per", "stop_when_periodic", "max_steps",
-                  "n_save", "exact_sections")
+                  "n_save", "exact_sections", "locate_events")
 # What the periodicity test compares: footfalls, or gait cycles of two footfalls.
 PERIODICITY_PER = ("footfall", "cycle")
 
@@ -34,7 +34,7 @@ class RolloutOptions:
     (`TRACED_OPTIONS`: the tolerances, step sizes, `t_max`, thresholds,
     `eps_check`, `save_dt`, `chunk`) are its leaves, traced by `jax.jit`, and whose
     shapes and solver choices (`solver`, `n_check`, `stop_when_periodic`,
-    `max_steps`, `n_save`, `exact_sections`) are static: changing one of those
+    `max_steps`, `n_save`, `exact_sections`, `locate_events`) are static: changing one of those
     compiles a new program, changing a traced field does not (`per` is static
     too). Under `eqx.filter_jit`, pass [`traced`][] options (its leaves are
     arrays).
@@ -70,6 +70,13 @@ class RolloutOptions:
     setting, see [`jaxwalk._studies._stepmap`][]) instead of the linear interpolation of
     the depth between the step's ends (the cell map's: cheaper, and as accurate as
     the periodicity test needs).
+
+    **Events.** `locate_events`: cut each integration step at the earliest
+    crossing of an event function in it, found on the dense output, so that
+    every switch happens at the time its condition changes and the state after
+    it is a smooth function of the start (see `jaxwalk._sim._events`); False
+    switches at the end of the step in which the condition changed (the
+    study's scheme: cheaper, and not smooth).
     """
 
     solver: str = "dopri5"
@@ -92,6 +99,7 @@ class RolloutOptions:
     save_dt: float = 0.01
     chunk: int = 256
     exact_sections: bool = False
+    locate_events: bool = True
 
     def static_key(self) -> tuple:
         """The static fields: what a compiled program depends on."""

@@ -31,6 +31,7 @@ from .._physics._dynamics import (
     vector_field_traced_once,
 )
 from .._physics._model import Model
+from ._events import foot_event_values, locate, split_conditions
 from ._solvers import Unrolled
 from ._strategies import (
     DIVERGED,
@@ -47,7 +48,6 @@ from ._strategies import (
     StepInfo,
     Switches,
     _decide,
-    conditions,
     fire_events,
     initial_switches,
     periodicity_test,
@@ -120,23 +120,51 @@ def gates_of(sw: Switches) -> Gates:
     return Gates(contact=sw.contact_on.astype(float), actuator=sw.actuator)
 
 
-def observe(model: Model, t, y, gates: Gates, opts: RolloutOptions) -> Observation:
-    """The [`Observation`][] the strategies read at (t, y)."""
+def _event_parts(model: Model, y, gates: Gates, opts: RolloutOptions):
+    """(contact info, per-foot force, depth, x, the flat event functions g, the
+    strategies' block sizes) at the state `y`: what [`observe`][] and the location
+    of events read (`jaxwalk._sim._events`)."""
     st = model.structure
     n = st.n_q
-    q, qd = y[:n], y[n:]
-    info = contact_state_traced_once(model, q, qd, gates)
+    info = contact_state_traced_once(model, y[:n], y[n:], gates)
     counts = foot_sums(model, jnp.ones(st.n_contacts))
-    ground = model.ground
-    if st.guard_bodies:
-        g = guard_points(model, q)
-        guard = jnp.min(g[:, 1] - ground.height(g[:, 0]))
-    else:
-        guard = jnp.asarray(jnp.inf)
     force = foot_sums(model, info.normal)
     depth = foot_max(model, info.depth)
     foot_x = foot_sums(model, info.x) / counts
-    loaded, above = conditions(force, depth, foot_x, opts.force_threshold)
+    blocks = {s.event_key: s.event_values(model, opts, y)
+              for s in st.strategies if s.event_key is not None}
+    g = jnp.concatenate([foot_event_values(force, depth, foot_x, opts.force_threshold),
+                         *blocks.values()])
+    return info, force, depth, foot_x, g, {k: v.shape[0] for k, v in blocks.items()}
+
+
+def event_vector(model: Model, y, gates: Gates, opts: RolloutOptions):
+    """The flat event functions at the state `y` (`jaxwalk._sim._events`)."""
+    return _event_parts(model, y, gates, opts)[4]
+
+
+def event_active(model: Model, sw: Switches):
+    """Which event functions are located in time (`(ne,)` bool): the feet's
+    always, each strategy's where it says so (`Strategy.event_active`)."""
+    st = model.structure
+    feet = jnp.ones(3 * st.n_feet, dtype=bool)
+    own = [s.event_active(model, sw) for s in st.strategies if s.event_key is not None]
+    return jnp.concatenate([feet, *own])
+
+
+def observe(model: Model, t, y, gates: Gates, opts: RolloutOptions) -> Observation:
+    """The [`Observation`][] the strategies read at (t, y)."""
+    st = model.structure
+    q = y[:st.n_q]
+    info, force, depth, foot_x, g, sizes = _event_parts(model, y, gates, opts)
+    ground = model.ground
+    if st.guard_bodies:
+        gp = guard_points(model, q)
+        guard = jnp.min(gp[:, 1] - ground.height(gp[:, 0]))
+    else:
+        guard = jnp.asarray(jnp.inf)
+    cond = g > 0
+    loaded, above, own = split_conditions(cond, st.n_feet, sizes)
     return Observation(
         t=jnp.asarray(t, dtype=float),
         y=y,
@@ -148,6 +176,9 @@ def observe(model: Model, t, y, gates: Gates, opts: RolloutOptions) -> Observati
         hip_height=q[1] - ground.height(q[0]),
         guard_height=guard,
         finite=jnp.all(jnp.isfinite(y)) & jnp.all(jnp.isfinite(force)),
+        g=g,
+        cond=cond,
+        own=own,
     )
 
 
@@ -199,6 +230,8 @@ class LoopState(eqx.Module):
     solver_state: object
     controller_state: object
     made_jump: Bool[Array, ""]
+    event_k: Int[Array, ""]  # the event the step to event_t ends at (-1: none)
+    event_t: Float[Array, ""]
     sw: Switches
     obs: Observation
     n_accepted: Int[Array, ""]
@@ -263,7 +296,9 @@ def init_state(model: Model, y0, opts: RolloutOptions, phase0: int = DSLF, t0=0.
     zero = jnp.asarray(0, dtype=jnp.int32)
     state = LoopState(
         t=t0, y=y0, t_next=jnp.asarray(t1, dtype=float), solver_state=sstate,
-        controller_state=cstate, made_jump=jnp.asarray(False), sw=sw, obs=obs0,
+        controller_state=cstate, made_jump=jnp.asarray(False),
+        event_k=jnp.asarray(-1, dtype=jnp.int32), event_t=jnp.asarray(jnp.nan),
+        sw=sw, obs=obs0,
         n_accepted=zero, n_rejected=zero, n_iter=zero, record=record, trajectory=traj,
     )
     return _tied_to(state, y0)
@@ -304,8 +339,11 @@ def running(state: LoopState, opts: RolloutOptions):
     )
 
 
-def _step(model, opts, terms, solver, controller, t_end, t0_run, s: LoopState):
-    """One integration step (accepted or rejected) and the strategies after it."""
+def _step(model, opts, terms, solver, controller, t_end, t0_run, s: LoopState,
+          active=True):
+    """One integration step (accepted or rejected) and the strategies after it;
+    `active`: whether the cell still runs (a finished cell of a batch, stepped
+    along with the others, locates no events)."""
     st = model.structure
     t, y, sw, prev = s.t, s.y, s.sw, s.obs
     t1 = jnp.minimum(s.t_next, t_end)
@@ -319,11 +357,39 @@ def _step(model, opts, terms, solver, controller, t_end, t0_run, s: LoopState):
     keep, nt0, nt1, _, cstate1, _ = controller.adapt_step_size(
         t, t1, y, y1, gates, y_err, solver.error_order(terms), s.controller_state
     )
+    interp = solver.interpolation_cls(t0=t, t1=t1, **dense)
+    obs1 = observe(model, t1, y1, gates, opts)
+    accept, cut, event_k, event_t = keep, jnp.asarray(False), s.event_k, s.event_t
+    # The step sizes the controller picks carry no derivatives: the rollout's
+    # derivatives are those of the flow on the grid of steps, which moves only
+    # with the times of located events (through the controller, the error
+    # estimates' derivatives would feed back into the steps and grow).
+    t_next = jnp.where(keep, t1, t) + jax.lax.stop_gradient(nt1 - nt0)
+    cstate = cstate1
+    if opts.locate_events:
+        # A step that ends at a located crossing: that event takes its value
+        # after the crossing there (its function is 0 there, to round-off).
+        ne = obs1.cond.shape[0]
+        ending = keep & (s.event_k >= 0) & (t1 == s.event_t)
+        flip = ending & (jnp.arange(ne) == s.event_k)
+        obs1 = obs1.with_conditions(jnp.where(flip, ~prev.cond, obs1.cond))
+        # Any other crossing in the step: the step is redone from its start to
+        # the earliest one, located on its dense output (jaxwalk._sim._events),
+        # so that the state there is an integration step's, not the dense
+        # output's (less accurate, and not the same from one cut to the next).
+        cut, t_cut, k = locate(
+            lambda m, yy: event_vector(m, yy, gates, opts), model, t, t1, interp,
+            prev, obs1, keep & active & event_active(model, sw) & ~flip, opts.dt_min)
+        accept = keep & ~cut
+        event_k = jnp.where(cut, k, jnp.where(accept, -1, s.event_k))
+        event_t = jnp.where(cut, t_cut, s.event_t)
+        t_next = jnp.where(cut, t_cut, t_next)
+        cstate = _select(cut, s.controller_state, cstate1)
     # A rejected step is passed to the strategies as a null step (obs = prev).
-    obs = _select(keep, observe(model, t1, y1, gates, opts), prev)
+    obs = _select(accept, obs1, prev)
     step = StepInfo(
         t0=t, y0=y, prev=prev, obs=obs, events=fire_events(prev, obs),
-        interpolation=solver.interpolation_cls(t0=t, t1=t1, **dense), gates=gates,
+        interpolation=interp, gates=gates,
     )
     sw1 = sw
     jumped = jnp.asarray(False)
@@ -340,19 +406,21 @@ def _step(model, opts, terms, solver, controller, t_end, t0_run, s: LoopState):
     if opts.n_save > 0:
         i = traj.count
         ts = t0_run + i * opts.save_dt
-        due = keep & (t1 >= ts) & (i < opts.n_save)
+        due = accept & (t1 >= ts) & (i < opts.n_save)
         traj = _save_sample(traj, due, ts, step, sw1, opts.n_save, sw)
     return LoopState(
-        t=jnp.where(keep, t1, t),
-        y=jnp.where(keep, y1, y),
-        t_next=nt1,
-        solver_state=_select(keep, sstate1, s.solver_state),
-        controller_state=cstate1,
-        made_jump=jnp.where(keep, jumped, s.made_jump),
+        t=jnp.where(accept, t1, t),
+        y=jnp.where(accept, y1, y),
+        t_next=t_next,
+        solver_state=_select(accept, sstate1, s.solver_state),
+        controller_state=cstate,
+        made_jump=jnp.where(accept, jumped, s.made_jump),
+        event_k=event_k,
+        event_t=event_t,
         sw=sw1,
         obs=obs,
-        n_accepted=s.n_accepted + keep.astype(jnp.int32),
-        n_rejected=s.n_rejected + (~keep).astype(jnp.int32),
+        n_accepted=s.n_accepted + accept.astype(jnp.int32),
+        n_rejected=s.n_rejected + (~accept).astype(jnp.int32),
         n_iter=s.n_iter + 1,
         record=s.record,
         trajectory=traj,
@@ -398,7 +466,8 @@ def advance(model: Model, state: LoopState, opts: RolloutOptions) -> LoopState:
         )
 
     def body(s):
-        return _step(model, opts, terms, solver, controller, t_end, t0_run, s)
+        return _step(model, opts, terms, solver, controller, t_end, t0_run, s,
+                     running(s, opts))
 
     state = jax.lax.while_loop(cond, body, state)
     return _flush(state, opts)

@@ -36,6 +36,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
 from .._physics._dynamics import contact_state_traced_once, foot_max
+from ._events import split_conditions
 from ._options import STATIC_OPTIONS, TRACED_OPTIONS
 from ._options import RolloutOptions as RolloutOptions
 
@@ -108,8 +109,10 @@ class Observation(eqx.Module):
     - `hip_height`: hip above the ground below it (m).
     - `guard_height`: lowest guard point above the ground (m; +inf if none).
     - `finite`: state and forces finite.
-    - `loaded`, `above (nf,)`: the foot-on and foot-above conditions (see
-      [`conditions`][]).
+    - `loaded`, `above (nf,)`: the foot-on and foot-above conditions.
+    - `g`: every event function at the state, `cond`: the conditions `g > 0`
+      (as located at a cut: see `jaxwalk._sim._events`), `own`: the conditions
+      of each strategy with an `event_key`, by key.
     """
 
     t: Float[Array, ""]
@@ -122,6 +125,18 @@ class Observation(eqx.Module):
     finite: Bool[Array, ""]
     loaded: Bool[Array, " nf"]
     above: Bool[Array, " nf"]
+    g: Float[Array, " ne"]
+    cond: Bool[Array, " ne"]
+    own: dict
+
+    def with_conditions(self, cond) -> Observation:
+        """This observation with the conditions `cond (ne,)` (the located
+        ones at a cut) and the per-foot and per-strategy views of them."""
+        nf = self.foot_force.shape[0]
+        sizes = {k: v.shape[0] for k, v in self.own.items()}
+        loaded, above, own = split_conditions(cond, nf, sizes)
+        return eqx.tree_at(lambda o: (o.cond, o.loaded, o.above, o.own), self,
+                           (cond, loaded, above, own))
 
 
 class Events(eqx.Module):
@@ -215,26 +230,6 @@ def initial_switches(model, opts: RolloutOptions, obs: Observation, phase) -> Sw
     return sw
 
 
-def conditions(foot_force, foot_depth, foot_x, force_threshold):
-    """Per-foot (loaded, above) conditions: loaded = normal force above the
-    threshold; above = every contact clear of the ground and the foot ahead of
-    every other foot."""
-    loaded = foot_force > force_threshold
-    nf = foot_x.shape[0]
-    ahead = []
-    for i in range(nf):
-        others = [foot_x[j] for j in range(nf) if j != i]
-        if not others:
-            ahead.append(jnp.asarray(True))
-            continue
-        m = others[0]
-        for o in others[1:]:
-            m = jnp.maximum(m, o)
-        ahead.append(foot_x[i] > m)
-    above = (foot_depth < 0) & jnp.stack(ahead)
-    return loaded, above
-
-
 def fire_events(prev: Observation, obs: Observation) -> Events:
     """Events of the step from `prev` to `obs` (conditions turning true)."""
     return Events(
@@ -269,11 +264,27 @@ class Strategy:
     `update` runs after every integration step. A rejected step is passed as a
     null step (`obs` equal to `prev`, no events), on which a strategy must leave
     the switches as they are; this keeps the rollout from selecting between whole
-    copies of the switches on every step.
+    copies of the switches on every step. Where events are located
+    (`RolloutOptions.locate_events`), a step ends at the earliest crossing of an
+    event function in it, so a strategy acts at the time its condition changes.
     """
 
     smooth_switching = False
     changes_gates = True
+    # A strategy with conditions of its own names them here; its `event_values`
+    # are then located in time like the feet's (`jaxwalk._sim._events`) and its
+    # conditions are read in `update` as `step.obs.own[event_key]`.
+    event_key: str | None = None
+
+    def event_values(self, model, opts: RolloutOptions, y):
+        """The strategy's event functions at the state `y`, shape `(k,)`: smooth
+        quantities whose signs are its conditions (condition = value > 0)."""
+        return jnp.zeros(0)
+
+    def event_active(self, model, sw: Switches):
+        """Which of its conditions are located in time when they change, `(k,)`
+        bool, from the switches at the start of the step (default: all)."""
+        return jnp.ones(0, dtype=bool)
 
     def init_memory(self, model) -> dict:
         """Entries this strategy keeps in `Switches.memory` (initial values)."""

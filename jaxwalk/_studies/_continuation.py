@@ -53,7 +53,7 @@ from ._stepmap import (
     multiplier_pairs,
     newton_correct,
     parametric_map,
-    step_options,
+    config_step_options,
     unstable_count,
     walk_to_gait,
 )
@@ -317,7 +317,7 @@ def arclength_continuation(cfg, name: str, to: float, *, ds: float = 0.1,
     footfall_mode_only(cfg.options, "continuation")
     gait = walk_to_gait(cfg, KNOWN_GAIT)
     y, period = gait.left_footfall, gait.step_period
-    opts = step_options(cfg.options, period)
+    opts = config_step_options(cfg, period)
     step_map = parametric_map(cfg, [target.key], [target.start],
                               [target.to - target.start], opts)
 

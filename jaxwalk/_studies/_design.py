@@ -49,7 +49,7 @@ from ._stepmap import (
     newton_correct,
     noisy_tolerance,
     parametric_map,
-    step_options,
+    config_step_options,
     unstable_count,
     walk_to_gait,
 )
@@ -265,7 +265,7 @@ def gradient_design(cfg, prob: Problem | None = None, *, tol: float = 1e-10,
     gait = walk_to_gait(cfg, KNOWN_GAIT)
     y0, period = gait.left_footfall, gait.step_period
     step_map = parametric_map(cfg, prob.keys, prob.lo, prob.hi - prob.lo,
-                              step_options(cfg.options, period))
+                              config_step_options(cfg, period))
 
     n = y0.size - 1
     span = prob.hi - prob.lo

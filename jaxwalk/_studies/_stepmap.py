@@ -101,12 +101,26 @@ def map_footfalls(opts: RolloutOptions) -> int:
     return 2 if opts.per == "cycle" else 1
 
 
-def step_options(opts: RolloutOptions, period: float) -> RolloutOptions:
+def step_options(opts: RolloutOptions, period: float, rtol: float | None = None,
+                 atol: float | None = None, solver: str | None = None) -> RolloutOptions:
     """Rollout options for one step (or stride: [`map_footfalls`][]) of a gait of
-    about `period` seconds (its step's, or its cycle's)."""
+    about `period` seconds (its step's, or its cycle's), integrated by `solver`
+    at `rtol`, `atol` where given (else `opts`' own)."""
     return dataclasses.replace(opts, max_steps=map_footfalls(opts),
                                stop_when_periodic=False, t_max=4.0 * period,
-                               n_save=0, exact_sections=True)
+                               n_save=0, exact_sections=True,
+                               rtol=opts.rtol if rtol is None else rtol,
+                               atol=opts.atol if atol is None else atol,
+                               solver=opts.solver if solver is None else solver)
+
+
+def config_step_options(cfg, period: float) -> RolloutOptions:
+    """[`step_options`][] for the config's step map with its `[refine]` solver
+    and tolerances (default Dopri5 at 1e-10: Newton's method needs a map smooth
+    to well below its own tolerance; the cell map's 1e-5 is not)."""
+    ref = cfg.extra.get("refine") or {}
+    return step_options(cfg.options, period, ref.get("rtol"), ref.get("atol"),
+                        ref.get("solver"))
 
 
 def section_step(model, opts: RolloutOptions):
@@ -185,13 +199,40 @@ def multiplier_pairs(m) -> list:
 
 ROUND_OFF = 1e-12  # |P(u) - u| below this: the fixed point is exact to round-off
 STALL = 1e-9  # below this, a residual that no longer halves sits on the map's floor
+DEFAULT_TOL = 1e-10  # Newton converged: |P(u) - u| below this (`refine.tol`)
 
 
-def newton_settled(norm, prev):
-    """Candidates whose Newton iteration has nothing more to gain: residual at
-    round-off, stalled on the map's noise floor, or not finite."""
+def newton_settled(norm, prev, tol: float = ROUND_OFF):
+    """Candidates whose Newton iteration has nothing more to gain: residual below
+    `tol` or at round-off, stalled on the map's noise floor, or not finite."""
     stalled = (norm < STALL) & (norm > 0.5 * prev)
-    return ~np.isfinite(norm) | (norm < ROUND_OFF) | stalled
+    return ~np.isfinite(norm) | (norm < max(tol, ROUND_OFF)) | stalled
+
+
+def unstable_count(m) -> int:
+    """Multipliers outside the unit circle, the flow's (the smallest) left out."""
+    return int(np.sum(np.abs(np.asarray(m)[:-1]) > 1.0))
+
+
+def stability_verdict(moduli, converged: bool = True) -> str:
+    """The stability of a fixed point in words, from its multipliers' moduli
+    (largest first; the smallest is the flow's)."""
+    if not converged:
+        return "none (Newton did not converge: no fixed point, no multipliers)"
+    n = unstable_count(moduli)
+    if n == 0:
+        return (f"stable (every multiplier but the flow's inside the unit circle; "
+                f"largest modulus {moduli[0]:.4g})")
+    return (f"unstable ({n} multiplier{'s' if n > 1 else ''} outside the unit circle; "
+            f"largest modulus {moduli[0]:.4g})")
+
+
+def no_fixed_point(what: str, residual: float, tol: float, opts, iterations: int) -> str:
+    """The one line of a Newton solve that did not converge, with what to try."""
+    return (f"{what}: Newton on the step map did not converge: |P(u) - u| = "
+            f"{residual:.1e} after {iterations} update(s), {tol:g} needed (refine.tol); "
+            f"try a tighter integration of the map (refine.rtol, refine.atol, now "
+            f"{opts.rtol:g}, {opts.atol:g}), more --iterations, or a looser refine.tol")
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -200,14 +241,18 @@ class NewtonResult(Record):
     also read as keys): `u (k, n)` the last iterate, `residual (k, passes)` the
     norm of P(u) - u before each update and at the last iterate, `jacobian (k, n,
     n)` dP/du at the last iterate, `multipliers (k, n)` its eigenvalues (largest
-    modulus first), `stable (k,)` all but the flow multiplier inside the unit
-    circle."""
+    modulus first), `converged (k,)` the last residual below the tolerance,
+    `stable (k,)` converged and all but the flow multiplier inside the unit
+    circle (False where not converged: no fixed point, no verdict), `tol` the
+    tolerance."""
 
     u: np.ndarray
     residual: np.ndarray
     jacobian: np.ndarray
     multipliers: np.ndarray
     stable: np.ndarray
+    converged: np.ndarray
+    tol: float
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -221,10 +266,14 @@ class FixedPoint(Record):
     pairs, `moduli`, `stable`, `footfalls_agree` (both footfalls refined to the
     same point, to 1e-9) and `periodicity_std` (the rollout's own periodicity
     residual for comparison: the speeds' standard deviation over its last N_c
-    steps)."""
+    steps); `converged` (the residual below `tol`, `refine.tol`): where False
+    the point is no fixed point, `stable` is None and the figures are those
+    of the last iterate."""
 
     walker: str
     per: str
+    converged: bool
+    tol: float
     residual: list
     speed: float
     step_length: float
@@ -232,7 +281,7 @@ class FixedPoint(Record):
     section_state: list
     multipliers: list
     moduli: list
-    stable: bool
+    stable: bool | None
     footfalls_agree: bool
     periodicity_std: float
 
@@ -242,28 +291,41 @@ class FixedPoints(Record):
     """The distinct fixed points of a cell map's periodic cells
     ([`cellmap_fixed_points`][]; fields also read as keys, as in the JSON of
     `jaxwalk refine FOLDER --json`): `walker`, `per`, `candidates` (cells
-    refined), `converged` (final residual below 1e-9) and `gaits`: one dict per
+    refined: one per gait of the map, a second where the first fails),
+    `converged` (gaits whose Newton converged), `tol`, `gaits`: one dict per
     distinct fixed point (`cells`, `residual`, `section_state`, `multipliers`,
     `moduli`, `stable`, `speed`, `step_length`, `step_period`), most cells
-    first."""
+    first, and `failed`: one dict per map gait whose candidates did not converge
+    (`gait_id`, `cells`, `residual`)."""
 
     walker: str
     per: str
     candidates: int
     converged: int
+    tol: float
     gaits: list
+    failed: list
 
 
 def refine(model, opts: RolloutOptions, u0, *, iterations: int = 8,
-           progress=None) -> NewtonResult:
+           tol: float = DEFAULT_TOL, progress=None) -> NewtonResult:
     """Newton's method on P(u) - u from the candidates `u0 (k, 2 n_q - 1)` (left
     footfalls without the hip's x), all at once, for at most `iterations`
-    updates: it stops as soon as every candidate's residual is at round-off
-    (below 1e-12) or has stalled below 1e-9 (the map's own noise). One compiled
-    program serves any number of iterations; `progress(message)` hears of each
-    pass (default: the logger `"jaxwalk"` at INFO).
+    updates (>= 1): it stops as soon as every candidate's residual is below
+    `tol` or has stalled below 1e-9 (the map's own noise). A candidate has
+    converged where its last residual is below `tol`. One compiled program
+    serves any number of iterations; `progress(message)` hears of each pass
+    (default: the logger `"jaxwalk"` at INFO).
 
-    Returns a [`NewtonResult`][jaxwalk.NewtonResult]."""
+    Returns a [`NewtonResult`][jaxwalk.NewtonResult]; a ValueError for
+    `iterations` < 1, a `tol` that is not positive or a start that is not
+    finite."""
+    if int(iterations) != iterations or iterations < 1:
+        raise ValueError(f"iterations = {iterations!r}: must be an integer >= 1")
+    if not (math.isfinite(tol) and tol > 0):
+        raise ValueError(f"tol = {tol!r}: must be a positive number")
+    if not np.all(np.isfinite(np.asarray(u0, dtype=float))):
+        raise ValueError("u0: every start must be finite")
     progress = progress or LOG.info  # from Python: the logger "jaxwalk", at INFO
     u = jnp.asarray(u0, dtype=float)
     topts = opts.traced()
@@ -280,16 +342,16 @@ def refine(model, opts: RolloutOptions, u0, *, iterations: int = 8,
             worst = f"{finite.max():.1e}" if finite.size else "nan"
             progress(f"Newton pass {k}: largest |P(u) - u| {worst} over {len(norm)} "
                      f"candidate(s) ({time.perf_counter() - t0:.1f} s)")
-        if k == iterations or np.all(newton_settled(norm, prev)):
+        if k == iterations or np.all(newton_settled(norm, prev, tol)):
             break
         u, prev = jnp.asarray(nxt), norm
     u = np.asarray(u)
     res = np.stack(norms, axis=1)
     mult = floquet_multipliers(jac)
-    # the flow multiplier is the smallest: stability asks the others inside
-    stable = np.all(np.abs(mult[:, :-1]) < 1.0, axis=1)
+    converged = np.isfinite(res[:, -1]) & (res[:, -1] < tol)
+    stable = converged & np.array([unstable_count(m) == 0 for m in np.abs(mult)])
     return NewtonResult(u=u, residual=res, jacobian=jac, multipliers=mult,
-                        stable=stable)
+                        stable=stable, converged=converged, tol=float(tol))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -357,6 +419,11 @@ def left_footfall(model, walk) -> np.ndarray:
     return y
 
 
+def refine_tol(cfg) -> float:
+    """Newton's tolerance on the config's step map: `refine.tol`."""
+    return float((cfg.extra.get("refine") or {}).get("tol", DEFAULT_TOL))
+
+
 def config_fixed_point(cfg, *, iterations: int = 6, progress=None) -> FixedPoint:
     """Walk the config's initial state into its gait, refine the gait's fixed point
     from its last two footfalls (one mirrored) by Newton's method and report it (a
@@ -364,7 +431,7 @@ def config_fixed_point(cfg, *, iterations: int = 6, progress=None) -> FixedPoint
     map from the last two left footfalls, and the step figures are the cycle's."""
     gait = walk_to_gait(cfg, "refine a state that reaches a gait")
     model, walk, n = gait.model, gait.walk, gait.n
-    opts = step_options(cfg.options, gait.step_period)
+    opts = config_step_options(cfg, gait.step_period)
     k_map = map_footfalls(opts)
     perm = mirror_permutation(model.structure)
     if k_map == 1:  # the last two footfalls, the right one mirrored
@@ -375,11 +442,16 @@ def config_fixed_point(cfg, *, iterations: int = 6, progress=None) -> FixedPoint
     secs = np.asarray(walk.section_y[rows])
     leads = np.asarray(walk.section_lead[rows])
     left = np.where(leads[:, None] == 1, secs[:, perm], secs)
-    r = refine(model, opts, left[:, 1:], iterations=iterations, progress=progress)
-    y_star = np.concatenate([[0.0], r["u"][0]])
+    tol = refine_tol(cfg)
+    r = refine(model, opts, left[:, 1:], iterations=iterations, tol=tol,
+               progress=progress)
+    best = int(np.argmin(np.where(np.isfinite(r["residual"][:, -1]),
+                                  r["residual"][:, -1], np.inf)))
+    y_star = np.concatenate([[0.0], r["u"][best]])
     one = jax.device_get(simulate(model, jnp.asarray(y_star), opts, DSLF))
     speed, length, period = map_stats(one, k_map)
-    mult = r["multipliers"][0]
+    mult = r["multipliers"][best]
+    converged = bool(r["converged"][best])
     k = cfg.options.n_check
     steps = np.stack([walk.step_length, walk.step_period, walk.step_speed], -1)[1:n + 1]
     if k_map == 2:  # the cycles ending at each footfall from the second on
@@ -388,53 +460,96 @@ def config_fixed_point(cfg, *, iterations: int = 6, progress=None) -> FixedPoint
     return FixedPoint(
         walker=cfg.walker.name,
         per=opts.per,
-        residual=[float(v) for v in r["residual"][0]],
+        converged=converged,
+        tol=tol,
+        residual=[float(v) for v in r["residual"][best]],
         speed=speed,
         step_length=length,
         step_period=period,
         section_state=[float(v) for v in y_star],
         multipliers=multiplier_pairs(mult),
         moduli=[float(abs(z)) for z in mult],
-        stable=bool(r["stable"][0]),
+        stable=bool(r["stable"][best]) if converged else None,
         footfalls_agree=bool(np.abs(r["u"][0] - r["u"][1]).max() < 1e-9),
         periodicity_std=float(np.std(speeds)),
     )
 
 
+def gait_candidates(arrays: dict, ys: np.ndarray, cells: np.ndarray, per_gait: int):
+    """{gait id: up to `per_gait` cells of that gait, nearest the group's centre
+    first}: `cells` the periodic cells, `ys (len(cells), n)` their left footfalls,
+    the groups the cell map's `gait_id`."""
+    ids = np.asarray(arrays["gait_id"]).reshape(-1)[cells]
+    out = {}
+    for gid in np.unique(ids):
+        rows = np.flatnonzero(ids == gid)
+        centre = np.median(ys[rows], axis=0)
+        scale = 1.0 + np.abs(centre)
+        dist = np.max(np.abs(ys[rows] - centre) / scale, axis=1)
+        out[int(gid)] = rows[np.argsort(dist, kind="stable")][:per_gait]
+    return out
+
+
 def cellmap_fixed_points(cfg, arrays: dict, *, iterations: int = 6,
                          tol: float = 1e-6, progress=None) -> FixedPoints:
-    """Refine every periodic cell of a cell map at once (`arrays` as
-    `jaxwalk._studies._cellmap.load_result` gives them) and merge the fixed points that
-    agree to `tol` (max-norm, relative to 1 + |u|); returns their
-    [`FixedPoints`][jaxwalk._studies._stepmap.FixedPoints]. Per cycle
-    (`periodicity.per`) the stride map's fixed points, a gait and its mirror
-    image merged, and the step figures are the cycle's."""
+    """Refine one candidate per gait of a cell map (`arrays` as
+    `jaxwalk._studies._cellmap.load_result` gives them): the periodic cell nearest
+    the centre of each gait's cells, and a second one where the first does not
+    converge; merge the fixed points that agree to `tol` (max-norm, relative to
+    1 + |u|) and return their
+    [`FixedPoints`][jaxwalk._studies._stepmap.FixedPoints]. Newton's tolerance is
+    `refine.tol`. Per cycle (`periodicity.per`) the stride map's fixed points, a
+    gait and its mirror image merged, and the step figures are the cycle's."""
     model = cfg.model()
     perm = mirror_permutation(model.structure)
-    cells = np.flatnonzero(arrays["outcome"] == PERIODIC)
+    flat = {k: np.asarray(v).reshape(-1, *np.shape(v)[np.ndim(arrays["outcome"]):])
+            for k, v in arrays.items() if k in ("outcome", "section_state", "n_steps",
+                                                 "gait_period", "gait_id")}
+    cells = np.flatnonzero(flat["outcome"] == PERIODIC)
     if cells.size == 0:
         raise ConfigError("the cell map has no periodic cell to refine")
-    ys = left_footfalls(model.structure, np.asarray(arrays["section_state"])[cells],
-                        np.asarray(arrays["n_steps"])[cells])
-    opts = step_options(cfg.options, float(np.nanmax(arrays["gait_period"][cells])))
+    ys = left_footfalls(model.structure, flat["section_state"][cells],
+                        flat["n_steps"][cells])
+    opts = config_step_options(cfg, float(np.nanmax(flat["gait_period"][cells])))
     k_map = map_footfalls(opts)
-    r = refine(model, opts, ys[:, 1:], iterations=iterations, progress=progress)
-    final = r["residual"][:, -1]
-    ok = np.isfinite(final) & (final < 1e-9)
+    newton_tol = refine_tol(cfg)
+    picks = gait_candidates(flat, ys, cells, 2)
+    sizes = {gid: int(np.sum(flat["gait_id"][cells] == gid)) for gid in picks}
+    done: dict = {}  # gait id -> (row in ys, u, residuals, multipliers, stable)
+    failed: dict = {}
+    n_refined = 0
+    for round_ in (0, 1):
+        todo = [(gid, rows[round_]) for gid, rows in picks.items()
+                if gid not in done and len(rows) > round_]
+        if not todo:
+            break
+        if progress is not None and round_ == 1:
+            progress(f"{len(todo)} gait(s) did not converge from their first "
+                     "candidate: trying a second cell of each")
+        n_refined += len(todo)
+        r = refine(model, opts, ys[[row for _, row in todo], 1:], iterations=iterations,
+                   tol=newton_tol, progress=progress)
+        for j, (gid, _) in enumerate(todo):
+            if r["converged"][j]:
+                done[gid] = (r["u"][j], r["residual"][j, -1], r["multipliers"][j],
+                             bool(r["stable"][j]))
+                failed.pop(gid, None)
+            else:
+                failed[gid] = float(r["residual"][j, -1])
 
     def same(u, ref):
         return np.all(np.abs(u - ref) <= tol * (1.0 + np.abs(ref)))
 
     groups: list[list[int]] = []
-    for i in np.flatnonzero(ok):
+    for gid in done:
         for g in groups:
-            if same(r["u"][i], r["u"][g[0]]):
-                g.append(i)
+            if same(done[gid][0], done[g[0]][0]):
+                g.append(gid)
                 break
         else:
-            groups.append([i])
+            groups.append([gid])
     runs = {g[0]: jax.device_get(simulate(model, jnp.asarray(
-        np.concatenate([[0.0], r["u"][g[0]]])), opts, DSLF)) for g in groups}
+        np.concatenate([[0.0], done[g[0]][0]])), opts, DSLF)) for g in groups}
     if k_map == 2:
         # a right footfall mirrored starts the stride map on the gait's mirror
         # image: merge a fixed point with the mirrored middle footfall of another
@@ -442,28 +557,30 @@ def cellmap_fixed_points(cfg, arrays: dict, *, iterations: int = 6,
         for g in groups:
             for h in merged:
                 twin = np.asarray(runs[h[0]].section_y[1])[perm][1:]
-                if same(r["u"][g[0]], twin):
+                if same(done[g[0]][0], twin):
                     h.extend(g)
                     break
             else:
                 merged.append(list(g))
         groups = merged
-    groups.sort(key=len, reverse=True)
     gaits = []
     for g in groups:
-        i = g[0]
-        y_star = np.concatenate([[0.0], r["u"][i]])
-        speed, length, period = map_stats(runs[i], k_map)
-        mult = r["multipliers"][i]
+        u, residual, mult, stable = done[g[0]]
+        speed, length, period = map_stats(runs[g[0]], k_map)
         gaits.append({
-            "cells": len(g), "residual": float(final[i]),
-            "section_state": [float(v) for v in y_star],
+            "cells": sum(sizes[gid] for gid in g), "residual": float(residual),
+            "section_state": [float(v) for v in np.concatenate([[0.0], u])],
             "multipliers": multiplier_pairs(mult),
-            "moduli": [float(abs(z)) for z in mult], "stable": bool(r["stable"][i]),
+            "moduli": [float(abs(z)) for z in mult], "stable": stable,
             "speed": speed, "step_length": length, "step_period": period,
         })
-    return FixedPoints(walker=cfg.walker.name, per=opts.per, candidates=int(cells.size),
-                       converged=int(ok.sum()), gaits=gaits)
+    gaits.sort(key=lambda d: d["cells"], reverse=True)
+    return FixedPoints(
+        walker=cfg.walker.name, per=opts.per,
+        candidates=n_refined,
+        converged=len(done), tol=newton_tol, gaits=gaits,
+        failed=[{"gait_id": gid, "cells": sizes[gid], "residual": res}
+                for gid, res in sorted(failed.items())])
 
 
 # -- the step map with parameters, and Newton on it (continuation, design) ---------
@@ -556,11 +673,6 @@ def first_fixed_point(cfg, solve, seen: dict, progress=None):
 def map_multipliers(jf_u):
     """Eigenvalues of dP/du from dF/du = dP/du - I, largest modulus first."""
     return floquet_multipliers(jf_u + np.eye(jf_u.shape[0]))
-
-
-def unstable_count(m) -> int:
-    """Multipliers outside the unit circle, the flow's (the smallest) left out."""
-    return int(np.sum(np.abs(m[:-1]) > 1.0))
 
 
 @dataclasses.dataclass(frozen=True)

@@ -1,0 +1,162 @@
+r"""Event functions, and the location of their crossings inside a step.
+
+Every switch a strategy makes is triggered by a condition of the form
+"$g(y) > 0$" for a smooth scalar $g$ of the state: an **event function**. The
+walker's event functions are one flat vector (`Observation.g`), its conditions
+the vector `Observation.cond = g > 0`:
+
+| block | $g$ | condition |
+|---|---|---|
+| `force (nf,)` | $F^{2/3} - F_\mathrm{th}^{2/3}$, $F$ the foot's normal force, $F_\mathrm{th}$ `force_threshold` (N$^{2/3}$) | loaded ($F > F_\mathrm{th}$) |
+| `clear (nf,)` | minus the foot's deepest penetration (m) | clear of the ground |
+| `ahead (nf,)` | foot x minus the largest x of the other feet (m) | swung past |
+| one block per strategy with an `event_key` | the strategy's own (`Strategy.event_values`) | the strategy's |
+
+(foot-above is "clear and ahead"). The force enters as $F^{2/3}$, which a
+Hunt-Crossley force ($\propto \delta^{3/2}$) makes about linear in the depth and
+so in time, where $F$ itself is flat at touchdown and Newton's method on it
+crawls. With `RolloutOptions.locate_events` (the
+default), after an accepted step from $t_0$ to $t_1$ the conditions that changed
+over it (and that a strategy declares active, `Strategy.event_active`) are
+located: the earliest crossing, by the linear estimate from the step's ends, is
+found on the solver's dense output $y(t)$ by a safeguarded Newton iteration on
+$g_k(y(t))$ (a bracket kept, bisection where a Newton step leaves it), and the
+step is redone from $t_0$ to that time $t^*$: the state at the switch is then an
+integration step's (the dense output is less accurate than the step, and
+differently so from one cut to the next). At the end of the redone step that
+condition takes its new value (its function is 0 there, to round-off) and the
+strategies act; every other condition is read from the state, so an event that
+comes later in the same step fires on a later step, in time order. Because the switch time
+is a root of a smooth function, the state after it, and with it the step map, is
+a smooth function of the start (to the step-size controller's decisions, which
+jump at the level of the tolerance).
+
+The root's derivatives are those of the implicit function: the iteration runs
+without tangents and one last Newton step, $t^* = t_s - g_k(t_s) / \dot g_k(t_s)$,
+carries them ($\mathrm{d}t^* = -\partial g_k / \dot g_k$ where $g_k(t_s) = 0$).
+
+The location runs only in batches where some cell needs it (`unvmap_any`): a
+step without a crossing in any cell of the batch costs nothing more.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import equinox.internal as eqxi
+import jax
+import jax.numpy as jnp
+
+# Safeguarded Newton iterations on the dense output, at most: from the linear
+# estimate a crossing of a smooth g inside one step is at round-off after three or
+# four; the bracket and bisection (where g is flat, as a foot's force before
+# touchdown) keep it inside the step. The iteration stops once a Newton update
+# is below LOCATE_TOL of the step's end time (round-off).
+LOCATE_ITERATIONS = 40
+LOCATE_TOL = 1e-15
+
+
+def foot_event_values(force, depth, foot_x, force_threshold):
+    """The feet's event functions `(3 nf,)`: force minus threshold, minus the
+    depth, and the lead over the other feet (module doc), from per-foot
+    `force (nf,)` (N), `depth (nf,)` (m) and `foot_x (nf,)` (m)."""
+    nf = foot_x.shape[0]
+    ahead = []
+    for i in range(nf):
+        others = [foot_x[j] for j in range(nf) if j != i]
+        if not others:  # a single foot is always ahead
+            ahead.append(jnp.asarray(jnp.inf, dtype=foot_x.dtype))
+            continue
+        m = others[0]
+        for o in others[1:]:
+            m = jnp.maximum(m, o)
+        ahead.append(foot_x[i] - m)
+    pos = force > 0
+    f23 = jnp.where(pos, jnp.where(pos, force, 1.0) ** (2.0 / 3.0), 0.0)
+    return jnp.concatenate([f23 - force_threshold ** (2.0 / 3.0), -depth,
+                            jnp.stack(ahead)])
+
+
+def split_conditions(cond, nf: int, own_sizes: dict):
+    """(loaded (nf,), above (nf,), own: {key: (k,)}) from the flat conditions
+    `cond` (module doc's layout; `own_sizes` the strategies' block sizes, in
+    order)."""
+    loaded = cond[:nf]
+    above = cond[nf:2 * nf] & cond[2 * nf:3 * nf]
+    own, off = {}, 3 * nf
+    for key, size in own_sizes.items():
+        own[key] = cond[off:off + size]
+        off += size
+    return loaded, above, own
+
+
+def _no_tangents(tree):
+    return jax.tree.map(
+        lambda x: jax.lax.stop_gradient(x) if eqx.is_inexact_array(x) else x, tree)
+
+
+def locate(event_vector, model, t0, t1, interp, prev, obs1, active, min_step):
+    """The earliest crossing of an active event function in the step `[t0, t1]`.
+
+    - `event_vector(model, y) -> g`: the flat event functions at a state;
+    - `interp`: the step's dense output (`.evaluate(t)`);
+    - `prev`, `obs1`: the observations at `t0` and `t1` (their `g`, `cond`);
+    - `active`: which conditions are located (the others switch at step ends);
+    - `min_step`: a crossing closer than this to `t0` is not cut there (the
+      step's own end applies the switch), so that a condition sitting on its
+      boundary at the start of a step cannot stall the rollout on empty steps.
+
+    Returns `(cut, t_star, k)`: whether the step is to be cut, the crossing time
+    (t1 where not cut) and the index of the event located. Runs the iteration
+    only where some cell of the batch has a crossing."""
+    crossed = (prev.cond != obs1.cond) & active
+    need = jnp.any(crossed)
+
+    def find(_):
+        g0, g1 = prev.g, obs1.g
+        denom = g0 - g1
+        ok = crossed & (denom != 0) & jnp.isfinite(denom)
+        frac = jnp.clip(jnp.where(ok, g0 / jnp.where(ok, denom, 1.0), 1.0), 0.0, 1.0)
+        k = jnp.argmin(jnp.where(crossed, frac, jnp.inf))
+        pre = prev.cond[k]
+
+        def gk(t, model=model, interp=interp):
+            return event_vector(model, interp.evaluate(t))[k]
+
+        model_c, interp_c = _no_tangents((model, interp))
+
+        tol = LOCATE_TOL * jnp.maximum(jnp.abs(t1), 1.0)
+
+        def newton(carry):
+            a, b, t, _, i = carry
+            g, dg = jax.jvp(lambda tt: gk(tt, model_c, interp_c), (t,),
+                            (jnp.ones_like(t),))
+            at_pre = (g > 0) == pre
+            a = jnp.where(at_pre, t, a)
+            b = jnp.where(at_pre, b, t)
+            safe = jnp.where(dg != 0, dg, 1.0)
+            tn = t - g / safe
+            inside = (dg != 0) & (tn >= a) & (tn <= b) & jnp.isfinite(tn)
+            tn = jnp.where(inside, tn, 0.5 * (a + b))
+            return a, b, tn, jnp.abs(tn - t), i + 1
+
+        def more(carry):
+            _, _, _, dt, i = carry
+            return (dt > tol) & (i < LOCATE_ITERATIONS)
+
+        # the iteration without tangents: its result's derivatives are the root's,
+        # carried by the last step below
+        t00, t11 = jax.lax.stop_gradient((t0, t1))
+        start = t00 + jax.lax.stop_gradient(frac[k]) * (t11 - t00)
+        carry = (t00, t11, start, jnp.asarray(jnp.inf), jnp.asarray(0))
+        _, _, ts, _, _ = jax.lax.while_loop(more, newton, carry)
+        ts = jax.lax.stop_gradient(ts)
+        g, dg = jax.jvp(gk, (ts,), (jnp.ones_like(ts),))
+        t_star = jnp.clip(ts - g / jnp.where(dg != 0, dg, 1.0), t0, t1)
+        cut = need & (t_star > t0 + min_step) & (t_star < t1)
+        return cut, jnp.where(cut, t_star, t1), k.astype(jnp.int32)
+
+    def skip(_):
+        return jnp.asarray(False), t1, jnp.asarray(0, dtype=jnp.int32)
+
+    cut, t_star, k = jax.lax.cond(eqxi.unvmap_any(need), find, skip, None)
+    return cut & need, jnp.where(need, t_star, t1), k.astype(jnp.int32)

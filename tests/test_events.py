@@ -1,0 +1,125 @@
+"""Events located in time: the root finding on a constructed dense output against
+closed forms, two events of one step in time order, and the smooth step maps
+that follow (Newton's quadratic convergence, refine's verdict when it fails)."""
+
+import json
+import types
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxwalk import load_config, main, refine
+from jaxwalk.internal import config_step_options, foot_event_values, locate, walk_to_gait
+
+
+class _Cubic:
+    """A dense output y(t) = (t^3, t) on a step, as a solver's interpolation."""
+
+    def evaluate(self, t):
+        return jnp.stack([t ** 3, t])
+
+
+def _obs(g):
+    g = jnp.asarray(g, dtype=float)
+    return types.SimpleNamespace(g=g, cond=g > 0)
+
+
+def _events(a, b):
+    # g_0 = y_0 - a (crosses at t = a^(1/3)), g_1 = y_0 - b (at b^(1/3))
+    return lambda model, y: jnp.stack([y[0] - a, y[0] - b])
+
+
+def test_a_crossing_is_located_to_round_off_against_its_closed_form():
+    # t^3 = 0.3 inside [0.5, 0.8]: the linear estimate between the step's ends is
+    # 2e-2 s off (the cubic bends); the located time must be the cube root
+    t0, t1, c = 0.5, 0.8, 0.3
+    ev = _events(c, 10.0)
+    g0, g1 = ev(None, _Cubic().evaluate(t0)), ev(None, _Cubic().evaluate(t1))
+    cut, ts, k = locate(ev, None, jnp.asarray(t0), jnp.asarray(t1), _Cubic(), _obs(g0),
+                        _obs(g1), jnp.array([True, True]), 1e-10)
+    assert bool(cut) and int(k) == 0
+    assert abs(float(ts) - c ** (1 / 3)) < 1e-12  # measured: 0 (round-off)
+
+
+def test_two_events_in_one_step_come_in_time_order():
+    # y_0 = t^3 crosses 0.2 at 0.5848 and 0.4 at 0.7368, both inside [0.5, 0.8]
+    t0, t1 = jnp.asarray(0.5), jnp.asarray(0.8)
+    ev = _events(0.2, 0.4)
+    g0, g1 = ev(None, _Cubic().evaluate(t0)), ev(None, _Cubic().evaluate(t1))
+    cut, ts, k = locate(ev, None, t0, t1, _Cubic(), _obs(g0), _obs(g1),
+                        jnp.array([True, True]), 1e-10)
+    assert bool(cut) and int(k) == 0 and abs(float(ts) - 0.2 ** (1 / 3)) < 1e-12
+    # the step redone to that time, the first event flipped: the second is next
+    g_cut = ev(None, _Cubic().evaluate(ts))
+    prev = types.SimpleNamespace(g=g_cut, cond=jnp.array([True, False]))
+    cut, ts2, k2 = locate(ev, None, ts, t1, _Cubic(), prev, _obs(g1),
+                          jnp.array([True, True]), 1e-10)
+    assert bool(cut) and int(k2) == 1 and abs(float(ts2) - 0.4 ** (1 / 3)) < 1e-12
+    # an inactive event is not located: the step is not cut for it
+    cut, ts3, _ = locate(ev, None, t0, t1, _Cubic(), _obs(g0), _obs(g1),
+                         jnp.array([False, False]), 1e-10)
+    assert not bool(cut) and float(ts3) == 0.8
+
+
+def test_a_crossing_at_the_step_start_is_not_cut():
+    # g sits on its boundary at t0 (a condition just located there): no empty
+    # step, the step's end applies the switch
+    t0, t1 = jnp.asarray(0.3 ** (1 / 3)), jnp.asarray(0.8)
+    ev = _events(0.3, 10.0)
+    g0 = ev(None, _Cubic().evaluate(t0)) - jnp.array([1e-17, 0.0])
+    cut, ts, _ = locate(ev, None, t0, t1, _Cubic(), _obs(g0),
+                        _obs(ev(None, _Cubic().evaluate(t1))), jnp.array([True, True]),
+                        1e-10)
+    assert not bool(cut) and float(ts) == 0.8
+
+
+def test_foot_force_event_is_the_two_thirds_power():
+    # F^(2/3) - thr^(2/3): the sign of F - thr, and about linear in the depth of a
+    # Hunt-Crossley force k d^1.5 (the ratio of two depths' values is theirs)
+    k, thr = 1e6, 1e-6
+    d = np.array([1e-6, 4e-6])
+    g = np.asarray(foot_event_values(jnp.asarray(k * d ** 1.5), jnp.asarray(d),
+                                     jnp.asarray([0.0, 1.0]), thr))
+    assert np.all(g[:2] > 0)
+    np.testing.assert_allclose((g[1] + thr ** (2 / 3)) / (g[0] + thr ** (2 / 3)), 4.0,
+                               rtol=1e-12)
+    assert np.all(g[2:4] < 0)  # both below the ground: not clear
+    assert g[4] == -1.0 and g[5] == 1.0  # the right foot is ahead by 1 m
+    g0 = np.asarray(foot_event_values(jnp.zeros(2), -jnp.ones(2), jnp.zeros(2), thr))
+    assert np.all(g0[:2] == -(thr ** (2 / 3))) and np.all(np.isfinite(g0))
+
+
+@pytest.mark.parametrize("name", ["compass", "flatfoot"])
+def test_newton_converges_quadratically_on_the_smooth_step_map(name):
+    """Switches located in time make the step map smooth: from the gait's last
+    footfall, Newton's second residual is about the square of the first (measured
+    r1 / r0^2 = 0.23 compass, 0.18 flat foot, r0 ~ 1e-4), where switches at step
+    ends left it at 1e-4 (flat foot). A Jacobian off by a relative e converges
+    only linearly, r1 ~ e r0: the bound r1 < r0^2 fails for e > 1e-4."""
+    cfg = load_config(f"configs/{name}.toml")
+    gait = walk_to_gait(cfg, "test")
+    opts = config_step_options(cfg, gait.step_period)
+    r = refine(gait.model, opts, gait.left_footfall[None, 1:], iterations=2, tol=1e-13)
+    r0, r1, r2 = r["residual"][0]
+    assert 1e-6 < r0 < 1e-3
+    assert r1 < r0 ** 2
+    assert r2 < 1e-10  # the refine.tol default; measured 2.5e-13 and 1.4e-11
+
+
+def test_refine_says_when_newton_does_not_converge(capsys):
+    # one update cannot reach 1e-10 from the gait (1.7e-9 after it): no fixed
+    # point, a line saying what to try, the JSON flag and exit status 1
+    status = main(["refine", "configs/compass.toml", "--iterations", "1", "--json"])
+    out, err = capsys.readouterr()
+    assert status == 1
+    r = json.loads(out)
+    assert r["converged"] is False and r["stable"] is None
+    assert r["residual"][-1] > r["tol"] == 1e-10
+    line = [x for x in err.splitlines() if "did not converge" in x]
+    assert len(line) == 1 and "refine.rtol" in line[0] and "--iterations" in line[0]
+    status = main(["refine", "configs/compass.toml", "--iterations", "1",
+                   "--set", "refine.tol=1e-7"])
+    out, _ = capsys.readouterr()
+    assert status == 0 and "fixed point of the step map" in out
+    assert "stability: stable" in out
