@@ -27,6 +27,7 @@ _WHERE = {
     "actuator_torques": "_physics._dynamics",
     "contact_state": "_physics._dynamics",
     "foot_max": "_physics._dynamics",
+    "foot_sums": "_physics._dynamics",
     "stop_elastic": "_physics._dynamics",
     "stop_state": "_physics._dynamics",
     "materialize": "_physics._linalg",

@@ -13,8 +13,10 @@ import jaxwalk as jw
 from jaxwalk import OUTCOME_NAMES, load_config, main, refine, section_map
 from jaxwalk.internal import (
     cellmap_fixed_points,
+    config_step_options,
     contact_state,
     foot_max,
+    foot_sums,
     mirror_permutation,
     newton_settled,
     step_options,
@@ -26,7 +28,8 @@ PERIODIC, FELL = OUTCOME_NAMES.index("periodic"), OUTCOME_NAMES.index("fell")
 @pytest.fixture(scope="module")
 def compass_refined(compass_cfg, compass_walk):
     """The last two footfalls of the compass walk into its gait (a left one, and a
-    right one seen through the mirror), refined at once (as `jaxwalk refine`)."""
+    right one seen through the mirror), refined at once (as `jaxwalk refine`: the
+    step map at the `[refine]` defaults, Dopri5 at 1e-10)."""
     cfg, walk = compass_cfg, compass_walk
     model = cfg.model()
     n = int(walk.n_steps)
@@ -34,8 +37,8 @@ def compass_refined(compass_cfg, compass_walk):
     leads = np.asarray(walk.section_lead[n - 1: n + 1])
     perm = mirror_permutation(model.structure)
     left = np.where(leads[:, None] == 1, sections[:, perm], sections)
-    opts = step_options(cfg.options, float(walk.gait_period))
-    r = refine(model, opts, left[:, 1:], iterations=5)
+    opts = config_step_options(cfg, float(walk.gait_period))
+    r = refine(model, opts, left[:, 1:], iterations=5, tol=1e-13)
     return cfg, model, opts, left[:, 1:], r, sections, leads, float(walk.gait_period)
 
 
@@ -50,15 +53,20 @@ def test_mirror_swaps_left_and_right():
 def test_newton_converges_far_below_the_periodicity_test(compass_refined):
     _, _, _, u0, r, _, _, _ = compass_refined
     res = r["residual"][0]
-    # The rollout's step sizes are constants to its derivatives (diffrax), so the
-    # Jacobian is the flow's to about the integration tolerance (1e-3 relative,
-    # see the finite-difference test) and Newton gains about that factor per
-    # iteration, down to round-off of the map (~1e-13).
+    # Switches located in time and step sizes held fixed by the derivatives make
+    # the map smooth and its Jacobian the flow's on the step grid: Newton
+    # converges quadratically (measured 8.6e-5, 1.7e-9, 2.5e-13), down to the
+    # map's floor (~1e-13 at 1e-10).
     assert res[0] < 1e-3  # the cell map's gait is already close
     for row in r["residual"]:
-        for a, b in zip(row[:-1], row[1:]):
+        # quadratic from the walk's footfalls (measured r1 / r0^2 = 0.047 and
+        # 0.23): a Jacobian off by a relative e gives only e * r0
+        assert row[1] < row[0] ** 2, row
+        for a, b in zip(row[1:-1], row[2:]):
+            # below 1e-7 the map's own noise at 1e-10 (jumps of 1e-10 to 1e-9
+            # where the step sequence changes) sets the gain: measured 0.031
             if a > 1e-11:  # above the round-off floor
-                assert b < 1e-2 * a, row
+                assert b < 0.1 * a, row
         assert row[-1] < 1e-12
     # it stops there: fewer passes than the 5 updates allowed (+ 1) when the
     # round-off floor is reached sooner (~1e-3 gained per pass from 7e-4)
@@ -97,17 +105,21 @@ def compass_map(compass_refined):
 
 
 def test_section_lies_on_the_landing_foot_touchdown(compass_refined, compass_map):
-    # The section is located by Newton's method on the landing foot's depth along
-    # the dense output: the state P returns has that foot (left, after the
-    # mirror) at depth 0 to round-off (1e-12 m: ten thousand times the round-off
-    # of positions of order 1 m; measured 3e-17, where the linear estimate alone
-    # leaves 4e-9 m).
-    _, model, _, _, r, _, _, _ = compass_refined
+    # The section is the landing foot's foot-on, located in time: the state P
+    # returns has that foot's (left, after the mirror) normal force at the
+    # threshold (measured 1e-6 relative: the integration step's end against the
+    # dense output's root; a section at a step end is off by up to the step,
+    # 1e-4 s, or 1e3 relative at 10 N/ms) and its depth within the contact law's
+    # smoothing of 0 (measured -2.7e-8 m: the smoothed force reaches 1e-6 N just
+    # before the geometric touchdown).
+    _, model, opts, _, r, _, _, _ = compass_refined
     y = np.concatenate([[0.0], np.asarray(compass_map(jnp.asarray(r["u"][0])))])
     n = model.structure.n_q
     gates = jw.Gates.all_on(model.structure)
-    depth = contact_state(model, jnp.asarray(y[:n]), jnp.asarray(y[n:]), gates).depth
-    assert abs(float(foot_max(model, depth)[0])) < 1e-12  # foot 0: the left
+    info = contact_state(model, jnp.asarray(y[:n]), jnp.asarray(y[n:]), gates)
+    force = float(foot_sums(model, info.normal)[0])  # foot 0: the left
+    assert abs(force / opts.force_threshold - 1.0) < 1e-5
+    assert abs(float(foot_max(model, info.depth)[0])) < 1e-7
 
 
 def test_jacobian_matches_central_differences(compass_refined, compass_map):
@@ -133,9 +145,11 @@ def test_cell_map_candidates_merge_into_one_gait(compass_refined):
     arrays = {"outcome": np.array([PERIODIC, PERIODIC, FELL]),
               "section_state": np.concatenate([sections, sections[:1]]),
               "n_steps": np.array([6 + leads[0], 6 + leads[1], 1]),
-              "gait_period": np.array([period, period - 1e-4, np.nan])}
+              "gait_period": np.array([period, period - 1e-4, np.nan]),
+              "gait_id": np.array([0, 0, -1])}
     r = cellmap_fixed_points(cfg, arrays, iterations=5)
-    assert r["candidates"] == r["converged"] == 2
+    # one candidate per gait of the map, converged: one fixed point of two cells
+    assert r["candidates"] == r["converged"] == 1 and r["failed"] == []
     assert len(r["gaits"]) == 1 and r["gaits"][0]["cells"] == 2
     g = r["gaits"][0]
     assert g["stable"] and g["step_period"] == pytest.approx(0.489, abs=1e-3)

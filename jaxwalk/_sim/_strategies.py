@@ -5,7 +5,11 @@ accepted integration step and sets discrete switches: which feet have their cont
 on, which actuators are on, which phase of the gait cycle the walker is in, and
 whether the rollout has an outcome (periodic, fell, ...). The force laws read the
 switches through [`Gates`][jaxwalk.Gates], so the equations of motion are smooth
-between steps and the switches change only between steps.
+between steps and the switches change only between steps. Each condition a
+strategy reacts to is the sign of a smooth event function of the state, and a
+step in which one changes ends at its crossing, located in time
+(`jaxwalk._sim._events`; `RolloutOptions.locate_events`), so a switch happens
+at the time its condition changes, not at the end of the step that saw it.
 
 The mechanism (in `jaxwalk._sim._rollout`) does the bookkeeping that every strategy
 shares: it computes an [`Observation`][] after each accepted step, compares it with
@@ -349,9 +353,12 @@ class PhaseBookkeeping(Strategy):
     where the landing foot's contact points are at touchdown) and average speed (hip
     displacement over the period) are recorded. For round feet the footfall
     distance includes the rolling of the stance foot, so in a periodic gait
-    speed = length / period for every foot shape. The crossing is
-    located inside the step by linear interpolation of the landing foot's depth,
-    and the section state by the solver's dense output. Sections go to the pending
+    speed = length / period for every foot shape. Where events are located in
+    time (`RolloutOptions.locate_events`, the default) the section is the
+    landing foot's foot-on, located there; otherwise the crossing of the landing
+    foot's depth is located inside the step by linear interpolation of the depth
+    (or by Newton's method on it, `exact_sections`), and the section state taken
+    from the solver's dense output. Sections go to the pending
     slots of the switches; the rollout copies them into its record. With
     `opts.per == "cycle"` the ring of recent steps gets, at each footfall, the
     cycle of the last two footfalls (lengths and periods summed, speed the hip's
@@ -382,10 +389,17 @@ class PhaseBookkeeping(Strategy):
         denom = jnp.where(d1 - d0 > 0, d1 - d0, 1.0)
         frac = jnp.clip(jnp.where(d1 - d0 > 0, -d0 / denom, 1.0), 0.0, 1.0)
         t_s = step.t0 + frac * (step.obs.t - step.t0)
-        if opts.exact_sections:
-            t_s = _depth_root(model, step, lead, t_s)
-            frac = (t_s - step.t0) / jnp.maximum(step.obs.t - step.t0, 1e-300)
-        y_s = step.interpolation.evaluate(t_s)
+        if opts.locate_events:
+            # the step ends at the foot-on, located in time: the section is there
+            # (the landing foot's force at its threshold; with a smoothed contact
+            # law that can come a few 1e-8 m before the depth's zero)
+            t_s, frac = step.obs.t, jnp.asarray(1.0)
+            y_s = step.obs.y
+        else:
+            if opts.exact_sections:
+                t_s = _depth_root(model, step, lead, t_s)
+                frac = (t_s - step.t0) / jnp.maximum(step.obs.t - step.t0, 1e-300)
+            y_s = step.interpolation.evaluate(t_s)
         x_feet = step.prev.foot_x + frac * (step.obs.foot_x - step.prev.foot_x)
         period = t_s - sw.last_t
         speed = (y_s[0] - sw.last_x) / period

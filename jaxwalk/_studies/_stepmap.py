@@ -8,29 +8,23 @@ studied here is
 $$P(u) = \mathrm{drop}_x\big(M\, S((0, u))\big),$$
 
 $S$ one step of a rollout from a left footfall (the state `(x, u)` with the hip at
-x = 0) to the next footfall, located inside the integration step as the rollout
-does; $M$ the mirror (swap every `left_*` body with its `right_*` twin); the hip's
-x is dropped because the motion does not depend on it. The section is located
-by root finding: Newton's method on the landing foot's depth along the solver's
-dense output within the step where it crosses zero (`exact_sections`), so that
-the section state lies on the section to round-off and its derivatives are
-those of the root. A gait is a fixed point $P(u^*) = u^*$; derivatives come
-from `jax.jacfwd` through the rollout (forward mode through its loops). The map
-inherits the rollout's discretisation: its step sequence changes with the
-state, so S is smooth only to the integration tolerance, and the derivatives
-agree with finite differences to about that.
+x = 0) to the next footfall, the landing foot's foot-on located in time as every
+switch of the rollout is (`jaxwalk._sim._events`); $M$ the mirror (swap every
+`left_*` body with its `right_*` twin); the hip's x is dropped because the motion
+does not depend on it. Every switch happens at the root of a smooth event
+function, so S is a smooth function of u; derivatives come from `jax.jacfwd`
+through the rollout (forward mode through its loops), with the step sizes the
+controller picks held fixed: the derivatives of the flow on the step grid. The
+map's values still jump where the controller's sequence of steps changes, at
+about the integration tolerance: Newton's method integrates the map at a
+tolerance of its own (`[refine]`: Dopri5 at 1e-10, [`config_step_options`][]),
+where those jumps are near 1e-10.
 
 With `periodicity.per = "cycle"` (gaits whose footfalls alternate: period two)
 the map is the **stride map** $P_2(u) = \mathrm{drop}_x(S(S((0, u))))$, two
 footfalls from a left footfall to the next left footfall, with no mirror; its
 fixed points are the period-two gaits and the period-one gaits alike, and a
-period-two gait and its mirror image are two fixed points of it. A footfall lies
-inside the stride map, and its derivatives meet the flow's more slowly as the
-tolerance shrinks: on the compass gait its multipliers' moduli are within 0.3 %
-(real) and 17 % (the complex pair) of the squared step map's at rtol = atol =
-1e-5, and within a few per cent at 1e-8 to 1e-10 (`--set integrate.rtol=1e-9
---set integrate.atol=1e-9`, traced: no new compilation), where Newton's method
-stops on the map's noise near 1e-7.
+period-two gait and its mirror image are two fixed points of it.
 
 [`refine`][] runs Newton's method on $P(u) - u$ (the Jacobian from autodiff),
 batched over any number of candidates at once. The **Floquet multipliers** are
