@@ -17,7 +17,9 @@ Hunt-Crossley force ($\propto \delta^{3/2}$) makes about linear in the depth and
 so in time, where $F$ itself is flat at touchdown and Newton's method on it
 crawls. With `RolloutOptions.locate_events` (the
 default), after an accepted step from $t_0$ to $t_1$ the conditions that changed
-over it (and that a strategy declares active, `Strategy.event_active`) are
+over it and are located (the feet's forces, and a strategy's where it declares
+them active, `Strategy.event_active`; the feet's clearance and lead make only
+the foot-above event, a switch at zero force that needs no location) are
 located: the earliest crossing, by the linear estimate from the step's ends, is
 found on the solver's dense output $y(t)$ by a safeguarded Newton iteration on
 $g_k(y(t))$ (a bracket kept, bisection where a Newton step leaves it), and the
@@ -47,12 +49,14 @@ import jax
 import jax.numpy as jnp
 
 # Safeguarded Newton iterations on the dense output, at most: from the linear
-# estimate a crossing of a smooth g inside one step is at round-off after three or
-# four; the bracket and bisection (where g is flat, as a foot's force before
-# touchdown) keep it inside the step. The iteration stops once a Newton update
-# is below LOCATE_TOL of the step's end time (round-off).
+# estimate a crossing of a smooth g inside one step is within 1e-9 of the step
+# after one or two; the bracket, with a secant step between its ends where g is
+# flat (a foot's force before touchdown) and bisection where that makes no
+# headway, keeps it inside the step. The iteration stops once an update is below
+# LOCATE_TOL of the step; the last Newton step after it, which carries the
+# derivatives, squares that error (round-off).
 LOCATE_ITERATIONS = 40
-LOCATE_TOL = 1e-15
+LOCATE_TOL = 1e-9
 
 
 def foot_event_values(force, depth, foot_x, force_threshold):
@@ -124,31 +128,38 @@ def locate(event_vector, model, t0, t1, interp, prev, obs1, active, min_step):
 
         model_c, interp_c = _no_tangents((model, interp))
 
-        tol = LOCATE_TOL * jnp.maximum(jnp.abs(t1), 1.0)
+        t00, t11 = jax.lax.stop_gradient((t0, t1))
+        tol = LOCATE_TOL * (t11 - t00) + 4e-16 * jnp.maximum(jnp.abs(t11), 1.0)
+        ga0, gb0 = jax.lax.stop_gradient((g0[k], g1[k]))
 
         def newton(carry):
-            a, b, t, _, i = carry
+            a, b, ga, gb, t, _, i = carry
             g, dg = jax.jvp(lambda tt: gk(tt, model_c, interp_c), (t,),
                             (jnp.ones_like(t),))
             at_pre = (g > 0) == pre
-            a = jnp.where(at_pre, t, a)
-            b = jnp.where(at_pre, b, t)
-            safe = jnp.where(dg != 0, dg, 1.0)
-            tn = t - g / safe
-            inside = (dg != 0) & (tn >= a) & (tn <= b) & jnp.isfinite(tn)
-            tn = jnp.where(inside, tn, 0.5 * (a + b))
-            return a, b, tn, jnp.abs(tn - t), i + 1
+            a, ga = jnp.where(at_pre, t, a), jnp.where(at_pre, g, ga)
+            b, gb = jnp.where(at_pre, b, t), jnp.where(at_pre, gb, g)
+            tn = t - g / jnp.where(dg != 0, dg, 1.0)
+            ok = (dg != 0) & (tn > a) & (tn < b) & jnp.isfinite(tn)
+            # where Newton leaves the bracket: the secant between its ends, kept
+            # off them (a flat g on one side pins it there), else its middle
+            sec = a + (b - a) * ga / jnp.where(ga != gb, ga - gb, 1.0)
+            w = b - a
+            sec_ok = (ga != gb) & (sec > a + 0.05 * w) & (sec < b - 0.05 * w)
+            tn = jnp.where(ok, tn, jnp.where(sec_ok, sec, 0.5 * (a + b)))
+            return a, b, ga, gb, tn, jnp.abs(tn - t), i + 1
 
         def more(carry):
-            _, _, _, dt, i = carry
-            return (dt > tol) & (i < LOCATE_ITERATIONS)
+            # a cell without a crossing does not iterate (under vmap the loop
+            # runs while any cell of the batch does)
+            *_, dt, i = carry
+            return need & (dt > tol) & (i < LOCATE_ITERATIONS)
 
         # the iteration without tangents: its result's derivatives are the root's,
         # carried by the last step below
-        t00, t11 = jax.lax.stop_gradient((t0, t1))
         start = t00 + jax.lax.stop_gradient(frac[k]) * (t11 - t00)
-        carry = (t00, t11, start, jnp.asarray(jnp.inf), jnp.asarray(0))
-        _, _, ts, _, _ = jax.lax.while_loop(more, newton, carry)
+        carry = (t00, t11, ga0, gb0, start, jnp.asarray(jnp.inf), jnp.asarray(0))
+        *_, ts, _, _ = jax.lax.while_loop(more, newton, carry)
         ts = jax.lax.stop_gradient(ts)
         g, dg = jax.jvp(gk, (ts,), (jnp.ones_like(ts),))
         t_star = jnp.clip(ts - g / jnp.where(dg != 0, dg, 1.0), t0, t1)

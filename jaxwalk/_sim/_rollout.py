@@ -145,9 +145,14 @@ def event_vector(model: Model, y, gates: Gates, opts: RolloutOptions):
 
 def event_active(model: Model, sw: Switches):
     """Which event functions are located in time (`(ne,)` bool): the feet's
-    always, each strategy's where it says so (`Strategy.event_active`)."""
+    forces always (foot-on and foot-off: the phases, the sections and the
+    strategies that act there), each strategy's where it says so
+    (`Strategy.event_active`). The feet's clearance and lead only make the
+    foot-above event, where ground clearance switches a contact on while its
+    force is zero: at the end of the step, with no jump."""
     st = model.structure
-    feet = jnp.ones(3 * st.n_feet, dtype=bool)
+    nf = st.n_feet
+    feet = jnp.arange(3 * nf) < nf
     own = [s.event_active(model, sw) for s in st.strategies if s.event_key is not None]
     return jnp.concatenate([feet, *own])
 
