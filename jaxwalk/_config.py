@@ -595,6 +595,7 @@ def describe_keys(walker_name: str) -> str:
     sections["cellmap"] = CELLMAP_KEYS
     sections["optimize"] = OPTIMIZE_KEYS
     sections["sweep"] = SWEEP_KEYS
+    sections["refine"] = REFINE_KEYS
     for sec, spec in sections.items():
         for key, p in spec.items():
             default = "required" if p.default is None and p.kind is not list else p.default
