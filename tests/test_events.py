@@ -87,7 +87,8 @@ def test_foot_force_event_is_the_two_thirds_power():
     assert np.all(g[2:4] < 0)  # both below the ground: not clear
     assert g[4] == -1.0 and g[5] == 1.0  # the right foot is ahead by 1 m
     g0 = np.asarray(foot_event_values(jnp.zeros(2), -jnp.ones(2), jnp.zeros(2), thr))
-    assert np.all(g0[:2] == -(thr ** (2 / 3))) and np.all(np.isfinite(g0))
+    np.testing.assert_allclose(g0[:2], -(thr ** (2 / 3)), rtol=1e-15)
+    assert np.all(np.isfinite(g0))
 
 
 @pytest.mark.parametrize("name", ["compass", "flatfoot"])

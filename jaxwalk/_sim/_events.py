@@ -60,8 +60,9 @@ LOCATE_TOL = 1e-9
 
 
 def foot_event_values(force, depth, foot_x, force_threshold):
-    """The feet's event functions `(3 nf,)`: force minus threshold, minus the
-    depth, and the lead over the other feet (module doc), from per-foot
+    """The feet's event functions `(3 nf,)`: the normal force's and the
+    threshold's 2/3 powers' difference, minus the depth, and the lead over the
+    other feet (module doc), from per-foot
     `force (nf,)` (N), `depth (nf,)` (m) and `foot_x (nf,)` (m)."""
     nf = foot_x.shape[0]
     ahead = []
@@ -75,8 +76,10 @@ def foot_event_values(force, depth, foot_x, force_threshold):
             m = jnp.maximum(m, o)
         ahead.append(foot_x[i] - m)
     pos = force > 0
-    f23 = jnp.where(pos, jnp.where(pos, force, 1.0) ** (2.0 / 3.0), 0.0)
-    return jnp.concatenate([f23 - force_threshold ** (2.0 / 3.0), -depth,
+    c = jnp.cbrt(jnp.where(pos, force, 1.0))
+    f23 = jnp.where(pos, c * c, 0.0)
+    thr = jnp.cbrt(jnp.asarray(force_threshold, dtype=force.dtype))
+    return jnp.concatenate([f23 - thr * thr, -depth,
                             jnp.stack(ahead)])
 
 
