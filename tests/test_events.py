@@ -1,15 +1,13 @@
 """Events located in time: the root finding on a constructed dense output against
 closed forms, two events of one step in time order, and the smooth step maps
-that follow (Newton's quadratic convergence, refine's verdict when it fails)."""
+that follow (Newton's quadratic convergence on the flat-foot gait)."""
 
-import json
 import types
 
 import jax.numpy as jnp
 import numpy as np
-import pytest
 
-from jaxwalk import load_config, main, refine
+from jaxwalk import load_config, refine
 from jaxwalk.internal import config_step_options, foot_event_values, locate, walk_to_gait
 
 
@@ -91,38 +89,19 @@ def test_foot_force_event_is_the_two_thirds_power():
     assert np.all(np.isfinite(g0))
 
 
-@pytest.mark.parametrize("name", ["compass", "flatfoot"])
-def test_newton_converges_quadratically_on_the_smooth_step_map(name):
+def test_newton_converges_quadratically_on_the_flatfoot_step_map():
     """Switches located in time make the step map smooth: from the gait's last
     footfall, Newton's second residual is about the square of the first (measured
-    r1 / r0^2 = 0.23 compass, 0.18 flat foot, r0 ~ 1e-4), where switches at step
-    ends left it at 1e-4 (flat foot). A Jacobian off by a relative e converges
-    only linearly, r1 ~ e r0: the bound r1 < r0^2 fails for e > 1e-4."""
-    cfg = load_config(f"configs/{name}.toml")
+    r1 / r0^2 = 0.18, r0 ~ 3e-4), where switches at step ends left it at 1e-4. A
+    Jacobian off by a relative e converges only linearly, r1 ~ e r0: the bound
+    r1 < r0^2 fails for e > 3e-4. (The compass gait's: tests/test_stepmap.py.)"""
+    cfg = load_config("configs/flatfoot.toml")
     gait = walk_to_gait(cfg, "test")
     opts = config_step_options(cfg, gait.step_period)
     r = refine(gait.model, opts, gait.left_footfall[None, 1:], iterations=3, tol=1e-13)
     res = r["residual"][0]
     assert 1e-6 < res[0] < 1e-3
     assert res[1] < res[0] ** 2
-    # below the refine.tol default within three updates (measured: compass 2.5e-13
-    # after two; flat foot 2.5e-10 then 2.7e-11, the map's noise near 1e-10)
+    # below the refine.tol default within three updates (measured 2.5e-10 then
+    # 2.7e-11, and 2.2e-11 after two: the map's noise near 1e-10)
     assert res[2:].min() < 1e-10
-
-
-def test_refine_says_when_newton_does_not_converge(capsys):
-    # one update cannot reach 1e-10 from the gait (1.7e-9 after it): no fixed
-    # point, a line saying what to try, the JSON flag and exit status 1
-    status = main(["refine", "configs/compass.toml", "--iterations", "1", "--json"])
-    out, err = capsys.readouterr()
-    assert status == 1
-    r = json.loads(out)
-    assert r["converged"] is False and r["stable"] is None
-    assert r["residual"][-1] > r["tol"] == 1e-10
-    line = [x for x in err.splitlines() if "did not converge" in x]
-    assert len(line) == 1 and "refine.rtol" in line[0] and "--iterations" in line[0]
-    status = main(["refine", "configs/compass.toml", "--iterations", "1",
-                   "--set", "refine.tol=1e-7"])
-    out, _ = capsys.readouterr()
-    assert status == 0 and "fixed point of the step map" in out
-    assert "stability: stable" in out

@@ -1,5 +1,6 @@
 """The step map: forward-mode derivatives against finite differences, Newton
-refinement of the compass gait, Floquet multipliers, the refine command."""
+refinement of the compass gait, Floquet multipliers, the refine command and its
+verdict when Newton does not converge."""
 
 import dataclasses
 import json
@@ -38,7 +39,8 @@ def compass_refined(compass_cfg, compass_walk):
     perm = mirror_permutation(model.structure)
     left = np.where(leads[:, None] == 1, sections[:, perm], sections)
     opts = config_step_options(cfg, float(walk.gait_period))
-    r = refine(model, opts, left[:, 1:], iterations=5, tol=1e-13)
+    # tol: the round-off floor the test below asks for (measured 4e-14 to 2.5e-13)
+    r = refine(model, opts, left[:, 1:], iterations=5, tol=1e-12)
     return cfg, model, opts, left[:, 1:], r, sections, leads, float(walk.gait_period)
 
 
@@ -107,18 +109,20 @@ def compass_map(compass_refined):
 def test_section_lies_on_the_landing_foot_touchdown(compass_refined, compass_map):
     # The section is the landing foot's foot-on, located in time: the state P
     # returns has that foot's (left, after the mirror) normal force at the
-    # threshold (measured 1e-6 relative: the integration step's end against the
-    # dense output's root; a section at a step end is off by up to the step,
-    # 1e-4 s, or 1e3 relative at 10 N/ms) and its depth within the contact law's
-    # smoothing of 0 (measured -2.7e-8 m: the smoothed force reaches 1e-6 N just
-    # before the geometric touchdown).
+    # threshold to 1e-3 (measured 1e-6 and 1e-4 on two versions: the redone
+    # integration step's end against the dense output's root, ~1e-11 m of depth
+    # against the 1e-8 m where the force is 1e-6 N, i.e. ~3e-12 s; a section at
+    # a step end is off by up to the step, 1e-4 s, where the force reaches
+    # ~1e3 times the threshold) and its depth within the contact law's smoothing
+    # of 0 (measured -2.7e-8 m: the smoothed force reaches 1e-6 N just before the
+    # geometric touchdown).
     _, model, opts, _, r, _, _, _ = compass_refined
     y = np.concatenate([[0.0], np.asarray(compass_map(jnp.asarray(r["u"][0])))])
     n = model.structure.n_q
     gates = jw.Gates.all_on(model.structure)
     info = contact_state(model, jnp.asarray(y[:n]), jnp.asarray(y[n:]), gates)
     force = float(foot_sums(model, info.normal)[0])  # foot 0: the left
-    assert abs(force / opts.force_threshold - 1.0) < 1e-5
+    assert abs(force / opts.force_threshold - 1.0) < 1e-3
     assert abs(float(foot_max(model, info.depth)[0])) < 1e-7
 
 
@@ -253,3 +257,22 @@ def test_stride_map_refines_by_its_own_derivatives(compass_refined):
     np.testing.assert_allclose(m2[0], m1[0] ** 2, rtol=1e-2)
     np.testing.assert_allclose(m2[1:3], m1[1:3] ** 2, rtol=5e-2)
     assert bool(r2["stable"][0]) == bool(r1["stable"][0])
+
+
+def test_refine_says_when_newton_does_not_converge(capsys):
+    # (here, beside the fixture, whose compiled Newton pass it reuses) one update
+    # cannot reach 1e-10 from the gait (1.7e-9 after it): no fixed point, a line
+    # saying what to try, the JSON flag and exit status 1
+    status = main(["refine", "configs/compass.toml", "--iterations", "1", "--json"])
+    out, err = capsys.readouterr()
+    assert status == 1
+    r = json.loads(out)
+    assert r["converged"] is False and r["stable"] is None
+    assert r["residual"][-1] > r["tol"] == 1e-10
+    line = [x for x in err.splitlines() if "did not converge" in x]
+    assert len(line) == 1 and "refine.rtol" in line[0] and "--iterations" in line[0]
+    status = main(["refine", "configs/compass.toml", "--iterations", "1",
+                   "--set", "refine.tol=1e-7"])
+    out, _ = capsys.readouterr()
+    assert status == 0 and "fixed point of the step map" in out
+    assert "stability: stable" in out

@@ -91,7 +91,8 @@ class RolloutResult(eqx.Module):
       Poincare section (start of each double support; 0 = left foot landed).
     - `gait_length`, `gait_period`, `gait_speed`: means over the last N_c steps when
       periodic, else NaN.
-    - `n_accepted`, `n_rejected`: integration steps.
+    - `n_accepted`, `n_rejected`: integration steps (rejected: by the step-size
+      controller, or cut at a located event and redone to it).
     - `trajectory`: a [`Trajectory`][] (empty when `n_save == 0`).
     - `memory`: what the strategies keep (e.g. the energy accounting's totals).
     """
