@@ -367,16 +367,14 @@ def cmd_refine(args) -> int:
     src = args.config
     if os.path.isdir(src) or src.endswith(".npz"):
         from .._studies._cellmap import load_result
-        from .._studies._stepmap import config_step_options
 
         cfg, arrays, _ = load_result(src, args.set)
         log(f"{cfg.walker.name}: Newton on the step map from one cell of each gait of "
             "the map (derivatives by forward-mode autodiff) ...")
         r = cellmap_fixed_points(cfg, arrays, iterations=args.iterations, progress=log)
-        opts = config_step_options(cfg, 1.0)
         for f in r["failed"]:
-            log(no_fixed_point(f"{src}: gait {f['gait_id']} ({f['cells']} cells)",
-                               f["residual"], r["tol"], opts, args.iterations))
+            log(no_fixed_point(cfg, f"{src}: gait {f['gait_id']} ({f['cells']} cells)",
+                               f["residual"], r["tol"], args.iterations))
         if args.json:
             print(_io.json_text(r))
         else:
@@ -396,10 +394,7 @@ def cmd_refine(args) -> int:
         "(derivatives by forward-mode autodiff) ...")
     r = config_fixed_point(cfg, iterations=args.iterations, progress=log)
     if not r["converged"]:
-        from .._studies._stepmap import config_step_options
-
-        log(no_fixed_point(cfg.path, r["residual"][-1], r["tol"],
-                           config_step_options(cfg, r["step_period"]),
+        log(no_fixed_point(cfg, cfg.path, r["residual"][-1], r["tol"],
                            len(r["residual"]) - 1))
     if args.json:
         print(_io.json_text(r))

@@ -73,9 +73,6 @@ class KneeLock(Strategy):
         stops = stop_state(Kinematics(model, y[:n], y[n:]))
         return jnp.stack([stops.depth[s] for s in self.stops])
 
-    def event_active(self, model, sw):
-        return jnp.ones(len(self.stops) if self.mode == "events" else 0, dtype=bool)
-
     def init_memory(self, model):
         return {"knee_contact": jnp.ones(len(self.stops), dtype=bool)}
 
@@ -115,7 +112,7 @@ class AnkleActuation(Strategy):
     event_key = "ankle"
 
     def event_values(self, model, opts, y):
-        # per ankle: its rate (>= 0: no longer compressing further) and its
+        # per ankle: its rate (> 0: no longer compressing further) and its
         # compression below the rest angle (> 0: compressed)
         st = model.structure
         n = st.n_q

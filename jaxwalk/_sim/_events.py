@@ -22,7 +22,8 @@ them active, `Strategy.event_active`; the feet's clearance and lead make only
 the foot-above event, a switch at zero force that needs no location) are
 located: the earliest crossing, by the linear estimate from the step's ends, is
 found on the solver's dense output $y(t)$ by a safeguarded Newton iteration on
-$g_k(y(t))$ (a bracket kept, bisection where a Newton step leaves it), and the
+$g_k(y(t))$ (a bracket kept, a secant step between its ends or bisection where
+a Newton step leaves it), and the
 step is redone from $t_0$ to that time $t^*$: the state at the switch is then an
 integration step's (the dense output is less accurate than the step, and
 differently so from one cut to the next). At the end of the redone step that
@@ -172,5 +173,5 @@ def locate(event_vector, model, t0, t1, interp, prev, obs1, active, min_step):
     def skip(_):
         return jnp.asarray(False), t1, jnp.asarray(0, dtype=jnp.int32)
 
-    cut, t_star, k = jax.lax.cond(eqxi.unvmap_any(need), find, skip, None)
-    return cut & need, jnp.where(need, t_star, t1), k.astype(jnp.int32)
+    # `find` masks the cells without a crossing itself (it runs for all of them)
+    return jax.lax.cond(eqxi.unvmap_any(need), find, skip, None)

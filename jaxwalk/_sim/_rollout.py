@@ -144,17 +144,22 @@ def event_vector(model: Model, y, gates: Gates, opts: RolloutOptions):
     return _event_parts(model, y, gates, opts)[4]
 
 
-def event_active(model: Model, sw: Switches):
+def event_active(model: Model, sw: Switches, obs: Observation):
     """Which event functions are located in time (`(ne,)` bool): the feet's
     forces always (foot-on and foot-off: the phases, the sections and the
     strategies that act there), each strategy's where it says so
-    (`Strategy.event_active`). The feet's clearance and lead only make the
-    foot-above event, where ground clearance switches a contact on while its
-    force is zero: at the end of the step, with no jump."""
+    (`Strategy.event_active`; all of them where it returns None, sized from
+    `obs`). The feet's clearance and lead only make the foot-above event, where
+    ground clearance switches a contact on while its force is zero: at the end
+    of the step, with no jump."""
     st = model.structure
     nf = st.n_feet
     feet = jnp.arange(3 * nf) < nf
-    own = [s.event_active(model, sw) for s in st.strategies if s.event_key is not None]
+    own = []
+    for s in st.strategies:
+        if s.event_key is not None:
+            a = s.event_active(model, sw)
+            own.append(jnp.ones_like(obs.own[s.event_key]) if a is None else a)
     return jnp.concatenate([feet, *own])
 
 
@@ -385,7 +390,8 @@ def _step(model, opts, terms, solver, controller, t_end, t0_run, s: LoopState,
         # output's (less accurate, and not the same from one cut to the next).
         cut, t_cut, k = locate(
             lambda m, yy: event_vector(m, yy, gates, opts), model, t, t1, interp,
-            prev, obs1, keep & active & event_active(model, sw) & ~flip, opts.dt_min)
+            prev, obs1, keep & active & event_active(model, sw, prev) & ~flip,
+            opts.dt_min)
         accept = keep & ~cut
         event_k = jnp.where(cut, k, jnp.where(accept, -1, s.event_k))
         event_t = jnp.where(cut, t_cut, s.event_t)

@@ -287,8 +287,9 @@ class Strategy:
 
     def event_active(self, model, sw: Switches):
         """Which of its conditions are located in time when they change, `(k,)`
-        bool, from the switches at the start of the step (default: all)."""
-        return jnp.ones(0, dtype=bool)
+        bool, from the switches at the start of the step; None (the default):
+        all of them."""
+        return None
 
     def init_memory(self, model) -> dict:
         """Entries this strategy keeps in `Switches.memory` (initial values)."""

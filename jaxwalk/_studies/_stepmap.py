@@ -112,9 +112,17 @@ def config_step_options(cfg, period: float) -> RolloutOptions:
     """[`step_options`][] for the config's step map with its `[refine]` solver
     and tolerances (default Dopri5 at 1e-10: Newton's method needs a map smooth
     to well below its own tolerance; the cell map's 1e-5 is not)."""
+    rtol, atol = map_tolerances(cfg)
+    solver = (cfg.extra.get("refine") or {}).get("solver")
+    return step_options(cfg.options, period, rtol, atol, solver)
+
+
+def map_tolerances(cfg) -> tuple[float, float]:
+    """(rtol, atol) the config's step map is integrated at for Newton's method:
+    its `[refine]` section's (the rollout's own where a config has none)."""
     ref = cfg.extra.get("refine") or {}
-    return step_options(cfg.options, period, ref.get("rtol"), ref.get("atol"),
-                        ref.get("solver"))
+    return (float(ref.get("rtol", cfg.options.rtol)),
+            float(ref.get("atol", cfg.options.atol)))
 
 
 def section_step(model, opts: RolloutOptions):
@@ -221,12 +229,16 @@ def stability_verdict(moduli, converged: bool = True) -> str:
             f"largest modulus {moduli[0]:.4g})")
 
 
-def no_fixed_point(what: str, residual: float, tol: float, opts, iterations: int) -> str:
-    """The one line of a Newton solve that did not converge, with what to try."""
+def no_fixed_point(cfg, what: str, residual: float, tol: float,
+                   iterations: int | None = None) -> str:
+    """The one line of a Newton solve on the config's step map that did not
+    converge (`what` names where), with what to try."""
+    rtol, atol = map_tolerances(cfg)
+    after = f" after {iterations} update(s)" if iterations is not None else ""
     return (f"{what}: Newton on the step map did not converge: |P(u) - u| = "
-            f"{residual:.1e} after {iterations} update(s), {tol:g} needed (refine.tol); "
-            f"try a tighter integration of the map (refine.rtol, refine.atol, now "
-            f"{opts.rtol:g}, {opts.atol:g}), more --iterations, or a looser refine.tol")
+            f"{residual:.1e}{after}, {tol:g} needed (refine.tol); try a tighter "
+            f"integration of the map (refine.rtol, refine.atol, now {rtol:g}, "
+            f"{atol:g}), more --iterations, or a looser refine.tol")
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -634,20 +646,16 @@ def noisy_tolerance(cfg, floor: float, progress=None) -> float:
     residual stalls there: the integration tolerance's doing), 3 x the floor."""
     tol = 3.0 * floor
     if progress:
-        progress(f"the step map is smooth to about {floor:.1e} at integrate.rtol = "
-                 f"{cfg.options.rtol:g}: Newton stops at |P(u) - u| < {tol:.1e} (tighten "
-                 "integrate.rtol and integrate.atol for sharper fixed points)")
+        progress(f"the step map is smooth to about {floor:.1e} at refine.rtol = "
+                 f"{map_tolerances(cfg)[0]:g}: Newton stops at |P(u) - u| < {tol:.1e} "
+                 "(tighten refine.rtol and refine.atol for sharper fixed points)")
     return tol
 
 
 def no_convergence(cfg, residual: float, tol: float) -> str:
     """The error of a fixed point that Newton cannot sharpen from the config's
-    gait: the step map is smooth only to the integration tolerance."""
-    return (f"{cfg.path}: Newton on the step map does not converge from the config's "
-            f"gait (|P(u) - u| = {residual:.1e} after the last iteration, {tol:g} "
-            "needed); the map is smooth only to the integration tolerance: tighten "
-            f"integrate.rtol and integrate.atol (now {cfg.options.rtol:g}, "
-            f"{cfg.options.atol:g})")
+    gait ([`no_fixed_point`][])."""
+    return no_fixed_point(cfg, f"{cfg.path}: from the config's gait", residual, tol)
 
 
 def first_fixed_point(cfg, solve, seen: dict, progress=None):
