@@ -3,17 +3,21 @@ forward-mode autodiff against central finite differences, and the Floquet
 multipliers at two integration tolerances.
 
     python benchmarks/stepmap.py [CONFIG ...] [--eps 1e-4,1e-5] [--tols 1e-8,1e-10]
-                                 [--iterations 6] [--json]
+                                 [--fd-tol 1e-12] [--iterations 6] [--json]
 
 CONFIGs default to the three bundled gaits (compass, flatfoot, kneed_walking).
 For each: the config walks into its gait; Newton's method on the step map (the
-`[refine]` settings: Dopri5 at 1e-10) from its last footfall, each residual
-printed with the time of its pass; at the fixed point, dP/du by `jax.jacfwd`
-against central differences (P(u + eps e_i) - P(u - eps e_i)) / (2 eps) for each
-`--eps`, the largest difference of a column over that column's norm; then the
-fixed point refined again with the map integrated at each of `--tols`, and the
-moduli of its multipliers (those above 1e-6), their largest relative difference
-between the tolerances.
+config's `[refine]` settings) from its last footfall, each residual printed with
+the time of its pass; at the fixed point, dP/du by `jax.jacfwd` against central
+differences of the map integrated at `--fd-tol` (default 1e-12, below the map's
+own noise), Richardson-extrapolated: D(h) = (P(u + h e_i) - P(u - h e_i)) / (2 h),
+(4 D(h/2) - D(h)) / 3, for each `--eps` h. Printed per h: the largest entry of
+|J - D| over the largest entry of |D| (the whole matrix), and the largest
+column error over its column's norm among the columns of norm at least 1e-2 of
+the largest (a column near zero has no digits to compare). Then the fixed point
+refined again with the map integrated at each of `--tols`, and the moduli of
+its multipliers (those above 1e-6), their largest relative difference between
+the tolerances.
 """
 
 from __future__ import annotations
@@ -24,7 +28,7 @@ import sys
 import time
 
 
-def study(name, eps_list, tols, iterations):
+def study(name, eps_list, tols, iterations, fd_tol):
     import dataclasses
 
     import jax
@@ -52,16 +56,23 @@ def study(name, eps_list, tols, iterations):
                   tol=1e-13, progress=progress)
     u = np.asarray(r["u"][0])
     jac = np.asarray(r["jacobian"][0])
-    p = jax.jit(jax.vmap(jw.section_map(gait.model, opts)))
+    p = jax.jit(jax.vmap(jw.section_map(
+        gait.model, dataclasses.replace(opts, rtol=fd_tol, atol=fd_tol))))
     n = u.size
+
+    def central(h):
+        us = np.concatenate([u + h * np.eye(n), u - h * np.eye(n)])
+        v = np.asarray(p(jnp.asarray(us)))
+        return ((v[:n] - v[n:]) / (2 * h)).T
+
     fd_err = {}
     for eps in eps_list:
-        us = np.concatenate([u + eps * np.eye(n), u - eps * np.eye(n)])
-        v = np.asarray(p(jnp.asarray(us)))
-        fd = ((v[:n] - v[n:]) / (2 * eps)).T
-        col = np.linalg.norm(jac - fd, axis=0) / np.maximum(np.linalg.norm(fd, axis=0),
-                                                            1e-300)
-        fd_err[f"{eps:g}"] = float(col.max())
+        fd = (4 * central(eps / 2) - central(eps)) / 3
+        norms = np.linalg.norm(fd, axis=0)
+        big = norms >= 1e-2 * norms.max()
+        col = np.linalg.norm(jac - fd, axis=0)[big] / norms[big]
+        fd_err[f"{eps:g}"] = {"whole": float(np.abs(jac - fd).max() / np.abs(fd).max()),
+                              "columns": float(col.max())}
     moduli = {}
     for tol in tols:
         o = dataclasses.replace(opts, rtol=tol, atol=tol)
@@ -82,8 +93,9 @@ def study(name, eps_list, tols, iterations):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("configs", nargs="*", default=["compass", "flatfoot", "kneed_walking"])
-    ap.add_argument("--eps", default="1e-4,1e-5")
+    ap.add_argument("--eps", default="1e-4,3e-5,1e-5")
     ap.add_argument("--tols", default="1e-8,1e-10")
+    ap.add_argument("--fd-tol", type=float, default=1e-12)
     ap.add_argument("--iterations", type=int, default=6)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
@@ -95,13 +107,15 @@ def main(argv=None):
     out = []
     for name in args.configs:
         print(f"[stepmap] {name} ...", file=sys.stderr, flush=True)
-        r = study(name, eps, tols, args.iterations)
+        r = study(name, eps, tols, args.iterations, args.fd_tol)
         out.append(r)
         if not args.json:
             print(f"{name}: Newton |P(u) - u| " + ", ".join(f"{x:.1e}" for x in r["residual"])
                   + "   passes (s) " + ", ".join(f"{x:.1f}" for x in r["pass_s"]))
-            print("  Jacobian vs central differences (largest column error / norm): " +
-                  ", ".join(f"eps {k}: {v:.1e}" for k, v in r["jacobian_vs_fd"].items()))
+            print("  Jacobian vs Richardson central differences (whole matrix; worst "
+                  "column of norm >= 1e-2 of the largest): " +
+                  ", ".join(f"h {k}: {v['whole']:.1e}; {v['columns']:.1e}"
+                            for k, v in r["jacobian_vs_fd"].items()))
             for k, m in r["moduli"].items():
                 print(f"  moduli at {k}: " + ", ".join(f"{x:.6f}" for x in m))
             print(f"  largest relative difference of the moduli: {r['moduli_rel_diff']:.1e}")

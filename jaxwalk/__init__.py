@@ -51,6 +51,8 @@ _WHERE = {
     "refine": "_studies._stepmap",
     "section_map": "_studies._stepmap",
     "OUTCOME_NAMES": "_sim._strategies",
+    "Outcome": "_sim._strategies",
+    "Reason": "_sim._strategies",
     "PHASE_NAMES": "_sim._strategies",
     "REASON_NAMES": "_sim._strategies",
     "FailureDetection": "_sim._strategies",
@@ -120,6 +122,8 @@ if TYPE_CHECKING:  # what static tools see: the same names, imported
     from ._sim._rollout import rollout as rollout
     from ._sim._rollout import simulate as simulate
     from ._sim._strategies import OUTCOME_NAMES as OUTCOME_NAMES
+    from ._sim._strategies import Outcome as Outcome
+    from ._sim._strategies import Reason as Reason
     from ._sim._strategies import PHASE_NAMES as PHASE_NAMES
     from ._sim._strategies import REASON_NAMES as REASON_NAMES
     from ._sim._strategies import FailureDetection as FailureDetection

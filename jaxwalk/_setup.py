@@ -12,10 +12,9 @@ CPU_COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": "false"}
 [`use_cpu_compiler_options`][jaxwalk._setup.use_cpu_compiler_options]).
 `xla_cpu_use_fusion_emitters = false`: XLA's CPU compiler emits its fusions the
 way it did before its MLIR emitters. On the walkers' programs (thousands of
-scalar expressions in a loop) that compiles in about two thirds of the time (the
-flat-foot rollout 12 to 15 s against 18 to 26 s on two cores); the steps cost
-about the same at large batches and can cost more at small ones (the README's
-Python section gives the figures)."""
+scalar expressions in a loop) that compiles in about two thirds of the time; the
+steps cost about the same at large batches and can cost more at small ones
+(benchmarks/README.md, "Design measurements", gives the figures)."""
 
 
 def configure(*, cpu_devices: int | None = None, cache_dir: str | None = None,
@@ -98,14 +97,11 @@ def use_cpu_threads(n: int) -> bool:
 
     A walker's step is a few hundred small operations, which XLA can spread over
     its threads; for one walker, or a few, handing them between cores costs more
-    than it gains. One rollout of the compass walker (5 s simulated, on two idle
-    cores) ran in 0.78 to 0.85 s on one thread against 1.63 to 1.86 s on two,
-    the flat-foot walker's (3 s) in 0.84 against 1.30 s; the kneed walker's,
-    whose step is four times as large, in 6.5 to 9.2 s against 5.5 to 7.6 s.
-    The main job (384 compass cells on two devices, its programs loaded from the
-    compile cache) took 19.9 and 21.5 s with one thread against 26.4 and 21.4 s.
-    Where several processes share the cores (the test suite's parallel workers),
-    one thread each keeps them from taking turns on the same cores."""
+    than it gains (a compass or flat-foot rollout runs faster on one thread than
+    on two; the kneed walker's, whose step is four times as large, a little
+    slower: benchmarks/README.md, "Design measurements"). Where several
+    processes share the cores (the test suite's parallel workers), one thread
+    each keeps them from taking turns on the same cores."""
     if int(n) < 1:
         raise ValueError(f"cpu_threads={n!r}: must be >= 1")
     if os.environ.get("PJRT_NPROC"):

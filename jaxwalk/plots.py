@@ -106,10 +106,12 @@ class GaitRecord:
     summary: dict
 
 
-def gait_record(cfg, *, save_dt: float | None = None, progress=None) -> GaitRecord:
-    """Simulate `cfg` from its initial state with the trajectory saved every
-    `save_dt` seconds (default: the config's `output.save_dt`) until the outcome is
-    decided (or `t_max`)."""
+def gait_record(cfg, *, save_dt: float | None = None, progress=None, y0=None,
+                phase0: int = 0) -> GaitRecord:
+    """Simulate `cfg` from its initial state (or from the full state `y0 (2 n_q,)`,
+    at the start of phase `phase0`) with the trajectory saved every `save_dt`
+    seconds (default: the config's `output.save_dt`) until the outcome is decided
+    (or `t_max`)."""
     import jax
 
     from ._sim._rollout import simulate
@@ -122,7 +124,8 @@ def gait_record(cfg, *, save_dt: float | None = None, progress=None) -> GaitReco
     model = cfg.model()
     if progress:
         progress(f"{cfg.walker.name}: simulating up to {opts.t_max:g} s for the pictures ...")
-    res = jax.device_get(simulate(model, cfg.initial_state(), opts))
+    start = cfg.initial_state() if y0 is None else np.asarray(y0, dtype=float)
+    res = jax.device_get(simulate(model, start, opts, phase0))
     tr = res.trajectory
     k = int(tr.count)
     return GaitRecord(
@@ -144,8 +147,9 @@ def _read_npz(path: str):
 
 
 def load_gait(path: str, overrides=(), *, save_dt=None, progress=None) -> GaitRecord:
-    """A [`GaitRecord`][] from a config (simulated now) or from a `.npz` written by
-    `jaxwalk simulate --out` with the trajectory saved (`output.n_save > 0`)."""
+    """A [`GaitRecord`][] from a config (simulated now), a `jaxwalk cellmap` folder
+    (its gait with the most cells, simulated from its footfall) or a `.npz` written
+    by `jaxwalk simulate --out` with the trajectory saved (`output.n_save > 0`)."""
     from ._config import config_from_dict, load_config, resolve_path
 
     if path.endswith(".npz"):
@@ -168,11 +172,34 @@ def load_gait(path: str, overrides=(), *, save_dt=None, progress=None) -> GaitRe
             summary=meta["summary"],
         )
     if os.path.isdir(path):
-        raise PlotError(f"{path}: a folder; gait pictures need a config or a simulate .npz")
+        return _cellmap_gait(path, overrides, save_dt, progress)
     resolved = resolve_path(path)
     if not os.path.isfile(resolved):
         raise PlotError(f"{path}: no such file")
     return gait_record(load_config(resolved, overrides), save_dt=save_dt, progress=progress)
+
+
+def _cellmap_gait(path, overrides, save_dt, progress) -> GaitRecord:
+    """The [`GaitRecord`][] of the gait with the most cells of a `jaxwalk cellmap`
+    folder, simulated from its footfall state (`summary.json`'s first gait)."""
+    from ._config import ConfigError
+    from ._sim._strategies import footfall_lead, footfall_phase
+    from ._studies._cellmap import load_result
+
+    try:
+        cfg, _, summary = load_result(path, overrides)
+    except ConfigError as e:
+        raise PlotError(f"{path}: a folder, but {e}; gait pictures need a cell-map "
+                        "folder, a config or a file of `jaxwalk simulate --out`") from None
+    gaits = (summary or {}).get("gaits") or []
+    if not gaits:
+        raise PlotError(f"{path}: the cell map found no periodic gait to draw")
+    g = gaits[0]
+    if progress:
+        progress(f"{path}: its gait 0 ({g['cells']} cells, {g['speed']:.4f} m/s)")
+    phase = footfall_phase(footfall_lead(g["section_phase"]))
+    return gait_record(cfg, save_dt=save_dt, progress=progress, y0=g["section_state"],
+                       phase0=phase)
 
 
 def _cycle_window(rec: GaitRecord, cycles: int = 1):
@@ -294,8 +321,15 @@ def _title(cfg, what: str) -> str:
     bits = [f"slope {cfg.params['slope_deg']:g} deg"]
     for key in w.headline:
         p = w.params[key]
-        bits.append(f"{key} = {cfg.params[key]:g}{' ' + p.unit if p.unit != '-' else ''}")
-    return f"{w.name} walker, {what}\n" + ", ".join(bits)
+        # the parameter's meaning beside its symbol: "b = 0.193 m (leg centre of
+        # mass below the hip)", its doc up to a parenthesis or a semicolon
+        doc = p.doc.split(" (")[0].split(";")[0].strip()
+        bits.append(f"{key} = {cfg.params[key]:g}{' ' + p.unit if p.unit != '-' else ''}"
+                    + (f" ({doc})" if doc else ""))
+    import textwrap
+
+    # the parameters' line wrapped to a narrow picture's width
+    return f"{w.name} walker, {what}\n" + "\n".join(textwrap.wrap(", ".join(bits), 64))
 
 
 def _ground(ax, model, x0, x1):
@@ -492,7 +526,7 @@ def _params_title(raw) -> str:
     try:
         from ._config import config_from_dict
 
-        return _title(config_from_dict(raw), "").split("\n", 1)[1]
+        return _title(config_from_dict(raw), "").split("\n", 1)[1]  # the parameters' lines
     except Exception:  # noqa: BLE001 - a title is not worth failing a picture for
         return ""
 
@@ -574,7 +608,10 @@ def cellmap_image(cm, out: str, *, by: str = "outcome") -> str:
         code = np.vectorize(lambda c: names.index(
             "timeout" if OUTCOME_NAMES[c] == "walking" else OUTCOME_NAMES[c]))(d.outcome)
         colours = [OUTCOME_COLOURS[n] for n in names]
-        labels = [f"{n} ({int(np.sum(code == k))})" for k, n in enumerate(names)]
+        # "timeout" counts the cells still walking at t_max too (no outcome yet)
+        shown = {"timeout": "timeout or walking at t_max"}
+        labels = [f"{shown.get(n, n)} ({int(np.sum(code == k))})"
+                  for k, n in enumerate(names)]
     else:
         code = d.gait_id + 1
         n = max(d.n_gaits, 0)

@@ -375,15 +375,23 @@ def test_progress_lines_and_the_terminal_bar():
 
     counts = np.array([0, 0, 1, 0, 0])
     # a log file or a pipe: one plain line per chunk, the estimate from the second
-    # (chunk 2 cost 4 s for 0.5 s simulated: 8 s per simulated second, 4 s to go)
+    # (chunk 2 cost 4 s for 0.5 s simulated with 9 cells running: 8/9 s per cell
+    # and simulated second; 3 cells still running, 4 s to go: 10.7 s)
     log = _Stream(False)
     show = stderr_progress(10, 5.0, stream=log)
     show(0.5, 9, counts, 2.0)
-    show(1.0, 9, counts, 6.0)
+    show(1.0, 3, counts, 6.0)
     lines = log.text.splitlines()
     assert len(lines) == 2 and "s left" not in lines[0]
-    assert "t =   1.0 of 5 s simulated | 1/10 cells decided" in lines[1]
-    assert lines[1].endswith("~32 s left")
+    assert "t =   1.0 of 5 s simulated | 7/10 cells decided" in lines[1]
+    assert lines[1].endswith("<~11 s left")
+    # an estimate above ten times the wall time so far is left out (the first
+    # chunks, all cells running and compiling: the flat-foot map's first read
+    # "<~7261 s left" at 3.4 s of a 93 s map)
+    show(1.5, 3, counts, 6.5)
+    assert log.text.splitlines()[2].endswith("<~4 s left")
+    show(1.6, 3, counts, 16.5)
+    assert "s left" not in log.text.splitlines()[3]
     # a terminal: one line rewritten in place, a bar of the simulated time, a
     # newline once every cell is decided
     tty = _Stream(True)

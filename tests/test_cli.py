@@ -159,7 +159,7 @@ def test_second_run_compiles_nothing(compass_walk):
         assert p.returncode == 0, p.stderr
         lines.append([ln for ln in p.stderr.splitlines() if "program(s) in" in ln])
     assert len(lines[0]) == 1 and len(lines[1]) == 1
-    assert lines[1][0].startswith("jaxwalk: compiled 0 program(s)"), lines[1]
+    assert lines[1][0].startswith("jaxwalk: the whole command compiled 0 program(s)"), lines[1]
     assert int(lines[1][0].split("loaded ")[1].split()[0]) > 0  # all from the cache
 
 

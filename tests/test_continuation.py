@@ -116,6 +116,36 @@ def test_branch_files_and_table(branch, tmp_path, capsys):
     assert len(out.splitlines()) == 3 + len(r["points"])
 
 
+def test_the_stride_map_branch_is_the_step_map_branch_twice(branch):
+    # periodicity.per = "cycle": the branch of the stride map P2 = S o S (two
+    # footfalls, no mirror). The compass gait is period one, so at the start the
+    # stride's length and period are twice the step's, the speed the same, and
+    # the stride map's multipliers the squares of the step map's (dP2/du =
+    # (M dS/du)^2 at a mirror-symmetric fixed point: the oracle is the step-map
+    # branch of the fixture, computed on the other map).
+    cfg, r = branch
+    cyc = load_config("configs/compass.toml", [COMPASS_COARSE, "periodicity.per=cycle"])
+    r2 = jw.arclength_continuation(cyc, "slope_deg", TARGET, ds=0.3, max_points=2)
+    assert r2["per"] == "cycle" and r["per"] == "footfall"
+    a, b = r["points"][0], r2["points"][0]
+    assert b["param"] == a["param"] == pytest.approx(2.05)
+    # measured: 3e-10 apart (the two fixed points, each to |F| < 1e-9)
+    assert b["step_length"] == pytest.approx(2 * a["step_length"], rel=1e-7)
+    assert b["step_period"] == pytest.approx(2 * a["step_period"], rel=1e-7)
+    assert b["speed"] == pytest.approx(a["speed"], rel=1e-7)
+    ma = np.sort(np.abs([complex(*z) for z in a["multipliers"]]))[::-1]
+    mb = np.sort(np.abs([complex(*z) for z in b["multipliers"]]))[::-1]
+    big = ma > 1e-3  # the small moduli are round-off of the section's direction
+    # measured: 3.0e-5 (the complex pair, 0.18340 against 0.18339); the moduli
+    # are good to about that at the maps' 1e-10 tolerance (they move by 1.7e-4
+    # between 1e-8 and 1e-10). The step's figures in place of the stride's fail
+    # the factor 2 above; a map of one footfall, the squares here.
+    np.testing.assert_allclose(mb[big], ma[big] ** 2, rtol=1e-4)
+    # and it moves on along the parameter
+    assert len(r2["points"]) == 2 and r2["points"][1]["param"] > 2.05
+    assert r2["points"][1]["residual"] < 1e-9 and r2["points"][1]["stable"]
+
+
 @pytest.mark.parametrize("argv, key", [
     (["--param", "spring", "--to", "1"], "no such parameter"),
     (["--param", "case", "--to", "2"], "not a continuous parameter"),

@@ -6,6 +6,7 @@ import json
 
 import pytest
 
+import jaxwalk as jw
 from jaxwalk import design_problem, load_config, main
 
 SLOPE = 2.6  # deg: the compass config's [optimize] targets are its gait there
@@ -46,6 +47,13 @@ def test_the_flat_foot_config_states_the_studys_objective():
     # 0.65 m in 0.45 s make a 1.3 m stride in 0.9 s
     assert prob.objective(prob.x0, 0.65, 0.45) == pytest.approx(
         0.05**2 + 0.1**2 + 1e-4 * 1.567)
+    # per cycle (the stride map) the gait's figures are a stride's already: the
+    # same objective from a 1.3 m stride in 0.9 s; a step's target has no meaning
+    cyc = design_problem(load_config("configs/flatfoot.toml", ["periodicity.per=cycle"]))
+    assert cyc.objective(cyc.x0, 1.3, 0.9) == pytest.approx(prob.objective(prob.x0, 0.65, 0.45))
+    with pytest.raises(jw.ConfigError, match="optimize.stride = true"):
+        design_problem(load_config("configs/flatfoot.toml", ["periodicity.per=cycle",
+                                                             "optimize.stride=false"]))
 
 
 @pytest.mark.parametrize("variables, key", [

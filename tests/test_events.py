@@ -60,6 +60,35 @@ def test_two_events_in_one_step_come_in_time_order():
     assert not bool(cut) and float(ts3) == 0.8
 
 
+class _Touchdown:
+    """A foot's force event through a touchdown: y(t) = (t), g = -c before the
+    contact time t_c (no force: F^(2/3) - thr^(2/3) flat at -thr^(2/3)), then
+    rising linearly, crossing 0 at t_c + c / s."""
+
+    def evaluate(self, t):
+        return jnp.stack([t])
+
+
+def test_a_crossing_after_a_flat_stretch_is_located():
+    # The touchdown late in the step: the linear estimate from the ends falls on
+    # the flat part (g' = 0, at 6 % of the step), where Newton cannot step. Found as a user's flat-foot
+    # map crossed it (the foot-on 97 % into a step): a secant pinned to the flat
+    # end crept 5 % a pass, stopped after 40 passes on the flat part, and the
+    # last Newton step's 0/0 threw the root past the step's end: no cut, the
+    # switch at the step's end (2.3e-7 s late), and the map jumped by 5e-6.
+    t0, t1, tc, c, slope = 0.0, 1.0, 0.96, 1e-4, 4e-2
+    root = tc + c / slope
+
+    def ev(model, y):
+        return jnp.stack([jnp.where(y[0] > tc, slope * (y[0] - tc), 0.0) - c])
+
+    g0, g1 = ev(None, jnp.array([t0])), ev(None, jnp.array([t1]))
+    cut, ts, k = locate(ev, None, jnp.asarray(t0), jnp.asarray(t1), _Touchdown(),
+                        _obs(g0), _obs(g1), jnp.array([True]), 1e-10)
+    assert bool(cut) and int(k) == 0
+    assert abs(float(ts) - root) < 1e-12  # measured: 0 (g is linear past t_c)
+
+
 def test_a_crossing_at_the_step_start_is_not_cut():
     # g sits on its boundary at t0 (a condition just located there): no empty
     # step, the step's end applies the switch
@@ -102,6 +131,8 @@ def test_newton_converges_quadratically_on_the_flatfoot_step_map():
     res = r["residual"][0]
     assert 1e-6 < res[0] < 1e-3
     assert res[1] < res[0] ** 2
-    # below the refine.tol default within three updates (measured 2.5e-10 then
-    # 2.7e-11, and 2.2e-11 after two: the map's noise near 1e-10)
-    assert res[2:].min() < 1e-10
+    # then on the map's noise: its values jump by up to 5e-10 between neighbouring
+    # starts (1e-10 typical) at the [refine] tolerance 1e-10 and at 1e-11 alike
+    # (measured along two axes, 41 starts each): measured 6.7e-10 and 6.4e-10
+    # after two and three updates from this start, 3.9e-11 from the command's
+    assert res[2:].min() < 1e-9

@@ -40,6 +40,25 @@ def recorded():
         np.asarray(tr.actuator[:c])
 
 
+def test_a_switch_on_a_rejected_step_redoes_the_solver_first_stage(recorded):
+    # Dopri5 keeps the vector field at a step's end as the next step's first
+    # stage. A strategy may switch on a rejected step too (the push-off turns on
+    # at the start of the rollout, whatever its first step does); the stored
+    # stage, of the old switches, must then be evaluated again. Found at
+    # rtol = atol = 1e-11: the first step was rejected, the stale stage (3.1e3
+    # rad/s^2 off) made the error estimate 2.6 h at any step size h, and the cell
+    # diverged on its first step (reason step_size, 12 rejections, none
+    # accepted). The recorded fixture's program (its static options), 2 ms of it.
+    cfg, *_ = recorded
+    tight = load_config("configs/kneed.toml", [
+        "output.n_save=3001", "output.save_dt=0.001", "integrate.t_max=0.002",
+        "periodicity.stop_when_periodic=false", "integrate.rtol=1e-11",
+        "integrate.atol=1e-11"])
+    r = jax.device_get(jw.simulate(tight.model(), tight.initial_state(), tight.options))
+    assert jw.REASON_NAMES[int(r.reason)] == "t_max", jw.REASON_NAMES[int(r.reason)]
+    assert int(r.n_accepted) > 50 and int(r.n_rejected) >= 1  # measured 138 and 1
+
+
 def _first(mask, start=0):
     idx = np.nonzero(mask[start:])[0]
     assert idx.size, "event not reached"

@@ -1,7 +1,7 @@
 """Periodicity per gait cycle (`periodicity.per = "cycle"`): the cycle's figures
 from its two footfalls, the test on a constructed period-two sequence, and the
 report of a cycle of the compass walker's period-one gait against two steps (the
-stride map against the step map: tests/test_stepmap.py)."""
+stride map against the step map: tests/test_continuation.py)."""
 
 import math
 

@@ -2,7 +2,6 @@
 refinement of the compass gait, Floquet multipliers, the refine command and its
 verdict when Newton does not converge."""
 
-import dataclasses
 import json
 
 import jax
@@ -20,7 +19,6 @@ from jaxwalk.internal import (
     foot_sums,
     mirror_permutation,
     newton_settled,
-    step_options,
 )
 
 PERIODIC, FELL = OUTCOME_NAMES.index("periodic"), OUTCOME_NAMES.index("fell")
@@ -191,72 +189,6 @@ def test_refine_refuses_a_folder_that_is_no_cell_map(capsys, tmp_path):
     assert code == 2 and out == ""
     errors = [line for line in err.splitlines() if "error" in line]
     assert len(errors) == 1 and "not a cell map result" in errors[0], err
-
-
-def _cycle_options(cfg, period):
-    """The stride map's options (periodicity.per = "cycle") at rtol = atol = 1e-9
-    (traced tolerances), for the gait of step period `period`."""
-    cycle = dataclasses.replace(cfg.options, per="cycle", rtol=1e-9, atol=1e-9)
-    return step_options(cycle, 2 * period)
-
-
-def test_stride_map_of_a_symmetric_gait_is_the_step_map_twice(compass_refined):
-    # For a left-right symmetric gait the stride map (periodicity.per = "cycle")
-    # is the mirrored step map applied twice: the same fixed point, and
-    # multipliers the squares of the step map's. Reference: the step map's own
-    # refinement (the fixture, per footfall, by autodiff); the stride map's
-    # Jacobian here by central differences of its values (the test below, slow,
-    # refines the stride map by its own autodiff derivatives).
-    cfg, model, _, _, r1, _, _, period = compass_refined
-    p2 = jax.jit(jax.vmap(section_map(model, _cycle_options(cfg, period))))
-    u = r1["u"][0]
-    # h = 1e-4: the stride map's values are noisy to ~1e-7 at 1e-9 (the test
-    # below), 1e-3 of the differences at this h, and its curvature shows at 1e-3
-    # (measured: the multipliers' moduli within 0.02 % (the real one) and 0.2 %
-    # (the complex pair) of the squares at 1e-4, 7 % off at 1e-3 and at 1e-5)
-    h, eye = 1e-4, np.eye(u.size)
-    v = np.asarray(p2(jnp.asarray(np.concatenate([u[None], u + h * eye, u - h * eye]))))
-    # the step map's fixed point carries its discretisation (1e-5): 2e-5
-    assert np.abs(v[0] - u).max() < 2e-5
-    jac = (v[1:1 + u.size] - v[1 + u.size:]).T / (2 * h)
-    m1 = np.abs(r1["multipliers"][0])
-    m2 = np.sort(np.abs(np.linalg.eigvals(jac)))[::-1]
-    np.testing.assert_allclose(m2[0], m1[0] ** 2, rtol=1e-2)
-    np.testing.assert_allclose(m2[1:3], m1[1:3] ** 2, rtol=2e-2)
-    # stable: every multiplier but the flow's (the smallest) inside the unit circle
-    assert (m2[0] < 1) == bool(r1["stable"][0])
-
-
-@pytest.mark.slow
-def test_stride_map_refines_by_its_own_derivatives(compass_refined):
-    # The stride map refined by Newton on its autodiff Jacobian (as `jaxwalk refine`
-    # with periodicity.per = "cycle"): the step map's fixed point, and the
-    # squares of its multipliers.
-    cfg, model, opts, _, r1, _, _, period = compass_refined
-    # The stride map's derivatives are those of the adaptive program, which meet
-    # the flow's only as the tolerance shrinks: the complex pair's modulus is 17 %
-    # off the squared step map's at rtol = atol = 1e-5 and within 1.3 % at 1e-8
-    # (the map's values agree with the step map applied twice to 6e-6 at 1e-5,
-    # near that tolerance). So the stride map runs at 1e-9 (a traced tolerance).
-    # Its values stay noisy to ~1e-7 there (a footfall inside the map: probably
-    # its switches, which fall on the solver's steps), and the complex pair, close in
-    # modulus to the real multiplier, moves with the Newton iterate: measured
-    # 0.180 to 0.187 against 0.183 for 1e-9 and 1e-10 and two starts (2.5 %);
-    # the real multiplier holds to 0.3 %. The step map's own multipliers at 1e-5
-    # are within 0.3 % of their 1e-10 values.
-    # one update: from the step map's point (1e-5 off at most) Newton reaches its
-    # floor at once (it gains ~1e-3 per pass)
-    r2 = refine(model, _cycle_options(cfg, period), r1["u"][:1], iterations=1)
-    # Newton's floor: the stride map's values are noisy to ~1e-7 at 1e-9, the
-    # step map's to ~1e-12
-    assert r2["residual"][0, -1] < 1e-6
-    # the fixture's fixed point carries its discretisation (1e-5): 2e-5
-    np.testing.assert_allclose(r2["u"][0], r1["u"][0], atol=2e-5)
-    m1 = np.abs(r1["multipliers"][0])
-    m2 = np.abs(r2["multipliers"][0])
-    np.testing.assert_allclose(m2[0], m1[0] ** 2, rtol=1e-2)
-    np.testing.assert_allclose(m2[1:3], m1[1:3] ** 2, rtol=5e-2)
-    assert bool(r2["stable"][0]) == bool(r1["stable"][0])
 
 
 def test_refine_says_when_newton_does_not_converge(capsys):

@@ -234,7 +234,8 @@ def cmd_cellmap(args) -> int:
     res.save(out)
     files = [os.path.join(out, RESULTS_NPZ), os.path.join(out, SUMMARY_JSON)]
     log(f"wrote {files[0]} and {files[1]} "
-        f"({res.wall_s:.1f} s run, {res.compile_s:.1f} s compile)")
+        f"(the map: {res.wall_s:.1f} s rolling out, {res.compile_s:.1f} s compiling its "
+        "rollout programs)")
     if args.format == "netcdf":
         res.save_netcdf(os.path.join(out, "results.nc"))
         files.append(os.path.join(out, "results.nc"))
@@ -273,6 +274,15 @@ def cmd_plot(args) -> int:
         raise ConfigError(f"plot kind {kind!r}: unknown; allowed: {', '.join(PLOT_KINDS)}")
     ext = ".gif" if kind == "animate" else ".png"
     src = args.input
+    # the input before the output folder is made (nothing made for a bad input)
+    if not os.path.exists(src):
+        if kind in GAIT_PLOTS or kind == "energy":
+            from .._config import resolve_path
+
+            resolve_path(src)  # a bundled config's name, or the error naming them
+        else:
+            raise ConfigError(f"{src}: no such file or folder; a {kind} plot reads the "
+                              "results folder of `jaxwalk cellmap` (or its results.npz)")
     if args.out:
         out = args.out
     elif os.path.isdir(src):

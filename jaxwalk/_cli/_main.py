@@ -38,8 +38,9 @@ class _CompileLog:
 
     @classmethod
     def line(cls) -> str:
-        return (f"compiled {cls.compiled} program(s) in {max(cls.compile_s, 0.0):.1f} s, "
-                f"loaded {cls.loaded} from the compile cache")
+        return (f"the whole command compiled {cls.compiled} program(s) in "
+                f"{max(cls.compile_s, 0.0):.1f} s and loaded {cls.loaded} from the compile "
+                "cache")
 
 
 def _on_sigint(signum, frame):

@@ -292,10 +292,10 @@ class StopInfo(eqx.Module):
 
 
 def stop_state(kin: Kinematics) -> StopInfo | None:
-    r"""The joint stops at the kinematics' state. With $\psi = arphi_b -
-    arphi_a$ and $r = R(\psi) p$ (the stop point from the joint, in a's frame),
+    r"""The joint stops at the kinematics' state. With $\psi = \varphi_b -
+    \varphi_a$ and $r = R(\psi) p$ (the stop point from the joint, in a's frame),
     the depth is $n \cdot r$, its rate $n \cdot r^\perp \dot\psi$, and the force
-    $-F_n n$ on b at the point is the torque $-F_n (r 	imes n)$ on b."""
+    $-F_n n$ on b at the point is the torque $-F_n (r \times n)$ on b."""
     model = kin.model
     st = model.structure
     if not st.stop_pairs:
@@ -370,10 +370,9 @@ def vector_field(model: Model, y, gates: Gates):
 # rollouts, which call them many times per step (every Runge-Kutta stage, the
 # strategies' observation and their reads of the contacts): inside a traced
 # program each is then traced once per argument signature however often it is
-# called, and XLA inlines the calls. Tracing the kneed walker's rollout program
-# took 5.2 to 9.1 s before, 1.0 to 1.9 s with both (flat-foot 1.8 to 2.2 s
-# against 0.8 to 1.2 s with the vector field's alone), the compilation itself
-# the same within the noise.
+# called, and XLA inlines the calls: tracing a rollout program is several times
+# faster, its compilation the same (benchmarks/README.md, "Design
+# measurements").
 vector_field_traced_once = jax.jit(vector_field)
 contact_state_traced_once = jax.jit(contact_state)
 

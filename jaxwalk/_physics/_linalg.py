@@ -51,14 +51,10 @@ def cholesky_solve(a, b):
     return jnp.stack(x)
 
 
-# Unknowns from which `cholesky_solve` keeps each result of its back substitution.
-# Measured on the cell maps' rollout program (256 cells, one device, the variants
-# compiled side by side in one process and timed in turn): the kneed walker's
-# (8 unknowns) chunk 0.72x to 0.90x the time in five runs, the flat-foot
-# walker's (6) 0.96x and 0.97x, the compass walker's (4) 1.12x, hence not kept
-# there. Bit for bit the same rollouts. Measured again once `materialize` became
-# a barrier (the same way, five runs each): the flat-foot walker's chunk 1.08x
-# the time without keeping, the compass walker's 1.01x with it (no gain).
+# Unknowns from which `cholesky_solve` keeps each result of its back substitution
+# (`materialize`): it pays on the kneed (8 unknowns) and flat-foot (6) walkers'
+# rollouts and not on the compass walker's (4); the rollouts are the same bit for
+# bit either way (benchmarks/README.md, "Design measurements").
 BACK_SUBSTITUTION_KEPT_FROM = 6
 
 
@@ -80,10 +76,8 @@ def materialize(tree):
     return jax.tree.unflatten(treedef, [flat[i] for i in range(len(leaves))])
 
 
-# Measured on the vector fields alone at 256 cells (one device, the versions
-# compiled side by side in one process and timed in turn, medians of nine): the
-# barrier against the identity products of the version before (8 scalars each,
-# exact for finite values): flat-foot 438 against 572 ns per evaluation, kneed
-# 688 against 936 ns, compass 181 against 253 ns. The evaluations give the same
-# bits; XLA fuses the rest of a rollout step differently around them, so rollouts
-# round differently from that version in the last bits.
+# The barrier, rather than products with an identity (exact for finite values),
+# makes the vector fields faster on all three walkers (benchmarks/README.md,
+# "Design measurements"). The evaluations give the same bits; XLA fuses the rest
+# of a rollout step differently around them, so rollouts round differently from
+# the identity version in the last bits.

@@ -38,7 +38,7 @@ HIP = -1  # body index of the floating base
 
 @dataclasses.dataclass(frozen=True)
 class Structure:
-    """Static description of a walker (hashable, never traced).
+    r"""Static description of a walker (hashable, never traced).
 
     **Fields:**
 

@@ -97,7 +97,7 @@ def _executable(kind, static, args, model_batched, opts, phase0, device):
     leaves, treedef = jax.tree.flatten(args)
     shapes = tuple((np.shape(a), _dtype(a)) for a in leaves)
     # the tree structure itself, hashed, not printed: printing the modules in it
-    # costs some 20 ms, paid on every program call
+    # is slow, and this runs on every program call
     program = (kind, static, treedef, shapes, model_batched, opts.static_key(), phase0)
     key = (*program, device.id, device.platform)
     if key in _CACHE:

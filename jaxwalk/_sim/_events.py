@@ -22,8 +22,8 @@ them active, `Strategy.event_active`; the feet's clearance and lead make only
 the foot-above event, a switch at zero force that needs no location) are
 located: the earliest crossing, by the linear estimate from the step's ends, is
 found on the solver's dense output $y(t)$ by a safeguarded Newton iteration on
-$g_k(y(t))$ (a bracket kept, a secant step between its ends or bisection where
-a Newton step leaves it), and the
+$g_k(y(t))$ (a bracket kept, bisection where a Newton step leaves it or $g_k$
+is flat), and the
 step is redone from $t_0$ to that time $t^*$: the state at the switch is then an
 integration step's (the dense output is less accurate than the step, and
 differently so from one cut to the next). At the end of the redone step that
@@ -51,9 +51,9 @@ import jax.numpy as jnp
 
 # Safeguarded Newton iterations on the dense output, at most: from the linear
 # estimate a crossing of a smooth g inside one step is within 1e-9 of the step
-# after one or two; the bracket, with a secant step between its ends where g is
-# flat (a foot's force before touchdown) and bisection where that makes no
-# headway, keeps it inside the step. The iteration stops once an update is below
+# after one or two; the bracket, with bisection where a Newton step leaves it or
+# g is flat (a foot's force before touchdown), keeps it inside the step, and
+# 30 bisections alone reach 1e-9 of it. The iteration stops once an update is below
 # LOCATE_TOL of the step; the last Newton step after it, which carries the
 # derivatives, squares that error (round-off).
 LOCATE_ITERATIONS = 40
@@ -145,12 +145,10 @@ def locate(event_vector, model, t0, t1, interp, prev, obs1, active, min_step):
             b, gb = jnp.where(at_pre, b, t), jnp.where(at_pre, gb, g)
             tn = t - g / jnp.where(dg != 0, dg, 1.0)
             ok = (dg != 0) & (tn > a) & (tn < b) & jnp.isfinite(tn)
-            # where Newton leaves the bracket: the secant between its ends, kept
-            # off them (a flat g on one side pins it there), else its middle
-            sec = a + (b - a) * ga / jnp.where(ga != gb, ga - gb, 1.0)
-            w = b - a
-            sec_ok = (ga != gb) & (sec > a + 0.05 * w) & (sec < b - 0.05 * w)
-            tn = jnp.where(ok, tn, jnp.where(sec_ok, sec, 0.5 * (a + b)))
+            # where Newton leaves the bracket, or g is flat (a foot's force before
+            # touchdown): bisection (a secant between the ends creeps where g is
+            # flat on one side)
+            tn = jnp.where(ok, tn, 0.5 * (a + b))
             return a, b, ga, gb, tn, jnp.abs(tn - t), i + 1
 
         def more(carry):
@@ -163,10 +161,17 @@ def locate(event_vector, model, t0, t1, interp, prev, obs1, active, min_step):
         # carried by the last step below
         start = t00 + jax.lax.stop_gradient(frac[k]) * (t11 - t00)
         carry = (t00, t11, ga0, gb0, start, jnp.asarray(jnp.inf), jnp.asarray(0))
-        *_, ts, _, _ = jax.lax.while_loop(more, newton, carry)
+        a, b, _, _, ts, _, _ = jax.lax.while_loop(more, newton, carry)
         ts = jax.lax.stop_gradient(ts)
         g, dg = jax.jvp(gk, (ts,), (jnp.ones_like(ts),))
-        t_star = jnp.clip(ts - g / jnp.where(dg != 0, dg, 1.0), t0, t1)
+        # the last Newton step: its value where it stays in the bracket (it does
+        # at a root of a smooth g, to round-off: a bracket collapsed onto ts can
+        # leave it just outside; it cannot where the iteration stopped on a flat
+        # g), its derivative (the implicit function's) in every case
+        tn = ts - g / jnp.where(dg != 0, dg, 1.0)
+        good = (dg != 0) & (tn >= a) & (tn <= b)
+        t_star = jnp.clip(tn + jax.lax.stop_gradient(jnp.where(good, 0.0, ts - tn)),
+                          t0, t1)
         cut = need & (t_star > t0 + min_step) & (t_star < t1)
         return cut, jnp.where(cut, t_star, t1), k.astype(jnp.int32)
 

@@ -83,7 +83,8 @@ class Trajectory(eqx.Module):
 class RolloutResult(eqx.Module):
     """Outcome of one rollout (batch dimensions in front under `vmap`).
 
-    - `outcome`, `reason`: codes (`jaxwalk.OUTCOME_NAMES`, `jaxwalk.REASON_NAMES`).
+    - `outcome`, `reason`: codes ([`Outcome`][jaxwalk.Outcome], [`Reason`][jaxwalk.Reason];
+      their names `jaxwalk.OUTCOME_NAMES`, `jaxwalk.REASON_NAMES`).
     - `t_end`, `y_end`: where it stopped.
     - `n_steps`: steps completed; `step_length`, `step_period`, `step_speed` (S,):
       per-step statistics (index k = step k, index 0 NaN).
@@ -320,7 +321,7 @@ def _tied_to(tree, y0):
     under `jax.vmap` or `jax.jvp` each leaf is then batched, or has a tangent, from
     the start, so the while loops' transformation rules find their carries' types
     at the first pass instead of tracing the loop body again and again (the
-    compass step map's Newton pass traces in 9 s instead of 25 s; the compiled
+    step map's Newton pass traces in about a third of the time; the compiled
     program runs as fast and gives the same Jacobian bit for bit). The zero is
     -0.0, for which x + (-0.0) is x bit for bit, -0.0 and NaN included."""
     s = jnp.sum(0.0 * y0)
@@ -426,7 +427,9 @@ def _step(model, opts, terms, solver, controller, t_end, t0_run, s: LoopState,
         t_next=t_next,
         solver_state=_select(accept, sstate1, s.solver_state),
         controller_state=cstate,
-        made_jump=jnp.where(accept, jumped, s.made_jump),
+        # switches changed after a rejected (null) step leave the solver's stored
+        # first stage stale too: it is evaluated again either way
+        made_jump=jnp.where(accept, jumped, s.made_jump | jumped),
         event_k=event_k,
         event_t=event_t,
         sw=sw1,

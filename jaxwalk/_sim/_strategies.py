@@ -33,6 +33,7 @@ Events (per foot, after the study):
 from __future__ import annotations
 
 import dataclasses
+import enum
 
 import equinox as eqx
 import jax
@@ -65,24 +66,37 @@ def footfall_lead(phase_name: str) -> int:
     return leads[phase_name]
 
 
-# Outcome codes.
-WALKING, PERIODIC, FELL, TIMEOUT, DIVERGED = 0, 1, 2, 3, 4
-OUTCOME_NAMES = ("walking", "periodic", "fell", "timeout", "diverged")
+class Outcome(enum.IntEnum):
+    """What became of a rollout (a cell): the codes of `RolloutResult.outcome`."""
 
-# Reasons behind an outcome.
-REASON_NAMES = (
-    "none",
-    "hip_low",
-    "guard_contact",
-    "phase_timeout",
-    "non_finite",
-    "step_size",
-    "rate_limit",
-    "t_max",
-    "step_buffer_full",
-    "periodic",
-    "contracting",
-)
+    WALKING = 0  # no outcome yet (still walking at t_max, or stopped)
+    PERIODIC = 1
+    FELL = 2
+    TIMEOUT = 3
+    DIVERGED = 4
+
+
+class Reason(enum.IntEnum):
+    """Why a rollout got its outcome: the codes of `RolloutResult.reason`."""
+
+    NONE = 0
+    HIP_LOW = 1  # fell: the hip below `min_hip_height` leg lengths
+    GUARD_CONTACT = 2  # fell: a guard point of the walker below the ground
+    PHASE_TIMEOUT = 3  # timeout: a phase lasted over `phase_timeout`
+    NON_FINITE = 4  # diverged: a NaN or inf in the state
+    STEP_SIZE = 5  # diverged: the step size fell below `dt_min`
+    RATE_LIMIT = 6  # diverged: a generalised velocity above `max_rate`
+    T_MAX = 7  # walking at `t_max`
+    STEP_BUFFER_FULL = 8  # walking: `max_steps` footfalls recorded
+    PERIODIC = 9  # periodic: the study's periodicity test passed
+    CONTRACTING = 10  # periodic: decided early, contracting onto a gait of the map
+
+
+# The codes as plain ints (what traced code compares with) and the names, both
+# from the enums: a code and its name cannot drift apart.
+WALKING, PERIODIC, FELL, TIMEOUT, DIVERGED = (int(o) for o in Outcome)
+OUTCOME_NAMES = tuple(o.name.lower() for o in Outcome)
+REASON_NAMES = tuple(r.name.lower() for r in Reason)
 (
     R_NONE,
     R_HIP_LOW,
@@ -95,7 +109,7 @@ REASON_NAMES = (
     R_BUFFER,
     R_PERIODIC,
     R_CONTRACTING,
-) = range(len(REASON_NAMES))
+) = (int(r) for r in Reason)
 
 
 # The options are a pytree: their float fields traced, the rest static.

@@ -327,19 +327,16 @@ class EarlyDecision:
 
 
 # A program call's fixed cost per integration step, in lanes: a call on a block of
-# b cells costs about (b + BLOCK_OVERHEAD_LANES) lane-steps. Measured with one block
-# per device on this 2-core machine's two devices (the rollout program, timed per
-# integration step): kneed walker 439, 794, 1156 and 1886 us per step at 32, 96,
-# 160 and 256 cells (36 lanes), flat-foot walker 107, 192, 280 and 408 us (48).
+# b cells costs about (b + BLOCK_OVERHEAD_LANES) lane-steps (the block schedule
+# weighs a smaller block's saving against it). Fitted to the rollout program's
+# time per integration step at 32 to 256 cells (kneed 36 lanes, flat-foot 48:
+# benchmarks/README.md, "Design measurements").
 BLOCK_OVERHEAD_LANES = 40
 
 # Full blocks from which a map also has blocks of 5/8: a third program, whose
-# compilation (4 to 12 s on the 2-core machine) pays only over a long run.
-# Measured: the compass main job (384 cells) took 10.3 s of rollouts + 15.7 s
-# compiling with it against 10.1 s + 11.4 s without; the kneed map (2560 cells)
-# 214.5 s + 51.1 s against 299.0 s + 36.0 s. Not on every long map: the map of
-# configs/kneed.toml (2560 cells, its ~97 walkers in small blocks for most of
-# its 30 s) took 344.3 s + 50.3 s with it against 340.0 s + 34.2 s.
+# compilation pays only over a long run (a map that keeps most of its cells
+# running in full blocks; measured on the compass and kneed maps in
+# benchmarks/README.md, "Design measurements").
 MID_BLOCK_FROM = 8
 
 
@@ -878,9 +875,11 @@ def cellmap(cfg: Config, *, first=False, progress=None, run=None, resume=False,
 def _progress(n_cells, say, t_max=None):
     """A `progress` callback of [`cellmap`][] that passes one line to `say`: the
     simulated time (of `t_max`), the cells decided and by outcome, the wall time and,
-    from the second chunk on, an estimate of the time left (the last chunk's wall
-    time per simulated second over the simulated time left: usually high, as cells
-    retire and later chunks cost less; all cells may be decided before t_max)."""
+    from the second chunk on, an estimate of the time left: the last chunk's wall
+    time per simulated second and per cell still running, times the cells running
+    now and the simulated time left. It is an upper estimate: cells keep retiring
+    (most are decided long before t_max), and the first chunks carry compilation;
+    one above ten times the wall time so far says nothing and is left out."""
     last = {}
 
     def show(t_sim, n_active, per_code, wall):
@@ -888,10 +887,11 @@ def _progress(n_cells, say, t_max=None):
         done = n_cells - n_active
         of = f" of {t_max:g}" if t_max else ""
         left = ""
-        if t_max and last and t_sim > last["t"] and n_active:
-            rate = (wall - last["wall"]) / (t_sim - last["t"])
-            left = f" | ~{rate * max(t_max - t_sim, 0.0):.0f} s left"
-        last.update(t=t_sim, wall=wall)
+        if t_max and last and t_sim > last["t"] and n_active and last["active"]:
+            per_cell = (wall - last["wall"]) / ((t_sim - last["t"]) * last["active"])
+            est = per_cell * n_active * max(t_max - t_sim, 0.0)
+            left = f" | <~{est:.0f} s left" if est <= 10.0 * wall else ""
+        last.update(t=t_sim, wall=wall, active=n_active)
         say(f"cellmap t = {t_sim:5.1f}{of} s simulated | {done}/{n_cells} cells "
             f"decided | periodic {counts['periodic']}, fell {counts['fell']}, timeout "
             f"{counts['timeout']}, diverged {counts['diverged']} | {wall:6.1f} s{left}")

@@ -47,7 +47,6 @@ from .._sim._strategies import DSLF, OUTCOME_NAMES, PERIODIC
 from ._record import Record
 from ._stepmap import (
     first_fixed_point,
-    footfall_mode_only,
     left_footfall,
     map_multipliers,
     multiplier_pairs,
@@ -99,6 +98,8 @@ class StudyBranch(Branch):
       `step_length`, `step_period`), first the start.
     - `reached`: the target has a stable periodic gait; `failed_at`: the first
       point without one, or None.
+    - `per`: `"footfall"`, or `"cycle"` (`periodicity.per`): then `speed`,
+      `step_length` and `step_period` are a gait cycle's (two footfalls).
     """
 
     walker: str
@@ -111,6 +112,7 @@ class StudyBranch(Branch):
     points: list
     reached: bool
     failed_at: float | None
+    per: str = "footfall"
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -129,6 +131,10 @@ class ArclengthBranch(Branch):
       `events`: the events' parameter values and kinds; `tol`: the corrector's
       tolerance on |F| (raised to the map's noise floor where Newton stalled
       above the one asked for).
+    - `per`: `"footfall"` (the step map), or `"cycle"` (`periodicity.per`: the
+      stride map of two footfalls, whose fixed points include period-two gaits;
+      `step_length`, `step_period` and the speed are then a stride's, and the
+      multipliers the stride map's).
     """
 
     walker: str
@@ -141,6 +147,7 @@ class ArclengthBranch(Branch):
     end: str
     events: list
     tol: float
+    per: str = "footfall"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -243,7 +250,6 @@ def study_continuation(cfg, name: str, to: float, *, sensitivity_value=None,
     """The study's scheme from the config's gait to `name = to` (module doc);
     returns a [`StudyBranch`][jaxwalk.StudyBranch]."""
     target = parameter_target(cfg, name, to)
-    footfall_mode_only(cfg.options, "continuation")
     r = sensitivity(cfg, target.key, target.start, sensitivity_value)
     y = walk_to_gait(cfg, KNOWN_GAIT).left_footfall
     walk = study_walk(cfg, [target.key], [target.start], y, [target.to], [r],
@@ -255,7 +261,8 @@ def study_continuation(cfg, name: str, to: float, *, sensitivity_value=None,
     return StudyBranch(walker=cfg.walker.name, method="study", param=target.name,
                        start=target.start, to=target.to, sensitivity=r,
                        distance=abs(r * (target.to - target.start)), points=points,
-                       reached=reached, failed_at=None if ok else points[-1]["param"])
+                       reached=reached, failed_at=None if ok else points[-1]["param"],
+                       per=cfg.options.per)
 
 
 # -- pseudo-arclength ------------------------------------------------------------------
@@ -314,7 +321,6 @@ def arclength_continuation(cfg, name: str, to: float, *, ds: float = 0.1,
         raise ConfigError(f"--step {ds}: must be in [{ds_min}, {ds_max}]")
     if max_points < 1:
         raise ConfigError(f"--max-points {max_points}: must be >= 1")
-    footfall_mode_only(cfg.options, "continuation")
     gait = walk_to_gait(cfg, KNOWN_GAIT)
     y, period = gait.left_footfall, gait.step_period
     opts = config_step_options(cfg, period)
@@ -367,7 +373,7 @@ def arclength_continuation(cfg, name: str, to: float, *, ds: float = 0.1,
     return ArclengthBranch(walker=cfg.walker.name, method="arclength",
                            param=target.name, start=target.start, to=target.to,
                            points=points, reached=reached, end=end, events=events,
-                           tol=last["tol"])
+                           tol=last["tol"], per=cfg.options.per)
 
 
 def _predict_correct(correct, z, t, ds: float, e_w):

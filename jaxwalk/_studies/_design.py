@@ -43,7 +43,6 @@ from ._record import Record
 from ._stepmap import (
     NOISE_MAX,
     first_fixed_point,
-    footfall_mode_only,
     map_multipliers,
     multiplier_pairs,
     newton_correct,
@@ -125,12 +124,14 @@ class Problem:
     penalty: float
     max_evals: int
     iterations: int
+    per_cycle: bool = False  # periodicity.per = "cycle": the figures are a stride's
 
     @property
     def steps(self) -> float:
-        """Steps per target length and period: 2 when the targets are a stride's (a
-        period-one gait's two steps are alike), else 1."""
-        return 2.0 if self.stride else 1.0
+        """Steps per target length and period, over the gait's figures: 2 when the
+        targets are a stride's and the figures a step's (a period-one gait's two
+        steps are alike), else 1 (with `per_cycle` the figures are a stride's)."""
+        return 2.0 if self.stride and not self.per_cycle else 1.0
 
     def residuals(self, length, period) -> np.ndarray:
         """(length, period) of `steps` steps of one step's `length` and `period`,
@@ -147,8 +148,12 @@ class Problem:
 
 def design_problem(cfg) -> Problem:
     """Read and check the config's `[optimize]` section."""
-    footfall_mode_only(cfg.options, "the gait design")
     opt = cfg.extra.get("optimize", {})
+    per_cycle = cfg.options.per == "cycle"
+    if per_cycle and not opt.get("stride"):
+        raise ConfigError("optimize.stride = false with periodicity.per = \"cycle\": a "
+                          "gait of two different footfalls has no one step to aim at; "
+                          "set optimize.stride = true (the targets a stride's)")
     variables = opt.get("variables") or {}
     if not variables:
         raise ConfigError("optimize.variables: no design variables; give a table "
@@ -186,6 +191,7 @@ def design_problem(cfg) -> Problem:
         stride=bool(opt["stride"]),
         slope_weight=float(opt["slope_weight"]), penalty=float(opt["penalty"]),
         max_evals=int(opt["max_evals"]), iterations=int(opt["iterations"]),
+        per_cycle=per_cycle,
     )
 
 

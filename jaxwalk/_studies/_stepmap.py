@@ -599,8 +599,9 @@ def parametric_map(cfg, keys, lo, span, opts):
     """The step map with parameters: a function of z = (u, s), u the left
     footfall without the hip's x, s the parameters `keys` scaled as
     x = lo + span * s, returning (F, dF/dz, g, dg/dz) as numpy arrays, F = P(u; x)
-    - u and g = (speed, step length, step period) of that step (P and the step
-    from [`section_step`][jaxwalk._studies._stepmap.section_step], the step map of
+    - u and g = (speed, step length, step period) of that step, or of the stride
+    with `opts.per == "cycle"` (P and the step from
+    [`section_step`][jaxwalk._studies._stepmap.section_step], the step map of
     every study); one `jax.jacfwd` through the rollout gives both Jacobians. The
     config's real parameters, `lo` and `span` are arguments of the compiled
     program, so that it is compiled once per walker, strategies, `keys` and
@@ -622,9 +623,12 @@ def parametric_map(cfg, keys, lo, span, opts):
             model = walker.build({**params, **dict(fixed), **dict(zip(keys, x))},
                                  strategies)
             pu, res = section_step(model, opts)(u)
-            out = jnp.concatenate([
-                pu - u,
-                jnp.stack([res.step_speed[1], res.step_length[1], res.step_period[1]])])
+            # (length, period, speed) of each footfall of the map, then of the
+            # step or the stride (two footfalls: lengths and periods add)
+            st = jnp.stack([res.step_length, res.step_period, res.step_speed], -1)
+            length, period, speed = (st[1] if map_footfalls(opts) == 1
+                                     else cycle_stats(st[1], st[2]))
+            out = jnp.concatenate([pu - u, jnp.stack([speed, length, period])])
             return out, out
 
         @jax.jit
