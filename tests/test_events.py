@@ -71,11 +71,12 @@ class _Touchdown:
 
 def test_a_crossing_after_a_flat_stretch_is_located():
     # The touchdown late in the step: the linear estimate from the ends falls on
-    # the flat part (g' = 0, at 6 % of the step), where Newton cannot step. Found as a user's flat-foot
-    # map crossed it (the foot-on 97 % into a step): a secant pinned to the flat
-    # end crept 5 % a pass, stopped after 40 passes on the flat part, and the
-    # last Newton step's 0/0 threw the root past the step's end: no cut, the
-    # switch at the step's end (2.3e-7 s late), and the map jumped by 5e-6.
+    # the flat part (g' = 0, at 6 % of the step), where Newton cannot step.
+    # Found on the compass step map (the landing foot's foot-on 97 % into a
+    # step): a secant pinned to the flat end crept 5 % a pass, stopped after 40
+    # passes on the flat part, and the last Newton step's 0/0 threw the root
+    # past the step's end: no cut, the switch at the step's end (2.3e-7 s
+    # late), and the map jumped by 5.5e-6.
     t0, t1, tc, c, slope = 0.0, 1.0, 0.96, 1e-4, 4e-2
     root = tc + c / slope
 

@@ -223,7 +223,7 @@ def _select(pred, a, b):
     return jax.tree.map(lambda x, y: jnp.where(pred, x, y), a, b)
 
 
-class Record(eqx.Module):
+class SectionRecord(eqx.Module):
     """Per-step record of a rollout (`S = max_steps + 1` rows; row 0 is the
     initial state, row k the section that ends step k)."""
 
@@ -249,7 +249,7 @@ class LoopState(eqx.Module):
     n_accepted: Int[Array, ""]
     n_rejected: Int[Array, ""]
     n_iter: Int[Array, ""]
-    record: Record
+    record: SectionRecord
     trajectory: Trajectory
 
 
@@ -287,7 +287,7 @@ def init_state(model: Model, y0, opts: RolloutOptions, phase0: int = DSLF, t0=0.
     )
     ny = y0.shape[0]
     s = opts.max_steps + 1
-    record = Record(
+    record = SectionRecord(
         section_t=jnp.full((s,), jnp.nan).at[0].set(t0),
         section_y=jnp.full((s, ny), jnp.nan).at[0].set(y0),
         section_lead=jnp.full((s,), -1, dtype=jnp.int32).at[0].set(
@@ -454,7 +454,7 @@ def _flush(state: LoopState, opts: RolloutOptions) -> LoopState:
         def put(arr, val, ok=ok, kk=kk):
             return arr.at[kk].set(jnp.where(ok, val, arr[kk]))
 
-        rec = Record(
+        rec = SectionRecord(
             section_t=put(rec.section_t, sw.pending_t[p]),
             section_y=put(rec.section_y, sw.pending_y[p]),
             section_lead=put(rec.section_lead, sw.pending_lead[p]),

@@ -165,7 +165,8 @@ def footfall_mode_only(opts: RolloutOptions, what: str):
     if opts.per != "footfall":
         raise ConfigError(f"periodicity.per = {opts.per!r}: {what} works on the step "
                           "map of one footfall; set periodicity.per = \"footfall\" "
-                          "(refine, report and cellmap take \"cycle\")")
+                          "(refine, report, cellmap, continue and optimize take "
+                          "\"cycle\")")
 
 
 @eqx.filter_jit
