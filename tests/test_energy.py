@@ -24,9 +24,12 @@ def test_balance_closes_over_a_periodic_step(report):
     # Reference: the work-energy identity d(stored)/dt = input power - losses,
     # which the accounting does not use (it integrates the powers; the stored
     # energy comes from the states). The residual is the integration error of
-    # the rollout (rtol = atol = 1e-5 per step) and of the quadrature: well below
-    # 1e-3 of the step's input work.
-    assert abs(b["relative_residual"]) < 1e-3, b
+    # the rollout (rtol = atol = 1e-5 per step) and of the quadrature: measured
+    # 1.2e-6 (compass) and 2.0e-7 (flat foot) of the step's input work. The
+    # bound is 10x under the smallest loss that a dropped source would leave
+    # unaccounted (the compass right foot's friction, 1.1e-4 of the losses; the
+    # flat-foot toes' friction, 8.5e-4 and 9.6e-4).
+    assert abs(b["relative_residual"]) < 1e-5, b
     # A periodic step returns to the same state: the stored energy changes by
     # the periodicity test's tolerance only.
     assert abs(b["stored_change"]) < 1e-3 * b["input"]
