@@ -4,6 +4,7 @@ so that importing them imports neither JAX nor matplotlib."""
 from __future__ import annotations
 
 import importlib
+import types
 
 
 def attach(package: str, where: dict):
@@ -22,6 +23,13 @@ def attach(package: str, where: dict):
         return value
 
     def __dir__():
-        return sorted(set(vars(namespace)) | set(where))
+        # the public names only: the table's, the public submodules imported so
+        # far and the module's own dunders (not its helpers: `annotations`,
+        # `TYPE_CHECKING`, `attach`)
+        seen = {n for n, v in vars(namespace).items()
+                if n.startswith("__") or (isinstance(v, types.ModuleType)
+                                          and not n.startswith("_")
+                                          and v.__name__.startswith(package + "."))}
+        return sorted(seen | set(where))
 
     return __getattr__, __dir__

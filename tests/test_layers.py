@@ -171,3 +171,29 @@ def test_the_namespaces_name_what_exists():
     for ns in (jaxwalk, jaxwalk.internal):
         missing = [n for n in ns.__all__ if not hasattr(ns, n)]
         assert missing == [], ns.__name__
+
+
+def test_dir_lists_the_public_names_and_static_tools_see_the_same():
+    # `dir(jaxwalk)` holds the public names (and dunders, public submodules), not
+    # the namespace's helpers; the names a static tool reads from the
+    # TYPE_CHECKING imports are those of the lazy table, each from its module.
+    import jaxwalk
+
+    extra = [n for n in dir(jaxwalk) if not n.startswith("__") and n not in jaxwalk.__all__
+             and n not in ("internal", "plots", "walkers")]
+    assert extra == []
+    tree = ast.parse((ROOT / "__init__.py").read_text(encoding="utf-8"))
+    table = [ast.literal_eval(n.value) for n in tree.body if isinstance(n, ast.Assign)
+             and getattr(n.targets[0], "id", "") == "_WHERE"]
+    assert len(table) == 1
+    _WHERE = table[0]
+    typed = {}
+    for node in tree.body:
+        if isinstance(node, ast.If) and getattr(node.test, "id", "") == "TYPE_CHECKING":
+            for imp in node.body:
+                for a in imp.names:
+                    typed[a.asname or a.name] = (imp.module.lstrip("."), a.name)
+    assert sorted(typed) == sorted(_WHERE)
+    for name, (module, attr) in typed.items():
+        mod, _, real = _WHERE[name].partition(":")
+        assert (module, attr) == (mod, real or name), name
