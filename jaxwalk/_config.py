@@ -676,7 +676,7 @@ def parse_grid(cfg: Config) -> list[Axis]:
                               f"allowed: {', '.join(allowed)}")
         if not isinstance(spec, dict) or set(spec) != {"lo", "hi", "count"}:
             raise ConfigError(f"{where} = {spec!r}: must be a table {{ lo = .., hi = .., "
-                              "count = .. }}")
+                              "count = .. }")
         lo, hi, count = spec["lo"], spec["hi"], spec["count"]
         for key, v in (("lo", lo), ("hi", hi)):
             if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):

@@ -283,7 +283,8 @@ BAD = [
     ("grid.theta_h={lo=0.4,hi=0.5,count=0}", "grid.theta_h.count"),
     ("grid.theta_h={lo=0.6,hi=0.5,count=2}", "grid.theta_h.lo"),
     ("grid.omega_right_foot={lo=-1,hi=0,count=2}", "grid.omega_right_foot"),
-    ("grid.theta_h=3", "grid.theta_h"),
+    # the whole message, its table's braces single (not a literal "}}")
+    ("grid.theta_h=3", "grid.theta_h = 3: must be a table { lo = .., hi = .., count = .. }\n"),
     ("params.k_h=1", "params.k_h"),  # a flat-foot key in a compass config
 ]
 

@@ -154,13 +154,19 @@ def test_the_stride_map_branch_is_the_step_map_branch_twice(branch):
     (["--param", "params.b", "--to", "0.2", "--set", "params.case=2"], "derived"),
     (["--param", "slope_deg", "--to", "2.05"], "nothing to continue"),
     (["--param", "slope_deg", "--to", "3", "--step", "5"], "--step"),
+    (["--param", "slope_deg", "--to", "3", "--step", "-1"], "--step"),
+    (["--param", "slope_deg", "--to", "3", "--max-points", "0"], "--max-points"),
     (["--param", "slope_deg", "--to", "3", "--set", "initial.omega_left_leg=3.0"],
      "reaches no periodic gait"),
 ])
 def test_continue_bad_input(tmp_path, capsys, argv, key):
-    code = main(["continue", "configs/compass.toml", *argv, "--out", str(tmp_path)])
+    code = main(["continue", "configs/compass.toml", *argv, "--out", str(tmp_path / "o")])
     out, err = capsys.readouterr()
     assert code == 2 and out == ""
     errors = [line for line in err.splitlines() if "error" in line]
     assert len(errors) == 1 and key in errors[0], err
-    assert not list(tmp_path.iterdir())  # nothing written
+    o = tmp_path / "o"
+    if key == "reaches no periodic gait":  # found by work: the folder made, empty
+        assert not list(o.iterdir())
+    else:  # refused before any work: no folder made
+        assert not o.exists()

@@ -468,12 +468,15 @@ def cmd_continue(args) -> int:
 
     from .._studies._continuation import (
         arclength_continuation,
+        check_arclength,
         parameter_target,
         study_continuation,
     )
 
     cfg = _load(args.config, args.set)
     target = parameter_target(cfg, args.param, args.to)  # bad input before any work
+    if args.method == "arclength":
+        check_arclength(args.step, args.max_points)
     out = _results_dir(cfg, args.out)
     log(f"{cfg.walker.name}: walking to the gait, then continuing {target.name} from "
         f"{target.start:g} to {target.to:g} ({args.method}) ...")

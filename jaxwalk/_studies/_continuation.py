@@ -307,6 +307,16 @@ def _event(t, t_new, w_new, m, m_prev):
     return None
 
 
+def check_arclength(ds: float, max_points: int, ds_min: float = 1e-3,
+                    ds_max: float = 0.3) -> None:
+    """A ConfigError (the command line's option names) unless `ds_min <= ds <=
+    ds_max` and `max_points >= 1`."""
+    if not (0 < ds_min <= ds <= ds_max):
+        raise ConfigError(f"--step {ds}: must be in [{ds_min}, {ds_max}]")
+    if max_points < 1:
+        raise ConfigError(f"--max-points {max_points}: must be >= 1")
+
+
 def arclength_continuation(cfg, name: str, to: float, *, ds: float = 0.1,
                            ds_min: float = 1e-3, ds_max: float = 0.3,
                            max_points: int = 100, tol: float = 1e-9,
@@ -317,10 +327,7 @@ def arclength_continuation(cfg, name: str, to: float, *, ds: float = 0.1,
 
     Returns an [`ArclengthBranch`][jaxwalk.ArclengthBranch]."""
     target = parameter_target(cfg, name, to)
-    if not (0 < ds_min <= ds <= ds_max):
-        raise ConfigError(f"--step {ds}: must be in [{ds_min}, {ds_max}]")
-    if max_points < 1:
-        raise ConfigError(f"--max-points {max_points}: must be >= 1")
+    check_arclength(ds, max_points, ds_min, ds_max)
     gait = walk_to_gait(cfg, KNOWN_GAIT)
     y, period = gait.left_footfall, gait.step_period
     opts = config_step_options(cfg, period)
