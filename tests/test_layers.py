@@ -179,8 +179,12 @@ def test_dir_lists_the_public_names_and_static_tools_see_the_same():
     # TYPE_CHECKING imports are those of the lazy table, each from its module.
     import jaxwalk
 
+    import types
+
+    # (public submodules imported so far, e.g. `walkers`, `plots`, `configs`, are
+    # listed too, as in any package)
     extra = [n for n in dir(jaxwalk) if not n.startswith("__") and n not in jaxwalk.__all__
-             and n not in ("internal", "plots", "walkers")]
+             and not isinstance(getattr(jaxwalk, n), types.ModuleType)]
     assert extra == []
     tree = ast.parse((ROOT / "__init__.py").read_text(encoding="utf-8"))
     table = [ast.literal_eval(n.value) for n in tree.body if isinstance(n, ast.Assign)
