@@ -31,6 +31,7 @@ import json
 import math
 import os
 import shutil
+import textwrap
 
 import numpy as np
 
@@ -326,8 +327,6 @@ def _title(cfg, what: str) -> str:
         doc = p.doc.split(" (")[0].split(";")[0].strip()
         bits.append(f"{key} = {cfg.params[key]:g}{' ' + p.unit if p.unit != '-' else ''}"
                     + (f" ({doc})" if doc else ""))
-    import textwrap
-
     # the parameters' line wrapped to a narrow picture's width
     return f"{w.name} walker, {what}\n" + "\n".join(textwrap.wrap(", ".join(bits), 64))
 

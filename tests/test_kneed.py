@@ -26,13 +26,16 @@ WALK = "configs/kneed_walking.toml"  # on its gait; periodicity.eps = 5e-4 (see 
 LEFT_LOCK, RIGHT_LOCK, LEFT_ANKLE, RIGHT_ANKLE, LEFT_HIP, RIGHT_HIP = range(6)
 
 
+# the recorded fixture's settings (static ones: one program for the tests that use them)
+RECORDED = ["output.n_save=3001", "output.save_dt=0.001", "integrate.t_max=3.0",
+            "periodicity.stop_when_periodic=false"]
+
+
 @pytest.fixture(scope="module")
 def recorded():
     """configs/kneed.toml (the study's values) from its own initial state, its
     first 3 s sampled every millisecond: three footfalls (checked below)."""
-    cfg = load_config("configs/kneed.toml", ["output.n_save=3001", "output.save_dt=0.001",
-                                             "integrate.t_max=3.0",
-                                             "periodicity.stop_when_periodic=false"])
+    cfg = load_config("configs/kneed.toml", RECORDED)
     r = jax.device_get(jw.simulate(cfg.model(), cfg.initial_state(), cfg.options))
     c = int(r.trajectory.count)
     tr = r.trajectory
@@ -49,11 +52,9 @@ def test_a_switch_on_a_rejected_step_redoes_the_solver_first_stage(recorded):
     # rad/s^2 off) made the error estimate 2.6 h at any step size h, and the cell
     # diverged on its first step (reason step_size, 12 rejections, none
     # accepted). The recorded fixture's program (its static options), 2 ms of it.
-    cfg, *_ = recorded
-    tight = load_config("configs/kneed.toml", [
-        "output.n_save=3001", "output.save_dt=0.001", "integrate.t_max=0.002",
-        "periodicity.stop_when_periodic=false", "integrate.rtol=1e-11",
-        "integrate.atol=1e-11"])
+    tight = load_config("configs/kneed.toml", [*RECORDED, "integrate.t_max=0.002",
+                                               "integrate.rtol=1e-11",
+                                               "integrate.atol=1e-11"])
     r = jax.device_get(jw.simulate(tight.model(), tight.initial_state(), tight.options))
     assert jw.REASON_NAMES[int(r.reason)] == "t_max", jw.REASON_NAMES[int(r.reason)]
     assert int(r.n_accepted) > 50 and int(r.n_rejected) >= 1  # measured 138 and 1

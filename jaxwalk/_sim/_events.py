@@ -134,22 +134,20 @@ def locate(event_vector, model, t0, t1, interp, prev, obs1, active, min_step):
 
         t00, t11 = jax.lax.stop_gradient((t0, t1))
         tol = LOCATE_TOL * (t11 - t00) + 4e-16 * jnp.maximum(jnp.abs(t11), 1.0)
-        ga0, gb0 = jax.lax.stop_gradient((g0[k], g1[k]))
 
         def newton(carry):
-            a, b, ga, gb, t, _, i = carry
+            a, b, t, _, i = carry
             g, dg = jax.jvp(lambda tt: gk(tt, model_c, interp_c), (t,),
                             (jnp.ones_like(t),))
             at_pre = (g > 0) == pre
-            a, ga = jnp.where(at_pre, t, a), jnp.where(at_pre, g, ga)
-            b, gb = jnp.where(at_pre, b, t), jnp.where(at_pre, gb, g)
+            a, b = jnp.where(at_pre, t, a), jnp.where(at_pre, b, t)
             tn = t - g / jnp.where(dg != 0, dg, 1.0)
             ok = (dg != 0) & (tn > a) & (tn < b) & jnp.isfinite(tn)
             # where Newton leaves the bracket, or g is flat (a foot's force before
             # touchdown): bisection (a secant between the ends creeps where g is
             # flat on one side)
             tn = jnp.where(ok, tn, 0.5 * (a + b))
-            return a, b, ga, gb, tn, jnp.abs(tn - t), i + 1
+            return a, b, tn, jnp.abs(tn - t), i + 1
 
         def more(carry):
             # a cell without a crossing does not iterate (under vmap the loop
@@ -160,8 +158,8 @@ def locate(event_vector, model, t0, t1, interp, prev, obs1, active, min_step):
         # the iteration without tangents: its result's derivatives are the root's,
         # carried by the last step below
         start = t00 + jax.lax.stop_gradient(frac[k]) * (t11 - t00)
-        carry = (t00, t11, ga0, gb0, start, jnp.asarray(jnp.inf), jnp.asarray(0))
-        a, b, _, _, ts, _, _ = jax.lax.while_loop(more, newton, carry)
+        carry = (t00, t11, start, jnp.asarray(jnp.inf), jnp.asarray(0))
+        a, b, ts, _, _ = jax.lax.while_loop(more, newton, carry)
         ts = jax.lax.stop_gradient(ts)
         g, dg = jax.jvp(gk, (ts,), (jnp.ones_like(ts),))
         # the last Newton step: its value where it stays in the bracket (it does
