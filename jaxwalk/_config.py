@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from ._io import short
 from ._sim._options import PERIODICITY_PER, RolloutOptions
 from .walkers import WALKERS
 from .walkers._base import (
@@ -120,6 +121,10 @@ CELLMAP_KEYS = {
     "early_steps": Param(3, "-", "early: consecutive footfalls each closer to the gait "
                          "by 10 % or more", check=lambda v: 1 <= v <= 32, allowed="1..32",
                          kind=int),
+    "max_cells": Param(1_000_000, "-", "most cells a grid may have (the study's largest "
+                       "map has 2560); a larger grid is refused before any work, and one "
+                       "whose cells would not fit in the free memory too",
+                       check=lambda v: v >= 1, allowed=">= 1", kind=int),
 }
 
 # Keys that earlier versions read, and what took their place
@@ -262,7 +267,7 @@ class Config:
 
 
 def _fmt(v):
-    return repr(v) if isinstance(v, str) else str(v)
+    return short(repr(v) if isinstance(v, str) else str(v))
 
 
 def _coerce(where: str, value, spec: Param):
@@ -302,7 +307,7 @@ def _section(doc: dict, name: str, spec: dict, *, required_ok=False) -> dict:
             allowed = ", ".join(sorted(spec)) or "(none)"
             was = RENAMED.get(f"{name}.{key}")
             hint = f" ({was})" if was else ""
-            raise ConfigError(f"{name}.{key}: unknown key{hint}; allowed: {allowed}")
+            raise ConfigError(f"{name}.{short(key)}: unknown key{hint}; allowed: {allowed}")
     out = {}
     for key, p in spec.items():
         if key in given:
@@ -318,15 +323,17 @@ def parse_override(item: str) -> tuple[list[str], Any]:
     """`section.key=value` -> (["section", "key"], value); value read as TOML, else
     taken as a string."""
     if "=" not in item:
-        raise ConfigError(f"--set {item!r}: expected section.key=value")
+        raise ConfigError(f"--set {short(item)!r}: expected section.key=value")
     path, text = item.split("=", 1)
     keys = path.strip().split(".")
     if len(keys) < 2 or not all(keys):
-        raise ConfigError(f"--set {item!r}: the key must be section.key")
+        raise ConfigError(f"--set {short(item)!r}: the key must be section.key")
     try:
         value = tomllib.loads(f"v = {text.strip()}")["v"]
     except tomllib.TOMLDecodeError:
         value = text.strip()
+    except ValueError as e:  # valid TOML that Python will not read (a 5000-digit integer)
+        raise ConfigError(f"--set {short(item)!r}: {short(str(e), 120)}") from None
     return keys, value
 
 
@@ -340,7 +347,7 @@ def apply_overrides(doc: dict, overrides) -> dict:
             if nxt is None:
                 nxt = node[k] = {}
             elif not isinstance(nxt, dict):
-                raise ConfigError(f"--set {item!r}: {k} is not a section")
+                raise ConfigError(f"--set {short(item)!r}: {short(k)} is not a section")
             else:
                 nxt = node[k] = dict(nxt)
             node = nxt
@@ -390,6 +397,8 @@ def read_toml(path: str, _seen=()) -> dict:
             doc = tomllib.load(f)
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"config {path!r}: not valid TOML ({e})") from None
+    except ValueError as e:  # valid TOML that Python will not read (a 5000-digit integer)
+        raise ConfigError(f"config {path!r}: {short(str(e), 120)}") from None
     except UnicodeDecodeError as e:
         raise ConfigError(f"config {path!r}: not UTF-8 text (byte {e.start}); a config is "
                           "a TOML text file") from None
@@ -448,7 +457,7 @@ def _walker_of(doc: dict):
         )
     for key in wsec:
         if key != "type":
-            raise ConfigError(f"walker.{key}: unknown key; allowed: type")
+            raise ConfigError(f"walker.{short(key)}: unknown key; allowed: type")
     wtype = wsec["type"]
     if wtype not in WALKERS:
         raise ConfigError(
@@ -515,7 +524,7 @@ def config_from_dict(doc: dict, *, path="<dict>", extra_sections=None) -> Config
     known = {"walker", *MODEL_SECTIONS, "strategies", *OPTION_KEYS, *extra_sections}
     for sec in doc:
         if sec not in known:
-            raise ConfigError(f"[{sec}]: unknown section; allowed: {', '.join(sorted(known))}")
+            raise ConfigError(f"[{short(sec)}]: unknown section; allowed: {', '.join(sorted(known))}")
     walker = _walker_of(doc)
     params = {}
     params.update(_section(doc, "params", walker.params))
@@ -561,7 +570,7 @@ def make_config(walker: str, params: dict | None = None, *, grid: dict | None = 
     ```
     """
     if walker not in WALKERS:
-        raise ConfigError(f"walker {walker!r}: unknown; allowed: {', '.join(sorted(WALKERS))}")
+        raise ConfigError(f"walker {short(walker)!r}: unknown; allowed: {', '.join(sorted(WALKERS))}")
     w = WALKERS[walker]
     doc: dict = {"walker": {"type": walker}}
     for key, value in (params or {}).items():
@@ -572,7 +581,7 @@ def make_config(walker: str, params: dict | None = None, *, grid: dict | None = 
                 break
         else:
             allowed = sorted({*w.params, *CONTACT_PARAMS, *GROUND_PARAMS})
-            raise ConfigError(f"params.{key}: unknown key; allowed: {', '.join(allowed)}")
+            raise ConfigError(f"params.{short(key)}: unknown key; allowed: {', '.join(allowed)}")
     if initial:
         doc["initial"] = dict(initial)
     if grid:
@@ -669,10 +678,14 @@ def parse_grid(cfg: Config) -> list[Axis]:
                           "theta_h = { lo = 0.4, hi = 0.6, count = 3 }")
     allowed = [k for k, p in cfg.walker.initial.items() if p.kind is float]
     axes = []
+    max_cells = (cfg.extra.get("cellmap") or {}).get("max_cells",
+                                                       CELLMAP_KEYS["max_cells"].default)
+    n_cells = 1
     for name, spec in grid.items():
         where = f"grid.{name}"
         if name not in allowed:
-            raise ConfigError(f"{where}: not a variable of the {cfg.walker.name} walker; "
+            raise ConfigError(f"grid.{short(name)}: not a variable of the "
+                              f"{cfg.walker.name} walker; "
                               f"allowed: {', '.join(allowed)}")
         if not isinstance(spec, dict) or set(spec) != {"lo", "hi", "count"}:
             raise ConfigError(f"{where} = {spec!r}: must be a table {{ lo = .., hi = .., "
@@ -687,6 +700,12 @@ def parse_grid(cfg: Config) -> list[Axis]:
             raise ConfigError(f"{where}.lo = {lo}: must be <= {where}.hi = {hi}")
         if count == 1 and lo != hi:
             raise ConfigError(f"{where}: count = 1 needs lo == hi (got {lo}, {hi})")
+        n_cells *= count  # checked before an axis is made: no 10**13-value array
+        if n_cells > max_cells:
+            raise ConfigError(
+                f"[grid]: {n_cells if n_cells < 10**15 else f'{n_cells:.3g}'} cells "
+                f"(up to {where}), more than cellmap.max_cells = {max_cells}; use a "
+                "coarser grid, or raise cellmap.max_cells")
         spec_p = cfg.walker.initial[name]
         values = np.linspace(float(lo), float(hi), count)
         for v in (values[0], values[-1]):

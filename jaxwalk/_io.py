@@ -6,6 +6,7 @@ import contextlib
 import json
 import logging
 import os
+import stat
 import tempfile
 import threading
 
@@ -26,18 +27,37 @@ def check_interrupt() -> None:
         raise KeyboardInterrupt
 
 
+def short(value, limit: int = 80) -> str:
+    """`repr(value)` (a string: the string itself) cut to `limit` characters, for
+    messages that echo what a user gave (a 100 000-character key stays one line)."""
+    text = value if isinstance(value, str) else repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
 @contextlib.contextmanager
 def atomic_path(path: str):
     """Yield a temporary path beside `path`; rename it onto `path` on success,
     remove it on any error or interrupt, so readers never see a partial file."""
     directory = os.path.dirname(os.path.abspath(path)) or "."
     base = os.path.basename(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{base}.", suffix=".part", dir=directory)
+    if os.path.exists(path) and not os.path.isfile(path):
+        # the rename would replace a folder's name, a device node or a FIFO
+        raise OSError(f"{path}: exists and is not a regular file; not replaced")
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{base}.", suffix=".part", dir=directory)
+    except OSError as e:
+        raise OSError(f"{path}: cannot be written ({e.strerror})") from None
     os.close(fd)
     umask = os.umask(0)
     os.umask(umask)
     try:
-        yield tmp
+        try:
+            yield tmp
+        except OSError as e:
+            if e.filename is None and e.errno is None:
+                raise
+            # a full disk or a lost folder: name the file meant, not the temporary
+            raise OSError(f"{path}: could not be written ({e.strerror or e})") from None
         check_interrupt()
         os.chmod(tmp, 0o666 & ~umask)  # as an ordinary new file, not mkstemp's 0600
         os.replace(tmp, path)
@@ -99,6 +119,29 @@ def write_npz(path: str, arrays: dict, meta: dict | None = None) -> None:
             np.savez(f, **data)
 
 
+def check_output_path(path: str, what: str | None = None) -> None:
+    """An OSError (one line, beginning with `what`, default `--out PATH`) when
+    `path` exists and is neither a regular file nor a folder (a device, FIFO or
+    socket: a write would go into it or replace it), or is a symbolic link that
+    leads nowhere or in a loop."""
+    what = what or f"--out {path}"
+    try:
+        st = os.stat(path)
+    except (FileNotFoundError, NotADirectoryError):  # the folder's checks say more
+        if os.path.islink(path):
+            raise OSError(f"{what}: a symbolic link to nothing ({os.readlink(path)!r}); "
+                          "give another path") from None
+        return
+    except OSError as e:
+        raise OSError(f"{what}: cannot be used ({e.strerror})") from None
+    if not (stat.S_ISREG(st.st_mode) or stat.S_ISDIR(st.st_mode)):
+        kind = ("a device" if stat.S_ISCHR(st.st_mode) or stat.S_ISBLK(st.st_mode) else
+                "a FIFO" if stat.S_ISFIFO(st.st_mode) else
+                "a socket" if stat.S_ISSOCK(st.st_mode) else "not a regular file")
+        raise OSError(f"{what}: {kind}, not a regular file or folder; results go into "
+                      "a file or folder of their own")
+
+
 def _existing_parent(path: str) -> str:
     """The nearest of `path` and its parents that exists."""
     parent = os.path.abspath(path)
@@ -111,6 +154,7 @@ def make_folder(folder: str, what: str) -> None:
     """Create `folder` (and its parents) and check that files can be written in
     it (by creating and removing one); an OSError of one line naming `what`
     otherwise: a file where a folder is meant, no permission."""
+    check_output_path(folder, what)
     if os.path.exists(folder) and not os.path.isdir(folder):
         raise OSError(f"{what}: {folder!r} is a file, not a folder")
     parent = _existing_parent(folder)
@@ -132,6 +176,7 @@ def check_writable(path: str, *, create_folder: bool = False) -> None:
     permission."""
     directory = os.path.dirname(os.path.abspath(path)) or "."
     what = f"output {path!r}"
+    check_output_path(path, what)
     if os.path.isdir(path):
         raise OSError(f"{what} is a folder; give a file name")
     if (not os.path.isdir(directory) and not create_folder

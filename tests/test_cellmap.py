@@ -240,7 +240,9 @@ def test_cli_cellmap_outputs(capsys, tmp_path, small_map):
     assert sorted(os.listdir(out)) == ["cellmap_gait.png", "cellmap_outcome.png",
                                        "results.nc", "results.npz", "run.json",
                                        "summary.json"]
-    run = json.loads((out / "run.json").read_text())  # the record of a complete run
+    man = json.loads((out / "run.json").read_text())  # the record of a complete run
+    assert list(man["runs"]) == ["cellmap"]
+    run = man["runs"]["cellmap"]
     assert run["status"] == "complete" and run["command"] == "cellmap"
     assert sorted(run["files"]) == ["cellmap_gait.png", "cellmap_outcome.png", "results.nc",
                                     "results.npz", "summary.json"]
@@ -353,7 +355,8 @@ def test_interrupted_cellmap_writes_nothing(tmp_path):
     assert p.returncode == 130 and "interrupted" in err, err
     # no results, only the record of the unfinished run and how to carry on
     assert sorted(f.name for f in out.iterdir()) in (["run.json"], ["checkpoint", "run.json"])
-    assert json.loads((out / "run.json").read_text())["status"] == "running"
+    assert json.loads((out / "run.json").read_text())["runs"]["cellmap"]["status"] == "running"
+    assert not (out / ".lock").exists()  # released on the way out
     assert f"--resume {out}" in err
 
 

@@ -88,7 +88,7 @@ def reference(tmp_path_factory):
     # the grid exercises a gait: its first cell starts on the stable gait
     with np.load(os.path.join(out, "results.npz")) as f:
         assert str(f["outcome_names"][f["outcome"].reshape(-1)[0]]) == "periodic"
-    man = json.load(open(os.path.join(out, "run.json")))
+    man = json.load(open(os.path.join(out, "run.json")))["runs"]["cellmap"]
     assert man["status"] == "complete" and not os.path.exists(os.path.join(out, "checkpoint"))
     return out
 
@@ -134,7 +134,7 @@ def test_sigkill_resume_is_bit_identical(reference, env, tmp_path, capsys):
     assert main(["cellmap", "--resume", out, "--no-plot"]) == 0
     assert "resuming after chunk" in capsys.readouterr().err
     _same(_arrays(out), _arrays(reference))
-    assert json.load(open(os.path.join(out, "run.json")))["status"] == "complete"
+    assert json.load(open(os.path.join(out, "run.json")))["runs"]["cellmap"]["status"] == "complete"
     assert not [f for f in os.listdir(out) if f.endswith(".part")]
 
 
@@ -152,7 +152,7 @@ def test_resume_with_changed_config_is_refused(reference, capsys, tmp_path):
     other = tmp_path / "other"
     other.mkdir()
     man = json.load(open(os.path.join(reference, "run.json")))
-    man["versions"]["jax"] = "0.0.1"
+    man["runs"]["cellmap"]["versions"]["jax"] = "0.0.1"
     (other / "run.json").write_text(json.dumps(man))
     assert main(["cellmap", "--resume", str(other)]) == 2
     err = capsys.readouterr().err

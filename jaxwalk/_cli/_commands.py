@@ -104,19 +104,42 @@ def _load(src: str, sets):
     return LOADED[key]
 
 
+# The commands that read a cellmap results folder (or its results.npz) as input
+FOLDER_INPUTS = ("report", "refine", "plot")
+
+
 def precheck(args) -> None:
-    """Read and check the command's config (and `simulate --out`) before JAX is
-    imported, so that a bad one answers at once: a ConfigError or OSError."""
+    """Check what can be checked before JAX is imported, so that bad input
+    answers at once: the command's numeric options, its config (read and
+    checked), and the file it writes (`simulate --out`, `plot --out`); a
+    ConfigError or OSError."""
+    import math
     import os
 
-    from .._config import bundled_configs
+    from .._config import ConfigError, bundled_configs
 
+    if args.func is cmd_refine and not 1 <= args.iterations <= 50:
+        raise ConfigError(f"--iterations = {args.iterations}: must be in 1..50")
+    if args.func is cmd_plot:
+        for name in ("fps", "speed"):
+            v = getattr(args, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ConfigError(f"--{name} {v:g}: must be a number > 0")
+    if args.func is cmd_continue and args.method == "arclength":
+        from .._studies._checks import check_arclength
+
+        check_arclength(args.step, args.max_points)
     src = getattr(args, "config", None)
     if args.func is cmd_plot:
         src = args.input
         if not (os.path.isfile(src) or os.path.splitext(src)[0] in bundled_configs()):
             return  # the plot command says what it takes
-    if src is None or os.path.isdir(src) or src.endswith(".npz"):
+    if src is None:
+        return
+    if os.path.isdir(src) or src.endswith(".npz"):
+        if args.command not in FOLDER_INPUTS:
+            raise ConfigError(f"{src}: a folder or result file; `jaxwalk {args.command}` "
+                              "reads a config (a .toml file, or a bundled config's name)")
         return  # a results folder or file: its command reads it
     cfg = _load(src, getattr(args, "set", None))
     if args.func is cmd_cellmap:
@@ -124,7 +147,9 @@ def precheck(args) -> None:
 
         parse_grid(cfg)
     if args.func is cmd_simulate and args.out:
+        from .._runs._folder import check_replace
 
+        check_replace(args.out, kind="jaxwalk.simulate", doc=cfg.raw, force=args.force)
         _io.check_writable(args.out)
 
 
@@ -158,19 +183,30 @@ def _run_config(args, command):
     return cfg, out
 
 
-def _open_run(args, command, cfg, out, options):
-    """The checked RunFolder of this run, its manifest written (by process 0)."""
+def _open_run(args, command, cfg, out, options, *, key=None, shape=None,
+              resumable=True):
+    """The RunFolder of this run, checked, locked and its manifest entry written
+    (by process 0): `out` None is the default folder, results/CONFIG_NAME."""
     from .._runs import _distributed as dist
     from .._runs._folder import RunFolder
 
-    run = RunFolder(out, command, cfg.raw, options)
-    if args.resume:
-        run.check_resume()
+    resume = bool(getattr(args, "resume", None))
+    out = out or _default_dir(cfg, getattr(args, "out", None))
+    run = RunFolder(out, command, cfg.raw, options, key=key, shape=shape, log=log)
+    primary = dist.process_index() == 0
+    if resume:
+        run.check_resume()  # the folder exists: before the lock goes in
     else:
-        run.check_fresh()
+        run.check_fresh(force=getattr(args, "force", False))
+    if primary:
+        run.lock()  # then again under the lock: no run may slip in between
+        if resume:
+            run.check_resume()
+        else:
+            run.check_fresh(force=getattr(args, "force", False))
     dist.barrier(f"{command}/checked")  # every process checked before the manifest changes
-    if not args.resume:
-        run.begin(dist.process_count(), write=dist.process_index() == 0)
+    if not resume:
+        run.begin(dist.process_count(), write=primary, record=resumable)
     dist.barrier(f"{command}/begun")
     return run
 
@@ -208,9 +244,14 @@ def cmd_cellmap(args) -> int:
             from .._config import ConfigError
 
             raise ConfigError(f"--format netcdf: needs xarray and h5netcdf: {missing}")
-    n_cells = int(np.prod([len(a.values) for a in axes]))
-    out = out or _results_dir(cfg, args.out)
-    run = _open_run(args, "cellmap", cfg, out, {"first": bool(args.first)})
+    shape = [len(a.values) for a in axes]
+    n_cells = int(np.prod(shape))
+    if not args.resume:
+        from .._studies._cellmap import check_memory
+
+        check_memory(cfg.model(), cfg.options, n_cells, cfg.walker.n_q)  # before the folder
+    run = _open_run(args, "cellmap", cfg, out, {"first": bool(args.first)}, shape=shape)
+    out = run.folder
     me, procs = dist.process_index(), dist.process_count()
     if run.manifest.get("status") == "complete":
         summary = read_result_files(out)[2]
@@ -293,6 +334,9 @@ def cmd_plot(args) -> int:
         out = os.path.join(folder or ".", f"{kind}{ext}")
 
     # before any work: a default folder is made, a given one must exist
+    from .._runs._folder import check_replace
+
+    check_replace(out, kind="", suffixes=(".png", ".gif", ".mp4"), force=args.force)
     _io.check_writable(out, create_folder=not args.out)
     try:
         if kind == "energy":
@@ -452,15 +496,24 @@ def cmd_robustness(args) -> int:
     return 0
 
 
-def _results_dir(cfg, out) -> str:
-    """The results folder (default results/CONFIG_NAME), created and writable."""
+def _read_json(path: str):
+    """The JSON document in `path`; a ConfigError naming the file when it is
+    missing or not JSON."""
+    from .._config import ConfigError
+
+    try:
+        with open(path) as f:
+            return json.load(f)
+    except (OSError, ValueError, UnicodeDecodeError) as e:
+        raise ConfigError(f"{path}: unreadable ({_io.short(str(e), 120)})") from None
+
+
+def _default_dir(cfg, out) -> str:
+    """The results folder: `out`, or by default results/CONFIG_NAME."""
     import os
 
-    out = out or os.path.join(
+    return out or os.path.join(
         "results", os.path.splitext(os.path.basename(cfg.path))[0] or "results")
-
-    _io.make_folder(out, f"output folder {out!r} cannot be created or written")
-    return out
 
 
 def cmd_continue(args) -> int:
@@ -468,16 +521,18 @@ def cmd_continue(args) -> int:
 
     from .._studies._continuation import (
         arclength_continuation,
-        check_arclength,
         parameter_target,
         study_continuation,
     )
 
     cfg = _load(args.config, args.set)
     target = parameter_target(cfg, args.param, args.to)  # bad input before any work
-    if args.method == "arclength":
-        check_arclength(args.step, args.max_points)
-    out = _results_dir(cfg, args.out)
+    key = f"continue_{args.method}_{target.key}"
+    options = {"param": args.param, "to": args.to, "method": args.method}
+    options.update({"step": args.step, "max_points": args.max_points}
+                   if args.method == "arclength" else {"sensitivity": args.sensitivity})
+    run = _open_run(args, "continue", cfg, None, options, key=key, resumable=False)
+    out = run.folder
     log(f"{cfg.walker.name}: walking to the gait, then continuing {target.name} from "
         f"{target.start:g} to {target.to:g} ({args.method}) ...")
     if args.method == "study":
@@ -486,11 +541,12 @@ def cmd_continue(args) -> int:
     else:
         r = arclength_continuation(cfg, args.param, args.to, ds=args.step,
                                    max_points=args.max_points, progress=log)
-    stem = os.path.join(out, f"continue_{args.method}_{target.key}")
+    stem = os.path.join(out, key)
     from .. import plots
 
-    r.save(stem)
+    files = r.save(stem)
     plots.branch(r, stem + ".png")
+    run.complete([*files, stem + ".png"])
     log(f"wrote {stem}.csv, {stem}.json and {stem}.png")
     if args.json:
         print(_io.json_text(r))
@@ -506,7 +562,9 @@ def cmd_optimize(args) -> int:
 
     cfg = _load(args.config, args.set)
     prob = design_problem(cfg)  # bad input before any work
-    out = _results_dir(cfg, args.out)
+    folder = _open_run(args, "optimize", cfg, None, {"method": args.method},
+                       key=f"optimize_{args.method.replace('-', '_')}", resumable=False)
+    out, files = folder.folder, []
     methods = ("nelder-mead", "gradient") if args.method == "both" else (args.method,)
     results = {}
     for method in methods:
@@ -516,9 +574,10 @@ def cmd_optimize(args) -> int:
         run = nelder_mead if method == "nelder-mead" else gradient_design
         results[method] = r = run(cfg, prob, progress=log)
         stem = os.path.join(out, f"optimize_{method.replace('-', '_')}")
-        r.save(stem)
+        files += r.save(stem)
         log(f"wrote {stem}.csv and {stem}.json")
         _io.check_interrupt()
+    folder.complete(files)
     if args.json:
         print(_io.json_text(results if len(results) > 1 else results[methods[0]]))
         return 0
@@ -547,13 +606,13 @@ def cmd_sweep(args) -> int:
 
     cfg, out = _run_config(args, "sweep")
     name, values, start, _ = sweep_points(cfg)  # bad input before any work
-    out = out or _results_dir(cfg, args.out)
-    run = _open_run(args, "sweep", cfg, out, {})
+    key = f"sweep_{name.rpartition('.')[2]}"
+    run = _open_run(args, "sweep", cfg, out, {}, key=key)
+    out = run.folder
     me, procs = dist.process_index(), dist.process_count()
-    stem = os.path.join(out, f"sweep_{name.rpartition('.')[2]}")
+    stem = os.path.join(out, key)
     if run.manifest.get("status") == "complete":
-        with open(stem + ".json") as f:
-            r = json.load(f)
+        r = _read_json(stem + ".json")
         log(f"{out}: the run is complete; nothing to resume")
     else:
         origin = {"nearest": "the gait of the nearest value solved", "previous":

@@ -172,6 +172,9 @@ def main(argv=None) -> int:
         traceback.print_exc()  # then leave at once, below
         status = 1
     finally:
+        from .._runs._folder import release_all
+
+        release_all()  # the results folders' locks
         if previous is not None:
             signal.signal(signal.SIGINT, previous)
         if dist.active():

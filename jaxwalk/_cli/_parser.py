@@ -57,15 +57,22 @@ def build_parser() -> argparse.ArgumentParser:
         sp.add_argument("--process-id", type=int, metavar="I",
                         help="multi-process run: this process, 0..N-1 (JAX_PROCESS_ID)")
 
+    def force(sp, what="results folder"):
+        sp.add_argument("--force", action="store_true",
+                        help=f"replace what the {what} holds even where it is another "
+                        "config's or command's results (never a device, FIFO or socket)")
+
     sp = sub.add_parser("simulate", help="one rollout from the config's initial state")
     common(sp)
     sp.add_argument("--out", help="also write the result (and trajectory) as .npz")
+    force(sp, "--out file")
     sp.set_defaults(func=cmd_simulate)
 
     sp = sub.add_parser("cellmap", help="roll out every cell of the config's [grid]")
     common(sp, what="config file, or a bundled config name (optional with --resume)",
            optional=True)
     sp.add_argument("--out", help="results folder (default results/CONFIG_NAME)")
+    force(sp)
     scale(sp)
     sp.add_argument("--first", action="store_true", help="stop at the first stable gait")
     sp.add_argument("--no-plot", action="store_true",
@@ -83,6 +90,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "simulate .npz, a cellmap folder or its results.npz")
     sp.add_argument("--out", help="image file (default: beside the result, or "
                     "results/CONFIG_NAME/KIND.png)")
+    force(sp, "--out file")
     sp.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                     help="override a config value (repeatable)")
     sp.add_argument("--by", choices=("outcome", "gait"), default=None,
@@ -137,6 +145,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="study: the parameter's R (default: the study's value, else "
                     "10 / |start value|)")
     sp.add_argument("--out", help="results folder (default results/CONFIG_NAME)")
+    force(sp)
     sp.set_defaults(func=cmd_continue)
 
     sp = sub.add_parser("optimize", help="gait design: minimise the config's [optimize] "
@@ -147,6 +156,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "gradient method through the differentiable fixed point, or both "
                     "(default)")
     sp.add_argument("--out", help="results folder (default results/CONFIG_NAME)")
+    force(sp)
     sp.set_defaults(func=cmd_optimize)
 
     sp = sub.add_parser("sweep", help="the gait, mCOT and Froude number at each value of "
@@ -154,6 +164,7 @@ def build_parser() -> argparse.ArgumentParser:
     common(sp, what="config file, or a bundled config name (optional with --resume)",
            optional=True)
     sp.add_argument("--out", help="results folder (default results/CONFIG_NAME)")
+    force(sp)
     scale(sp)
     sp.set_defaults(func=cmd_sweep)
 

@@ -26,7 +26,6 @@ the exact float64 values, and the JSON side is readable by anything.
 from __future__ import annotations
 
 import dataclasses
-import itertools
 import os
 import sys
 import threading
@@ -49,7 +48,7 @@ from .._config import (
 )
 from .._runs import _distributed
 from .._sim._batch import BlockRunner, round_block, take_cells
-from .._sim._rollout import finalize, running
+from .._sim._rollout import finalize, init_state, running
 from .._sim._strategies import (
     OUTCOME_NAMES,
     PERIODIC,
@@ -75,7 +74,8 @@ SUMMARY_OUTCOMES = ("periodic", "fell", "timeout", "diverged")
 
 def grid_states(cfg: Config, axes: list[Axis]) -> tuple[np.ndarray, np.ndarray]:
     """(points (n, n_axes), initial states (n, 2 n_q)) of the grid, C order."""
-    pts = np.array(list(itertools.product(*[a.values for a in axes])), dtype=float)
+    pts = np.stack(np.meshgrid(*[a.values for a in axes], indexing="ij"),
+                   axis=-1).reshape(-1, len(axes)).astype(float)
     names = [a.name for a in axes]
     base = {k: v for k, v in cfg.initial.items() if k not in ("q", "qd")}
 
@@ -86,6 +86,37 @@ def grid_states(cfg: Config, axes: list[Axis]) -> tuple[np.ndarray, np.ndarray]:
 
     ys = np.asarray(jax.jit(jax.vmap(one))(jnp.asarray(pts)))
     return pts, ys
+
+
+def _free_memory() -> int | None:
+    """Bytes of memory free for a new allocation (Linux: MemAvailable), or None
+    where the system does not say."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def check_memory(model, opts: RolloutOptions, n_cells: int, n_q: int) -> int:
+    """The bytes a map of `n_cells` cells holds (its cells' rollout states, four
+    times over: the states, the block in flight, the checkpoint being written and
+    the finished result); a ConfigError before any work when that is more than
+    the memory free. Returns the estimate."""
+    one = jax.eval_shape(lambda y: init_state(model, y, opts),
+                         jax.ShapeDtypeStruct((2 * n_q,), jnp.float64))
+    per_cell = sum(int(np.prod(a.shape)) * a.dtype.itemsize for a in jax.tree.leaves(one))
+    need = 4 * per_cell * int(n_cells)
+    free = _free_memory()
+    if free is not None and need > free:
+        raise ConfigError(
+            f"[grid]: {n_cells} cells need about {need / 2**30:.1f} GiB ({per_cell / 1024:.0f}"
+            f" KiB a cell), more than the {free / 2**30:.1f} GiB free on this machine; use "
+            "a coarser grid, fewer events.max_steps, or a machine with more memory")
+    return need
 
 
 @jax.jit
@@ -824,6 +855,8 @@ def cellmap(cfg: Config, *, first=False, progress=None, run=None, resume=False,
     """
     axes = parse_grid(cfg)
     opts_cm = cfg.extra.get("cellmap") or {k: p.default for k, p in CELLMAP_KEYS.items()}
+    check_memory(cfg.model(), cfg.options, int(np.prod([len(a.values) for a in axes])),
+                 cfg.walker.n_q)
     pts, ys = grid_states(cfg, axes)
     if progress is None:  # from Python: the logger "jaxwalk", at INFO
         progress = _progress(len(ys), _io.LOG.info, float(cfg.options.t_max))

@@ -44,6 +44,7 @@ from .. import _io
 from .._config import ConfigError, check_values, resolve_param
 from .._sim._rollout import simulate
 from .._sim._strategies import DSLF, OUTCOME_NAMES, PERIODIC
+from ._checks import check_arclength
 from ._record import Record
 from ._stepmap import (
     first_fixed_point,
@@ -305,16 +306,6 @@ def _event(t, t_new, w_new, m, m_prev):
     if unstable_count(m) != unstable_count(m_prev):
         return _crossing(m)
     return None
-
-
-def check_arclength(ds: float, max_points: int, ds_min: float = 1e-3,
-                    ds_max: float = 0.3) -> None:
-    """A ConfigError (the command line's option names) unless `ds_min <= ds <=
-    ds_max` and `max_points >= 1`."""
-    if not (0 < ds_min <= ds <= ds_max):
-        raise ConfigError(f"--step {ds}: must be in [{ds_min}, {ds_max}]")
-    if max_points < 1:
-        raise ConfigError(f"--max-points {max_points}: must be >= 1")
 
 
 def arclength_continuation(cfg, name: str, to: float, *, ds: float = 0.1,
