@@ -23,12 +23,13 @@ import dataclasses
 import importlib.resources
 import math
 import os
+import stat
 import tomllib
 from typing import Any
 
 import numpy as np
 
-from ._io import short
+from ._io import free_memory, short
 from ._sim._options import PERIODICITY_PER, RolloutOptions
 from .walkers import WALKERS
 from .walkers._base import (
@@ -229,10 +230,15 @@ class Config:
         `key` or `section.key` (`"slope_deg"`, `"contact.k_c"`) to a number. Every
         check of the loader applies (ranges, cross checks); a
         [`ConfigError`][jaxwalk.ConfigError] says what is wrong."""
+        if not isinstance(values, dict):
+            raise TypeError(f"with_values: {short(values)}: must be a dict of parameter "
+                            "name -> value")
         full = {}
         for name, v in values.items():
             sec, key, spec = resolve_param(self, name, "with_values:", continuous=False)
-            full[f"{sec}.{key}"] = spec.kind(v)
+            if hasattr(v, "item") and np.ndim(v) == 0:
+                v = v.item()  # a numpy or JAX scalar
+            full[f"{sec}.{key}"] = _coerce(f"with_values: {sec}.{key}", v, spec)
         doc = apply_overrides(copy.deepcopy(self.raw),
                               [f"{k}={v!r}" for k, v in full.items()])
         return config_from_dict(doc, path=self.path)
@@ -332,12 +338,19 @@ def parse_override(item: str) -> tuple[list[str], Any]:
         value = tomllib.loads(f"v = {text.strip()}")["v"]
     except tomllib.TOMLDecodeError:
         value = text.strip()
+    except RecursionError:
+        raise ConfigError(f"--set {short(item)!r}: nested too deeply") from None
     except ValueError as e:  # valid TOML that Python will not read (a 5000-digit integer)
         raise ConfigError(f"--set {short(item)!r}: {short(str(e), 120)}") from None
     return keys, value
 
 
 def apply_overrides(doc: dict, overrides) -> dict:
+    """`doc` with `overrides` (`section.key=value` strings) laid over it (a copy);
+    a TypeError when `overrides` is not a list of strings."""
+    if isinstance(overrides, str) or not all(isinstance(o, str) for o in overrides or ()):
+        raise TypeError(f"overrides = {short(overrides)}: must be a list of "
+                        "'section.key=value' strings")
     doc = {k: (dict(v) if isinstance(v, dict) else v) for k, v in doc.items()}
     for item in overrides or ():
         keys, value = parse_override(item)
@@ -359,6 +372,12 @@ def resolve_path(path: str) -> str:
     """A config path, or the name of a bundled config (`compass`, `flatfoot`, ...)."""
     if os.path.exists(path):
         return path
+    if os.path.islink(path):  # a link that leads nowhere, or in a loop
+        try:
+            os.stat(path)
+        except OSError as e:
+            raise ConfigError(f"config {short(path)!r}: a symbolic link that cannot be "
+                              f"followed ({e.strerror})") from None
     name = path if path.endswith(".toml") else path + ".toml"
     try:
         bundled = importlib.resources.files("jaxwalk.configs") / os.path.basename(name)
@@ -371,7 +390,8 @@ def resolve_path(path: str) -> str:
                             "configs", os.path.basename(name))
         if os.path.isfile(tree):
             return tree
-    raise ConfigError(f"config {path!r}: no such file (nor a bundled config of that name); "
+    raise ConfigError(f"config {short(path)!r}: no such file (nor a bundled config of "
+                      "that name); "
                       f"bundled: {', '.join(bundled_configs())}")
 
 
@@ -386,6 +406,9 @@ def bundled_configs() -> list[str]:
     return sorted(f.removesuffix(".toml") for f in files if f.endswith(".toml"))
 
 
+MAX_CONFIG_BYTES = 4 << 20  # a config is a page of settings; this is far past any
+
+
 def read_toml(path: str, _seen=()) -> dict:
     """A config document. A top-level `base = "OTHER.toml"` (a path relative to
     this file, or a bundled config's name) reads OTHER first and lays this file's
@@ -393,17 +416,31 @@ def read_toml(path: str, _seen=()) -> dict:
     and gives only what it changes."""
     path = resolve_path(path)
     try:
+        st = os.stat(path)
+    except OSError as e:
+        raise ConfigError(f"config {path!r}: cannot be read ({e.strerror})") from None
+    if not stat.S_ISREG(st.st_mode):
+        raise ConfigError(f"config {path!r}: " + ("a folder" if stat.S_ISDIR(st.st_mode)
+                          else "not a regular file (a device, FIFO or socket)")
+                          + "; a config is a TOML text file")
+    if st.st_size > MAX_CONFIG_BYTES:
+        raise ConfigError(f"config {path!r}: {st.st_size} bytes, more than a config's "
+                          f"{MAX_CONFIG_BYTES} (a TOML text file of settings)")
+    try:
         with open(path, "rb") as f:
             doc = tomllib.load(f)
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"config {path!r}: not valid TOML ({e})") from None
-    except ValueError as e:  # valid TOML that Python will not read (a 5000-digit integer)
-        raise ConfigError(f"config {path!r}: {short(str(e), 120)}") from None
     except UnicodeDecodeError as e:
         raise ConfigError(f"config {path!r}: not UTF-8 text (byte {e.start}); a config is "
                           "a TOML text file") from None
     except OSError as e:
         raise ConfigError(f"config {path!r}: cannot be read ({e.strerror})") from None
+    except ValueError as e:  # valid TOML that Python will not read (a 5000-digit integer)
+        raise ConfigError(f"config {path!r}: {short(str(e), 120)}") from None
+    except RecursionError:
+        raise ConfigError(f"config {path!r}: nested too deeply (a config is a few "
+                          "tables of settings)") from None
     if "base" not in doc:
         return doc
     base = doc.pop("base")
@@ -426,7 +463,12 @@ def load_config(path: str, overrides=(), *, extra_sections: dict | None = None) 
     """Read, override (`section.key=value` strings) and validate a config.
 
     `extra_sections` maps the names of further sections a command reads to their
-    key specs (or to None to accept them unchecked)."""
+    key specs (or to None to accept them unchecked). A TypeError when `path` is
+    not a path or `overrides` not a list of strings."""
+    if not isinstance(path, str | os.PathLike):
+        raise TypeError(f"load_config: path = {short(path)}: must be a path (str) or a "
+                        "bundled config's name")
+    path = os.fspath(path)
     doc = apply_overrides(read_toml(path), overrides)
     return config_from_dict(doc, path=path, extra_sections=extra_sections)
 
@@ -524,7 +566,8 @@ def config_from_dict(doc: dict, *, path="<dict>", extra_sections=None) -> Config
     known = {"walker", *MODEL_SECTIONS, "strategies", *OPTION_KEYS, *extra_sections}
     for sec in doc:
         if sec not in known:
-            raise ConfigError(f"[{short(sec)}]: unknown section; allowed: {', '.join(sorted(known))}")
+            raise ConfigError(f"[{short(sec)}]: unknown section; allowed: "
+                              f"{', '.join(sorted(known))}")
     walker = _walker_of(doc)
     params = {}
     params.update(_section(doc, "params", walker.params))
@@ -570,7 +613,8 @@ def make_config(walker: str, params: dict | None = None, *, grid: dict | None = 
     ```
     """
     if walker not in WALKERS:
-        raise ConfigError(f"walker {short(walker)!r}: unknown; allowed: {', '.join(sorted(WALKERS))}")
+        raise ConfigError(f"walker {short(walker)!r}: unknown; allowed: "
+                          f"{', '.join(sorted(WALKERS))}")
     w = WALKERS[walker]
     doc: dict = {"walker": {"type": walker}}
     for key, value in (params or {}).items():
@@ -701,6 +745,13 @@ def parse_grid(cfg: Config) -> list[Axis]:
         if count == 1 and lo != hi:
             raise ConfigError(f"{where}: count = 1 needs lo == hi (got {lo}, {hi})")
         n_cells *= count  # checked before an axis is made: no 10**13-value array
+        free = free_memory()
+        points = 8 * n_cells * (len(grid) + 2 * cfg.walker.n_q)  # the points and states
+        if free is not None and points > free:
+            raise ConfigError(
+                f"[grid]: {n_cells} cells (up to {where}): their points and initial states "
+                f"alone need {points / 2**30:.1f} GiB, more than the {free / 2**30:.1f} GiB "
+                "free on this machine; use a coarser grid")
         if n_cells > max_cells:
             raise ConfigError(
                 f"[grid]: {n_cells if n_cells < 10**15 else f'{n_cells:.3g}'} cells "

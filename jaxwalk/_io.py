@@ -27,6 +27,19 @@ def check_interrupt() -> None:
         raise KeyboardInterrupt
 
 
+def free_memory() -> int | None:
+    """Bytes of memory free for a new allocation (Linux: MemAvailable), or None
+    where the system does not say."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
 def short(value, limit: int = 80) -> str:
     """`repr(value)` (a string: the string itself) cut to `limit` characters, for
     messages that echo what a user gave (a 100 000-character key stays one line)."""

@@ -31,7 +31,8 @@ def configure(*, cpu_devices: int | None = None, cache_dir: str | None = None,
     - compiled programs kept on disk in `cache_dir` (default: the
       `JAXWALK_CACHE_DIR` environment variable, else `~/.cache/jaxwalk`; an empty
       string turns the cache off), every one of them, so that a second run of the
-      same walker and options compiles nothing. An unwritable folder turns it off.
+      same walker and options compiles nothing. An unwritable folder turns it off,
+      with a warning on the logger `"jaxwalk"`.
       A program compiled for one CPU device is loaded from there for the others
       ([`share_programs_across_devices`][]);
     - the threads that run the CPU devices' programs: `cpu_threads` (default: the
@@ -41,9 +42,15 @@ def configure(*, cpu_devices: int | None = None, cache_dir: str | None = None,
     A value of those environment variables that is not a whole number >= 1
     raises a ValueError that names it, before anything is set.
     """
+    for name, v in (("cpu_devices", cpu_devices), ("cpu_threads", cpu_threads)):
+        if v is not None and not (isinstance(v, int) and 1 <= v <= max_cpu_count()):
+            raise ValueError(f"{name}={v!r}: must be a whole number in 1..{max_cpu_count()} "
+                             f"(at most {MAX_PER_CORE} per core of this machine's "
+                             f"{os.cpu_count()})")
     n = cpu_devices or _count_from_env("JAXWALK_CPU_DEVICES", "CPU devices") or (
         os.cpu_count() or 1)
     threads = cpu_threads or _count_from_env("JAXWALK_CPU_THREADS", "CPU threads")
+    check_xla_flags()
     import jax
 
     jax.config.update("jax_enable_x64", True)
@@ -53,11 +60,21 @@ def configure(*, cpu_devices: int | None = None, cache_dir: str | None = None,
     if cache_dir:
         try:
             os.makedirs(cache_dir, exist_ok=True)
+            probe = os.path.join(cache_dir, f".jaxwalk-probe.{os.getpid()}")
+            with open(probe, "w"):
+                pass
+            os.remove(probe)
+        except OSError as e:  # compile every time, and say so
+            import logging
+
+            logging.getLogger("jaxwalk").warning(
+                f"jaxwalk: the compile cache {cache_dir!r} cannot be used ({e.strerror}); "
+                "every program is compiled anew (set JAXWALK_CACHE_DIR to a writable "
+                "folder, or to an empty string to turn the cache off)")
+        else:
             jax.config.update("jax_compilation_cache_dir", cache_dir)
             jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
             share_programs_across_devices()
-        except OSError:  # an unwritable home: compile every time
-            pass
     try:
         jax.config.update("jax_num_cpu_devices", int(n))
     except RuntimeError:  # backends already initialised (embedded use): keep them
@@ -83,10 +100,37 @@ def env_number(name: str, default, parse, valid, allowed: str):
     return x
 
 
+MAX_PER_CORE = 4
+"""Most CPU devices or threads per core: each device holds its own copy of every
+program and buffer and each thread its stack, so a count far past the cores
+only costs memory (99 999 999 of them fill any machine's)."""
+
+
+def max_cpu_count() -> int:
+    """The most CPU devices or threads `configure` accepts: MAX_PER_CORE per core."""
+    return MAX_PER_CORE * (os.cpu_count() or 1)
+
+
 def _count_from_env(name: str, what: str) -> int:
-    """The whole number >= 1 in environment variable `name`, 0 where it is unset
-    or empty ([`env_number`][])."""
-    return env_number(name, 0, int, lambda n: n >= 1, f"a whole number >= 1 (the {what})")
+    """The whole number in 1..[`max_cpu_count`][] in environment variable `name`,
+    0 where it is unset or empty ([`env_number`][])."""
+    top = max_cpu_count()
+    return env_number(name, 0, int, lambda n: 1 <= n <= top,
+                      f"a whole number in 1..{top} (the {what}: at most {MAX_PER_CORE} per "
+                      f"core of this machine's {os.cpu_count()})")
+
+
+def check_xla_flags() -> None:
+    """A ValueError naming the flag when the `XLA_FLAGS` environment variable
+    names one this jaxlib does not know: XLA would end the process with a fatal
+    log of its own when its backend starts."""
+    for token in os.environ.get("XLA_FLAGS", "").split():
+        name = token.lstrip("-").split("=", 1)[0]
+        if not token.startswith("--") or not name:
+            raise ValueError(f"XLA_FLAGS: {token!r}: not a flag (--name or --name=value)")
+        if not _jaxlib_knows(name):
+            raise ValueError(f"XLA_FLAGS: {token.split('=', 1)[0]!r}: not a flag this "
+                             "jaxlib knows; remove it from XLA_FLAGS")
 
 
 def use_cpu_threads(n: int) -> bool:
@@ -129,14 +173,20 @@ def use_cpu_compiler_options(options: dict | None = None) -> list[str]:
 
 
 def _jaxlib_knows(flag: str) -> bool:
-    """Whether the name of XLA flag `flag` is in jaxlib's compiled libraries (the
-    flag table is there; a read of the page-cached files takes milliseconds)."""
+    """Whether the name of XLA flag `flag` is in jaxlib's compiled libraries, or a
+    JAX plugin's (the flag table is there, each name a NUL-ended string; a read of
+    the page-cached files takes milliseconds)."""
     import mmap
+    import site
 
     import jaxlib
 
-    name = flag.encode()
-    for path in glob.glob(os.path.join(os.path.dirname(jaxlib.__file__), "*.so")):
+    name = flag.encode() + b"\0"
+    roots = [os.path.dirname(jaxlib.__file__)]
+    for sp in [*site.getsitepackages(), os.path.dirname(os.path.dirname(jaxlib.__file__))]:
+        roots += glob.glob(os.path.join(sp, "jax_plugins", "*"))
+        roots += glob.glob(os.path.join(sp, "jax_cuda*_plugin"))
+    for path in {p for r in roots for p in glob.glob(os.path.join(r, "*.so"))}:
         try:
             if os.path.getsize(path) < (1 << 20):
                 continue

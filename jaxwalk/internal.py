@@ -87,6 +87,12 @@ _WHERE = {
     "walk_to_gait": "_studies._stepmap",
     "length_exponent": "_studies._sweep",
     "sweep_points": "_studies._sweep",
+    "check_memory": "_studies._cellmap",
+    # results folders and files
+    "RunFolder": "_runs._folder",
+    "config_hash": "_runs._folder",
+    "write_npz": "_io",
+    "check_xla_flags": "_setup",
     # the command line's text
     "print_branch": "_cli._text",
 }

@@ -198,7 +198,7 @@ def test_bad_device_settings_are_one_line(monkeypatch, capsys, name, value):
     assert main(["simulate", CONFIG, "--set", "integrate.t_max=0.01"]) == 2
     out, err = capsys.readouterr()
     assert out == "" and err.count("\n") == 1
-    assert f"{name}={value!r}" in err and "whole number >= 1" in err
+    assert f"{name}={value!r}" in err and f"whole number in 1..{4 * os.cpu_count()}" in err
 
 
 @pytest.mark.parametrize("name, value", [("JAXWALK_JOIN_TIMEOUT", "soon"),

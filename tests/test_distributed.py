@@ -129,10 +129,24 @@ def test_sigkill_resume_is_bit_identical(reference, env, tmp_path, capsys):
     assert main(["cellmap", CONFIG, *GRID, "--out", out]) == 2
     err = capsys.readouterr().err
     assert "--resume" in err and err.count("\n") == 1
+    # the newest checkpoint cut short (a disk that failed mid-write): the resume
+    # says so and carries on from the one before
+    chunks = {}
+    for name in os.listdir(os.path.join(out, "checkpoint")):
+        with np.load(os.path.join(out, "checkpoint", name)) as f:
+            chunks[json.loads(str(f["meta_json"]))["chunk"]] = name
+    assert len(chunks) == 2  # the chunk before the last is kept while the last is written
+    newest = os.path.join(out, "checkpoint", chunks[max(chunks)])
+    with open(newest, "r+b") as f:
+        f.truncate(os.path.getsize(newest) // 2)
     # resume from the folder alone (the config comes from the run's record), in
     # this process: two devices carry on what one began
     assert main(["cellmap", "--resume", out, "--no-plot"]) == 0
-    assert "resuming after chunk" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert f"{chunks[max(chunks)]}: an unreadable checkpoint" in err
+    # it resumed (a run that restarted from the grid would give the same bits)
+    assert f"resuming after chunk {min(chunks)} (t = " in err and min(chunks) >= 1
+    assert "took over the lock" in err  # the killed run's
     _same(_arrays(out), _arrays(reference))
     assert json.load(open(os.path.join(out, "run.json")))["runs"]["cellmap"]["status"] == "complete"
     assert not [f for f in os.listdir(out) if f.endswith(".part")]

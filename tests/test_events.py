@@ -128,12 +128,12 @@ def test_newton_converges_quadratically_on_the_flatfoot_step_map():
     cfg = load_config("configs/flatfoot.toml")
     gait = walk_to_gait(cfg, "test")
     opts = config_step_options(cfg, gait.step_period)
-    r = refine(gait.model, opts, gait.left_footfall[None, 1:], iterations=3, tol=1e-13)
+    r = refine(gait.model, opts, gait.left_footfall[None, 1:], iterations=2, tol=1e-13)
     res = r["residual"][0]
     assert 1e-6 < res[0] < 1e-3
     assert res[1] < res[0] ** 2
     # then on the map's noise: its values jump by up to 5e-10 between neighbouring
     # starts (1e-10 typical) at the [refine] tolerance 1e-10 and at 1e-11 alike
-    # (measured along two axes, 41 starts each): measured 6.7e-10 and 6.4e-10
-    # after two and three updates from this start, 3.9e-11 from the command's
-    assert res[2:].min() < 1e-9
+    # (measured along two axes, 41 starts each): measured 6.7e-10 after two
+    # updates from this start (6.4e-10 after a third), 3.9e-11 from the command's
+    assert res[2] < 1e-9

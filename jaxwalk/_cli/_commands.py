@@ -146,6 +146,13 @@ def precheck(args) -> None:
         from .._config import parse_grid
 
         parse_grid(cfg)
+    if args.command in ("cellmap", "sweep", "continue", "optimize") and not getattr(
+            args, "resume", None):
+        from .._runs._folder import RunFolder
+
+        # the folder's owner, before JAX (checked again under its lock)
+        RunFolder(_default_dir(cfg, args.out), args.command, cfg.raw, {}).check_fresh(
+            force=args.force)
     if args.func is cmd_simulate and args.out:
         from .._runs._folder import check_replace
 
@@ -336,7 +343,13 @@ def cmd_plot(args) -> int:
     # before any work: a default folder is made, a given one must exist
     from .._runs._folder import check_replace
 
-    check_replace(out, kind="", suffixes=(".png", ".gif", ".mp4"), force=args.force)
+    formats = (".gif", ".mp4") if kind == "animate" else (".png", ".pdf", ".svg")
+    _io.check_output_path(out)
+    if not os.path.isdir(out) and not out.lower().endswith(formats):
+        raise ConfigError(f"--out {out}: the {kind} plot is written as "
+                          f"{', '.join(formats)}; give a file name ending in one of them")
+    check_replace(out, kind="", suffixes=(".png", ".pdf", ".svg", ".gif", ".mp4"),
+                  force=args.force)
     _io.check_writable(out, create_folder=not args.out)
     try:
         if kind == "energy":

@@ -35,6 +35,7 @@ file is written to a temporary name and renamed.
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import glob
 import hashlib
@@ -65,6 +66,11 @@ OUTPUTS = {
     "continue": ("{key}.csv", "{key}.json", "{key}.png"),
     "optimize": ("{key}.csv", "{key}.json"),
 }
+
+
+def _keeps_checkpoints(command) -> bool:
+    """Whether `command`'s runs keep checkpoints (in the folder's checkpoint/)."""
+    return "checkpoint" in OUTPUTS.get(command, ())
 
 
 def config_hash(doc: dict) -> str:
@@ -164,8 +170,6 @@ def release_all() -> None:
     for run in list(_HELD):
         run.release()
 
-
-import atexit  # noqa: E402
 
 atexit.register(release_all)
 
@@ -306,8 +310,32 @@ class RunFolder:
             raise ConfigError(f"--resume {where}: made by other versions ("
                               + config_difference(entry.get("versions") or {}, now)
                               + "); its results would not match; start a fresh run")
+        self.check_checkpoints()
         self.manifest = entry
         return entry
+
+    def check_checkpoints(self) -> None:
+        """A ConfigError naming the first checkpoint in the folder that another run
+        wrote (another config, grid or result); unreadable ones are left to
+        [`load_parts`][] (which passes over them)."""
+        for path in sorted(glob.glob(os.path.join(glob.escape(self.ckpt), "part-*.npz"))):
+            try:
+                with np.load(path, allow_pickle=False) as f:
+                    meta = json.loads(str(f["meta_json"]))
+            except Exception:  # noqa: BLE001 - unreadable: load_parts says so
+                continue
+            why = self._foreign(path, meta if isinstance(meta, dict) else {})
+            if why:
+                raise ConfigError(why)
+        for path in sorted(glob.glob(os.path.join(glob.escape(self.ckpt), "record-*.json"))):
+            try:
+                with open(path) as f:
+                    rec = json.load(f)
+            except (OSError, ValueError, UnicodeDecodeError):
+                continue
+            why = self._foreign(path, rec if isinstance(rec, dict) else {})
+            if why:
+                raise ConfigError(why)
 
     def _claimed(self) -> list[str]:
         """The files of this command's kind in the folder."""
@@ -350,6 +378,14 @@ class RunFolder:
             raise ConfigError(f"{self.folder} holds an unfinished `jaxwalk "
                               f"{entry.get('command')}` run; continue it with --resume "
                               f"{self.folder}, or give --force to start over")
+        if _keeps_checkpoints(self.command) and not force:
+            for key, other in entries.items():
+                if (key != self.key and other.get("status") != "complete"
+                        and _keeps_checkpoints(other.get("command"))):
+                    raise ConfigError(
+                        f"{self.folder} holds an unfinished `jaxwalk {other.get('command')}` "
+                        "run, whose checkpoints this run would replace; continue it with "
+                        f"--resume {self.folder} first, give another --out, or --force")
 
     def clean(self) -> None:
         """Remove the temporary files of writes that a killed run left behind."""
@@ -379,7 +415,7 @@ class RunFolder:
             else:
                 with contextlib.suppress(OSError):
                     os.remove(path)
-        if OUTPUTS.get(self.command, ())[-1:] == ("checkpoint",):
+        if _keeps_checkpoints(self.command):
             shutil.rmtree(self.ckpt, ignore_errors=True)
         self.clean()
         if record:
@@ -401,7 +437,7 @@ class RunFolder:
                      files=sorted(os.path.relpath(f, self.folder) for f in files))
         self.manifest = entry
         self._update(entry)
-        if OUTPUTS.get(self.command, ())[-1:] == ("checkpoint",):
+        if _keeps_checkpoints(self.command):
             shutil.rmtree(self.ckpt, ignore_errors=True)
         self.clean()
 
@@ -531,10 +567,10 @@ def check_replace(path: str, *, kind: str, doc: dict | None = None,
                   suffixes: tuple[str, ...] = (), force: bool = False) -> None:
     """Before a command writes the file `path`: a ConfigError (or OSError) in one
     line when it would replace what is not its own, unless `force`: a file that a
-    results folder's manifest lists, a jaxwalk file of another kind (`kind`, the
-    `meta_json` kind of an .npz) or of another config than `doc`, or a file whose
-    name does not end in one of `suffixes` (a picture's). Paths that are not
-    regular files or folders are refused in every case."""
+    results folder's manifest lists, a jaxwalk .npz of another kind (`kind`, the
+    `meta_json` kind) or of another config than `doc`, or any other file whose
+    name does not end in one of `suffixes` (a picture's, which is drawn again).
+    Paths that are not regular files or folders are refused in every case."""
     _io.check_output_path(path)
     if force or not os.path.isfile(path):
         return
@@ -543,9 +579,8 @@ def check_replace(path: str, *, kind: str, doc: dict | None = None,
     if owner is not None:
         raise ConfigError(f"--out {path}: a file of the `jaxwalk {owner.get('command')}` "
                           f"results in {os.path.dirname(path) or '.'}; {again}")
-    if suffixes and not path.endswith(suffixes):
-        raise ConfigError(f"--out {path}: exists and is not a picture "
-                          f"({'/'.join(suffixes)}); {again}")
+    if suffixes and path.lower().endswith(suffixes):
+        return  # a picture: drawn again
     if path.endswith(".npz"):
         try:
             with np.load(path, allow_pickle=False) as f:
@@ -559,5 +594,5 @@ def check_replace(path: str, *, kind: str, doc: dict | None = None,
             raise ConfigError(f"--out {path}: holds the results of another config ("
                               + config_difference(meta.get("config") or {}, doc)
                               + f"); {again}")
-    elif not suffixes:
+    else:
         raise ConfigError(f"--out {path}: exists and is not a jaxwalk file; {again}")

@@ -27,7 +27,7 @@ import equinox as eqx
 import jax
 import numpy as np
 
-from ._rollout import RolloutResult, advance, init_state, rollout, running
+from ._rollout import RolloutResult, advance, check_states, init_state, rollout, running
 from ._strategies import DSLF, RolloutOptions
 
 LANES = 8
@@ -278,10 +278,9 @@ def batched_rollout(
     **Returns:** a [`RolloutResult`][jaxwalk.RolloutResult] with a leading
     `n_cells` axis (numpy arrays on the host).
     """
+    check_states(model, y0s, "batched_rollout: y0s", batched=True)
     y0s = np.asarray(y0s, dtype=float)
     n = int(y0s.shape[0])
-    if n == 0:
-        raise ValueError("batched_rollout: no cells (y0s is empty)")
     runner, blk = _whole_runner(model, y0s, opts, model_batched, phase0, block, devices)
     t0 = time.perf_counter()
     res = runner.map("whole", np.arange(n), y0s, blk=blk)

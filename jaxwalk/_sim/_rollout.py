@@ -554,6 +554,26 @@ def rollout(
 _simulate = eqx.filter_jit(rollout)
 
 
+def check_states(model: Model, y, what: str, *, batched: bool) -> None:
+    """A ValueError naming `what` unless `y` is a walker state (q, qd) of shape
+    `(2 n_q,)` (`batched`: `(n, 2 n_q)`, n >= 1) of real numbers; checked on the
+    host before tracing, where a wrong shape would fail deep inside a program."""
+    import numpy as np
+
+    if isinstance(y, jax.core.Tracer):
+        shape = tuple(y.shape)
+    else:
+        try:
+            shape = np.shape(np.asarray(y, dtype=float))
+        except (TypeError, ValueError):
+            raise ValueError(f"{what}: not an array of numbers") from None
+    width = 2 * model.structure.n_q
+    want = ("n", width) if batched else (width,)
+    if len(shape) != len(want) or shape[-1] != width or (batched and shape[0] < 1):
+        raise ValueError(f"{what}: shape {shape}; the {model.structure.n_q}-coordinate "
+                         f"walker's state (q, qd) has shape {want}")
+
+
 def simulate(
     model: Model,
     y0: Float[Array, " ny"],
@@ -565,6 +585,7 @@ def simulate(
     options; the model's parameters, `y0`, `phase0`, `t0` and the traced options
     are arguments (a new gait's time budget, or a section where the other foot
     lands, runs the same program)."""
+    check_states(model, y0, "simulate: y0", batched=False)
     return _simulate(model, jnp.asarray(y0, dtype=float), opts.traced(),
                      jnp.asarray(phase0, dtype=jnp.int32), jnp.asarray(t0, dtype=float))
 

@@ -30,6 +30,7 @@ import os
 import sys
 import threading
 import time
+import zipfile
 
 import equinox as eqx
 import jax
@@ -68,6 +69,10 @@ from ._stepmap import mirror_permutation
 RESULTS_NPZ = "results.npz"
 SUMMARY_JSON = "summary.json"
 
+# The arrays every reader of a results.npz relies on
+RESULT_ARRAYS = ("outcome", "reason", "gait_id", "n_steps", "step_speed", "gait_speed",
+                 "section_state")
+
 # Outcome names in the summary: `walking` at t_max counts as timed out.
 SUMMARY_OUTCOMES = ("periodic", "fell", "timeout", "diverged")
 
@@ -88,19 +93,6 @@ def grid_states(cfg: Config, axes: list[Axis]) -> tuple[np.ndarray, np.ndarray]:
     return pts, ys
 
 
-def _free_memory() -> int | None:
-    """Bytes of memory free for a new allocation (Linux: MemAvailable), or None
-    where the system does not say."""
-    try:
-        with open("/proc/meminfo") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except (OSError, ValueError, IndexError):
-        pass
-    return None
-
-
 def check_memory(model, opts: RolloutOptions, n_cells: int, n_q: int) -> int:
     """The bytes a map of `n_cells` cells holds (its cells' rollout states, four
     times over: the states, the block in flight, the checkpoint being written and
@@ -110,7 +102,7 @@ def check_memory(model, opts: RolloutOptions, n_cells: int, n_q: int) -> int:
                          jax.ShapeDtypeStruct((2 * n_q,), jnp.float64))
     per_cell = sum(int(np.prod(a.shape)) * a.dtype.itemsize for a in jax.tree.leaves(one))
     need = 4 * per_cell * int(n_cells)
-    free = _free_memory()
+    free = _io.free_memory()
     if free is not None and need > free:
         raise ConfigError(
             f"[grid]: {n_cells} cells need about {need / 2**30:.1f} GiB ({per_cell / 1024:.0f}"
@@ -797,19 +789,31 @@ def read_result_files(src: str, *, with_summary: bool = True):
         with np.load(npz, allow_pickle=False) as f:
             meta = json.loads(str(f["meta_json"])) if "meta_json" in f.files else {}
             arrays = {k: f[k] for k in f.files if k != "meta_json"}
-    except (OSError, ValueError, KeyError) as e:
-        raise ConfigError(f"{src}: not a jaxwalk results file ({e})") from None
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as e:
+        raise ConfigError(f"{npz}: unreadable, not a whole jaxwalk results file "
+                          f"({_io.short(str(e) or type(e).__name__, 120)})") from None
     if meta.get("kind") != "jaxwalk.cellmap":
         raise ConfigError(f"{src}: a {meta.get('kind') or 'non-jaxwalk'} file, not a cell "
                           "map result")
+    missing = [k for k in ("walker", "axes") if k not in meta] + [
+        k for k in RESULT_ARRAYS if k not in arrays]
+    if missing:
+        raise ConfigError(f"{npz}: not a whole cell map result (no {', '.join(missing)} in "
+                          "it); rerun the map")
     summary = None
     if with_summary:
         summ = os.path.join(os.path.dirname(npz), SUMMARY_JSON)
         if not os.path.isfile(summ):
             raise ConfigError(f"{src}: not a cell map result (no {SUMMARY_JSON} beside "
                               f"its {RESULTS_NPZ})")
-        with open(summ) as f:
-            summary = json.load(f)
+        try:
+            with open(summ) as f:
+                summary = json.load(f)
+            if not isinstance(summary, dict) or "gaits" not in summary:
+                raise ValueError("no gaits in it")
+        except (OSError, ValueError, UnicodeDecodeError) as e:
+            raise ConfigError(f"{summ}: unreadable, not a whole cell map summary "
+                              f"({_io.short(str(e), 120)})") from None
     return meta, arrays, summary
 
 

@@ -331,6 +331,10 @@ def refine(model, opts: RolloutOptions, u0, *, iterations: int = 8,
         raise ValueError(f"iterations = {iterations!r}: must be an integer >= 1")
     if not (math.isfinite(tol) and tol > 0):
         raise ValueError(f"tol = {tol!r}: must be a positive number")
+    width = 2 * model.structure.n_q - 1
+    if np.ndim(u0) != 2 or np.shape(u0)[1] != width or np.shape(u0)[0] < 1:
+        raise ValueError(f"u0: shape {np.shape(u0)}; wants (k, {width}): k >= 1 left "
+                         "footfalls without the hip's x")
     if not np.all(np.isfinite(np.asarray(u0, dtype=float))):
         raise ValueError("u0: every start must be finite")
     progress = progress or LOG.info  # from Python: the logger "jaxwalk", at INFO
