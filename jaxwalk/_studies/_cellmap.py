@@ -77,19 +77,38 @@ RESULT_ARRAYS = ("outcome", "reason", "gait_id", "n_steps", "step_speed", "gait_
 SUMMARY_OUTCOMES = ("periodic", "fell", "timeout", "diverged")
 
 
+GRID_BLOCK = 8192  # grid points whose initial states are solved at once
+
+
+def grid_points(axes: list[Axis], rows) -> np.ndarray:
+    """The grid's points at flat indices `rows` (C order of `axes`), (len(rows),
+    n_axes), without building the whole grid."""
+    idx = np.unravel_index(np.asarray(rows, np.int64), [len(a.values) for a in axes])
+    return np.stack([a.values[i] for a, i in zip(axes, idx)], axis=-1).astype(float)
+
+
 def grid_states(cfg: Config, axes: list[Axis]) -> tuple[np.ndarray, np.ndarray]:
-    """(points (n, n_axes), initial states (n, 2 n_q)) of the grid, C order."""
-    pts = np.stack(np.meshgrid(*[a.values for a in axes], indexing="ij"),
-                   axis=-1).reshape(-1, len(axes)).astype(float)
+    """(points (n, n_axes), initial states (n, 2 n_q)) of the grid, C order. The
+    states are solved GRID_BLOCK points at a time (a grid of fewer in one call),
+    so the solve's work arrays stay those of one block however large the grid."""
     names = [a.name for a in axes]
     base = {k: v for k, v in cfg.initial.items() if k not in ("q", "qd")}
+    n = int(np.prod([len(a.values) for a in axes]))
 
     def one(row):
         init = dict(base)
-        init.update({n: row[i] for i, n in enumerate(names)})
+        init.update({nm: row[i] for i, nm in enumerate(names)})
         return cfg.walker.initial_state(cfg.params, init)
 
-    ys = np.asarray(jax.jit(jax.vmap(one))(jnp.asarray(pts)))
+    solve = jax.jit(jax.vmap(one))
+    pts = grid_points(axes, np.arange(n))
+    if n <= GRID_BLOCK:
+        return pts, np.asarray(solve(jnp.asarray(pts)))
+    ys = np.empty((n, 2 * cfg.walker.n_q))
+    for b0 in range(0, n, GRID_BLOCK):  # the last block padded: one program
+        blk = pts[b0:b0 + GRID_BLOCK]
+        pad = np.concatenate([blk, np.repeat(blk[-1:], GRID_BLOCK - len(blk), 0)])
+        ys[b0:b0 + len(blk)] = np.asarray(solve(jnp.asarray(pad)))[: len(blk)]
     return pts, ys
 
 
