@@ -279,6 +279,12 @@ def test_first_stops_early(capsys, tmp_path):
                  "--out", str(tmp_path), "--json", "--first"])
     summary = json.loads(capsys.readouterr()[0])
     assert code == 0 and summary["outcomes"]["periodic"] >= 1
+    # stopped at the chunk of the first gait: cells still walking there were left
+    # short of t_max (a map run to its end leaves none walking before t_max)
+    with np.load(tmp_path / "results.npz") as f:
+        walking = f["outcome"] == list(f["outcome_names"]).index("walking")
+        t_end = f["t_end"]
+    assert walking.any() and (t_end[walking] < 10.0 - 1e-9).all(), t_end[walking]
 
 
 BAD = [

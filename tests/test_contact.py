@@ -92,6 +92,23 @@ def test_smoothing_width_effect():
     assert np.all(np.isfinite(g)) and np.max(np.abs(np.diff(np.asarray(g)))) < 0.05 * np.max(np.abs(g))
 
 
+def test_step_block_edges_follow_the_cubic():
+    # the block's edges, w = 1e-3 wide: the cubic D^2 (3 - 2D), D = (x - x0)/w + 1/2,
+    # written out: 0 at x0 - w/2, 5/32 at x0 - w/4, 1/2 at x0, 27/32 at x0 + w/4, 1
+    # at x0 + w/2 (and mirrored at x1). A sharp step in place of the smoothing
+    # (or a width read as a half-width) fails at every inner sample.
+    w, h0, x0, x1 = 1e-3, 0.02, 1.0, 2.0
+    gr = Ground(slope=jnp.asarray(0.0), gravity=jnp.asarray(9.81),
+                step_height=jnp.asarray(h0), step_x0=jnp.asarray(x0),
+                step_x1=jnp.asarray(x1), edge_width=jnp.asarray(w))
+    frac = np.array([0.0, 5 / 32, 0.5, 27 / 32, 1.0])
+    at = np.array([-w / 2, -w / 4, 0.0, w / 4, w / 2])
+    np.testing.assert_allclose(np.asarray(gr.height(jnp.asarray(x0 + at))), h0 * frac,
+                               rtol=1e-12, atol=1e-17)
+    np.testing.assert_allclose(np.asarray(gr.height(jnp.asarray(x1 - at))), h0 * frac,
+                               rtol=1e-12, atol=1e-17)
+
+
 @pytest.mark.parametrize("edge", [0.0, 1e-3])
 def test_ground_with_step_block(edge):
     gr = Ground(slope=jnp.asarray(0.1), gravity=jnp.asarray(9.81),

@@ -119,10 +119,13 @@ def test_powered_energy_balance_closes(walking_report):
     r = walking_report
     b = r["balance"]
     # d(stored)/dt = input power - losses, integrated by the rollout and by
-    # Simpson's rule. The knee strike is stiff (the stop: ~3e6 N m/rad), and at
-    # the config's rtol = atol = 1e-5 the rollout's error there is ~2e-3 of the
-    # step's input work (at 1e-7 it is 2e-5: the residual is integration error).
-    assert abs(b["relative_residual"]) < 5e-3, b
+    # Simpson's rule. The knee strike is stiff (the stop: ~3e6 N m/rad); at the
+    # config's rtol = atol = 1e-5 the residual measured -3.2e-4 of the step's input
+    # work (integration error: 2e-5 at 1e-7). The bound, 1.5 times that, fails
+    # when any loss of share 8e-4 or more is left out of the sum (every source but
+    # the left knee stop's 4.0e-4, the right toe friction's 3.4e-4 and the right
+    # heel's 6e-14 of this step; the left toe friction's 2.5e-3 is the next).
+    assert abs(b["relative_residual"]) < 5e-4, b
     # periodic to 5e-4 m/s: the stored energy returns to within 1 % of the input
     assert abs(b["stored_change"]) < 1e-2 * b["input"]
     # level ground: gravity does no net work over a step (to the same 1 %)
@@ -150,14 +153,21 @@ def test_stop_torque_is_the_gradient_of_its_energy():
 
 
 def test_lock_and_stop_balance_at_the_initial_knee():
-    cfg = load_config("configs/kneed.toml")
+    # The initial knees rest at the hyperextension where the lock's torque and
+    # the stop's balance. The stop's torque is the model's own (its contact
+    # geometry, `stop_state`), not `lock_balance`'s closed form: a stop whose
+    # geometry changed (its radius, exponent or lever) no longer balances the
+    # lock at the equilibrium that `lock_equilibrium` solves for.
+    cfg = load_config("configs/kneed.toml", ["params.c_stop=0"])
     p = cfg.params
     psi = float(lock_equilibrium(p))
-    lock = p["c_k1"] * np.exp(p["c_k2"] * psi)
-    r = p["r_stop"]
-    stop = p["k_stop"] * (r * np.sin(psi)) ** 1.5 * r * np.cos(psi)
     assert 0 < psi < np.deg2rad(0.1)
-    assert stop == pytest.approx(lock, rel=1e-10)
+    y = np.asarray(cfg.initial_state())
+    np.testing.assert_allclose([y[4] - y[2], y[5] - y[3]], psi, rtol=1e-12)  # both knees
+    tau = np.asarray(stop_state(Kinematics(cfg.model(), jnp.asarray(y[:8]),
+                                           jnp.zeros(8))).torque)
+    lock = p["c_k1"] * np.exp(p["c_k2"] * psi)
+    np.testing.assert_allclose(-tau, lock, rtol=1e-10)
 
 
 def test_locked_unpowered_kneed_walker_is_the_flatfoot_walker():

@@ -62,6 +62,8 @@ def test_cycle_report_sums_two_steps(compass_cfg, compass_walk):
     assert rc["step_length"] == pytest.approx(2 * rf["step_length"], rel=3e-5)
     assert rc["step_period"] == pytest.approx(2 * rf["step_period"], rel=3e-5)
     assert rc["balance"]["input"] == pytest.approx(2 * rf["balance"]["input"], rel=3e-5)
-    assert abs(rc["balance"]["relative_residual"]) < 1e-3
+    # the energy balance over the cycle closes: measured 1.1e-6 of the input; the
+    # smallest loss source (a foot's friction) is 1.4e-2 of it
+    assert abs(rc["balance"]["relative_residual"]) < 1e-5
     assert math.isfinite(rc["double_support"])
     assert rc["double_support"] == pytest.approx(rf["double_support"], abs=1e-3)

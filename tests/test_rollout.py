@@ -31,11 +31,13 @@ def test_compass_config_walks_to_a_periodic_gait(compass_walk):
     length, period, speed = float(res.gait_length), float(res.gait_period), float(res.gait_speed)
     # A 0.41 m walker on 2 deg: steps of 0.1-0.3 m at 0.3-0.8 s.
     assert 0.1 < length < 0.3 and 0.3 < period < 0.8
-    # In a periodic gait the hip advances one step length per step.
-    np.testing.assert_allclose(speed, length / period, rtol=2e-3)
+    # In a periodic gait the hip advances one step length per step: the speed
+    # (the hip's, averaged over the step between the sections) is length / period
+    # to the gait's own spread (measured 2.6e-5; the periodicity test's eps_c =
+    # 5e-5 m/s of ~0.4 m/s is 1.2e-4). A section taken at the end of the
+    # integration step past the footfall instead of at its root is off by ~2e-4.
+    np.testing.assert_allclose(speed, length / period, rtol=1e-4)
     n = int(res.n_steps)
-    v = np.asarray(res.step_speed)[n - 4 : n + 1]
-    assert np.std(v) < 5e-5
     # Sections alternate between the feet, starting with a right landing.
     lead = np.asarray(res.section_lead)[: n + 1]
     assert lead[0] == 0 and np.all(lead[1:] == np.arange(1, n + 1) % 2)
@@ -204,6 +206,8 @@ def test_blown_up_cell_diverges_and_leaves_neighbours_alone(compass_cfg, short_o
     ref = jw.batched_rollout(model, ys, short_opts, block=8)
     got = jw.batched_rollout(model, bad, short_opts, block=8)
     assert jw.OUTCOME_NAMES[int(got.outcome[2])] == "diverged"
+    # a leg turning at 1e6 rad/s, above events.max_rate = 1e3: at the first step
+    assert jw.REASON_NAMES[int(got.reason[2])] == "rate_limit"
     for i in (0, 1, 3):
         assert_same(got, jax.tree.map(lambda a: a[i], ref), index=i, rtol=0, atol=0)
     nan = ys.at[1, 7].set(jnp.nan)
@@ -222,6 +226,17 @@ def test_fall_and_timeout_codes(compass_cfg):
     back[4] = -1.0
     r = jw.simulate(model, jnp.asarray(back), compass_cfg.options)
     assert jw.OUTCOME_NAMES[int(r.outcome)] == "fell"
+    # the compass walker has no guard points: its falls are the hip's (measured
+    # at 1.50 s, the hip below half a leg)
+    assert jw.REASON_NAMES[int(r.reason)] == "hip_low"
+    hip = np.asarray(r.y_end)[1] * np.cos(np.deg2rad(2.05))
+    assert hip < 0.5 * model.ref_length
+    # a smallest step larger than the contact's stiffness allows: the solver gives
+    # up in the first touchdown (dt_min is traced: the same program)
+    r = jw.simulate(model, jnp.asarray(y0),
+                    dataclasses.replace(compass_cfg.options, t_max=0.7, dt_min=1e-4))
+    assert jw.OUTCOME_NAMES[int(r.outcome)] == "diverged"
+    assert jw.REASON_NAMES[int(r.reason)] == "step_size"
     # Standing still with legs apart on level ground, no phase change: timeout.
     cfg = load_config("configs/compass.toml", ["ground.slope_deg=0", "initial.omega_right_leg=0",
                                                "initial.omega_left_leg=0", "initial.theta_h=0.3",
@@ -229,15 +244,6 @@ def test_fall_and_timeout_codes(compass_cfg):
     r = jw.simulate(cfg.model(), cfg.initial_state(), cfg.options)
     assert jw.OUTCOME_NAMES[int(r.outcome)] == "timeout"
     assert jw.REASON_NAMES[int(r.reason)] == "phase_timeout"
-
-
-def test_point_feet_and_other_masses_run():
-    cfg = load_config("configs/compass.toml", ["params.rho=0", "params.M=10", "params.m=5",
-                                               "params.b=0.25", "params.r_g=0.05",
-                                               "integrate.t_max=1.0"])
-    r = jw.simulate(cfg.model(), cfg.initial_state(), cfg.options)
-    assert np.isfinite(np.asarray(r.y_end)).all()
-    assert int(r.n_accepted) > 100
 
 
 _EVENTS = []

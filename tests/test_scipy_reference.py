@@ -65,7 +65,19 @@ def compass_rhs(p, gates):
 
 @pytest.mark.parametrize("gates", [(1, 1), (1, 0)])
 def test_compass_trajectory_matches_scipy(compass_cfg, gates):
-    p = compass_params(smooth_depth=0.0, smooth_rate=0.0)
+    _matches_scipy(compass_cfg, gates, compass_params(smooth_depth=0.0, smooth_rate=0.0))
+
+
+def test_point_feet_and_other_masses_match_scipy(compass_cfg):
+    # The parameters every other test leaves at the study's values: point feet
+    # (rho = 0), a heavier hip and legs, their centre of mass and gyration radius
+    # moved. A model that ignored any of M, m, b, r_g or rho follows another path.
+    p = compass_params(smooth_depth=0.0, smooth_rate=0.0, rho=0.0, M=10.0, m=5.0, b=0.25,
+                       r_g=0.05)
+    _matches_scipy(compass_cfg, (1, 1), p)
+
+
+def _matches_scipy(compass_cfg, gates, p):
     model = compass.build(p)
     y0 = np.asarray(compass_cfg.initial_state())
     ts = np.linspace(0.0, 0.3, 41)  # as many times as the dynamics tests': their program
