@@ -105,7 +105,9 @@ def main():
                 return jax.block_until_ready(comp(model, jy[0], o))
         else:
             block = -(-b // n_dev)
-            compile_s = jw.compile_batched(model, jy, o, block=block)
+            timing = {}  # a first run: its compilation, apart from the timed runs
+            jw.batched_rollout(model, jy, o, block=block, timing=timing)
+            compile_s = timing["compile_s"]
 
             def go():
                 return jw.batched_rollout(model, jy, o, block=block)

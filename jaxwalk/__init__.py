@@ -15,7 +15,6 @@ from ._version import __version__ as __version__
 _WHERE = {
     "BlockRunner": "_sim._batch",
     "batched_rollout": "_sim._batch",
-    "compile_batched": "_sim._batch",
     "CellMapResult": "_studies._cellmap",
     "cellmap": "_studies._cellmap",
     "Config": "_config",
@@ -115,7 +114,6 @@ if TYPE_CHECKING:  # what static tools see: the same names, imported
     from ._setup import configure as configure
     from ._sim._batch import BlockRunner as BlockRunner
     from ._sim._batch import batched_rollout as batched_rollout
-    from ._sim._batch import compile_batched as compile_batched
     from ._sim._rollout import RolloutResult as RolloutResult
     from ._sim._rollout import Trajectory as Trajectory
     from ._sim._rollout import compile_simulate as compile_simulate

@@ -54,3 +54,16 @@ def _solve(model, y0, g, ts, rtol, atol, dt0, adaptive: bool):
         term, solver, ts[0], ts[-1], dt0, y0, args=g, stepsize_controller=ctrl,
         saveat=diffrax.SaveAt(ts=ts), max_steps=2_000_000,
     ).ys
+
+
+def check_image(path, size=None):
+    """A valid picture (of `size` pixels, where given) that is not blank: the
+    pixel standard deviation of a drawn figure is tens of grey levels; a blank
+    (single-colour) image has 0."""
+    import numpy as np
+    from PIL import Image
+
+    with Image.open(path) as im:
+        assert size is None or im.size == size
+        px = np.asarray(im.convert("L"), dtype=float)
+    assert px.std() > 5.0

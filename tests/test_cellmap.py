@@ -332,7 +332,16 @@ def test_make_config_and_flatfoot_grid():
     )
     cm = cellmap(cfg)
     assert cm.walker == "flatfoot" and cm.outcome.shape == (1, 2, 1)
-    assert np.all(cm.n_steps >= 1)  # both cells make steps within 1.2 s
+    # each cell as its own rollout: the same steps, to the map's tolerance (rtol =
+    # atol = 1e-5 a step; the single and the batched program step differently:
+    # measured 7.3e-5 and 9.7e-6 between their last footfall states)
+    _, ys = grid_states(cfg, parse_grid(cfg))
+    for i, y0 in enumerate(ys):
+        r = jax.device_get(jw.simulate(cfg.model(), y0, cfg.options))
+        assert int(r.outcome) == cm.outcome.reshape(-1)[i]
+        assert int(r.n_steps) == cm.n_steps.reshape(-1)[i] >= 2
+        np.testing.assert_allclose(cm.section_state.reshape(2, -1)[i],
+                                   np.asarray(r.section_y)[int(r.n_steps)], atol=3e-4)
     with pytest.raises(jw.ConfigError, match="params.wheel"):
         jw.make_config("flatfoot", {"wheel": 1.0})
 

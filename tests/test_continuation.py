@@ -8,7 +8,7 @@ import json
 
 import numpy as np
 import pytest
-from helpers import COMPASS_COARSE
+from helpers import COMPASS_COARSE, check_image
 
 import jaxwalk as jw
 from jaxwalk import load_config, main
@@ -88,7 +88,7 @@ def test_continue_command_runs_the_study_scheme(branch, tmp_path, capsys):
         rows = list(csv.reader(f))
     assert rows[0][0] == "ground.slope_deg" and len(rows) == 3
     assert float(rows[-1][0]) == pytest.approx(TARGET)
-    assert (tmp_path / "continue_study_slope_deg.png").stat().st_size > 0
+    check_image(tmp_path / "continue_study_slope_deg.png")
     assert not list(tmp_path.glob(".*"))  # no temporary files left
 
 

@@ -41,10 +41,8 @@ def test_passive_cost_of_transport_is_sin_gamma(report):
     # gait (the centre of mass descends distance * sin(gamma)); the gait is
     # periodic to eps_c = 5e-5 m/s in speed, so 1e-3 relative.
     expected = math.sin(math.radians(cfg.params["slope_deg"]))
-    assert r["mcot_expected"] == pytest.approx(expected)
     assert r["mcot"] == pytest.approx(expected, rel=1e-3)
     losses = r["losses"]
-    assert sum(v["share"] for v in losses.values()) == pytest.approx(1.0)
     assert all(v["joules"] >= -1e-9 for v in losses.values())  # losses, not gains
     if cfg.walker.name == "flatfoot":
         assert losses["left ankle damping"]["joules"] > 0

@@ -4,6 +4,7 @@ animation has the expected number of frames; bad input exits with status 2."""
 import jax
 import numpy as np
 import pytest
+from helpers import check_image
 from PIL import Image
 
 import jaxwalk as jw
@@ -33,15 +34,6 @@ def results(tmp_path_factory):
                  str(d / "sim.npz")]) == 0
     assert main(["cellmap", "configs/compass.toml", *MAP_SETS, "--out", str(d / "map")]) == 0
     return d
-
-
-def check_image(path, size):
-    # Valid and not blank: the pixel standard deviation of a drawn figure is tens
-    # of grey levels; a blank (single-colour) image has 0.
-    with Image.open(path) as im:
-        assert im.size == size
-        px = np.asarray(im.convert("L"), dtype=float)
-    assert px.std() > 5.0
 
 
 # the stick figure is shaped like the walk it shows: the compass walker's short
@@ -118,6 +110,16 @@ def test_energy_plot(tmp_path):
     # the curves and the report come from one rollout: they end at its losses
     assert {n: j[-1] for n, (_, j) in loss.items()} == {
         n: v["joules"] for n, v in report["losses"].items()}
+    # each a loss accumulated from the step's start: 0 there, never decreasing
+    for t, j in loss.values():
+        assert t[0] == 0 and j[0] == 0 and np.diff(j).min() >= -1e-12
+    # and together, at the last sample within the step, what the energy balance
+    # says was lost: the input less the change in stored energy (kinetic and
+    # potential, from the states), measured -3.9e-6 of the input: the 1.1e-4 s
+    # between that sample and the step's end, at the step's end, in the swing
+    b = report["balance"]
+    lost = sum(j[-2] for _, j in loss.values())
+    assert abs(lost - (b["input"] - b["stored_change"])) < 2e-5 * b["input"]
     assert [n for n in _TRACED[before:] if "rollout" in n] == []
 
 

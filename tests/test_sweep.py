@@ -7,7 +7,7 @@ import json
 import math
 
 import pytest
-from helpers import COMPASS_COARSE
+from helpers import COMPASS_COARSE, check_image
 
 from jaxwalk import load_config, main
 
@@ -52,7 +52,7 @@ def test_compass_cases_sweep(tmp_path, capsys):
     with open(tmp_path / "sweep_case.csv") as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == 3 and rows[0]["params.case"] == "4"
-    assert (tmp_path / "sweep_case.png").stat().st_size > 0
+    check_image(tmp_path / "sweep_case.png")
 
 
 @pytest.mark.parametrize("sets, key", [

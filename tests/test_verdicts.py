@@ -7,7 +7,12 @@ fails here."""
 import numpy as np
 import pytest
 
-from jaxwalk.internal import branch_event, floquet_multipliers, stability_verdict, unstable_count
+from jaxwalk.internal import (
+    branch_event,
+    floquet_multipliers,
+    stability_verdict,
+    unstable_count,
+)
 
 
 def _jacobian(eigs, seed=0):

@@ -289,14 +289,6 @@ def batched_rollout(
     return res
 
 
-def compile_batched(model, y0s, opts, *, model_batched=False, phase0=DSLF,
-                    devices=None, block=None) -> float:
-    """Compile the block program of `batched_rollout` for every device ahead of
-    time (in parallel); returns the seconds spent (0 when already compiled)."""
-    y0s = np.asarray(y0s, dtype=float)
-    return _whole_runner(model, y0s, opts, model_batched, phase0, block, devices)[0].compile_s
-
-
 def _whole_runner(model, y0s, opts, model_batched, phase0, block, devices):
     """A [`BlockRunner`][] with the `whole` program compiled for these cells, and
     the block size."""
