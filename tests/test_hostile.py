@@ -273,6 +273,12 @@ def test_a_dead_process_lock_is_taken_over(tmp_path):
     out.mkdir()
     (out / ".lock").write_text(json.dumps({"pid": dead.pid, "host": socket.gethostname(),
                                            "command": "jaxwalk cellmap", "since": "then"}))
+    # a fresh run where the dead one's unfinished run waits: refused, naming it
+    _folder_of(out, _cfg(), status="running")
+    with pytest.raises(jw.ConfigError, match=f"its process {dead.pid} no longer runs: a "
+                                             "stale lock"):
+        RunFolder(str(out), "cellmap", _cfg().raw, {"first": False},
+                  shape=(6, 8, 8)).check_fresh()
     said = []
     run = RunFolder(str(out), "cellmap", _cfg().raw, {}, log=said.append)
     run.lock()
@@ -461,6 +467,10 @@ def test_python_api_refuses_in_words(call, error, says):
 def test_config_api_says_the_same(tmp_path):
     with pytest.raises(jw.ConfigError, match="not a regular file"):
         jw.load_config("/dev/zero")
+    deep = tmp_path / "deep.toml"
+    deep.write_text("[params]\nm = " + "[" * 100_000)
+    with pytest.raises(jw.ConfigError, match="nested too deeply"):
+        jw.load_config(str(deep))
     with pytest.raises(jw.ConfigError, match="more than cellmap.max_cells"):
         jw.cellmap(_cfg("grid.theta_h={lo=0.4,hi=0.5,count=10000000}"))
     # the digest a folder is known by: of the document's content, whatever its order

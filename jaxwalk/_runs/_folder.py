@@ -375,9 +375,15 @@ class RunFolder:
             return
         entry = entries.get(self.key)
         if entry is not None and entry.get("status") != "complete" and not force:
+            lock = os.path.join(self.folder, LOCK)
+            holder = self._read_lock(lock) if os.path.exists(lock) else None
+            stale = ""
+            if holder and _holder_runs(holder) is False:
+                stale = (f" (its process {holder.get('pid')} no longer runs: a stale lock, "
+                         f"{lock}, that the resume takes over)")
             raise ConfigError(f"{self.folder} holds an unfinished `jaxwalk "
-                              f"{entry.get('command')}` run; continue it with --resume "
-                              f"{self.folder}, or give --force to start over")
+                              f"{entry.get('command')}` run{stale}; continue it with "
+                              f"--resume {self.folder}, or give --force to start over")
         if _keeps_checkpoints(self.command) and not force:
             for key, other in entries.items():
                 if (key != self.key and other.get("status") != "complete"
