@@ -87,8 +87,15 @@ def test_report_command(capsys):
     assert main(["report", "configs/compass.toml", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     g = out["gaits"][0]
-    for key in ("speed", "step_length", "step_period", "mcot", "froude", "double_support",
-                "inputs", "losses", "balance"):
-        assert key in g
+    # the command's report is the gait's: its speed the hip's over the step
+    # (length / period, to the gait's spread: measured 2.6e-5), its cost of
+    # transport gravity's work over weight times distance (sin gamma for a
+    # passive gait, to 1e-3: the gait is periodic to eps_c), its Froude number
+    # v / sqrt(g l) with the config's leg length and gravity
+    assert g["speed"] == pytest.approx(g["step_length"] / g["step_period"], rel=1e-4)
+    assert g["mcot"] == pytest.approx(math.sin(math.radians(2.05)), rel=1e-3)
+    p = load_config("configs/compass.toml").params
+    assert g["froude"] == pytest.approx(g["speed"] / math.sqrt(p["g"] * p["l"]), rel=1e-12)
+    assert g["balance"]["relative_residual"] == pytest.approx(0.0, abs=1e-5)
     assert main(["report", "configs/compass.toml", "--set", "initial.omega_left_leg=3"]) == 2
     assert "reaches no periodic gait" in capsys.readouterr().err
