@@ -99,6 +99,10 @@ _WHERE = {
     "check_xla_flags": "_setup",
     # the command line's text
     "print_branch": "_cli._text",
+    "print_cellmap": "_cli._text",
+    "print_multipliers": "_cli._text",
+    "print_sweep": "_cli._text",
+    "format_report": "_studies._report",
 }
 
 __all__ = sorted(_WHERE)
