@@ -17,8 +17,10 @@ from jaxwalk.internal import (
     contact_state,
     foot_max,
     foot_sums,
+    footfall_phase,
     mirror_permutation,
     newton_settled,
+    write_npz,
 )
 
 PERIODIC, FELL = OUTCOME_NAMES.index("periodic"), OUTCOME_NAMES.index("fell")
@@ -155,6 +157,46 @@ def test_cell_map_candidates_merge_into_one_gait(compass_refined):
     assert len(r["gaits"]) == 1 and r["gaits"][0]["cells"] == 2
     g = r["gaits"][0]
     assert g["stable"] and g["step_period"] == pytest.approx(0.489, abs=1e-3)
+
+
+def test_refine_and_report_read_a_cell_map_folder(compass_refined, tmp_path, capsys):
+    # The folder of a cell map whose two periodic cells end on the walk's last two
+    # footfalls (as the test above, through the command line: the results files'
+    # reader, one candidate per gait, the JSON): refine reaches the gait's fixed
+    # point, report the gait's step, both the walk's (period 0.489 s).
+    cfg, _, _, _, _, sections, leads, period = compass_refined
+    folder = tmp_path / "map"
+    folder.mkdir()
+    speed = float(compass_walk_speed(sections, period))
+    arrays = {"outcome": np.array([PERIODIC, PERIODIC, FELL], np.int32),
+              "reason": np.zeros(3, np.int32), "gait_id": np.array([0, 0, -1]),
+              "n_steps": np.array([6 + leads[0], 6 + leads[1], 1]),
+              "step_speed": np.zeros((3, 1)), "gait_speed": np.array([speed, speed, np.nan]),
+              "gait_period": np.array([period, period, np.nan]),
+              "section_state": np.concatenate([sections, sections[:1]]),
+              "axis_theta_h": np.array([0.5, 0.6, 0.7])}
+    write_npz(str(folder / "results.npz"), arrays, meta={
+        "kind": "jaxwalk.cellmap", "walker": "compass", "axes": ["theta_h"],
+        "config": cfg.raw})
+    gait = {"speed": speed, "step_period": period, "cells": 2,
+            "section_state": [float(v) for v in sections[0]],
+            "section_phase": jw.PHASE_NAMES[footfall_phase(int(leads[0]))]}
+    (folder / "summary.json").write_text(json.dumps({"gaits": [gait]}))
+    assert main(["refine", str(folder), "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)
+    assert r["candidates"] == r["converged"] == 1 and r["failed"] == []
+    (g,) = r["gaits"]
+    assert g["cells"] == 2 and g["residual"] < 1e-10 and g["stable"]
+    assert g["step_period"] == pytest.approx(0.489, abs=1e-3)
+    assert main(["report", str(folder), "--json"]) == 0
+    (rep,) = json.loads(capsys.readouterr().out)["gaits"]
+    assert rep["step_period"] == pytest.approx(g["step_period"], rel=1e-4)
+    assert rep["speed"] == pytest.approx(g["speed"], rel=1e-4)
+
+
+def compass_walk_speed(sections, period):
+    """The hip's speed over the step between two footfall states."""
+    return (sections[1][0] - sections[0][0]) / period
 
 
 def test_refine_command(capsys):
