@@ -27,7 +27,7 @@ the solver took, whose error control watches the state, not its derivatives)
 and for the Jacobian of the map at `--fd-tol` (autodiff against differences of
 one and the same map). Then the fixed point refined again with the map
 integrated at each of `--tols`, and the moduli of its multipliers (those above
-1e-6), the largest relative difference of the dominant ones (within 1e-2 of
+1e-6), the largest relative difference of the dominant ones (above a tenth of
 the largest) between the tolerances.
 """
 
@@ -104,9 +104,9 @@ def study(name, eps_list, tols, iterations, fd_tol, orders=(1.5, 2.0)):
         m = np.abs(np.asarray(rt["multipliers"][0]))
         moduli[f"{tol:g}"] = [float(x) for x in m[m >= 1e-6]]
     keys = list(moduli)
-    # the dominant moduli: those within 1e-2 of the largest (the small ones have
+    # the dominant moduli: those above a tenth of the largest (the small ones have
     # few digits at these tolerances: 3e-5 and 4e-5 on the flat-foot map)
-    k = min(sum(x >= 1e-2 * max(moduli[t]) for x in moduli[t]) for t in keys)
+    k = min(sum(x >= 0.1 * max(moduli[t]) for x in moduli[t]) for t in keys)
     a, b = np.asarray(moduli[keys[0]][:k]), np.asarray(moduli[keys[-1]][:k])
     return {
         "config": name, "orders": list(orders), "walk_s": walk_s, "residual": [float(x) for x in r["residual"][0]],
@@ -151,7 +151,7 @@ def main(argv=None):
                     for k, v in r[key].items()))
             for k, m in r["moduli"].items():
                 print(f"  moduli at {k}: " + ", ".join(f"{x:.6f}" for x in m))
-            print("  largest relative difference of the dominant moduli (>= 1e-2 of the "
+            print("  largest relative difference of the dominant moduli (above a tenth of the "
                   f"largest): {r['moduli_rel_diff']:.1e}")
     if args.json:
         print(json.dumps(out, indent=1))
