@@ -321,8 +321,10 @@ def refine(model, opts: RolloutOptions, u0, *, iterations: int = 8,
     updates (>= 1): it stops as soon as every candidate's residual is below
     `tol` or has stalled below 1e-9 (the map's own noise). A candidate has
     converged where its last residual is below `tol`. One compiled program
-    serves any number of iterations; `progress(message)` hears of each pass
-    (default: the logger `"jaxwalk"` at INFO).
+    serves any number of iterations, and any number of candidates up to the
+    same power of two (at least 2; the last is repeated to fill it);
+    `progress(message)` hears of each pass (default: the logger `"jaxwalk"` at
+    INFO).
 
     Returns a [`NewtonResult`][jaxwalk.NewtonResult]; a ValueError for
     `iterations` < 1, a `tol` that is not positive or a start that is not
@@ -338,26 +340,33 @@ def refine(model, opts: RolloutOptions, u0, *, iterations: int = 8,
     if not np.all(np.isfinite(np.asarray(u0, dtype=float))):
         raise ValueError("u0: every start must be finite")
     progress = progress or LOG.info  # from Python: the logger "jaxwalk", at INFO
-    u = jnp.asarray(u0, dtype=float)
+    k = int(np.shape(u0)[0])
+    # the candidates padded (the last repeated) to a power of two, at least 2: one
+    # compiled pass serves a config's two footfalls and a map's one gait, and any
+    # count up to the next power of two
+    lanes = max(2, 1 << (k - 1).bit_length())
+    u0 = np.asarray(u0, dtype=float)
+    u = jnp.asarray(np.concatenate([u0, np.repeat(u0[-1:], lanes - k, 0)]))
     topts = opts.traced()
-    norms, prev = [], np.full(u.shape[0], np.inf)
+    norms, prev = [], np.full(lanes, np.inf)
     if progress is not None:
-        progress(f"Newton on {u.shape[0]} candidate(s), at most {iterations} updates "
+        progress(f"Newton on {k} candidate(s), at most {iterations} updates "
                  "(the first pass compiles the step map and its derivatives) ...")
     t0 = time.perf_counter()
-    for k in range(iterations + 1):
+    for it in range(iterations + 1):
         nxt, norm, jac = jax.device_get(_newton_pass(model, u, topts))
         norms.append(norm)
         if progress is not None:
-            finite = norm[np.isfinite(norm)]
+            finite = norm[:k][np.isfinite(norm[:k])]
             worst = f"{finite.max():.1e}" if finite.size else "nan"
-            progress(f"Newton pass {k}: largest |P(u) - u| {worst} over {len(norm)} "
+            progress(f"Newton pass {it}: largest |P(u) - u| {worst} over {k} "
                      f"candidate(s) ({time.perf_counter() - t0:.1f} s)")
-        if k == iterations or np.all(newton_settled(norm, prev, tol)):
+        if it == iterations or np.all(newton_settled(norm, prev, tol)):
             break
         u, prev = jnp.asarray(nxt), norm
-    u = np.asarray(u)
-    res = np.stack(norms, axis=1)
+    u = np.asarray(u)[:k]
+    res = np.stack(norms, axis=1)[:k]
+    jac = np.asarray(jac)[:k]
     mult = floquet_multipliers(jac)
     converged = np.isfinite(res[:, -1]) & (res[:, -1] < tol)
     stable = converged & np.array([unstable_count(m) == 0 for m in np.abs(mult)])
