@@ -353,9 +353,11 @@ def test_interrupted_cellmap_writes_nothing(tmp_path):
     import time
 
     out = tmp_path / "o"
-    p = subprocess.Popen([sys.executable, "-m", "jaxwalk", "cellmap", CONFIG, "--out",
-                          str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                         text=True)
+    # the small map of the tests above: its programs come from the compile cache
+    # (10 s simulated a cell: the map runs for many chunks after its first line)
+    p = subprocess.Popen([sys.executable, "-m", "jaxwalk", "cellmap", CONFIG,
+                          *sum([["--set", s] for s in SMALL], []), "--out", str(out)],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     # wait until the map is running (its first progress line), then Ctrl-C
     deadline = time.monotonic() + 120
     seen = []
