@@ -191,10 +191,6 @@ class RunFolder:
         self._lock_id: str | None = None
         self._force_clear: list[str] = []
 
-    @property
-    def entry(self) -> dict:
-        return self.manifest or {}
-
     # -- the lock -------------------------------------------------------------------
 
     def lock(self) -> None:
@@ -317,25 +313,21 @@ class RunFolder:
     def check_checkpoints(self) -> None:
         """A ConfigError naming the first checkpoint in the folder that another run
         wrote (another config, grid or result); unreadable ones are left to
-        [`load_parts`][] (which passes over them)."""
-        for path in sorted(glob.glob(os.path.join(glob.escape(self.ckpt), "part-*.npz"))):
-            try:
-                with np.load(path, allow_pickle=False) as f:
-                    meta = json.loads(str(f["meta_json"]))
-            except Exception:  # noqa: BLE001 - unreadable: load_parts says so
-                continue
-            why = self._foreign(path, meta if isinstance(meta, dict) else {})
-            if why:
-                raise ConfigError(why)
-        for path in sorted(glob.glob(os.path.join(glob.escape(self.ckpt), "record-*.json"))):
-            try:
-                with open(path) as f:
-                    rec = json.load(f)
-            except (OSError, ValueError, UnicodeDecodeError):
-                continue
-            why = self._foreign(path, rec if isinstance(rec, dict) else {})
-            if why:
-                raise ConfigError(why)
+        [`load_parts`][] and [`load_records`][] (which pass over them)."""
+        for pattern in ("part-*.npz", "record-*.json"):
+            for path in sorted(glob.glob(os.path.join(glob.escape(self.ckpt), pattern))):
+                try:
+                    if path.endswith(".npz"):
+                        with np.load(path, allow_pickle=False) as f:
+                            meta = json.loads(str(f["meta_json"]))
+                    else:
+                        with open(path) as f:
+                            meta = json.load(f)
+                except Exception:  # noqa: BLE001 - unreadable: the loaders say so
+                    continue
+                why = self._foreign(path, meta if isinstance(meta, dict) else {})
+                if why:
+                    raise ConfigError(why)
 
     def _claimed(self) -> list[str]:
         """The files of this command's kind in the folder."""
