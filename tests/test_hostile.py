@@ -299,6 +299,7 @@ RACE = textwrap.dedent("""
     out, go, t_max = sys.argv[1:]
     cfg = jw.load_config("configs/compass.toml", [f"integrate.t_max={t_max}"])
     run = RunFolder(out, "cellmap", cfg.raw, {"first": False}, shape=(6, 8, 8))
+    open(go + "." + t_max, "w").close()  # ready
     while not os.path.exists(go):
         time.sleep(0.001)
     try:
@@ -327,7 +328,10 @@ def test_two_runs_started_at_once_into_one_folder(tmp_path):
         procs = [subprocess.Popen([sys.executable, "-c", RACE, str(out), str(go), t],
                                   stdout=subprocess.PIPE, text=True, cwd=root)
                  for t in ("20.0", "30.0")]
-        time.sleep(1.5)  # both imported and waiting
+        t0 = time.monotonic()
+        while not all(os.path.exists(f"{go}.{t}") for t in ("20.0", "30.0")):
+            assert time.monotonic() - t0 < 60 and all(p.poll() is None for p in procs)
+            time.sleep(0.01)  # both imported and waiting
         go.write_text("")
         said = [p.communicate(timeout=60)[0].strip() for p in procs]
         assert sorted(s.split()[0] for s in said) == ["refused:", "wrote"], said
