@@ -724,7 +724,7 @@ def parse_grid(cfg: Config) -> list[Axis]:
     axes = []
     max_cells = (cfg.extra.get("cellmap") or {}).get("max_cells",
                                                        CELLMAP_KEYS["max_cells"].default)
-    n_cells = 1
+    n_cells, free = 1, free_memory()
     for name, spec in grid.items():
         where = f"grid.{name}"
         if name not in allowed:
@@ -745,7 +745,6 @@ def parse_grid(cfg: Config) -> list[Axis]:
         if count == 1 and lo != hi:
             raise ConfigError(f"{where}: count = 1 needs lo == hi (got {lo}, {hi})")
         n_cells *= count  # checked before an axis is made: no 10**13-value array
-        free = free_memory()
         points = 8 * n_cells * (len(grid) + 2 * cfg.walker.n_q)  # the points and states
         if free is not None and points > free:
             raise ConfigError(
