@@ -58,19 +58,16 @@ def configure(*, cpu_devices: int | None = None, cache_dir: str | None = None,
         cache_dir = os.environ.get("JAXWALK_CACHE_DIR",
                                    os.path.join(os.path.expanduser("~"), ".cache", "jaxwalk"))
     if cache_dir:
+        from ._io import make_folder
+
         try:
-            os.makedirs(cache_dir, exist_ok=True)
-            probe = os.path.join(cache_dir, f".jaxwalk-probe.{os.getpid()}")
-            with open(probe, "w"):
-                pass
-            os.remove(probe)
+            make_folder(cache_dir, f"the compile cache {cache_dir!r} cannot be used")
         except OSError as e:  # compile every time, and say so
             import logging
 
             logging.getLogger("jaxwalk").warning(
-                f"jaxwalk: the compile cache {cache_dir!r} cannot be used ({e.strerror}); "
-                "every program is compiled anew (set JAXWALK_CACHE_DIR to a writable "
-                "folder, or to an empty string to turn the cache off)")
+                f"jaxwalk: {e}; every program is compiled anew (set JAXWALK_CACHE_DIR "
+                "to a writable folder, or to an empty string to turn the cache off)")
         else:
             jax.config.update("jax_compilation_cache_dir", cache_dir)
             jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)

@@ -480,3 +480,16 @@ def test_config_api_says_the_same(tmp_path):
     # the digest a folder is known by: of the document's content, whatever its order
     assert config_hash({"a": 1, "b": {"c": 2}}) == config_hash({"b": {"c": 2}, "a": 1})
     assert config_hash({"a": 1}) != config_hash({"a": 2})
+
+
+def test_an_unusable_compile_cache_is_said(tmp_path, caplog):
+    # a file where the cache folder should be: one warning naming it, and the
+    # command goes on compiling (the backends here are already up: nothing else
+    # of configure's changes)
+    f = tmp_path / "cache"
+    f.write_text("")
+    with caplog.at_level("WARNING", logger="jaxwalk"):
+        jw.configure(cache_dir=str(f))
+    (rec,) = [r for r in caplog.records if r.name == "jaxwalk"]
+    assert f"the compile cache {str(f)!r} cannot be used" in rec.getMessage()
+    assert "is a file, not a folder" in rec.getMessage()
