@@ -413,9 +413,7 @@ class RunFolder:
             else:
                 with contextlib.suppress(OSError):
                     os.remove(path)
-        if _keeps_checkpoints(self.command):
-            shutil.rmtree(self.ckpt, ignore_errors=True)
-        self.clean()
+        self._drop_checkpoints()
         if record:
             self._update(entry)
 
@@ -435,6 +433,11 @@ class RunFolder:
                      files=sorted(os.path.relpath(f, self.folder) for f in files))
         self.manifest = entry
         self._update(entry)
+        self._drop_checkpoints()
+
+    def _drop_checkpoints(self) -> None:
+        """Remove this command's checkpoints (a run that keeps them) and the
+        temporary files of killed writes."""
         if _keeps_checkpoints(self.command):
             shutil.rmtree(self.ckpt, ignore_errors=True)
         self.clean()
