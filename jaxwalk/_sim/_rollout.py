@@ -557,10 +557,10 @@ _simulate = eqx.filter_jit(rollout)
 def check_states(model: Model, y, what: str, *, batched: bool) -> None:
     """A ValueError naming `what` unless `y` is a walker state (q, qd) of shape
     `(2 n_q,)` (`batched`: `(n, 2 n_q)`, n >= 1) of real numbers; checked on the
-    host before tracing, where a wrong shape would fail deep inside a program."""
+    before tracing, where a wrong shape would fail deep inside a program."""
     import numpy as np
 
-    if isinstance(y, jax.core.Tracer):
+    if hasattr(y, "shape"):  # an array (no copy to the host, no wait for it)
         shape = tuple(y.shape)
     else:
         try:
