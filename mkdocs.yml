@@ -14,6 +14,7 @@ nav:
   - Home: index.md
   - Getting started: getting-started.md
   - User guide: guide.md
+  - Your own walker: own-walker.md
   - The study's walkers:
       - Round-foot compass walker: walkers/compass.md
       - Flat-foot walker with compliant ankles: walkers/flatfoot.md

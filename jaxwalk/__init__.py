@@ -61,6 +61,26 @@ _WHERE = {
     "RolloutOptions": "_sim._strategies",
     "Strategy": "_sim._strategies",
     "WALKERS": "walkers",
+    # writing a walker
+    "Walker": "walkers._base",
+    "Param": "walkers._base",
+    "solve_root": "walkers._base",
+    "contact_law": "walkers._base",
+    "ground": "walkers._base",
+    "positive": "walkers._base",
+    "nonnegative": "walkers._base",
+    "strategy_choice": "walkers._base",
+    "hip_angle": "walkers._base",
+    "STRATEGY_KEYS": "walkers._base",
+    "CONTACT_PARAMS": "walkers._base",
+    "GROUND_PARAMS": "walkers._base",
+    "load_walker": "walkers._load",
+    "WalkerError": "walkers._load",
+    "default_strategies": "_sim._strategies",
+    "KneeLock": "_sim._actuation",
+    "AnkleActuation": "_sim._actuation",
+    "HipActuation": "_sim._actuation",
+    "ACTUATOR_LAWS": "_physics._model",
     # the studies
     "Record": "_studies._record",
     "RobustnessResult": "_studies._robustness",
@@ -106,12 +126,16 @@ if TYPE_CHECKING:  # what static tools see: the same names, imported
     from ._physics._dynamics import potential_energy as potential_energy
     from ._physics._dynamics import total_energy as total_energy
     from ._physics._dynamics import vector_field as vector_field
+    from ._physics._model import ACTUATOR_LAWS as ACTUATOR_LAWS
     from ._physics._model import HIP as HIP
     from ._physics._model import Model as Model
     from ._physics._model import ModelBuilder as ModelBuilder
     from ._physics._model import Structure as Structure
     from ._setup import CPU_COMPILER_OPTIONS as CPU_COMPILER_OPTIONS
     from ._setup import configure as configure
+    from ._sim._actuation import AnkleActuation as AnkleActuation
+    from ._sim._actuation import HipActuation as HipActuation
+    from ._sim._actuation import KneeLock as KneeLock
     from ._sim._batch import BlockRunner as BlockRunner
     from ._sim._batch import batched_rollout as batched_rollout
     from ._sim._rollout import RolloutResult as RolloutResult
@@ -120,16 +144,17 @@ if TYPE_CHECKING:  # what static tools see: the same names, imported
     from ._sim._rollout import rollout as rollout
     from ._sim._rollout import simulate as simulate
     from ._sim._strategies import OUTCOME_NAMES as OUTCOME_NAMES
-    from ._sim._strategies import Outcome as Outcome
-    from ._sim._strategies import Reason as Reason
     from ._sim._strategies import PHASE_NAMES as PHASE_NAMES
     from ._sim._strategies import REASON_NAMES as REASON_NAMES
     from ._sim._strategies import FailureDetection as FailureDetection
     from ._sim._strategies import GroundClearance as GroundClearance
+    from ._sim._strategies import Outcome as Outcome
     from ._sim._strategies import Periodicity as Periodicity
     from ._sim._strategies import PhaseBookkeeping as PhaseBookkeeping
+    from ._sim._strategies import Reason as Reason
     from ._sim._strategies import RolloutOptions as RolloutOptions
     from ._sim._strategies import Strategy as Strategy
+    from ._sim._strategies import default_strategies as default_strategies
     from ._studies._cellmap import CellMapResult as CellMapResult
     from ._studies._cellmap import cellmap as cellmap
     from ._studies._continuation import ArclengthBranch as ArclengthBranch
@@ -157,3 +182,17 @@ if TYPE_CHECKING:  # what static tools see: the same names, imported
     from ._studies._sweep import SweepResult as SweepResult
     from ._studies._sweep import sweep as sweep
     from .walkers import WALKERS as WALKERS
+    from .walkers._base import CONTACT_PARAMS as CONTACT_PARAMS
+    from .walkers._base import GROUND_PARAMS as GROUND_PARAMS
+    from .walkers._base import STRATEGY_KEYS as STRATEGY_KEYS
+    from .walkers._base import Param as Param
+    from .walkers._base import Walker as Walker
+    from .walkers._base import contact_law as contact_law
+    from .walkers._base import ground as ground
+    from .walkers._base import hip_angle as hip_angle
+    from .walkers._base import nonnegative as nonnegative
+    from .walkers._base import positive as positive
+    from .walkers._base import solve_root as solve_root
+    from .walkers._base import strategy_choice as strategy_choice
+    from .walkers._load import WalkerError as WalkerError
+    from .walkers._load import load_walker as load_walker

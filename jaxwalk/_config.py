@@ -3,7 +3,10 @@
 A config has these sections (every key is documented in `configs/README.md` and
 by `jaxwalk keys WALKER`):
 
-- `[walker]`: `type` (a walker name: see `jaxwalk.WALKERS`).
+- `[walker]`: `type`: a shipped walker's name (see `jaxwalk.WALKERS`), a walker
+  of the user's own (`"path/to/file.py:NAME"`, `"package.module:NAME"` or an
+  entry point of the group `jaxwalk.walkers`; see `jaxwalk.load_walker`), and,
+  in records, `sha256` of the file that defines such a walker.
 - `[params]`: the walker's model parameters.
 - `[contact]`: the contact law (Hunt-Crossley stiffness and damping, friction).
 - `[ground]`: slope, gravity and the optional step block.
@@ -43,6 +46,7 @@ from .walkers._base import (
     positive,
     strategy_choice,
 )
+from .walkers._load import WalkerError, check_model, find_walker
 
 
 class ConfigError(ValueError):
@@ -200,7 +204,7 @@ STUDY_SECTIONS = {"grid": None, "cellmap": CELLMAP_KEYS, "optimize": OPTIMIZE_KE
 class Config:
     """A validated config.
 
-    - `walker`: the [`Walker`][jaxwalk.walkers._base.Walker] kind.
+    - `walker`: the [`Walker`][jaxwalk.Walker] kind.
     - `params`: flat dict of model parameters (`[params]`, `[contact]`, `[ground]`).
     - `initial`: the `[initial]` values.
     - `strategies`: the `[strategies]` choices (the walker's defaults filled in).
@@ -491,21 +495,37 @@ OPTION_FIELDS = {
 }
 
 
-def _walker_of(doc: dict):
+def _base_dir(path) -> str | None:
+    """The folder a config's relative walker file is taken from: the config
+    file's (None, the working folder, for a config made in Python)."""
+    path = os.fspath(path)
+    return os.path.dirname(os.path.abspath(path)) if os.path.isfile(path) else None
+
+
+def _walker_of(doc: dict, path):
+    """The [`Found`][jaxwalk.walkers._load.Found] walker of `[walker]`."""
     wsec = doc.get("walker", {})
     if not isinstance(wsec, dict) or "type" not in wsec:
         raise ConfigError(
-            f"walker.type: missing required value (one of {', '.join(sorted(WALKERS))})"
+            f"walker.type: missing required value (one of {', '.join(sorted(WALKERS))}, "
+            "or 'FILE.py:NAME' for a walker of your own)"
         )
     for key in wsec:
-        if key != "type":
-            raise ConfigError(f"walker.{short(key)}: unknown key; allowed: type")
+        if key not in ("type", "sha256"):
+            raise ConfigError(f"walker.{short(key)}: unknown key; allowed: type, sha256")
     wtype = wsec["type"]
-    if wtype not in WALKERS:
+    if isinstance(wtype, str) and len(wtype) > 4096:
+        raise ConfigError(f"walker.type = {_fmt(wtype)}: too long")
+    try:
+        found = find_walker(wtype, _base_dir(path))
+    except WalkerError as e:
+        raise ConfigError(str(e)) from None
+    if "sha256" in wsec and wsec["sha256"] != found.sha256:
         raise ConfigError(
-            f"walker.type = {_fmt(wtype)}: must be one of {', '.join(sorted(WALKERS))}"
-        )
-    return WALKERS[wtype]
+            f"walker.sha256 = {_fmt(wsec['sha256'])}: {found.file or found.type} is "
+            f"another version of the walker now (sha256 {found.sha256}); these "
+            "results were made with the version recorded")
+    return found
 
 
 def _initial_of(doc: dict, walker) -> dict:
@@ -557,6 +577,18 @@ def _options_of(doc: dict) -> tuple[dict, RolloutOptions]:
     return opt, options
 
 
+def _users(found, what: str, fn, p):
+    """`fn(p)`, a walker's own function; what it raises as one ConfigError line
+    when the walker is the user's (a shipped walker's error is a bug: raised)."""
+    if found.sha256 is None:
+        return fn(p)
+    try:
+        return fn(p)
+    except Exception as e:  # noqa: BLE001 - the user's code, in one line
+        raise ConfigError(f"{found.file}: walker {found.walker.name}: its {what} raised "
+                          f"{type(e).__name__}: {short(str(e), 200)}") from None
+
+
 def config_from_dict(doc: dict, *, path="<dict>", extra_sections=None) -> Config:
     """A validated [`Config`][] from a TOML document (a dict of sections): every
     section and key checked, defaults filled in, a ConfigError (one line) at the
@@ -568,21 +600,29 @@ def config_from_dict(doc: dict, *, path="<dict>", extra_sections=None) -> Config
         if sec not in known:
             raise ConfigError(f"[{short(sec)}]: unknown section; allowed: "
                               f"{', '.join(sorted(known))}")
-    walker = _walker_of(doc)
+    found = _walker_of(doc, path)
+    walker = found.walker
     params = {}
     params.update(_section(doc, "params", walker.params))
     params.update(_section(doc, "contact", CONTACT_PARAMS))
     params.update(_section(doc, "ground", GROUND_PARAMS))
     initial = _initial_of(doc, walker)
     strategies = _strategies_of(doc, walker)
-    params = walker.prepare(params)
-    for key, value, message in common_checks(params) + walker.cross_checks(params):
+    params = _users(found, "prepare", walker.prepare, params)
+    for key, value, message in (common_checks(params)
+                                + _users(found, "cross_checks", walker.cross_checks, params)):
         raise ConfigError(f"{key} = {_fmt(value)}: {message}")
+    if found.sha256 is not None:  # a walker of the user's own: checked before any work
+        try:
+            check_model(found, params, initial, strategies)
+        except WalkerError as e:
+            raise ConfigError(str(e)) from None
     opt, options = _options_of(doc)
     extra = {sec: doc.get(sec, {}) if spec is None else _section(doc, sec, spec)
              for sec, spec in extra_sections.items()}
     raw = {
-        "walker": {"type": walker.name},
+        "walker": {"type": found.type,
+                   **({"sha256": found.sha256} if found.sha256 else {})},
         "params": {k: params[k] for k in walker.params},
         "contact": {k: params[k] for k in CONTACT_PARAMS},
         "ground": {k: params[k] for k in GROUND_PARAMS},
@@ -597,9 +637,13 @@ def config_from_dict(doc: dict, *, path="<dict>", extra_sections=None) -> Config
     )
 
 
-def make_config(walker: str, params: dict | None = None, *, grid: dict | None = None,
+def make_config(walker, params: dict | None = None, *, grid: dict | None = None,
                 initial: dict | None = None, **sections) -> Config:
     """A validated [`Config`][] from Python values, without a file.
+
+    `walker` is a shipped walker's name, a type as `[walker] type` takes it
+    (`"examples/torso.py:TORSO"`, relative to the working folder) or a
+    [`Walker`][jaxwalk.Walker] object bound at the top level of a module.
 
     `params` is one flat dict of model values: each key goes to the section it
     belongs to (`[params]`, `[contact]` or `[ground]`); `grid` maps initial
@@ -612,11 +656,12 @@ def make_config(walker: str, params: dict | None = None, *, grid: dict | None = 
                       grid={"theta_h": {"lo": 0.4, "hi": 0.6, "count": 3}})
     ```
     """
-    if walker not in WALKERS:
-        raise ConfigError(f"walker {short(walker)!r}: unknown; allowed: "
-                          f"{', '.join(sorted(WALKERS))}")
-    w = WALKERS[walker]
-    doc: dict = {"walker": {"type": walker}}
+    try:
+        found = find_walker(walker)
+    except WalkerError as e:
+        raise ConfigError(str(e)) from None
+    w = found.walker
+    doc: dict = {"walker": {"type": found.type}}
     for key, value in (params or {}).items():
         for sec, spec in (("params", w.params), ("contact", CONTACT_PARAMS),
                           ("ground", GROUND_PARAMS)):
@@ -631,13 +676,18 @@ def make_config(walker: str, params: dict | None = None, *, grid: dict | None = 
     if grid:
         doc["grid"] = dict(grid)
     doc.update(sections)
-    return config_from_dict(doc, path=f"<{walker}>")
+    return config_from_dict(doc, path=f"<{w.name}>")
 
 
-def describe_keys(walker_name: str) -> str:
-    """A table of every config key of a walker (for `jaxwalk keys`)."""
-    walker = WALKERS[walker_name]
-    rows = [("walker.type", walker_name, "-", "walker kind")]
+def describe_keys(walker_name) -> str:
+    """A table of every config key of a walker (for `jaxwalk keys`): a shipped
+    walker's name, a type as `[walker] type` takes it, or a `Walker`."""
+    try:
+        found = find_walker(walker_name)
+    except WalkerError as e:
+        raise ConfigError(str(e)) from None
+    walker = found.walker
+    rows = [("walker.type", found.type, "-", "walker kind")]
     sections = {
         "params": walker.params, "contact": CONTACT_PARAMS, "ground": GROUND_PARAMS,
         "initial": walker.initial,

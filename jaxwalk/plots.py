@@ -516,6 +516,7 @@ class CellMapData:
     n_gaits: int
     title: str = ""
     gait_speeds: tuple = ()  # m/s, one per gait
+    units: dict = dataclasses.field(default_factory=dict)  # axis -> unit ("" unknown)
 
 
 def _params_title(raw) -> str:
@@ -530,15 +531,23 @@ def _params_title(raw) -> str:
         return ""
 
 
-def _axis_label(walker: str, name: str) -> str:
-    from .walkers import WALKERS
+def _units(config: dict | None, walker: str, axes) -> dict:
+    """{axis: unit} of a cell map's axes, from its walker's `[initial]` keys
+    (the walker found by the type its config records, else by its name)."""
+    from .walkers._load import initial_spec
 
-    p = WALKERS[walker].initial.get(name) if walker in WALKERS else None
-    return f"{name} ({p.unit})" if p is not None and p.unit not in ("-", "") else name
+    wtype = ((config or {}).get("walker") or {}).get("type", walker)
+    spec = initial_spec(wtype)
+    return {a: getattr(spec.get(a), "unit", "") for a in axes}
 
 
-def _axis_value(walker: str, name: str, value) -> str:
-    label = _axis_label(walker, name)
+def _axis_label(d: CellMapData, name: str) -> str:
+    unit = d.units.get(name, "")
+    return f"{name} ({unit})" if unit not in ("-", "") else name
+
+
+def _axis_value(d: CellMapData, name: str, value) -> str:
+    label = _axis_label(d, name)
     if label.endswith(")"):
         name, unit = label[:-1].split(" (", 1)
         return f"{name} = {value:.3g} {unit}"
@@ -556,7 +565,8 @@ def load_cellmap(path) -> CellMapData:
         return CellMapData(cm.walker, list(cm.axes), list(cm.axis_values), cm.outcome,
                            cm.gait_id, cm.n_steps, cm.step_speed, len(cm.gaits),
                            _params_title(cm.config),
-                           tuple(float(g["speed"]) for g in cm.gaits))
+                           tuple(float(g["speed"]) for g in cm.gaits),
+                           _units(cm.config, cm.walker, cm.axes))
     try:
         meta, data, _ = read_result_files(path, with_summary=False)
     except ConfigError as e:
@@ -568,7 +578,7 @@ def load_cellmap(path) -> CellMapData:
     return CellMapData(
         meta["walker"], axes, [data[f"axis_{a}"] for a in axes], data["outcome"], gid,
         data["n_steps"], data["step_speed"], n_gaits, _params_title(meta.get("config")),
-        speeds,
+        speeds, _units(meta.get("config"), meta["walker"], axes),
     )
 
 
@@ -644,12 +654,12 @@ def cellmap_image(cm, out: str, *, by: str = "outcome") -> str:
                   extent=_extent(xv, yv))
         ax.grid(False)
         # one line per axis: a 2.3-inch panel holds one value, not three
-        ax.set_title("\n".join(_axis_value(d.walker, d.axes[a], d.axis_values[a][v])
+        ax.set_title("\n".join(_axis_value(d, d.axes[a], d.axis_values[a][v])
                                 for a, v in zip(rest, combo)), fontsize=8)
         if k // ncols == nrows - 1:
-            ax.set_xlabel(_axis_label(d.walker, d.axes[ix]), fontsize=9)
+            ax.set_xlabel(_axis_label(d, d.axes[ix]), fontsize=9)
         if k % ncols == 0 and iy is not None:
-            ax.set_ylabel(_axis_label(d.walker, d.axes[iy]), fontsize=9)
+            ax.set_ylabel(_axis_label(d, d.axes[iy]), fontsize=9)
         ax.tick_params(labelsize=7)
     for k in range(len(combos), nrows * ncols):
         axs[k // ncols][k % ncols].axis("off")

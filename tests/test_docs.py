@@ -54,3 +54,38 @@ def test_the_config_page_example_runs(monkeypatch):
     scope: dict = {}
     exec(compile(code, "docs/api/config.md", "exec"), scope)
     assert scope["steeper"].raw["ground"]["slope_deg"] != scope["cfg"].raw["ground"]["slope_deg"]
+
+
+def test_the_own_walker_page_runs_from_python_and_the_command_line(
+        monkeypatch, tmp_path, capsys):
+    # The "Your own walker" page as a user runs it, from a copy of the repository's
+    # examples/ (its outputs land in the copy): the Python block, then each command
+    # of its command-line block, every one exiting 0.
+    import shlex
+    import shutil
+
+    from helpers import check_image
+
+    shutil.copytree(ROOT / "examples", tmp_path / "examples")
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(jw, "configure", lambda **kw: None)
+    page = ROOT / "docs/own-walker.md"
+    (code,) = [b for b in blocks(page) if "jw.configure()" in b]
+    scope: dict = {}
+    exec(compile(code, "docs/own-walker.md", "exec"), scope)
+    assert int(scope["res"].outcome) == jw.Outcome.PERIODIC
+    assert len(scope["cm"].gaits) == 1 and scope["fp"].stable
+    assert abs(scope["fp"].speed - float(scope["res"].gait_speed)) < 1e-4
+    assert scope["heavier"].params["m_t"] == 2.0
+    check_image(tmp_path / "torso_stick.png")
+    (cli,) = re.findall(r"```bash\n(.*?)```", page.read_text(), re.S)
+    commands = [line.split("#")[0].strip() for line in cli.splitlines() if line.strip()]
+    assert [c.split()[1] for c in commands] == ["keys", "simulate", "cellmap", "refine",
+                                                "report", "plot"]
+    printed = {}
+    for command in commands:
+        assert jw.main(shlex.split(command)[1:]) == 0, command
+        printed[command.split()[1]] = capsys.readouterr().out
+    assert "1 gait(s) converged" in printed["refine"] and "stable" in printed["refine"]
+    assert "torso spring damping" in printed["report"]
+    check_image(tmp_path / "torso_history.png")

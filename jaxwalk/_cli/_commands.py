@@ -654,12 +654,7 @@ def cmd_sweep(args) -> int:
 
 
 def cmd_keys(args) -> int:
-    from .._config import ConfigError, describe_keys
-    from ..walkers import WALKERS
+    from .._config import describe_keys
 
-    if args.walker not in WALKERS:
-        raise ConfigError(
-            f"walker {args.walker!r}: unknown; allowed: {', '.join(sorted(WALKERS))}"
-        )
     print(describe_keys(args.walker))
     return 0

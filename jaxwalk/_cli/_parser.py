@@ -169,6 +169,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.set_defaults(func=cmd_sweep)
 
     sp = sub.add_parser("keys", help="list every config key of a walker")
-    sp.add_argument("walker")
+    sp.add_argument("walker", help="a walker's name (compass, flatfoot, kneed), "
+                    "FILE.py:NAME or MODULE:NAME for a walker of your own")
     sp.set_defaults(func=cmd_keys)
     return p

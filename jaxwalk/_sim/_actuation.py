@@ -36,7 +36,7 @@ import equinox as eqx
 import jax.numpy as jnp
 
 from .._physics._dynamics import Kinematics, _pair_angles, stop_state
-from ._strategies import DSLF, DSRF, LFS, RFS, Strategy
+from ._strategies import DSLF, DSRF, LFS, RFS, Strategy, index_problem
 
 _SINGLE_OF = (LFS, RFS)  # single-support phase of foot i
 _TRAILING_IN = (DSRF, DSLF)  # double-support phase in which leg i trails
@@ -64,6 +64,12 @@ class KneeLock(Strategy):
     mode: str = "events"
     unlock: str = "foot_off"
     event_key = "knee_stop"
+
+    def check(self, structure):
+        nf, na = structure.n_feet, len(structure.actuator_pairs)
+        return (index_problem("KneeLock.stops", self.stops, structure.n_stops,
+                              "knee stops", nf)
+                or index_problem("KneeLock.locks", self.locks, na, "actuators", nf))
 
     def event_values(self, model, opts, y):
         # the stops' depths: a knee reaches its stop where its depth turns positive
@@ -110,6 +116,12 @@ class AnkleActuation(Strategy):
     ankles: tuple[int, ...]
     springs: tuple[int, ...]
     event_key = "ankle"
+
+    def check(self, structure):
+        nf, na = structure.n_feet, len(structure.actuator_pairs)
+        return (index_problem("AnkleActuation.ankles", self.ankles, na, "actuators", nf)
+                or index_problem("AnkleActuation.springs", self.springs,
+                                 len(structure.torsion_pairs), "torsion springs", nf))
 
     def event_values(self, model, opts, y):
         # per ankle: its rate (> 0: no longer compressing further) and its
@@ -165,6 +177,11 @@ class HipActuation(Strategy):
 
     hips: tuple[int, ...]
     locks: tuple[int, ...]
+
+    def check(self, structure):
+        nf, na = structure.n_feet, len(structure.actuator_pairs)
+        return (index_problem("HipActuation.hips", self.hips, na, "actuators", nf)
+                or index_problem("HipActuation.locks", self.locks, na, "actuators", nf))
 
     def update(self, model, opts, step, sw):
         ev = step.events

@@ -595,7 +595,7 @@ def compile_simulate(model: Model, y0, opts: RolloutOptions = RolloutOptions(),
     """[`simulate`][]'s program compiled ahead of time for these arguments' shapes
     and static options: returns `run(model, y0, opts)`, which runs it (for any
     parameters, state and float options) without compiling."""
-    t0 = jnp.asarray(0.0)
+    t0 = jnp.asarray(0.0, dtype=float)  # as simulate passes it: the same program
     ph = jnp.asarray(phase0, dtype=jnp.int32)
     comp = _simulate.lower(model, jnp.asarray(y0, dtype=float), opts.traced(), ph,
                            t0).compile()

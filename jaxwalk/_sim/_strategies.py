@@ -305,6 +305,12 @@ class Strategy:
         all of them."""
         return None
 
+    def check(self, structure) -> str:
+        """What is wrong with this strategy on a walker of `structure` ("" if
+        nothing): elements it names by index that the walker does not have. Run
+        on a walker of the user's own before anything compiles."""
+        return ""
+
     def init_memory(self, model) -> dict:
         """Entries this strategy keeps in `Switches.memory` (initial values)."""
         return {}
@@ -505,6 +511,19 @@ class Periodicity(Strategy):
         if not opts.stop_when_periodic:
             return sw
         return _decide(sw, ok, PERIODIC, R_PERIODIC)
+
+
+def index_problem(what: str, idx, count: int, kind: str, n_feet: int) -> str:
+    """"" if `idx` holds one index per foot, each below `count` (the walker's
+    number of `kind`); else what is wrong, for [`Strategy.check`][]."""
+    idx = tuple(idx)
+    if len(idx) != n_feet:
+        return f"{what} names {len(idx)} {kind}, one per foot is needed ({n_feet})"
+    bad = [i for i in idx if not isinstance(i, int) or not 0 <= i < count]
+    if bad:
+        has = f"{count} (0..{count - 1})" if count else "none"
+        return f"{what} names {kind} {bad[0]!r}; the walker has {has}"
+    return ""
 
 
 def default_strategies(ground_clearance: bool = True):

@@ -61,7 +61,7 @@ from .._sim._strategies import (
     RolloutOptions,
     footfall_phase,
 )
-from ..walkers import WALKERS
+from ..walkers._load import initial_spec
 from ._record import Record
 from ._stepmap import mirror_permutation
 
@@ -691,7 +691,7 @@ class CellMapResult(Record):
             raise ImportError("CellMapResult.to_xarray needs xarray: pip install "
                               "'jaxwalk[xarray]'") from None
 
-        spec = WALKERS[self.walker].initial if self.walker in WALKERS else {}
+        spec = initial_spec(((self.config or {}).get("walker") or {}).get("type", self.walker))
         dims = list(self.axes)
         coords = {}
         for name, values in zip(self.axes, self.axis_values):

@@ -625,7 +625,7 @@ def parametric_map(cfg, keys, lo, span, opts):
               if isinstance(v, float) and k not in keys}
     fixed = tuple(sorted((k, v) for k, v in cfg.params.items()
                          if k not in traced and k not in keys))
-    key = (cfg.walker.name, repr(sorted(cfg.strategies.items())), keys, fixed,
+    key = (cfg.walker, repr(sorted(cfg.strategies.items())), keys, fixed,
            tuple(sorted(traced)), opts.static_key())
     ev = _MAPS.get(key)
     if ev is None:

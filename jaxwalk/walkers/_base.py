@@ -53,8 +53,19 @@ def solve_root(f, y0, *, tol: float = 1e-13, max_steps: int = 40):
 
 @dataclasses.dataclass(frozen=True)
 class Param:
-    """One configurable value: default (None = required), unit, doc and the check
-    that it must pass (a predicate and its wording)."""
+    """One configurable value of a walker (a `[params]` or `[initial]` key).
+
+    - `default`: its value when the config does not give it; None: the config
+      must give it (a `list` value, `initial.q` / `initial.qd`, may be left out).
+    - `unit`: its unit as the key tables print it (`"m"`, `"rad/s"`, `"-"` for a
+      pure number or a choice).
+    - `doc`: what it is, in a few words (shown by `jaxwalk keys`).
+    - `check`, `allowed`: a predicate the value must pass and its wording in the
+      error (`allowed="> 0"`); [`positive`][jaxwalk.positive] and
+      [`nonnegative`][jaxwalk.nonnegative] give the common pairs.
+    - `kind`: `float` (traced: a new value compiles nothing), `int`, `bool`,
+      `str` (static: each value is its own program) or `list`.
+    """
 
     default: object
     unit: str
@@ -65,26 +76,57 @@ class Param:
 
 
 def positive():
+    """`Param` keywords for a value that must be > 0: `Param(1.0, "m", "...",
+    **positive())`."""
     return dict(check=lambda v: v > 0, allowed="> 0")
 
 
 def nonnegative():
+    """`Param` keywords for a value that must be >= 0."""
     return dict(check=lambda v: v >= 0, allowed=">= 0")
 
 
-@dataclasses.dataclass(frozen=True)
-class Walker:
-    """A walker kind.
+PARAM_KINDS = (float, int, bool, str, list)
 
-    - `name`: the `walker.type` of its configs.
-    - `params`: the `[params]` keys.
-    - `initial`: the `[initial]` keys of the reduced initial state.
-    - `build(p) -> Model`: pure function of the parameter dict `p` (all config
-      sections flattened: `p["l"]`, `p["k_c"]`, `p["slope"]`, ...).
-    - `initial_state(p, init) -> y0`: the full state from the reduced one.
-    - `cross_checks(p) -> list[(key, value, message)]`: physical consistency checks.
-    - `n_q`: number of generalised coordinates.
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Walker:
+    """A walker kind: what a config's `[walker] type` names.
+
+    - `name`: the walker's name (in titles, logs and results; a walker of your
+      own may not take the name of a walker jaxwalk ships).
+    - `doc`: a description (the first line is its summary).
+    - `params`: the `[params]` keys, `{name: Param}`.
+    - `initial`: the `[initial]` keys of the reduced initial state,
+      `{name: Param}`; the float ones are the cell map's possible axes. Give
+      `q` and `qd` (`kind=list`, default None) to let a config set the full
+      state.
+    - `build(p, strategies) -> Model`: a pure function of the parameter dict `p`
+      (every model section flattened: `p["l"]`, `p["k_c"]`, `p["slope_deg"]`,
+      ...; float values may be traced arrays, so use `jax.numpy`) and the chosen
+      `[strategies]` (`{key: value}`, the keys of `strategies` below). Build the
+      [`Model`][jaxwalk.Model] with a [`ModelBuilder`][jaxwalk.ModelBuilder],
+      with the contact law and ground of the config
+      ([`contact_law`][jaxwalk.contact_law]`(p)`, [`ground`][jaxwalk.ground]`(p)`)
+      and the event strategies ([`default_strategies`][jaxwalk.default_strategies]
+      for a passive walker).
+    - `initial_state(p, init) -> y0`: the full state `(q, qd)`, shape `(2 n_q,)`,
+      from the reduced one (`init`: the `[initial]` values); pure JAX (it is
+      traced for every cell of a map), [`solve_root`][jaxwalk.solve_root] for
+      the roots it needs. The rollout starts at a footfall of the left foot
+      (phase DSLF), both feet on the ground.
+    - `n_q`: the number of generalised coordinates (2 for the hip's position,
+      one angle per body).
+    - `cross_checks(p) -> list[(key, value, message)]`: consistency checks of
+      the values (`("params.rho", 0.5, "must be < params.l = 0.41")`).
     - `prepare(p) -> p`: derived parameter values, applied before the checks.
+    - `headline`: parameters named in the titles of pictures.
+    - `angles(q) -> {name: (T,)}`: the angles of the time-history picture from
+      `q (T, n_q)` (default: the angle between the first two bodies).
+    - `strategies`: the `[strategies]` keys this walker has
+      ([`STRATEGY_KEYS`][jaxwalk.STRATEGY_KEYS]) with its defaults.
+
+    A malformed walker raises a ValueError (one line) when it is made.
     """
 
     name: str
@@ -106,6 +148,10 @@ class Walker:
     def __post_init__(self):
         if self.angles is None:
             object.__setattr__(self, "angles", hip_angle)
+        problem = _walker_problem(self)
+        if problem:
+            name = self.name if isinstance(self.name, str) else repr(self.name)
+            raise ValueError(f"walker {name}: {problem}")
 
     def state(self, p, init):
         """The full initial state: `init["q"]`, `init["qd"]` when given, else the
@@ -121,6 +167,71 @@ class Walker:
             )
         return _reduced_state_program()(self.initial_state, _floats_traced(p),
                                         _floats_traced(init))
+
+
+def _param_problem(section: str, key, p) -> str:
+    """What is wrong with one `Param` of a walker ("" if nothing)."""
+    if not isinstance(key, str) or not key.isidentifier():
+        return f"{section} key {key!r}: must be a name (letters, digits, _)"
+    if not isinstance(p, Param):
+        return f"{section}.{key} is a {type(p).__name__}, not a jaxwalk.Param"
+    if not isinstance(p.unit, str) or not p.unit:
+        return f'{section}.{key}: no unit (give one, "-" for a pure number)'
+    if not isinstance(p.doc, str) or not p.doc:
+        return f"{section}.{key}: no doc (what the value is, in a few words)"
+    if p.kind not in PARAM_KINDS:
+        return (f"{section}.{key}: kind {p.kind!r} is not one of "
+                "float, int, bool, str, list")
+    if p.default is None:
+        return ""
+    ok = (isinstance(p.default, (int, float)) and not isinstance(p.default, bool)
+          if p.kind is float else isinstance(p.default, p.kind)
+          and (p.kind is bool or not isinstance(p.default, bool)))
+    if not ok:
+        return (f"{section}.{key}: default {p.default!r} is not a "
+                f"{p.kind.__name__}")
+    if p.check is not None and not p.check(p.default):
+        return f"{section}.{key}: default {p.default!r} fails its own check ({p.allowed})"
+    return ""
+
+
+def _walker_problem(w: Walker) -> str:
+    """What is wrong with a walker's description ("" if nothing): checked when it
+    is made, so that a walker of the user's own fails where it is written."""
+    if not isinstance(w.name, str) or not w.name.strip():
+        return "name must be a non-empty string"
+    for section, spec in (("params", w.params), ("initial", w.initial)):
+        if not isinstance(spec, dict):
+            return f"{section} must be a dict of jaxwalk.Param"
+        for key, p in spec.items():
+            problem = _param_problem(section, key, p)
+            if problem:
+                return problem
+    common = {*CONTACT_PARAMS, *GROUND_PARAMS}
+    clash = sorted((set(w.params) & common) | (set(w.initial) & common)
+                   | (set(w.params) & set(w.initial)))
+    if clash:
+        return (f"{', '.join(clash)}: a key of two sections (every model section "
+                "is one parameter dict; [contact] and [ground] keys are jaxwalk's)")
+    for field in ("build", "initial_state", "cross_checks", "prepare", "angles"):
+        if not callable(getattr(w, field)):
+            return f"{field} must be a function"
+    if not isinstance(w.n_q, int) or isinstance(w.n_q, bool) or w.n_q < 3:
+        return f"n_q = {w.n_q!r}: must be an integer >= 3 (the hip's x, y, an angle a body)"
+    if not isinstance(w.strategies, dict):
+        return "strategies must be a dict {key: default}"
+    for key, default in w.strategies.items():
+        if key not in STRATEGY_KEYS:
+            return (f"strategies key {key!r}: unknown; allowed: "
+                    f"{', '.join(STRATEGY_KEYS)}")
+        problem = _param_problem("strategies", key, dataclasses.replace(
+            STRATEGY_KEYS[key], default=default))
+        if problem:
+            return problem
+    if not isinstance(w.headline, tuple) or any(
+            h not in w.params and h not in common for h in w.headline):
+        return "headline must be a tuple of parameter names"
+    return ""
 
 
 def _floats_traced(d: dict) -> dict:
@@ -187,7 +298,8 @@ def strategy_choice(defaults: dict, given: dict | None) -> dict:
 
 
 def hip_angle(q):
-    """The angle between the first two bodies on the hip (left minus right)."""
+    """`{"hip angle": q[:, 2] - q[:, 3]}`: the angle between the first two bodies
+    (left minus right) over `q (T, n_q)`, a walker's default `angles`."""
     return {"hip angle": q[:, 2] - q[:, 3]}
 
 
