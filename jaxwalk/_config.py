@@ -580,12 +580,12 @@ def _options_of(doc: dict) -> tuple[dict, RolloutOptions]:
 def _users(found, what: str, fn, p):
     """`fn(p)`, a walker's own function; what it raises as one ConfigError line
     when the walker is the user's (a shipped walker's error is a bug: raised)."""
-    if found.sha256 is None:
+    if found.shipped:
         return fn(p)
     try:
         return fn(p)
     except Exception as e:  # noqa: BLE001 - the user's code, in one line
-        raise ConfigError(f"{found.file}: walker {found.walker.name}: its {what} raised "
+        raise ConfigError(f"{found.where}: its {what} raised "
                           f"{type(e).__name__}: {short(str(e), 200)}") from None
 
 
@@ -612,7 +612,7 @@ def config_from_dict(doc: dict, *, path="<dict>", extra_sections=None) -> Config
     for key, value, message in (common_checks(params)
                                 + _users(found, "cross_checks", walker.cross_checks, params)):
         raise ConfigError(f"{key} = {_fmt(value)}: {message}")
-    if found.sha256 is not None:  # a walker of the user's own: checked before any work
+    if not found.shipped:  # a walker of the user's own: checked before any work
         try:
             check_model(found, params, initial, strategies)
         except WalkerError as e:

@@ -91,6 +91,8 @@ CASES = {
         'strategies=default_strategies() + (jaxwalk.HipActuation(hips=(0, 0, 0), '
         'locks=(0, 0)),)', None,
         ["HipActuation.hips names 3 actuators, one per foot is needed (2)"]),
+    "cross checks raise": ('if p["rho"] >= p["l"]:', 'if p["nope"]:', None,
+                           ["torso.py: walker torso: its cross_checks raised KeyError"]),
     # its state
     "state of the wrong length": ("return jnp.concatenate([q, qd])",
                                   "return jnp.concatenate([q, qd[:4]])", None,

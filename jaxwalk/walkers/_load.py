@@ -47,6 +47,18 @@ class Found:
     sha256: str | None
     file: str | None
 
+    @property
+    def where(self) -> str:
+        """'FILE: walker NAME' (or 'walker NAME'): how errors name it."""
+        return f"{self.file}: walker {self.walker.name}" if self.file else \
+            f"walker {self.walker.name}"
+
+    @property
+    def shipped(self) -> bool:
+        """Whether it is one of the walkers jaxwalk ships (tested with the package:
+        the checks of a user's walker are skipped)."""
+        return _shipped().get(self.type) is self.walker
+
 
 # absolute file path -> (sha256 of its text, module): a file is executed once per
 # version of its text, so a walker object (and every program compiled for it)
@@ -252,7 +264,7 @@ def check_model(found: Found, p: dict, init: dict, strategies: dict) -> None:
     key = (w, repr(sorted(strategies.items())), statics)
     if key in _CHECKED:
         return
-    where = f"{found.file}: walker {w.name}" if found.file else f"walker {w.name}"
+    where = found.where
     # abstract float64 values, under x64 for this check only: nothing here may
     # start JAX's backend (the command line configures it after reading the config)
     scalar = jax.ShapeDtypeStruct((), jnp.float64)
