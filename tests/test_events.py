@@ -4,6 +4,7 @@ that follow (Newton's quadratic convergence on the flat-foot gait)."""
 
 import types
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -88,6 +89,29 @@ def test_a_crossing_after_a_flat_stretch_is_located():
                         _obs(g0), _obs(g1), jnp.array([True]), 1e-10)
     assert bool(cut) and int(k) == 0
     assert abs(float(ts) - root) < 1e-12  # measured: 0 (g is linear past t_c)
+
+
+def test_a_newton_step_on_the_bracket_end_ends_the_iteration():
+    # g linear, its linear estimate exact: Newton's first step does not move
+    # (round-off puts it on the bracket's end). It is the root, and taken: the
+    # iteration stops at once (each g evaluation counted as it runs). Before,
+    # that step counted as leaving the bracket and bisection threw the root away
+    # after every halving, until the bracket itself was below the tolerance: 31
+    # evaluations here (up to 35 iterations on a flat-foot walk's foot-offs,
+    # where they are the location's cost in a cell map).
+    calls = []
+
+    def ev(model, y):
+        jax.debug.callback(lambda: calls.append(1))
+        return jnp.stack([y[0] - 0.3])
+
+    g0, g1 = ev(None, jnp.array([0.0])), ev(None, jnp.array([1.0]))
+    calls.clear()
+    cut, ts, k = locate(ev, None, jnp.asarray(0.0), jnp.asarray(1.0), _Touchdown(),
+                        _obs(g0), _obs(g1), jnp.array([True]), 1e-10)
+    jax.effects_barrier()
+    assert bool(cut) and float(ts) == 0.3
+    assert len(calls) <= 3  # measured: 2 (one iteration, the derivatives' last step)
 
 
 def test_a_crossing_at_the_step_start_is_not_cut():

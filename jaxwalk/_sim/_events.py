@@ -142,11 +142,16 @@ def locate(event_vector, model, t0, t1, interp, prev, obs1, active, min_step):
             at_pre = (g > 0) == pre
             a, b = jnp.where(at_pre, t, a), jnp.where(at_pre, b, t)
             tn = t - g / jnp.where(dg != 0, dg, 1.0)
+            # a step within the tolerance is taken as it is, clipped to the
+            # bracket (a < b): at the root it can fall on an end, or on t itself,
+            # by round-off, where bisection would throw the converged iterate away
+            # (and take up to 30 more iterations to come back)
+            done = (dg != 0) & jnp.isfinite(tn) & (jnp.abs(tn - t) <= tol)
             ok = (dg != 0) & (tn > a) & (tn < b) & jnp.isfinite(tn)
             # where Newton leaves the bracket, or g is flat (a foot's force before
             # touchdown): bisection (a secant between the ends creeps where g is
             # flat on one side)
-            tn = jnp.where(ok, tn, 0.5 * (a + b))
+            tn = jnp.where(done, jnp.clip(tn, a, b), jnp.where(ok, tn, 0.5 * (a + b)))
             return a, b, tn, jnp.abs(tn - t), i + 1
 
         def more(carry):
