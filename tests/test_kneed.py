@@ -231,17 +231,21 @@ def test_keys_and_report_fields(capsys, walking_report):
             "losses"} <= set(walking_report)
 
 
-@pytest.mark.parametrize("reading", ["legs", "thighs"])
+@pytest.mark.parametrize("reading", ["legs", "thighs", "blend"])
 def test_hip_law_reads_the_angle_it_is_set_to(reading):
     # Reference: the hip-to-ankle leg lines computed by hand from the segment
     # lengths and angles (knee at l_t below the hip along the thigh, ankle l_s
     # further along the shank), or the thighs' angles; the torque is the study's
     # eq. 12, max(-k_h (theta - theta_h0), 0), on the swing thigh, its reaction
     # on the stance thigh. Both legs bent differently so the readings differ.
+    # "blend": the leg lines weighed 0.3 against the thighs (params.hip_blend),
+    # the homotopy between the two readings.
     from jaxwalk import Gates
     from jaxwalk.internal import actuator_angles, actuator_torques
 
-    cfg = load_config("configs/kneed.toml", [f"strategies.hip_angle='{reading}'"])
+    sets = ({"blend": ["strategies.hip_angle='legs'", "params.hip_blend=0.3"]}
+            .get(reading, [f"strategies.hip_angle='{reading}'"]))
+    cfg = load_config("configs/kneed.toml", sets)
     model, p = cfg.model(), cfg.params
     q = jnp.array([0.0, 0.9, 0.25, -0.2, -0.35, -0.22, 0.1, -0.1])  # left knee bent
     kin = Kinematics(model, q, jnp.zeros(8))
@@ -251,10 +255,9 @@ def test_hip_law_reads_the_angle_it_is_set_to(reading):
         return np.arctan2(lt * np.sin(thigh) + ls * np.sin(shank),
                           lt * np.cos(thigh) + ls * np.cos(shank))
 
-    if reading == "legs":
-        theta_left = leg(0.25, -0.35) - leg(-0.2, -0.22)
-    else:
-        theta_left = 0.25 - (-0.2)
+    legs, thighs = leg(0.25, -0.35) - leg(-0.2, -0.22), 0.25 - (-0.2)
+    theta_left = {"legs": legs, "thighs": thighs,
+                  "blend": 0.3 * legs + 0.7 * thighs}[reading]
     angles = actuator_angles(kin)
     # LEFT_HIP swings the left leg: its angle is left minus right
     np.testing.assert_allclose(float(angles[LEFT_HIP]), theta_left, rtol=1e-12)

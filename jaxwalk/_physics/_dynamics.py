@@ -247,14 +247,18 @@ def _line_angle(kin: Kinematics, body, tip):
 
 def actuator_angles(kin: Kinematics):
     """The angle each actuator's law reads: the relative angle of its pair, or the
-    angle between its two lines (`Structure.actuator_lines`)."""
-    st = kin.model.structure
+    angle between its two lines (`Structure.actuator_lines`), weighed against the
+    pair's by `Model.actuator_line_weight` w as `lines + (1 - w) (pair - lines)`
+    (at w = 1 the lines' angle exactly: 0 times a finite number is 0)."""
+    model = kin.model
+    st = model.structure
     lines = st.actuator_lines or (None,) * len(st.actuator_pairs)
     out = []
-    for (a, b), line, (th, _) in zip(st.actuator_pairs, lines,
-                                     _pair_angles(kin, st.actuator_pairs)):
+    for k, ((a, b), line, (th, _)) in enumerate(zip(st.actuator_pairs, lines,
+                                                    _pair_angles(kin, st.actuator_pairs))):
         if line is not None:
-            th = _line_angle(kin, a, line[0]) - _line_angle(kin, b, line[1])
+            th_lines = _line_angle(kin, a, line[0]) - _line_angle(kin, b, line[1])
+            th = th_lines + (1.0 - model.actuator_line_weight[k]) * (th - th_lines)
         out.append(th)
     return out
 

@@ -138,6 +138,8 @@ class Model(eqx.Module):
       damping (N m s/rad) and rest angle of each torsional element.
     - `actuator_torque`, `actuator_rate`, `actuator_theta0 (na,)`: parameters T, r
       and theta0 of each actuator's law ([`ACTUATOR_LAWS`][]).
+    - `actuator_line_weight (na,)`: for an actuator with lines, the weight of the
+      lines' angle against its pair's in the angle its law reads (1: the lines').
     - `stop_pos (ns, 2)`, `stop_normal (ns, 2)`, `stop_k`, `stop_c (ns,)`: joint
       stops: a point of body b (its frame) that must stay behind the plane through
       b's joint with unit normal `stop_normal` (body a's frame); Hunt-Crossley law
@@ -162,6 +164,7 @@ class Model(eqx.Module):
     actuator_torque: Float[Array, " na"]
     actuator_rate: Float[Array, " na"]
     actuator_theta0: Float[Array, " na"]
+    actuator_line_weight: Float[Array, " na"]
     stop_pos: Float[Array, "ns 2"]
     stop_normal: Float[Array, "ns 2"]
     stop_k: Float[Array, " ns"]
@@ -248,13 +251,16 @@ class ModelBuilder:
 
     def actuator(self, a, b, *, torque=0.0, rate=0.0, theta0=0.0, law="constant",
                  powered=True, lines: tuple[int, int] | None = None,
-                 name: str | None = None) -> int:
+                 line_weight=1.0, name: str | None = None) -> int:
         """Add an actuator applying `gate * tau` to `a` and the reaction to `b`, tau
         from its `law` ([`ACTUATOR_LAWS`][]); the gate (in [-1, 1]) is set by a
         strategy. `powered=False` marks a passive device. `lines = (tip_a, tip_b)`:
         the law reads the angle between the line from a's joint to tip_a's joint
         and the line from b's joint to tip_b's joint instead of the pair's relative
-        angle (see [`Structure`][]). Returns its index."""
+        angle (see [`Structure`][]); `line_weight` w (traced, default 1) reads
+        `theta_lines + (1 - w) (theta_pair - theta_lines)`, so w = 0 reads the pair's
+        angle and a continuation in w is a homotopy between the two readings.
+        Returns its index."""
         self._check_body(a, "actuator")
         self._check_body(b, "actuator")
         if lines is not None:
@@ -268,7 +274,7 @@ class ModelBuilder:
                              f"{', '.join(ACTUATOR_LAWS)}")
         self._actuators.append(((a, b), torque, name or f"actuator {len(self._actuators)}",
                                 rate, theta0, law, bool(powered),
-                                None if lines is None else tuple(lines)))
+                                None if lines is None else tuple(lines), line_weight))
         return len(self._actuators) - 1
 
     def stop(self, a, b, *, pos, normal=(1.0, 0.0), k, c=0.0, name: str | None = None):
@@ -330,6 +336,7 @@ class ModelBuilder:
             actuator_torque=_stack([a[1] for a in self._actuators], ()),
             actuator_rate=_stack([a[3] for a in self._actuators], ()),
             actuator_theta0=_stack([a[4] for a in self._actuators], ()),
+            actuator_line_weight=_stack([a[8] for a in self._actuators], ()),
             stop_pos=_stack([x[1] for x in self._stops], (2,)),
             stop_normal=_stack([x[2] for x in self._stops], (2,)),
             stop_k=_stack([x[3] for x in self._stops], ()),

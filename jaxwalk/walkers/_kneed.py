@@ -41,6 +41,9 @@ Eight degrees of freedom (hip x, y and six absolute angles), a state of dimensio
   `strategies.hip_angle = "legs"` (the default) it is the angle between the two
   leg lines, hip to ankle, which trails the swing thigh while its knee is bent;
   with `"thighs"` it is the swing thigh's angle minus the stance thigh's.
+  `params.hip_blend` h (with `"legs"`) reads between the two, legs + (1 - h)
+  (thighs - legs): 1 (the default) the leg lines, 0 the thighs, a homotopy in
+  between.
 - **Guards**: the hip and both knees (a knee touching the ground is a fall).
 - No ground-clearance switch: the knee gives the clearance.
 
@@ -88,6 +91,10 @@ PARAMS = {
     "theta_h0": Param(0.16, "rad", "hip actuation target: swing leg this far ahead "
                       "(strategies.hip_angle)",
                       check=lambda v: -1.0 < v < 1.5, allowed="in (-1, 1.5) rad"),
+    "hip_blend": Param(1.0, "-", "with strategies.hip_angle = legs, the weight of the "
+                       "leg lines in the hip law's angle, legs + (1 - w) (thighs - "
+                       "legs): 1 the leg lines, 0 the thighs (a homotopy between them)",
+                       check=lambda v: -0.5 <= v <= 1.5, allowed="in [-0.5, 1.5]"),
     "c_k1": Param(1000.0, "N m", "knee lock torque at the straight knee",
                   **nonnegative()),
     "c_k2": Param(100.0, "1/rad", "knee lock decay with flexion", **positive()),
@@ -188,7 +195,8 @@ def build(p, strategies: dict | None = None):
     legs = choice["hip_angle"] == "legs"
     hips = [bld.actuator(thighs[i], thighs[1 - i], rate=p["k_h"], theta0=p["theta_h0"],
                          law="push_spring", name=f"{SIDES[i]} hip",
-                         lines=(feet[i], feet[1 - i]) if legs else None)
+                         lines=(feet[i], feet[1 - i]) if legs else None,
+                         line_weight=p["hip_blend"])
             for i in range(2)]
     bld.lumped(HIP, mass=p["m_a"])
     bld.guard(HIP)
