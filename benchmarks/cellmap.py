@@ -220,7 +220,9 @@ def run(args, cfg, cache, tmp):
     import numpy as np
 
     import jaxwalk as jw
-    from jaxwalk._studies._cellmap import grid_states, parse_grid, stderr_progress
+    from jaxwalk._studies._cellgrid import grid_states
+    from jaxwalk._studies._cellmap import parse_grid
+    from jaxwalk._studies._progress import stderr_progress
 
     n_cpu = os.cpu_count() or 1
     log = lambda m: print(m, file=sys.stderr, flush=True)  # noqa: E731

@@ -119,7 +119,8 @@ def run(args, cfg, names):
     import numpy as np
 
     import jaxwalk as jw
-    from jaxwalk._studies._cellmap import grid_states, parse_grid
+    from jaxwalk._studies._cellgrid import grid_states
+    from jaxwalk._studies._cellmap import parse_grid
 
     log = lambda m: print(m, file=sys.stderr, flush=True)  # noqa: E731
     o = cfg.options

@@ -15,7 +15,7 @@ from ._version import __version__ as __version__
 _WHERE = {
     "BlockRunner": "_sim._batch",
     "batched_rollout": "_sim._batch",
-    "CellMapResult": "_studies._cellmap",
+    "CellMapResult": "_studies._mapfiles",
     "cellmap": "_studies._cellmap",
     "Config": "_config",
     "ConfigError": "_config",
@@ -48,7 +48,7 @@ _WHERE = {
     "simulate": "_sim._rollout",
     "config_fixed_point": "_studies._stepmap",
     "refine": "_studies._stepmap",
-    "section_map": "_studies._stepmap",
+    "section_map": "_studies._section",
     "OUTCOME_NAMES": "_sim._strategies",
     "Outcome": "_sim._strategies",
     "Reason": "_sim._strategies",
@@ -155,7 +155,6 @@ if TYPE_CHECKING:  # what static tools see: the same names, imported
     from ._sim._strategies import RolloutOptions as RolloutOptions
     from ._sim._strategies import Strategy as Strategy
     from ._sim._strategies import default_strategies as default_strategies
-    from ._studies._cellmap import CellMapResult as CellMapResult
     from ._studies._cellmap import cellmap as cellmap
     from ._studies._continuation import ArclengthBranch as ArclengthBranch
     from ._studies._continuation import StudyBranch as StudyBranch
@@ -166,6 +165,7 @@ if TYPE_CHECKING:  # what static tools see: the same names, imported
     from ._studies._design import design_problem as design_problem
     from ._studies._design import gradient_design as gradient_design
     from ._studies._design import nelder_mead as nelder_mead
+    from ._studies._mapfiles import CellMapResult as CellMapResult
     from ._studies._record import Record as Record
     from ._studies._report import GaitReport as GaitReport
     from ._studies._report import cellmap_report as cellmap_report
@@ -174,11 +174,11 @@ if TYPE_CHECKING:  # what static tools see: the same names, imported
     from ._studies._report import step_report as step_report
     from ._studies._robustness import RobustnessResult as RobustnessResult
     from ._studies._robustness import robustness as robustness
+    from ._studies._section import section_map as section_map
     from ._studies._stepmap import FixedPoint as FixedPoint
     from ._studies._stepmap import NewtonResult as NewtonResult
     from ._studies._stepmap import config_fixed_point as config_fixed_point
     from ._studies._stepmap import refine as refine
-    from ._studies._stepmap import section_map as section_map
     from ._studies._sweep import SweepResult as SweepResult
     from ._studies._sweep import sweep as sweep
     from .walkers import WALKERS as WALKERS

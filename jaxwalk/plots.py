@@ -185,7 +185,7 @@ def _cellmap_gait(path, overrides, save_dt, progress) -> GaitRecord:
     folder, simulated from its footfall state (`summary.json`'s first gait)."""
     from ._config import ConfigError
     from ._sim._strategies import footfall_lead, footfall_phase
-    from ._studies._cellmap import load_result
+    from ._studies._mapfiles import load_result
 
     try:
         cfg, _, summary = load_result(path, overrides)
@@ -558,7 +558,7 @@ def load_cellmap(path) -> CellMapData:
     """Cell-map data from a [`CellMapResult`][jaxwalk.CellMapResult], a results
     folder of `jaxwalk cellmap` or its `results.npz`."""
     from ._config import ConfigError
-    from ._studies._cellmap import CellMapResult, read_result_files
+    from ._studies._mapfiles import CellMapResult, read_result_files
 
     if isinstance(path, CellMapResult):
         cm = path

@@ -232,19 +232,14 @@ def cmd_cellmap(args) -> int:
     import os
 
     from .._runs import _distributed as dist
-    from .._studies._cellmap import (
-        RESULTS_NPZ,
-        SUMMARY_JSON,
-        cellmap,
-        parse_grid,
-        read_result_files,
-        stderr_progress,
-    )
+    from .._studies._cellmap import cellmap, parse_grid
+    from .._studies._mapfiles import RESULTS_NPZ, SUMMARY_JSON, read_result_files
+    from .._studies._progress import stderr_progress
 
     cfg, out = _run_config(args, "cellmap")
     axes = parse_grid(cfg)  # grid errors before any work
     if args.format == "netcdf":
-        from .._studies._cellmap import netcdf_available
+        from .._studies._mapfiles import netcdf_available
 
         missing = netcdf_available()
         if missing:
@@ -254,7 +249,7 @@ def cmd_cellmap(args) -> int:
     shape = [len(a.values) for a in axes]
     n_cells = int(np.prod(shape))
     if not args.resume:
-        from .._studies._cellmap import check_memory
+        from .._studies._cellgrid import check_memory
 
         check_memory(cfg.model(), cfg.options, n_cells, cfg.walker.n_q)  # before the folder
     run = _open_run(args, "cellmap", cfg, out, {"first": bool(args.first)}, shape=shape)
@@ -398,7 +393,7 @@ def cmd_report(args) -> int:
 
     src = args.config
     if os.path.isdir(src) or src.endswith(".npz"):
-        from .._studies._cellmap import load_result
+        from .._studies._mapfiles import load_result
 
         cfg, _, summary = load_result(src, args.set)
         gaits = summary["gaits"]
@@ -422,18 +417,18 @@ def cmd_refine(args) -> int:
     import os
 
     from .._config import ConfigError
+    from .._studies._floquet import stability_verdict
     from .._studies._stepmap import (
         cellmap_fixed_points,
         config_fixed_point,
         no_fixed_point,
-        stability_verdict,
     )
 
     if not 1 <= args.iterations <= 50:
         raise ConfigError(f"--iterations = {args.iterations}: must be in 1..50")
     src = args.config
     if os.path.isdir(src) or src.endswith(".npz"):
-        from .._studies._cellmap import load_result
+        from .._studies._mapfiles import load_result
 
         cfg, arrays, _ = load_result(src, args.set)
         log(f"{cfg.walker.name}: Newton on the step map from one cell of each gait of "

@@ -23,7 +23,7 @@ def print_multipliers(r):
     """The Floquet multipliers of a converged fixed point and its stability (the
     multipliers below 1e-6 in modulus, the flow's among them, counted, not
     listed)."""
-    from .._studies._stepmap import stability_verdict
+    from .._studies._floquet import stability_verdict
 
     big = [(z, m) for z, m in zip(r["multipliers"], r["moduli"]) if m >= 1e-6]
     small = len(r["moduli"]) - len(big)

@@ -67,7 +67,7 @@ class RolloutOptions:
 
     **Sections.** `exact_sections`: locate each Poincare section by Newton's method
     on the landing foot's depth along the solver's dense output (the step map's
-    setting, see [`jaxwalk._studies._stepmap`][]) instead of the linear interpolation of
+    setting, see [`jaxwalk._studies._section`][]) instead of the linear interpolation of
     the depth between the step's ends (the cell map's: cheaper, and as accurate as
     the periodicity test needs).
 

@@ -14,7 +14,7 @@ periodicity):
   of the same compiled program (the parameter is a traced value).
 - **Pseudo-arclength continuation** ([`arclength_continuation`][]): the branch of
   fixed points $F(u, w) = P(u; \lambda(w)) - u = 0$ of the step map of
-  [`jaxwalk._studies._stepmap`][], $\lambda = \lambda_0 + (\lambda_{dst} - \lambda_0)\, w$
+  [`jaxwalk._studies._section`][], $\lambda = \lambda_0 + (\lambda_{dst} - \lambda_0)\, w$
   (so that the target is $w = 1$), followed as a curve in $(u, w)$: the predictor
   steps by `ds` along the tangent $t$ (the null vector of $\partial F / \partial
   (u, w)$, oriented as the previous one), the corrector runs Newton's method on
@@ -45,18 +45,10 @@ from .._config import ConfigError, check_values, resolve_param
 from .._sim._rollout import simulate
 from .._sim._strategies import DSLF, OUTCOME_NAMES, PERIODIC
 from ._checks import check_arclength
+from ._corrector import first_fixed_point, newton_correct
+from ._floquet import map_multipliers, multiplier_pairs, unstable_count
 from ._record import Record
-from ._stepmap import (
-    first_fixed_point,
-    left_footfall,
-    map_multipliers,
-    multiplier_pairs,
-    newton_correct,
-    parametric_map,
-    config_step_options,
-    unstable_count,
-    walk_to_gait,
-)
+from ._section import config_step_options, left_footfall, parametric_map, walk_to_gait
 
 # The study's sensitivities for the flat-foot walker (the study's continuation step; the slope in
 # degrees). Parameters without a listed value get 10 / |x0|: a 10 % change of the

@@ -39,19 +39,10 @@ import numpy as np
 from .. import _io
 from .._config import ConfigError, check_values, resolve_param
 from ._continuation import sensitivity, study_walk
+from ._corrector import NOISE_MAX, first_fixed_point, newton_correct, noisy_tolerance
+from ._floquet import map_multipliers, multiplier_pairs, unstable_count
 from ._record import Record
-from ._stepmap import (
-    NOISE_MAX,
-    first_fixed_point,
-    map_multipliers,
-    multiplier_pairs,
-    newton_correct,
-    noisy_tolerance,
-    parametric_map,
-    config_step_options,
-    unstable_count,
-    walk_to_gait,
-)
+from ._section import config_step_options, parametric_map, walk_to_gait
 
 KNOWN_GAIT = "the gait design starts from a known gait"
 

@@ -49,7 +49,7 @@ from .._sim._strategies import (
     footfall_phase,
 )
 from ._record import Record
-from ._stepmap import map_stats, walk_to_gait
+from ._section import map_stats, walk_to_gait
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

@@ -43,7 +43,7 @@ from .._physics._dynamics import Gates, contact_state
 from .._sim._batch import batched_rollout
 from .._sim._strategies import PERIODIC, WALKING, footfall_phase
 from ._record import Record
-from ._stepmap import footfall_mode_only, walk_to_gait
+from ._section import footfall_mode_only, walk_to_gait
 
 BLOCKS = ("stone", "plateau")
 

@@ -1,41 +1,10 @@
-r"""The step-to-step map, its derivatives, fixed points and Floquet multipliers.
-
-The Poincare section is the start of a double support: a foot has just landed. A
-symmetric two-legged walker's period-one gait maps a left footfall to a right
-footfall that is its mirror image (left and right bodies swapped), so the map
-studied here is
-
-$$P(u) = \mathrm{drop}_x\big(M\, S((0, u))\big),$$
-
-$S$ one step of a rollout from a left footfall (the state `(x, u)` with the hip at
-x = 0) to the next footfall, the landing foot's foot-on located in time as every
-switch of the rollout is (`jaxwalk._sim._events`); $M$ the mirror (swap every
-`left_*` body with its `right_*` twin); the hip's x is dropped because the motion
-does not depend on it. Every switch happens at the root of a smooth event
-function, so S is a smooth function of u; derivatives come from `jax.jacfwd`
-through the rollout (forward mode through its loops), with the step sizes the
-controller picks held fixed: the derivatives of the flow on the step grid. The
-map's values still jump where the controller's sequence of steps changes, at
-about the integration tolerance: Newton's method integrates the map at a
-tolerance of its own (`[refine]`: Dopri5 at 1e-10, [`config_step_options`][]),
-where those jumps are near 1e-10.
-
-With `periodicity.per = "cycle"` (gaits whose footfalls alternate: period two)
-the map is the **stride map** $P_2(u) = \mathrm{drop}_x(S(S((0, u))))$, two
-footfalls from a left footfall to the next left footfall, with no mirror; its
-fixed points are the period-two gaits and the period-one gaits alike, and a
-period-two gait and its mirror image are two fixed points of it.
+r"""Newton's method on the step map (`jaxwalk._studies._section`): its fixed
+points, one per gait, and their Floquet multipliers (`jaxwalk._studies._floquet`).
 
 [`refine`][] runs Newton's method on $P(u) - u$ (the Jacobian from autodiff),
-batched over any number of candidates at once. The **Floquet multipliers** are
-the eigenvalues of $\partial P / \partial u$ at the fixed point: one is about 0
-(the direction along the flow, which the section removes), and the gait is
-stable when all others lie inside the unit circle.
-
-The same map with parameters, $P(u; x)$ ([`parametric_map`][]: its Jacobian in u
-and x from one `jax.jacfwd`), and Newton's method on it ([`newton_correct`][]:
-in u at fixed x, or bordered by a tangent) serve the continuation of a gait in a
-parameter and the gradient design of one.
+batched over any number of candidates at once; [`config_fixed_point`][] from the
+gait a config walks into, [`cellmap_fixed_points`][] from one cell of each gait of
+a cell map.
 """
 
 from __future__ import annotations
@@ -51,122 +20,25 @@ import numpy as np
 
 from .._config import ConfigError
 from .._io import LOG
-from .._sim._rollout import rollout, simulate
+from .._sim._rollout import simulate
 from .._sim._strategies import (
     DSLF,
-    OUTCOME_NAMES,
     PERIODIC,
     RolloutOptions,
     cycle_stats,
-    footfall_phase,
 )
+from ._floquet import floquet_multipliers, multiplier_pairs, unstable_count
 from ._record import Record
-
-
-def mirror_permutation(structure) -> np.ndarray:
-    """Index permutation of the state (q, qd) that swaps every `left_*` body with
-    its `right_*` twin (a ValueError if a body has no twin)."""
-    names = structure.body_names
-    perm = list(range(structure.n_q))
-    for b, name in enumerate(names):
-        for a, c in (("left", "right"), ("right", "left")):
-            if name.startswith(a):
-                twin = c + name[len(a):]
-                if twin not in names:
-                    raise ValueError(f"{structure.name}: body {name!r} has no mirror "
-                                     f"twin {twin!r}")
-                perm[2 + b] = 2 + names.index(twin)
-    n = structure.n_q
-    return np.array(perm + [n + i for i in perm])
-
-
-def left_footfalls(structure, section_state, n_steps) -> np.ndarray:
-    """The cells' last footfalls as left footfalls (a right one mirrored): the
-    starts of the step map from a cell map's `section_state (k, 2 n_q)` and
-    `n_steps (k,)` (the sections alternate from a left footfall at 0)."""
-    ys = np.asarray(section_state)
-    right = np.asarray(n_steps) % 2 == 1
-    return np.where(right[:, None], ys[:, mirror_permutation(structure)], ys)
-
-
-def map_footfalls(opts: RolloutOptions) -> int:
-    """Footfalls in one application of the step map: 1, or 2 (the stride map)
-    with `opts.per == "cycle"`."""
-    return 2 if opts.per == "cycle" else 1
-
-
-def step_options(opts: RolloutOptions, period: float, rtol: float | None = None,
-                 atol: float | None = None, solver: str | None = None) -> RolloutOptions:
-    """Rollout options for one step (or stride: [`map_footfalls`][]) of a gait of
-    about `period` seconds (its step's, or its cycle's), integrated by `solver`
-    at `rtol`, `atol` where given (else `opts`' own)."""
-    return dataclasses.replace(opts, max_steps=map_footfalls(opts),
-                               stop_when_periodic=False, t_max=4.0 * period,
-                               n_save=0, exact_sections=True,
-                               rtol=opts.rtol if rtol is None else rtol,
-                               atol=opts.atol if atol is None else atol,
-                               solver=opts.solver if solver is None else solver)
-
-
-def config_step_options(cfg, period: float) -> RolloutOptions:
-    """[`step_options`][] for the config's step map with its `[refine]` solver
-    and tolerances (default Dopri5 at 1e-10: Newton's method needs a map smooth
-    to well below its own tolerance; the cell map's 1e-5 is not)."""
-    rtol, atol = map_tolerances(cfg)
-    solver = (cfg.extra.get("refine") or {}).get("solver")
-    return step_options(cfg.options, period, rtol, atol, solver)
-
-
-def map_tolerances(cfg) -> tuple[float, float]:
-    """(rtol, atol) the config's step map is integrated at for Newton's method:
-    its `[refine]` section's (the rollout's own where a config has none)."""
-    ref = cfg.extra.get("refine") or {}
-    return (float(ref.get("rtol", cfg.options.rtol)),
-            float(ref.get("atol", cfg.options.atol)))
-
-
-def section_step(model, opts: RolloutOptions):
-    """u -> (P(u), the rollout of that step or stride): P(u) of the module doc (or
-    the stride map), for `opts` from [`step_options`][]; the rollout holds the
-    step's figures (`step_speed`, `step_length`, `step_period` at index 1 on)."""
-    k = map_footfalls(opts)
-    perm = jnp.asarray(mirror_permutation(model.structure) if k == 1
-                       else np.arange(2 * model.structure.n_q))
-
-    def p(u):
-        y0 = jnp.concatenate([jnp.zeros(1, dtype=u.dtype), u])
-        res = rollout(model, y0, opts, DSLF)
-        return res.section_y[k][perm][1:], res
-
-    return p
-
-
-def section_map(model, opts: RolloutOptions):
-    """P(u) of the module doc (or the stride map), for `opts` from
-    [`step_options`][] ([`section_step`][] without the rollout)."""
-    step = section_step(model, opts)
-    return lambda u: step(u)[0]
-
-
-def map_stats(res, k: int):
-    """(speed, length, period) of the first `k` footfalls of a rollout result
-    (one step, or the cycle of two)."""
-    st = np.stack([np.asarray(res.step_length[1:k + 1]), np.asarray(res.step_period[1:k + 1]),
-                   np.asarray(res.step_speed[1:k + 1])], -1)
-    if k == 2:
-        st = np.asarray(cycle_stats(st[0], st[1]))[None]
-    length, period, speed = (float(v) for v in st[0])
-    return speed, length, period
-
-
-def footfall_mode_only(opts: RolloutOptions, what: str):
-    """A ConfigError for a study that works on the one-footfall step map when the
-    config's periodicity is per cycle."""
-    if opts.per != "footfall":
-        raise ConfigError(f"periodicity.per = {opts.per!r}: {what} works on the step "
-                          "map of one footfall; set periodicity.per = \"footfall\" "
-                          "(refine, report, cellmap, continue and optimize take "
-                          "\"cycle\")")
+from ._section import (
+    config_step_options,
+    left_footfalls,
+    map_footfalls,
+    map_stats,
+    map_tolerances,
+    mirror_permutation,
+    section_map,
+    walk_to_gait,
+)
 
 
 @eqx.filter_jit
@@ -188,18 +60,6 @@ def _newton_pass(model, u, opts: RolloutOptions):
     return jax.vmap(newton)(u)
 
 
-def floquet_multipliers(jac) -> np.ndarray:
-    """Eigenvalues of dP/du (`jac (..., n, n)`), largest modulus first along the
-    last axis: the Floquet multipliers of a fixed point."""
-    m = np.linalg.eigvals(np.asarray(jac))
-    return np.take_along_axis(m, np.argsort(-np.abs(m), axis=-1), -1)
-
-
-def multiplier_pairs(m) -> list:
-    """Multipliers as [re, im] pairs of floats (the results' JSON form)."""
-    return [[float(z.real), float(z.imag)] for z in m]
-
-
 ROUND_OFF = 1e-12  # |P(u) - u| below this: the fixed point is exact to round-off
 STALL = 1e-9  # below this, a residual that no longer halves sits on the map's floor
 DEFAULT_TOL = 1e-10  # Newton converged: |P(u) - u| below this (`refine.tol`)
@@ -210,24 +70,6 @@ def newton_settled(norm, prev, tol: float = ROUND_OFF):
     `tol` or at round-off, stalled on the map's noise floor, or not finite."""
     stalled = (norm < STALL) & (norm > 0.5 * prev)
     return ~np.isfinite(norm) | (norm < max(tol, ROUND_OFF)) | stalled
-
-
-def unstable_count(m) -> int:
-    """Multipliers outside the unit circle, the flow's (the smallest) left out."""
-    return int(np.sum(np.abs(np.asarray(m)[:-1]) > 1.0))
-
-
-def stability_verdict(moduli, converged: bool = True) -> str:
-    """The stability of a fixed point in words, from its multipliers' moduli
-    (largest first; the smallest is the flow's)."""
-    if not converged:
-        return "none (Newton did not converge: no fixed point, no multipliers)"
-    n = unstable_count(moduli)
-    if n == 0:
-        return (f"stable (every multiplier but the flow's inside the unit circle; "
-                f"largest modulus {moduli[0]:.4g})")
-    return (f"unstable ({n} multiplier{'s' if n > 1 else ''} outside the unit circle; "
-            f"largest modulus {moduli[0]:.4g})")
 
 
 def no_fixed_point(cfg, what: str, residual: float, tol: float,
@@ -372,71 +214,6 @@ def refine(model, opts: RolloutOptions, u0, *, iterations: int = 8,
     stable = converged & np.array([unstable_count(m) == 0 for m in np.abs(mult)])
     return NewtonResult(u=u, residual=res, jacobian=jac, multipliers=mult,
                         stable=stable, converged=converged, tol=float(tol))
-
-
-@dataclasses.dataclass(frozen=True)
-class Gait:
-    """The config's initial state walked into its periodic gait
-    ([`walk_to_gait`][]): the `model`, the rollout `walk`, and from its last
-    footfall the section state, the lead foot (0 left, 1 right), the phase that
-    starts there, the gait's step length and period (per cycle of two footfalls
-    with `periodicity.per = "cycle"`)."""
-
-    model: object
-    walk: object
-
-    @property
-    def n(self) -> int:
-        return int(self.walk.n_steps)
-
-    @property
-    def section_state(self) -> np.ndarray:
-        return np.asarray(self.walk.section_y[self.n])
-
-    @property
-    def lead(self) -> int:
-        return int(self.walk.section_lead[self.n])
-
-    @property
-    def phase(self) -> int:
-        return footfall_phase(self.lead)
-
-    @property
-    def step_length(self) -> float:
-        return float(self.walk.gait_length)
-
-    @property
-    def step_period(self) -> float:
-        return float(self.walk.gait_period)
-
-    @property
-    def left_footfall(self) -> np.ndarray:
-        """The last footfall as a left one, hip at x = 0 ([`left_footfall`][])."""
-        return left_footfall(self.model, self.walk)
-
-
-def walk_to_gait(cfg, needed_for: str) -> Gait:
-    """The config's initial state walked into its gait (a [`Gait`][]); a
-    ConfigError saying what it was `needed_for` when it reaches none."""
-    model = cfg.model()
-    walk = jax.device_get(simulate(model, cfg.initial_state(), cfg.options))
-    if int(walk.outcome) != PERIODIC:
-        raise ConfigError(f"{cfg.path}: the initial state reaches no periodic gait "
-                          f"({OUTCOME_NAMES[int(walk.outcome)]} after "
-                          f"{int(walk.n_steps)} steps); {needed_for}")
-    return Gait(model, walk)
-
-
-def left_footfall(model, walk) -> np.ndarray:
-    """The rollout's last footfall as a left footfall (a right one seen through the
-    mirror) with the hip at x = 0: a start of the step map."""
-    n = int(walk.n_steps)
-    y = np.asarray(walk.section_y[n])
-    if int(walk.section_lead[n]) == 1:
-        y = y[mirror_permutation(model.structure)]
-    y = y.copy()
-    y[0] = 0.0
-    return y
 
 
 def refine_tol(cfg) -> float:
@@ -601,152 +378,3 @@ def cellmap_fixed_points(cfg, arrays: dict, *, iterations: int = 6,
         converged=len(done), tol=newton_tol, gaits=gaits,
         failed=[{"gait_id": gid, "cells": sizes[gid], "residual": res}
                 for gid, res in sorted(failed.items())])
-
-
-# -- the step map with parameters, and Newton on it (continuation, design) ---------
-
-
-_MAPS: dict = {}
-
-
-def parametric_map(cfg, keys, lo, span, opts):
-    """The step map with parameters: a function of z = (u, s), u the left
-    footfall without the hip's x, s the parameters `keys` scaled as
-    x = lo + span * s, returning (F, dF/dz, g, dg/dz) as numpy arrays, F = P(u; x)
-    - u and g = (speed, step length, step period) of that step, or of the stride
-    with `opts.per == "cycle"` (P and the step from
-    [`section_step`][jaxwalk._studies._stepmap.section_step], the step map of
-    every study); one `jax.jacfwd` through the rollout gives both Jacobians. The
-    config's real parameters, `lo` and `span` are arguments of the compiled
-    program, so that it is compiled once per walker, strategies, `keys` and
-    options (a sweep re-designing at every value reuses it)."""
-    keys = tuple(keys)
-    traced = {k: float(v) for k, v in cfg.params.items()
-              if isinstance(v, float) and k not in keys}
-    fixed = tuple(sorted((k, v) for k, v in cfg.params.items()
-                         if k not in traced and k not in keys))
-    key = (cfg.walker, repr(sorted(cfg.strategies.items())), keys, fixed,
-           tuple(sorted(traced)), opts.static_key())
-    ev = _MAPS.get(key)
-    if ev is None:
-        walker, strategies = cfg.walker, dict(cfg.strategies)
-        n = 2 * walker.n_q - 1
-
-        def fg(z, params, lo, span, opts):
-            u, x = z[:n], lo + span * z[n:]
-            model = walker.build({**params, **dict(fixed), **dict(zip(keys, x))},
-                                 strategies)
-            pu, res = section_step(model, opts)(u)
-            # (length, period, speed) of each footfall of the map, then of the
-            # step or the stride (two footfalls: lengths and periods add)
-            st = jnp.stack([res.step_length, res.step_period, res.step_speed], -1)
-            length, period, speed = (st[1] if map_footfalls(opts) == 1
-                                     else cycle_stats(st[1], st[2]))
-            out = jnp.concatenate([pu - u, jnp.stack([speed, length, period])])
-            return out, out
-
-        @jax.jit
-        def ev(z, params, lo, span, opts):
-            jac, out = jax.jacfwd(fg, has_aux=True)(z, params, lo, span, opts)
-            return out[:n], jac[:n], out[n:], jac[n:]
-
-        _MAPS[key] = ev
-    lo, span = jnp.asarray(lo, dtype=float), jnp.asarray(span, dtype=float)
-    return lambda z: jax.device_get(ev(jnp.asarray(z, dtype=float), traced, lo, span,
-                                       opts))
-
-
-NOISE_MAX = 1e-3  # a residual floor above this is no fixed point at all
-
-
-def noisy_tolerance(cfg, floor: float, progress=None) -> float:
-    """Newton's tolerance on a step map that is smooth only to `floor` (its
-    residual stalls there: the integration tolerance's doing), 3 x the floor."""
-    tol = 3.0 * floor
-    if progress:
-        progress(f"the step map is smooth to about {floor:.1e} at refine.rtol = "
-                 f"{map_tolerances(cfg)[0]:g}: Newton stops at |P(u) - u| < {tol:.1e} "
-                 "(tighten refine.rtol and refine.atol for sharper fixed points)")
-    return tol
-
-
-def no_convergence(cfg, residual: float, tol: float) -> str:
-    """The error of a fixed point that Newton cannot sharpen from the config's
-    gait ([`no_fixed_point`][])."""
-    return no_fixed_point(cfg, f"{cfg.path}: from the config's gait", residual, tol)
-
-
-def first_fixed_point(cfg, solve, seen: dict, progress=None):
-    """A study's first Newton solve, `solve()` (reading its tolerance from
-    `seen["tol"]`), with one retry at the map's noise floor ([`noisy_tolerance`][],
-    stored in `seen["tol"]`) where it fails with its smallest residual below
-    `NOISE_MAX`. Returns the solve's result; a ConfigError where none is found."""
-    sol = solve()
-    if sol is None and seen["best"] < NOISE_MAX:
-        seen["tol"] = noisy_tolerance(cfg, seen["best"], progress)
-        sol = solve()
-    if sol is None:
-        raise ConfigError(no_convergence(cfg, seen["residual"], seen["tol"]))
-    return sol
-
-
-def map_multipliers(jf_u):
-    """Eigenvalues of dP/du from dF/du = dP/du - I, largest modulus first."""
-    return floquet_multipliers(jf_u + np.eye(jf_u.shape[0]))
-
-
-@dataclasses.dataclass(frozen=True)
-class Correction:
-    """A converged Newton solve on a [`parametric_map`][]: `z`, and there `f` (F),
-    `jac` (dF/dz), `g` (the metrics), `jg` (dg/dz), `residual` (|F|),
-    `iterations` (updates made) and `tol` (the tolerance it met)."""
-
-    z: np.ndarray
-    f: np.ndarray
-    jac: np.ndarray
-    g: np.ndarray
-    jg: np.ndarray
-    residual: float
-    iterations: int
-    tol: float
-
-
-def newton_correct(step_map, zp, tangent, tol: float, newton_max: int, seen: dict,
-                   on_stall=None) -> Correction | None:
-    """Newton's method on a [`parametric_map`][] from `zp`: on F(z) = 0 and
-    `tangent` . (z - zp) = 0 (continuation's corrector, the bordered system), or,
-    with `tangent` None, on F(u; s) = 0 in u with the parameters s of `zp` fixed
-    (dF/du alone). Returns the [`Correction`][] once |F| < `tol`, or None (not
-    finite, singular, or still above `tol` after `newton_max` updates).
-
-    `seen` keeps count across calls: `residual` (the latest |F|), `best` (the
-    smallest) and `evaluations` (of the map, each with its Jacobians). Where a
-    residual fails to halve, `on_stall(tol)` (if given) returns the tolerance to
-    use from then on (the map's noise floor: [`noisy_tolerance`][])."""
-    z, n, previous = np.array(zp, dtype=float), None, math.inf
-    for k in range(newton_max + 1):
-        fz, jac, g, jg = step_map(z)
-        n = fz.size
-        seen["evaluations"] = seen.get("evaluations", 0) + 1
-        res = seen["residual"] = float(np.linalg.norm(fz))
-        seen["best"] = min(seen.get("best", math.inf), res)
-        if not (math.isfinite(res) and np.all(np.isfinite(jac))
-                and np.all(np.isfinite(jg))):
-            return None
-        if on_stall is not None and res > 0.5 * previous:
-            tol = on_stall(tol)
-        if res < tol:
-            return Correction(z, fz, jac, g, jg, res, k, tol)
-        if k == newton_max:
-            return None
-        previous = res
-        try:
-            if tangent is None:  # dF/du = dP/du - I
-                z[:n] = z[:n] - np.linalg.solve(jac[:, :n], fz)
-            else:
-                a = np.vstack([jac, tangent[None]])
-                b = np.concatenate([-fz, [-(tangent @ (z - zp))]])
-                z = z + np.linalg.solve(a, b)
-        except np.linalg.LinAlgError:
-            return None
-    return None

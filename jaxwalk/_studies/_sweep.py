@@ -34,7 +34,7 @@ from ._design import design_problem, gradient_design
 from ._record import Record
 from ._report import step_report
 from ._robustness import robustness
-from ._stepmap import left_footfall
+from ._section import left_footfall
 
 COLUMNS = ("value", "outcome", "steps", "speed", "step_length", "step_period", "mcot",
            "mcot_expected", "froude", "double_support")
