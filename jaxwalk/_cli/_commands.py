@@ -353,12 +353,13 @@ def cmd_plot(args) -> int:
                                   "walked to and one step accounted)")
 
             from .._studies._report import step_energy_breakdown
+            from ..plots._common import _title as figure_title
 
             cfg = _load(src, args.set)
             log(f"{cfg.walker.name}: walking to the gait, then one step with energy "
                 "accounting ...")
             breakdown, rep = step_energy_breakdown(cfg)
-            plots.energy(breakdown, out, title=plots._title(
+            plots.energy(breakdown, out, title=figure_title(
                 cfg, f"energy loss by source over one step ({rep['step_period']:.3f} s)"))
         elif kind in GAIT_PLOTS:
             if args.by is not None:
