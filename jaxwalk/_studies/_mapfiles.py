@@ -45,7 +45,7 @@ RESULT_ARRAYS = ("outcome", "reason", "gait_id", "n_steps", "step_speed", "gait_
 SUMMARY_OUTCOMES = ("periodic", "fell", "timeout", "diverged")
 
 
-@dataclasses.dataclass
+@dataclasses.dataclass(frozen=True, eq=False)
 class CellMapResult(Record):
     """A cell map over a grid (arrays shaped like the grid, C order of `axes`).
 
