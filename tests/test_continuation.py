@@ -54,6 +54,31 @@ def test_branch_reproduces_the_rollout_gait_at_an_intermediate_slope(branch):
     assert float(walk.gait_period) == pytest.approx(mid["step_period"], abs=2e-4)
 
 
+def test_a_branch_starts_from_a_given_state(branch):
+    # From a point of the branch (its footfall state in the config, as a user
+    # gives an unstable gait's, which no walk reaches), `from_state` continues
+    # without walking: its first point is that fixed point. Here the walk cannot
+    # reach the gait either: t_max (0.8 s) ends it before the periodicity test
+    # can pass (5 steps of 0.49 s), while the state needs one step.
+    cfg, r = branch
+    mid = r["points"][len(r["points"]) // 2]
+    y = mid["section_state"]
+    n = len(y) // 2
+    at = load_config("configs/compass.toml", [
+        COMPASS_COARSE, f"ground.slope_deg={mid['param']!r}", f"initial.q={y[:n]}",
+        f"initial.qd={y[n:]}", "integrate.t_max=0.8"])
+    with pytest.raises(jw.ConfigError, match="reaches no periodic gait"):
+        jw.arclength_continuation(at, "slope_deg", TARGET, ds=0.3, max_points=2)
+    again = jw.arclength_continuation(at, "slope_deg", TARGET, ds=0.3, max_points=2,
+                                      from_state=True)
+    first = again["points"][0]
+    assert first["param"] == pytest.approx(mid["param"], abs=1e-12)
+    np.testing.assert_allclose(first["section_state"], y, atol=1e-8)  # Newton's tol
+    assert first["step_period"] == pytest.approx(mid["step_period"], abs=1e-9)
+    with pytest.raises(jw.ConfigError, match="needs the full state initial.q"):
+        jw.arclength_continuation(cfg, "slope_deg", TARGET, from_state=True)
+
+
 def test_study_scheme_declares_a_failure(branch):
     cfg, _ = branch
     # A passive walker cannot walk on level ground: the walk to 0 deg stops at

@@ -528,6 +528,7 @@ def _default_dir(cfg, out) -> str:
 def cmd_continue(args) -> int:
     import os
 
+    from .._config import ConfigError
     from .._studies._continuation import (
         arclength_continuation,
         parameter_target,
@@ -538,18 +539,24 @@ def cmd_continue(args) -> int:
     target = parameter_target(cfg, args.param, args.to)  # bad input before any work
     key = f"continue_{args.method}_{target.key}"
     options = {"param": args.param, "to": args.to, "method": args.method}
-    options.update({"step": args.step, "max_points": args.max_points}
+    if args.from_state and args.method != "arclength":
+        raise ConfigError("--from-state: only with --method arclength")
+    options.update({"step": args.step, "max_points": args.max_points,
+                    "from_state": args.from_state}
                    if args.method == "arclength" else {"sensitivity": args.sensitivity})
     run = _open_run(args, "continue", cfg, None, options, key=key, resumable=False)
     out = run.folder
-    log(f"{cfg.walker.name}: walking to the gait, then continuing {target.name} from "
+    start = ("from the config's state" if args.from_state
+             else "walking to the gait, then")
+    log(f"{cfg.walker.name}: {start} continuing {target.name} from "
         f"{target.start:g} to {target.to:g} ({args.method}) ...")
     if args.method == "study":
         r = study_continuation(cfg, args.param, args.to,
                                sensitivity_value=args.sensitivity, progress=log)
     else:
         r = arclength_continuation(cfg, args.param, args.to, ds=args.step,
-                                   max_points=args.max_points, progress=log)
+                                   max_points=args.max_points, progress=log,
+                                   from_state=args.from_state)
     stem = os.path.join(out, key)
     from .. import plots
 

@@ -141,6 +141,10 @@ def build_parser() -> argparse.ArgumentParser:
                     "(default 0.1; it adapts within [0.001, 0.3])")
     sp.add_argument("--max-points", type=int, default=100,
                     help="arclength: most points on the branch (default 100)")
+    sp.add_argument("--from-state", action="store_true",
+                    help="arclength: start from the config's full initial state "
+                    "(initial.q, initial.qd: a left footfall on the gait, stable or "
+                    "not) instead of walking into the gait")
     sp.add_argument("--sensitivity", type=float, default=None,
                     help="study: the parameter's R (default: the study's value, else "
                     "10 / |start value|)")

@@ -48,7 +48,13 @@ from ._checks import check_arclength
 from ._corrector import first_fixed_point, newton_correct
 from ._floquet import map_multipliers, multiplier_pairs, unstable_count
 from ._record import Record
-from ._section import config_step_options, left_footfall, parametric_map, walk_to_gait
+from ._section import (
+    config_step_options,
+    left_footfall,
+    parametric_map,
+    state_footfall,
+    walk_to_gait,
+)
 
 # The study's sensitivities for the flat-foot walker (the study's continuation step; the slope in
 # degrees). Parameters without a listed value get 10 / |x0|: a 10 % change of the
@@ -303,16 +309,23 @@ def _event(t, t_new, w_new, m, m_prev):
 def arclength_continuation(cfg, name: str, to: float, *, ds: float = 0.1,
                            ds_min: float = 1e-3, ds_max: float = 0.3,
                            max_points: int = 100, tol: float = 1e-9,
-                           newton_max: int = 6, progress=None) -> ArclengthBranch:
+                           newton_max: int = 6, progress=None,
+                           from_state: bool = False) -> ArclengthBranch:
     """Pseudo-arclength continuation of the config's gait to `name = to` (module
     doc). `ds` is the step in (u, w), w the parameter scaled to 0 at the start and 1
-    at the target; Newton converges when |F| < `tol`.
+    at the target; Newton converges when |F| < `tol`. The branch starts from the
+    gait the config's initial state walks into, or with `from_state` from that
+    state itself ([`state_footfall`][jaxwalk._studies._section.state_footfall]: a
+    left footfall on a gait that walking cannot reach, an unstable one).
 
     Returns an [`ArclengthBranch`][jaxwalk.ArclengthBranch]."""
     target = parameter_target(cfg, name, to)
     check_arclength(ds, max_points, ds_min, ds_max)
-    gait = walk_to_gait(cfg, KNOWN_GAIT)
-    y, period = gait.left_footfall, gait.step_period
+    if from_state:
+        y, period = state_footfall(cfg, "--from-state")
+    else:
+        gait = walk_to_gait(cfg, KNOWN_GAIT)
+        y, period = gait.left_footfall, gait.step_period
     opts = config_step_options(cfg, period)
     step_map = parametric_map(cfg, [target.key], [target.start],
                               [target.to - target.start], opts)

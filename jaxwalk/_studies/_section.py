@@ -211,6 +211,24 @@ def walk_to_gait(cfg, needed_for: str) -> Gait:
     return Gait(model, walk)
 
 
+def state_footfall(cfg, what: str) -> tuple[np.ndarray, float]:
+    """The config's full initial state (`initial.q`, `initial.qd`) as a start of
+    the step map, a left footfall with the hip at x = 0, and the period of the
+    first step from it (s): a start on a gait that walking into cannot reach (an
+    unstable one, whose footfall state a branch or a shooting gave). A
+    ConfigError naming `what` without a full state or without a step."""
+    if cfg.initial.get("q") is None:
+        raise ConfigError(f"{cfg.path}: {what} needs the full state initial.q and "
+                          "initial.qd (a left footfall)")
+    y = np.asarray(cfg.initial_state(), dtype=float).copy()
+    walk = jax.device_get(simulate(cfg.model(), y, cfg.options))
+    if int(walk.n_steps) < 1:
+        raise ConfigError(f"{cfg.path}: {what}: the initial state takes no step "
+                          f"({OUTCOME_NAMES[int(walk.outcome)]})")
+    y[0] = 0.0
+    return y, float(walk.step_period[1])
+
+
 def left_footfall(model, walk) -> np.ndarray:
     """The rollout's last footfall as a left footfall (a right one seen through the
     mirror) with the hip at x = 0: a start of the step map."""
