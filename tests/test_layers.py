@@ -201,3 +201,15 @@ def test_dir_lists_the_public_names_and_static_tools_see_the_same():
     for name, (module, attr) in typed.items():
         mod, _, real = _WHERE[name].partition(":")
         assert (module, attr) == (mod, real or name), name
+
+
+def test_every_package_of_the_tree_is_installed():
+    # pyproject.toml names the packages to install: a package folder it leaves
+    # out imports from the source tree but not from an installed jaxwalk
+    import tomllib
+
+    conf = tomllib.loads((ROOT.parent / "pyproject.toml").read_text(encoding="utf-8"))
+    listed = set(conf["tool"]["setuptools"]["packages"])
+    tree = {".".join(("jaxwalk", *f.parent.relative_to(ROOT).parts))
+            for f in ROOT.rglob("__init__.py")}
+    assert tree - listed == set()
