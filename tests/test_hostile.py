@@ -61,6 +61,10 @@ TABLE = [
      "--step -1.0: must be in [0.001, 0.3]"),
     (["continue", CONFIG, "--param", "slope_deg", "--to", "3", "--max-points", "0"],
      "--max-points 0: must be >= 1"),
+    (["continue", CONFIG, "--param", "slope_deg", "--to", "3", "--from-state"],
+     "--from-state needs the full state initial.q and initial.qd"),
+    (["continue", CONFIG, "--param", "slope_deg", "--to", "3", "--from-state",
+      "--method", "study"], "--from-state: only with --method arclength"),
     (["plot", "stick", CONFIG, "--out", "x.zzz"], "the stick plot is written as .png"),
     (["plot", "animate", CONFIG, "--out", "x.png"], "the animate plot is written as .gif"),
     # configs that are not config files

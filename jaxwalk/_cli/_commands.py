@@ -541,6 +541,10 @@ def cmd_continue(args) -> int:
     options = {"param": args.param, "to": args.to, "method": args.method}
     if args.from_state and args.method != "arclength":
         raise ConfigError("--from-state: only with --method arclength")
+    if args.from_state:
+        from .._studies._section import check_full_state
+
+        check_full_state(cfg, "--from-state")  # before the results folder
     options.update({"step": args.step, "max_points": args.max_points,
                     "from_state": args.from_state}
                    if args.method == "arclength" else {"sensitivity": args.sensitivity})

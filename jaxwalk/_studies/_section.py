@@ -211,15 +211,22 @@ def walk_to_gait(cfg, needed_for: str) -> Gait:
     return Gait(model, walk)
 
 
+def check_full_state(cfg, what: str) -> None:
+    """A ConfigError naming `what` unless the config gives the full state
+    (`initial.q`, `initial.qd`) that [`state_footfall`][] starts from: checked by
+    the command line before its results folder is made."""
+    if cfg.initial.get("q") is None:
+        raise ConfigError(f"{cfg.path}: {what} needs the full state initial.q and "
+                          "initial.qd (a left footfall)")
+
+
 def state_footfall(cfg, what: str) -> tuple[np.ndarray, float]:
     """The config's full initial state (`initial.q`, `initial.qd`) as a start of
     the step map, a left footfall with the hip at x = 0, and the period of the
     first step from it (s): a start on a gait that walking into cannot reach (an
     unstable one, whose footfall state a branch or a shooting gave). A
     ConfigError naming `what` without a full state or without a step."""
-    if cfg.initial.get("q") is None:
-        raise ConfigError(f"{cfg.path}: {what} needs the full state initial.q and "
-                          "initial.qd (a left footfall)")
+    check_full_state(cfg, what)
     y = np.asarray(cfg.initial_state(), dtype=float).copy()
     walk = jax.device_get(simulate(cfg.model(), y, cfg.options))
     if int(walk.n_steps) < 1:
