@@ -233,9 +233,6 @@ def initial_spec(walker_type) -> dict:
     """The `[initial]` Param table of the walker a results file records (by name
     or type), or {} where it cannot be found (a picture's axis labels then go
     without units)."""
-    shipped = _shipped()
-    if walker_type in shipped:
-        return shipped[walker_type].initial
     try:
         return find_walker(walker_type).walker.initial
     except WalkerError:
