@@ -63,6 +63,18 @@ VARIANTS = {
                                         "params.c_k2=300"],
     "unlock at heel strike, c_stop=1e13": ["strategies.knee_unlock=heel_strike",
                                            "params.c_stop=1e13"],
+    # the trailing knee held locked through the heel strike's impact, its lock
+    # released at once or along a 10 ms ramp, and with a ten times stiffer stop
+    "unlock at impact end": ["strategies.knee_unlock=impact_end"],
+    "unlock at impact end, 10 ms ramp": ["strategies.knee_unlock=impact_end",
+                                         "params.knee_release_time=0.01"],
+    "unlock at impact end, 2 ms ramp": ["strategies.knee_unlock=impact_end",
+                                        "params.knee_release_time=0.002"],
+    "unlock at heel strike, 10 ms ramp": ["strategies.knee_unlock=heel_strike",
+                                          "params.knee_release_time=0.01"],
+    "unlock at impact end, 10 ms ramp, k_stop=2e12": [
+        "strategies.knee_unlock=impact_end", "params.knee_release_time=0.01",
+        "params.k_stop=2e12"],
     "knees always locked": ["strategies.knee_lock=always"],
     # the hip law's angle between the thighs
     "hip angle on thighs": ["strategies.hip_angle=thighs"],

@@ -77,6 +77,11 @@ _WHERE = {
     "load_walker": "walkers._load",
     "WalkerError": "walkers._load",
     "default_strategies": "_sim._strategies",
+    "mark_names": "_sim._strategies",
+    "reason_detail": "_sim._strategies",
+    "set_mark": "_sim._strategies",
+    "landing_compression": "_sim._strategies",
+    "START_KEY": "_sim._strategies",
     "KneeLock": "_sim._actuation",
     "AnkleActuation": "_sim._actuation",
     "HipActuation": "_sim._actuation",
@@ -146,6 +151,7 @@ if TYPE_CHECKING:  # what static tools see: the same names, imported
     from ._sim._strategies import OUTCOME_NAMES as OUTCOME_NAMES
     from ._sim._strategies import PHASE_NAMES as PHASE_NAMES
     from ._sim._strategies import REASON_NAMES as REASON_NAMES
+    from ._sim._strategies import START_KEY as START_KEY
     from ._sim._strategies import FailureDetection as FailureDetection
     from ._sim._strategies import GroundClearance as GroundClearance
     from ._sim._strategies import Outcome as Outcome
@@ -155,6 +161,10 @@ if TYPE_CHECKING:  # what static tools see: the same names, imported
     from ._sim._strategies import RolloutOptions as RolloutOptions
     from ._sim._strategies import Strategy as Strategy
     from ._sim._strategies import default_strategies as default_strategies
+    from ._sim._strategies import landing_compression as landing_compression
+    from ._sim._strategies import mark_names as mark_names
+    from ._sim._strategies import reason_detail as reason_detail
+    from ._sim._strategies import set_mark as set_mark
     from ._studies._cellmap import cellmap as cellmap
     from ._studies._continuation import ArclengthBranch as ArclengthBranch
     from ._studies._continuation import StudyBranch as StudyBranch

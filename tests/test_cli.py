@@ -27,7 +27,11 @@ def test_simulate_json(capsys, tmp_path):
     assert summary["walker"] == "compass" and summary["outcome"] == "periodic"
     assert set(summary["gait"]) == {"step_length", "step_period", "speed"}
     assert len(summary["section_state"]) == 8
-    assert all(set(s) == {"length", "period", "speed"} for s in summary["steps"])
+    assert all(set(s) == {"length", "period", "speed", "marks"} for s in summary["steps"])
+    # the compass walker marks its trailing foot's foot-off: inside each step
+    assert all(set(s["marks"]) == {"foot_off"} and 0 < s["marks"]["foot_off"] < s["period"]
+               for s in summary["steps"]), summary["steps"]
+    assert summary["reason_detail"] == ""  # periodic: nothing to name
     assert "compiling" in err  # logs went to stderr
     with np.load(out_file) as f:
         meta = json.loads(str(f["meta_json"]))

@@ -139,6 +139,18 @@ def test_powered_energy_balance_closes(walking_report):
     assert all(v["joules"] >= -1e-9 for v in r["losses"].values())
 
 
+def test_powered_energy_balance_closes_through_a_ramped_release():
+    # The knee locks released along a 10 ms ramp (params.knee_release_time,
+    # traced: the walking report's program): the lock's torque during the ramp
+    # is work the balance must count. Measured -2.2e-4 of the step's input at the
+    # config's tolerances (-3.2e-4 released at once); with the powers taken at
+    # the gates' values instead of the ramp's, 5.9e-3. Bound as the released-at-
+    # once test's.
+    cfg = load_config(WALK, ["params.knee_release_time=0.01"])
+    r = jw.step_report(cfg, cfg.initial_state(), 0, period_hint=0.794)
+    assert abs(r["balance"]["relative_residual"]) < 5e-4, r["balance"]
+
+
 def test_stop_torque_is_the_gradient_of_its_energy():
     # Reference: the stop's elastic energy as a function of the angles; without
     # damping its torques are minus the energy's derivatives (autodiff).
@@ -226,9 +238,33 @@ def test_bad_actuation_input(capsys, tmp_path, config, sets, key):
 def test_keys_and_report_fields(capsys, walking_report):
     assert main(["keys", "kneed"]) == 0
     out, _ = capsys.readouterr()
-    assert "strategies.knee_lock" in out and "params.c_k2" in out
-    assert {"speed", "mcot", "froude", "double_support", "actuator_shares",
-            "losses"} <= set(walking_report)
+    for key in ("strategies.knee_lock", "strategies.knee_unlock", "params.c_k2",
+                "params.knee_release_time", "events.off_height", "events.start"):
+        assert key in out, key
+    # The report's figures against their definitions, from the config's values
+    # by hand: Froude v / sqrt(g l) with l = l_t + l_s + h_f; mCOT the powered
+    # actuators' positive work over weight times distance, the weight the
+    # parameters' masses summed (m_a + 2 (m_t + m_s + m_f)) times g.
+    r = walking_report
+    p = load_config(WALK).raw["params"]
+    g = 9.81
+    leg = p["l_t"] + p["l_s"] + p["h_f"]
+    assert r["froude"] == pytest.approx(r["speed"] / np.sqrt(g * leg), rel=1e-12)
+    weight = (p["m_a"] + 2 * (p["m_t"] + p["m_s"] + p["m_f"])) * g
+    work = sum(a["positive_joules"] for a in r["actuators"].values())
+    assert set(r["actuators"]) == {"left ankle push-off", "right ankle push-off",
+                                   "left hip", "right hip"}  # the locks are passive
+    assert r["mcot"] == pytest.approx(work / (weight * r["speed"] * r["step_period"]),
+                                      rel=1e-12)
+    # The step's marks: the trailing foot's foot-off ends the double support
+    # (the energy accounting's first single-support time, another route to it);
+    # with knee_unlock = foot_off the trailing knee is freed at that foot-off;
+    # the swing knee locks later in the step, before the next footfall.
+    m = {k: v[0] for k, v in r["marks"].items()}
+    assert set(m) == {"foot_off", "knee_lock", "knee_release", "push_off"}
+    assert m["foot_off"] == pytest.approx(r["double_support"] * r["step_period"], abs=1e-9)
+    assert m["knee_release"] == m["foot_off"]
+    assert m["foot_off"] < m["knee_lock"] < r["step_period"]
 
 
 @pytest.mark.parametrize("reading", ["legs", "thighs", "blend"])
@@ -271,13 +307,16 @@ def test_hip_law_reads_the_angle_it_is_set_to(reading):
         assert theta_left < 0.25 - (-0.2)
 
 
-@pytest.mark.parametrize("unlock", ["foot_off", "heel_strike"])
+@pytest.mark.parametrize("unlock", ["foot_off", "heel_strike", "impact_end"])
 def test_knee_unlocks_at_the_event_it_is_set_to(unlock):
     # Reference: the rule as written (the strategy's docs), applied by hand to
     # constructed events at the start state (both knees locked at the stop): a
-    # locked knee frees at its own foot's foot-off, or with heel_strike at the
-    # other foot's heel strike that starts the double support it trails in, and
-    # at nothing else (a foot-on outside that phase, a scuff, leaves it locked).
+    # locked knee frees at its own foot's foot-off; with heel_strike already at
+    # the other foot's heel strike that starts the double support it trails in;
+    # with impact_end at its foot-off but never while the other foot's heel
+    # strike still compresses it (held from that foot-on until its compression
+    # ends, then freed if its own foot has unloaded); and at nothing else (a
+    # foot-on outside that phase, a scuff, leaves it locked).
     from jaxwalk import Gates
     from jaxwalk.internal import (
         DSLF,
@@ -295,24 +334,97 @@ def test_knee_unlocks_at_the_event_it_is_set_to(unlock):
     y0 = cfg.initial_state()
     obs = observe(model, jnp.asarray(0.0), y0, Gates.all_on(model.structure), opts)
     sw0 = initial_switches(model, opts, obs, DSLF)
+    impact = unlock == "impact_end"
+    # the flat conditions: loaded, clear, ahead (2 each), then the knee lock's
+    # block (the stops' contact; with impact_end each foot's compression over)
+    k0 = 6
 
-    def locks_after(phase, on=(False, False), off=(False, False)):
+    def after(phase, on=(False, False), off=(False, False), loaded=(True, True),
+              over=(False, False), hold=None):
         sw = eqx.tree_at(lambda s: s.phase, sw0, jnp.asarray(phase, jnp.int32))
+        if hold is not None:
+            sw = eqx.tree_at(lambda s: s.memory, sw, {**sw.memory,
+                                                     "knee_hold": jnp.array(hold)})
+        cond = obs.cond.at[:2].set(jnp.array(loaded))
+        if impact:
+            cond = cond.at[k0 + 2:k0 + 4].set(jnp.array(over))
+        o = obs.with_conditions(cond)
         no = jnp.zeros(2, bool)
-        ev = Events(on=jnp.array(on), off=jnp.array(off), above=no, loaded=no)
-        step = StepInfo(t0=jnp.asarray(0.0), y0=y0, prev=obs, obs=obs, events=ev,
+        ev = Events(on=jnp.array(on), off=jnp.array(off), above=no, loaded=o.loaded)
+        step = StepInfo(t0=jnp.asarray(0.0), y0=y0, prev=obs, obs=o, events=ev,
                         interpolation=None)
-        out = lock.update(model, opts, step, sw).actuator
-        return [bool(out[LEFT_LOCK] > 0.5), bool(out[RIGHT_LOCK] > 0.5)]
+        out = lock.update(model, opts, step, sw)
+        locks = [bool(out.actuator[LEFT_LOCK] > 0.5), bool(out.actuator[RIGHT_LOCK] > 0.5)]
+        return locks, [bool(h) for h in out.memory.get("knee_hold", [])]
 
-    assert locks_after(DSLF) == [True, True]  # no event: both stay locked
-    # the right foot's foot-off frees the right knee in both readings
-    assert locks_after(LFS, off=(False, True)) == [True, False]
+    # at a left footfall (DSLF) the trailing right knee is held through the impact
+    assert after(DSLF)[1] == ([False, True] if impact else [])
+    assert after(DSLF)[0] == [True, True]  # no event: both stay locked
+    # the right foot's foot-off frees the right knee, except while it is held
+    off_r = after(DSLF, off=(False, True), loaded=(True, False))
+    assert off_r[0] == ([True, True] if impact else [True, False])
+    assert after(LFS, off=(False, True), hold=[False, False] if impact else None,
+                 loaded=(True, False))[0] == [True, False]
     # the right heel strike starts DSRF, the double support the left leg trails in
-    strike = locks_after(DSRF, on=(False, True))
-    assert strike == ([True, True] if unlock == "foot_off" else [False, True])
+    strike = after(DSRF, on=(False, True), hold=[False, False] if impact else None)
+    assert strike[0] == ([False, True] if unlock == "heel_strike" else [True, True])
+    if impact:
+        assert strike[1] == [True, False]  # the left knee now held
+        # the left foot-off during the impact: still locked, still held
+        assert after(DSRF, off=(True, False), loaded=(False, True),
+                     hold=[True, False]) == ([True, True], [True, False])
+        # the right foot's compression ends: the left knee freed where its foot
+        # has unloaded, else only released from the hold (freed at its foot-off)
+        assert after(DSRF, loaded=(False, True), over=(False, True),
+                     hold=[True, False]) == ([False, True], [False, False])
+        assert after(DSRF, loaded=(True, True), over=(False, True),
+                     hold=[True, False]) == ([True, True], [False, False])
+        # the left foot's compression ending frees nothing on the left
+        assert after(DSRF, loaded=(False, True), over=(True, False),
+                     hold=[True, False]) == ([True, True], [True, False])
     # a right foot-on in single support (a scuff) frees nothing
-    assert locks_after(LFS, on=(False, True)) == [True, True]
+    assert after(LFS, on=(False, True), hold=[False, False] if impact else None)[0] == [
+        True, True]
+
+
+def test_a_knee_lock_with_an_unknown_release_is_refused():
+    from jaxwalk import KneeLock
+
+    structure = load_config("configs/kneed.toml").model().structure
+    assert KneeLock(stops=(0, 1), locks=(0, 1)).check(structure) == ""
+    msg = KneeLock(stops=(0, 1), locks=(0, 1), unlock="later").check(structure)
+    assert "KneeLock.unlock 'later'" in msg and "impact_end" in msg
+
+
+def test_a_released_lock_falls_along_its_ramp():
+    # Reference: the ramp written out, 1 - (10 s^3 - 15 s^4 + 6 s^5) of the old
+    # gate at the fraction s of the release time (and its ends flat to second
+    # order: the gap from 1 and 0 within 10 s^3, 10 (1 - s)^3). Only a lowered
+    # gate of an actuator with a release time ramps: a raised gate, or the
+    # ankle's (release time 0), takes its value at once.
+    from jaxwalk import Gates
+
+    release = 0.02
+    model = load_config("configs/kneed.toml",
+                        [f"params.knee_release_time={release}"]).model()
+    np.testing.assert_array_equal(np.asarray(model.actuator_release),
+                                  [release, release, 0, 0, 0, 0])
+    t0 = 0.3
+    gates = Gates(contact=jnp.ones(2), actuator=jnp.array([0.0, 1.0, 0.0, 0, 0, 0]),
+                  actuator_from=jnp.array([1.0, 0.0, 1.0, 0, 0, 0]),
+                  actuator_t=jnp.full(6, t0))
+    for s in (0.0, 1e-3, 0.25, 0.5, 0.75, 1 - 1e-3, 1.0, 1.5):
+        g = np.asarray(gates.at(model, t0 + s * release).actuator)
+        c = min(s, 1.0)
+        expect = 1.0 - (10 * c**3 - 15 * c**4 + 6 * c**5)
+        np.testing.assert_allclose(g[LEFT_LOCK], expect, rtol=0, atol=1e-14)  # round-off
+        assert g[RIGHT_LOCK] == 1.0 and g[LEFT_ANKLE] == 0.0  # at once
+    g = lambda s: float(gates.at(model, t0 + s * release).actuator[LEFT_LOCK])  # noqa: E731
+    assert 1.0 - g(1e-3) <= 10 * 1e-9 and g(1 - 1e-3) <= 10 * 1e-9
+    assert gates.at(model, t0).actuator[LEFT_LOCK] == 1.0
+    # without the record of the last change every gate is its value
+    plain = Gates(contact=jnp.ones(2), actuator=gates.actuator)
+    assert plain.at(model, t0 + 0.001) is plain
 
 
 def test_the_study_config_walks_its_first_footfalls(recorded):

@@ -91,6 +91,11 @@ CASES = {
         'strategies=default_strategies() + (jaxwalk.HipActuation(hips=(0, 0, 0), '
         'locks=(0, 0)),)', None,
         ["HipActuation.hips names 3 actuators, one per foot is needed (2)"]),
+    "strategies out of order": (
+        'strategies=default_strategies(strategies["ground_clearance"])',
+        'strategies=tuple(reversed(default_strategies()))', None,
+        ["strategy Periodicity reads the steps' speeds that PhaseBookkeeping sets",
+         "PhaseBookkeeping is strategy 2 and Periodicity strategy 0"]),
     "cross checks raise": ('if p["rho"] >= p["l"]:', 'if p["nope"]:', None,
                            ["torso.py: walker torso: its cross_checks raised KeyError"]),
     # its state

@@ -50,8 +50,9 @@ def cmd_simulate(args) -> int:
         arrays = {
             k: getattr(res, k)
             for k in (
-                "outcome", "reason", "t_end", "y_end", "n_steps", "step_length",
-                "step_period", "step_speed", "section_t", "section_y", "section_lead",
+                "outcome", "reason", "reason_detail", "t_end", "y_end", "n_steps",
+                "step_length", "step_period", "step_speed", "step_marks", "section_t",
+                "section_y", "section_lead",
             )
         }
         tr = res.trajectory
@@ -72,12 +73,21 @@ def cmd_simulate(args) -> int:
         return 0
     where = f"   ({cfg.path})" if cfg.path != cfg.walker.name else ""
     print(f"walker: {cfg.walker.name}{where}")
-    print(f"{'step':>4}  {'length (m)':>11}  {'period (s)':>11}  {'speed (m/s)':>11}")
+    # the marked events of each step, in seconds after its footfall
+    marks = list(summary["steps"][0]["marks"]) if summary["steps"] else []
+    heads = ["length (m)", "period (s)", "speed (m/s)"] + [f"{m} (s)" for m in marks]
+    width = max(11, *(len(h) for h in heads))
+    print(f"{'step':>4}  " + "  ".join(f"{h:>{width}}" for h in heads))
     for k, s in enumerate(summary["steps"], 1):
-        cells = [s["length"], s["period"], s["speed"]]
-        print(f"{k:>4}  " + "  ".join(f"{c:11.5f}" if c is not None else f"{'nan':>11}"
-                                     for c in cells))
+        cells = [s["length"], s["period"], s["speed"]] + [s["marks"][m] for m in marks]
+        print(f"{k:>4}  " + "  ".join(f"{c:{width}.5f}" if c is not None
+                                     else f"{'-':>{width}}" for c in cells))
+    if marks:
+        print(f"(the {', '.join(marks)} column(s): seconds after the step's footfall; "
+              "-: not in that step)")
     why = f" ({summary['reason']})" if summary["reason"] != summary["outcome"] else ""
+    if summary["reason_detail"]:
+        why = f" ({summary['reason']}: {summary['reason_detail']})"
     print(f"outcome: {summary['outcome']}{why} at t = {summary['t_end']:.3f} s")
     if summary["gait"]:
         g = summary["gait"]

@@ -8,7 +8,7 @@ from __future__ import annotations
 import math
 
 from .._io import short
-from .._sim._options import PERIODICITY_PER
+from .._sim._options import PERIODICITY_PER, START_FROM
 from ..walkers._base import (
     Param,
     nonnegative,
@@ -38,6 +38,10 @@ OPTION_KEYS = {
     "events": {
         "force_threshold": Param(1e-6, "N", "a foot is loaded above this normal force",
                                  **nonnegative()),
+        "off_height": Param(0.0, "m", "a loaded foot's foot-off also needs it this far "
+                            "above the ground, so that a heel rebound or a chattering "
+                            "contact (force zero for an instant) fires none (0: the force "
+                            "alone)", **nonnegative()),
         "phase_timeout": Param(2.0, "s", "a phase longer than this ends as timeout",
                                **positive()),
         "min_hip_height": Param(0.5, "leg lengths", "fall below this hip height",
@@ -50,6 +54,11 @@ OPTION_KEYS = {
         "locate": Param(True, "-", "switch at the time a condition changes, located "
                         "inside the integration step (smooth step maps); false: at the "
                         "end of the step (the study's scheme)", kind=bool),
+        "start": Param("footfall", "-", "the initial state is a footfall (both contacts "
+                       "on, both knees locked) or any state, its phase and switches read "
+                       "from it (a foot bearing no load starts clear, its knee free)",
+                       check=lambda v: v in START_FROM, allowed=" | ".join(START_FROM),
+                       kind=str),
     },
     "periodicity": {
         "n_check": Param(5, "-", "N_c: steps in the periodicity test",
@@ -224,11 +233,13 @@ def _section(doc: dict, name: str, spec: dict, *, required_ok=False) -> dict:
 # not [integrate] (whose keys are the fields' own names)
 OPTION_FIELDS = {
     ("events", "force_threshold"): "force_threshold",
+    ("events", "off_height"): "off_height",
     ("events", "phase_timeout"): "phase_timeout",
     ("events", "min_hip_height"): "min_hip_height",
     ("events", "max_rate"): "max_rate",
     ("events", "max_steps"): "max_steps",
     ("events", "locate"): "locate_events",
+    ("events", "start"): "start",
     ("periodicity", "n_check"): "n_check",
     ("periodicity", "eps"): "eps_check",
     ("periodicity", "stop_when_periodic"): "stop_when_periodic",

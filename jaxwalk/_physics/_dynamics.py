@@ -47,16 +47,46 @@ class Gates(eqx.Module):
 
     - `contact (n_feet,)`: 1 where a foot's contacts are on, 0 where off.
     - `actuator (n_actuators,)`: gate of each actuator torque, in [-1, 1].
+    - `actuator_from`, `actuator_t (n_actuators,)` (optional): the gate's value
+      just before its last change and the time of that change (s). An actuator
+      with a release time (`Model.actuator_release` > 0) whose gate was lowered
+      moves from `actuator_from` to `actuator` along [`release_ramp`][] over that
+      time, so the torque falls smoothly ([`Gates.at`][] gives the gates at a
+      time); raised gates, and every gate without a release time, take their value
+      at once. None (the default): every gate at once.
     """
 
     contact: Float[Array, " nf"]
     actuator: Float[Array, " na"]
+    actuator_from: Float[Array, " na"] | None = None
+    actuator_t: Float[Array, " na"] | None = None
+
+    def at(self, model: Model, t) -> Gates:
+        """The gates the force laws read at time `t` (s): `actuator` with each
+        lowered gate of an actuator with a release time still on its ramp; the
+        same object where there is nothing to ramp."""
+        if self.actuator_from is None or not self.actuator.shape[0]:
+            return self
+        dt = model.actuator_release
+        s = (t - self.actuator_t) / jnp.where(dt > 0, dt, 1.0)
+        ramping = (dt > 0) & (self.actuator < self.actuator_from) & (s < 1.0)
+        value = self.actuator + (self.actuator_from - self.actuator) * release_ramp(s)
+        return Gates(contact=self.contact, actuator=jnp.where(ramping, value, self.actuator))
 
     @classmethod
     def all_on(cls, structure) -> Gates:
         """Every foot's contacts on, every actuator off (a walker's `Structure`)."""
         return cls(contact=jnp.ones(structure.n_feet),
                    actuator=jnp.zeros(len(structure.actuator_pairs)))
+
+
+def release_ramp(s):
+    r"""The share of a lowered gate's old value still on at the fraction `s` of
+    its release time: $1 - (10 s^3 - 15 s^4 + 6 s^5)$ on $[0, 1]$ (1 before, 0
+    after). Its first and second derivatives vanish at both ends, so the torque,
+    and the vector field, stay twice differentiable in time through a release."""
+    s = jnp.clip(s, 0.0, 1.0)
+    return 1.0 - s * s * s * (10.0 + s * (-15.0 + 6.0 * s))
 
 
 class ContactInfo(eqx.Module):

@@ -61,7 +61,8 @@ class Structure:
       from the joint of a to the joint of `tip_a` and from the joint of b to the
       joint of `tip_b` (a leg line, hip to ankle, for a two-segment leg).
     - `stop_pairs`: (a, b) body pairs of the joint stops (b hangs from a).
-    - `guard_bodies`: body of each guard point (parts that must stay off the ground).
+    - `guard_bodies`: body of each guard point (parts that must stay off the ground);
+      `guard_names`: their names (a fall's reason names the guard that touched).
     - `strategies`: the event strategies, applied in order after every step.
     - `contact_names`, `torsion_names`, `actuator_names`: names of the contacts and
       force elements (in energy breakdowns and pictures).
@@ -86,6 +87,7 @@ class Structure:
     actuator_lines: tuple = ()
     stop_pairs: tuple[tuple[int, int], ...] = ()
     stop_names: tuple[str, ...] = ()
+    guard_names: tuple[str, ...] = ()
 
     @property
     def n_bodies(self) -> int:
@@ -140,6 +142,8 @@ class Model(eqx.Module):
       and theta0 of each actuator's law ([`ACTUATOR_LAWS`][]).
     - `actuator_line_weight (na,)`: for an actuator with lines, the weight of the
       lines' angle against its pair's in the angle its law reads (1: the lines').
+    - `actuator_release (na,)`: release time (s) over which a lowered gate falls
+      to its new value (0: at once; see [`Gates`][jaxwalk.Gates]).
     - `stop_pos (ns, 2)`, `stop_normal (ns, 2)`, `stop_k`, `stop_c (ns,)`: joint
       stops: a point of body b (its frame) that must stay behind the plane through
       b's joint with unit normal `stop_normal` (body a's frame); Hunt-Crossley law
@@ -165,6 +169,7 @@ class Model(eqx.Module):
     actuator_rate: Float[Array, " na"]
     actuator_theta0: Float[Array, " na"]
     actuator_line_weight: Float[Array, " na"]
+    actuator_release: Float[Array, " na"]
     stop_pos: Float[Array, "ns 2"]
     stop_normal: Float[Array, "ns 2"]
     stop_k: Float[Array, " ns"]
@@ -251,7 +256,7 @@ class ModelBuilder:
 
     def actuator(self, a, b, *, torque=0.0, rate=0.0, theta0=0.0, law="constant",
                  powered=True, lines: tuple[int, int] | None = None,
-                 line_weight=1.0, name: str | None = None) -> int:
+                 line_weight=1.0, release_time=0.0, name: str | None = None) -> int:
         """Add an actuator applying `gate * tau` to `a` and the reaction to `b`, tau
         from its `law` ([`ACTUATOR_LAWS`][]); the gate (in [-1, 1]) is set by a
         strategy. `powered=False` marks a passive device. `lines = (tip_a, tip_b)`:
@@ -260,7 +265,10 @@ class ModelBuilder:
         angle (see [`Structure`][]); `line_weight` w (traced, default 1) reads
         `theta_lines + (1 - w) (theta_pair - theta_lines)`, so w = 0 reads the pair's
         angle and a continuation in w is a homotopy between the two readings.
-        Returns its index."""
+        `release_time` (s, traced, default 0): when a strategy lowers the gate,
+        the torque falls to its new value along a smooth ramp over this time
+        instead of at once (a knee lock released without throwing the energy its
+        stop holds into the swing). Returns its index."""
         self._check_body(a, "actuator")
         self._check_body(b, "actuator")
         if lines is not None:
@@ -274,7 +282,8 @@ class ModelBuilder:
                              f"{', '.join(ACTUATOR_LAWS)}")
         self._actuators.append(((a, b), torque, name or f"actuator {len(self._actuators)}",
                                 rate, theta0, law, bool(powered),
-                                None if lines is None else tuple(lines), line_weight))
+                                None if lines is None else tuple(lines), line_weight,
+                                release_time))
         return len(self._actuators) - 1
 
     def stop(self, a, b, *, pos, normal=(1.0, 0.0), k, c=0.0, name: str | None = None):
@@ -289,10 +298,14 @@ class ModelBuilder:
             raise ValueError(f"stop: body {b} must hang from body {a}")
         self._stops.append(((a, b), pos, normal, k, c, name or f"stop {len(self._stops)}"))
 
-    def guard(self, body, *, pos=(0.0, 0.0)):
-        """Add a guard point: the walker has fallen if it goes below the ground."""
+    def guard(self, body, *, pos=(0.0, 0.0), name: str | None = None):
+        """Add a guard point `pos` of `body` (its frame): the walker has fallen if it
+        goes below the ground. `name` (default: the body's, or "hip") names it in
+        a fall's reason."""
         self._check_body(body, "guard")
-        self._guards.append((body, pos))
+        if name is None:
+            name = "hip" if body == HIP else self._bodies[body][0]
+        self._guards.append((body, pos, name))
 
     def build(self, *, law: ContactLaw, ground: Ground, ref_length, strategies=()):
         if not self._bodies:
@@ -310,6 +323,7 @@ class ModelBuilder:
             torsion_pairs=tuple(t[0] for t in self._torsion),
             actuator_pairs=tuple(a[0] for a in self._actuators),
             guard_bodies=tuple(g[0] for g in self._guards),
+            guard_names=tuple(g[2] for g in self._guards),
             strategies=tuple(strategies),
             contact_names=tuple(c[4] for c in self._contacts),
             torsion_names=tuple(t[4] for t in self._torsion),
@@ -337,6 +351,7 @@ class ModelBuilder:
             actuator_rate=_stack([a[3] for a in self._actuators], ()),
             actuator_theta0=_stack([a[4] for a in self._actuators], ()),
             actuator_line_weight=_stack([a[8] for a in self._actuators], ()),
+            actuator_release=_stack([a[9] for a in self._actuators], ()),
             stop_pos=_stack([x[1] for x in self._stops], (2,)),
             stop_normal=_stack([x[2] for x in self._stops], (2,)),
             stop_k=_stack([x[3] for x in self._stops], ()),

@@ -159,9 +159,9 @@ class EnergyAccounting(Strategy):
         h = t1 - t0
         g = step.gates
         y_mid = step.interpolation.evaluate(t0 + 0.5 * h)
-        p0 = powers(model, step.y0, g)
-        pm = powers(model, y_mid, g)
-        p1 = powers(model, step.obs.y, g)
+        p0 = powers(model, step.y0, g.at(model, t0))
+        pm = powers(model, y_mid, g.at(model, t0 + 0.5 * h))
+        p1 = powers(model, step.obs.y, g.at(model, t1))
         gained = h / 6.0 * (p0 + 4.0 * pm + p1)
         n_in = n_inputs(st)
         pos = lambda p: jnp.maximum(p[1:n_in], 0.0)  # noqa: E731

@@ -8,11 +8,14 @@ the vector `Observation.cond = g > 0`:
 | block | $g$ | condition |
 |---|---|---|
 | `force (nf,)` | $F^{2/3} - F_\mathrm{th}^{2/3}$, $F$ the foot's normal force, $F_\mathrm{th}$ `force_threshold` (N$^{2/3}$) | loaded ($F > F_\mathrm{th}$) |
-| `clear (nf,)` | minus the foot's deepest penetration (m) | clear of the ground |
+| `clear (nf,)` | minus the foot's deepest penetration, less `off_height` (m) | clear of the ground (by `off_height`) |
 | `ahead (nf,)` | foot x minus the largest x of the other feet (m) | swung past |
 | one block per strategy with an `event_key` | the strategy's own (`Strategy.event_values`) | the strategy's |
 
-(foot-above is "clear and ahead"). The force enters as $F^{2/3}$, which a
+(foot-above is "clear and ahead"; loaded is the force's condition, or with
+`RolloutOptions.off_height` > 0 held from a foot-on until the force is at most
+the threshold and the foot clear: [`held_loaded`][], where the clearance is
+then located too). The force enters as $F^{2/3}$, which a
 Hunt-Crossley force ($\propto \delta^{3/2}$) makes about linear in the depth and
 so in time, where $F$ itself is flat at touchdown and Newton's method on it
 crawls. With `RolloutOptions.locate_events` (the
@@ -60,9 +63,10 @@ LOCATE_ITERATIONS = 40
 LOCATE_TOL = 1e-9
 
 
-def foot_event_values(force, depth, foot_x, force_threshold):
+def foot_event_values(force, depth, foot_x, force_threshold, off_height=0.0):
     """The feet's event functions `(3 nf,)`: the normal force's and the
-    threshold's 2/3 powers' difference, minus the depth, and the lead over the
+    threshold's 2/3 powers' difference, minus the depth less `off_height`
+    (the clearance a foot-off asks for; 0 by default), and the lead over the
     other feet (module doc), from per-foot
     `force (nf,)` (N), `depth (nf,)` (m) and `foot_x (nf,)` (m)."""
     nf = foot_x.shape[0]
@@ -80,8 +84,18 @@ def foot_event_values(force, depth, foot_x, force_threshold):
     c = jnp.cbrt(jnp.where(pos, force, 1.0))
     f23 = jnp.where(pos, c * c, 0.0)
     thr = jnp.cbrt(jnp.asarray(force_threshold, dtype=force.dtype))
-    return jnp.concatenate([f23 - thr * thr, -depth,
+    return jnp.concatenate([f23 - thr * thr, -depth - off_height,
                             jnp.stack(ahead)])
+
+
+def held_loaded(prev_loaded, cond, nf: int, off_height):
+    """Which feet are loaded `(nf,)`, with the foot-off's clearance
+    (`RolloutOptions.off_height` > 0): a foot loaded before stays loaded until
+    its force is at most the threshold and it is clear by `off_height`; a foot
+    not loaded before is loaded once its force exceeds the threshold. With
+    `off_height` 0 the force's condition alone (`cond[:nf]`)."""
+    force, clear = cond[:nf], cond[nf:2 * nf]
+    return force | (prev_loaded & (off_height > 0) & ~clear)
 
 
 def split_conditions(cond, nf: int, own_sizes: dict):

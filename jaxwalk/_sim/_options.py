@@ -10,13 +10,17 @@ import dataclasses
 # tolerance or threshold (a gait's period sets `t_max` in a step map) or another
 # chunk runs the same compiled program.
 TRACED_OPTIONS = ("rtol", "atol", "dt_max", "dt0", "dt_min", "t_max", "force_threshold",
+                  "off_height",
                   "phase_timeout", "min_hip_height", "max_rate", "eps_check", "save_dt",
                   "chunk")
 # The shapes and solver choices: static, a change compiles a new program.
 STATIC_OPTIONS = ("solver", "n_check", "per", "stop_when_periodic", "max_steps",
-                  "n_save", "exact_sections", "locate_events")
+                  "n_save", "exact_sections", "locate_events", "start")
 # What the periodicity test compares: footfalls, or gait cycles of two footfalls.
 PERIODICITY_PER = ("footfall", "cycle")
+# Where a rollout's phase and switches come from: the phase it is given (a
+# footfall), or the state it starts in.
+START_FROM = ("footfall", "state")
 
 
 def save_slots(n: int) -> int:
@@ -45,7 +49,12 @@ class RolloutOptions:
     rollout diverged; `t_max`: simulated time budget (s).
 
     **Events.** `force_threshold`: a foot is loaded when its normal force exceeds
-    this (N); `phase_timeout`: a phase longer than this (s) ends the rollout as
+    this (N); `off_height`: where > 0 (m), a loaded foot stays loaded until its
+    force is at most the threshold *and* every contact of it is this far above
+    the ground, so that a heel's rebound or a chattering contact, whose force
+    drops to zero for an instant without the foot leaving the ground, fires no
+    foot-off (0, the default: the foot-off is the force's fall alone; the
+    foot-above event also asks for this clearance); `phase_timeout`: a phase longer than this (s) ends the rollout as
     `timeout`; `min_hip_height`: fall when the hip is lower than this fraction of the
     leg length above the ground; `max_rate`: any generalised velocity above this
     (m/s or rad/s) means the rollout diverged.
@@ -77,6 +86,13 @@ class RolloutOptions:
     it is a smooth function of the start (see `jaxwalk._sim._events`); False
     switches at the end of the step in which the condition changed (the
     study's scheme: cheaper, and not smooth).
+
+    **Start.** `start`: `"footfall"` (the default): the rollout starts in the
+    phase it is given (`phase0`, a footfall: both contacts on, both knees
+    locked); `"state"`: the phase and the switches are read from the initial
+    state instead, whatever `phase0` says (`FROM_STATE`; see
+    `jaxwalk._sim._strategies.initial_switches`), so a rollout may start in any
+    phase, e.g. just after a rigid heel strike.
     """
 
     solver: str = "dopri5"
@@ -87,6 +103,7 @@ class RolloutOptions:
     dt_min: float = 1e-10
     t_max: float = 20.0
     force_threshold: float = 1e-6
+    off_height: float = 0.0
     phase_timeout: float = 2.0
     min_hip_height: float = 0.5
     max_rate: float = 1e3
@@ -100,6 +117,7 @@ class RolloutOptions:
     chunk: int = 256
     exact_sections: bool = False
     locate_events: bool = True
+    start: str = "footfall"
 
     def static_key(self) -> tuple:
         """The static fields: what a compiled program depends on."""

@@ -31,7 +31,7 @@ from .._physics._dynamics import (
     vector_field_traced_once,
 )
 from .._physics._model import Model
-from ._events import foot_event_values, locate, split_conditions
+from ._events import foot_event_values, held_loaded, locate, split_conditions
 from ._solvers import Unrolled
 from ._strategies import (
     DIVERGED,
@@ -49,8 +49,11 @@ from ._strategies import (
     Switches,
     _decide,
     fire_events,
+    gate_changes,
+    gates_of,
     initial_switches,
     periodicity_test,
+    stance_foot,
 )
 
 SOLVERS = {
@@ -84,12 +87,23 @@ class RolloutResult(eqx.Module):
     """Outcome of one rollout (batch dimensions in front under `vmap`).
 
     - `outcome`, `reason`: codes ([`Outcome`][jaxwalk.Outcome], [`Reason`][jaxwalk.Reason];
-      their names `jaxwalk.OUTCOME_NAMES`, `jaxwalk.REASON_NAMES`).
+      their names `jaxwalk.OUTCOME_NAMES`, `jaxwalk.REASON_NAMES`);
+      `reason_detail`: what the reason names (the guard's index for
+      guard_contact, the phase for phase_timeout, the coordinate for
+      rate_limit; -1 otherwise), in words by `jaxwalk.reason_detail`.
     - `t_end`, `y_end`: where it stopped.
     - `n_steps`: steps completed; `step_length`, `step_period`, `step_speed` (S,):
       per-step statistics (index k = step k, index 0 NaN).
     - `section_t (S,)`, `section_y (S, ny)`, `section_lead (S,)`: the state at each
       Poincare section (start of each double support; 0 = left foot landed).
+    - `step_marks (S, nm)`: the times (s, absolute) of the events the strategies
+      mark in each step (row k: step k, from section k - 1 to section k; row 0
+      NaN), the first of each in the step, NaN where it did not happen; the
+      columns are `jaxwalk.mark_names(model.structure)` (e.g. `foot_off`: the
+      trailing foot leaving the ground; the kneed walker's `knee_lock`,
+      `knee_release`, `push_off`). A switch that a strategy turns on as the
+      rollout starts (the trailing ankle's push-off, armed and already
+      compressed at a footfall) is marked at the start.
     - `gait_length`, `gait_period`, `gait_speed`: means over the last N_c steps when
       periodic, else NaN.
     - `n_accepted`, `n_rejected`: integration steps (rejected: by the step-size
@@ -100,6 +114,7 @@ class RolloutResult(eqx.Module):
 
     outcome: Int[Array, ""]
     reason: Int[Array, ""]
+    reason_detail: Int[Array, ""]
     t_end: Float[Array, ""]
     y_end: Float[Array, " ny"]
     n_steps: Int[Array, ""]
@@ -109,6 +124,7 @@ class RolloutResult(eqx.Module):
     section_t: Float[Array, " S"]
     section_y: Float[Array, "S ny"]
     section_lead: Int[Array, " S"]
+    step_marks: Float[Array, "S nm"]
     gait_length: Float[Array, ""]
     gait_period: Float[Array, ""]
     gait_speed: Float[Array, ""]
@@ -116,10 +132,6 @@ class RolloutResult(eqx.Module):
     n_rejected: Int[Array, ""]
     trajectory: Trajectory
     memory: dict
-
-
-def gates_of(sw: Switches) -> Gates:
-    return Gates(contact=sw.contact_on.astype(float), actuator=sw.actuator)
 
 
 def _event_parts(model: Model, y, gates: Gates, opts: RolloutOptions):
@@ -135,7 +147,8 @@ def _event_parts(model: Model, y, gates: Gates, opts: RolloutOptions):
     foot_x = foot_sums(model, info.x) / counts
     blocks = {s.event_key: s.event_values(model, opts, y)
               for s in st.strategies if s.event_key is not None}
-    g = jnp.concatenate([foot_event_values(force, depth, foot_x, opts.force_threshold),
+    g = jnp.concatenate([foot_event_values(force, depth, foot_x, opts.force_threshold,
+                                           opts.off_height),
                          *blocks.values()])
     return info, force, depth, foot_x, g, {k: v.shape[0] for k, v in blocks.items()}
 
@@ -145,17 +158,20 @@ def event_vector(model: Model, y, gates: Gates, opts: RolloutOptions):
     return _event_parts(model, y, gates, opts)[4]
 
 
-def event_active(model: Model, sw: Switches, obs: Observation):
+def event_active(model: Model, sw: Switches, obs: Observation, opts: RolloutOptions):
     """Which event functions are located in time (`(ne,)` bool): the feet's
     forces always (foot-on and foot-off: the phases, the sections and the
-    strategies that act there), each strategy's where it says so
-    (`Strategy.event_active`; all of them where it returns None, sized from
-    `obs`). The feet's clearance and lead only make the foot-above event, where
-    ground clearance switches a contact on while its force is zero: at the end
-    of the step, with no jump."""
+    strategies that act there), a foot's clearance where it is held loaded
+    with no force (`RolloutOptions.off_height`: its foot-off is the clearance's
+    crossing), each strategy's where it says so (`Strategy.event_active`; all
+    of them where it returns None, sized from `obs`). Otherwise the feet's
+    clearance and lead only make the foot-above event, where ground clearance
+    switches a contact on while its force is zero: at the end of the step,
+    with no jump."""
     st = model.structure
     nf = st.n_feet
-    feet = jnp.arange(3 * nf) < nf
+    held = obs.loaded & ~obs.cond[:nf] & (opts.off_height > 0)
+    feet = jnp.concatenate([jnp.ones(nf, bool), held, jnp.zeros(nf, bool)])
     own = []
     for s in st.strategies:
         if s.event_key is not None:
@@ -172,9 +188,10 @@ def observe(model: Model, t, y, gates: Gates, opts: RolloutOptions) -> Observati
     ground = model.ground
     if st.guard_bodies:
         gp = guard_points(model, q)
-        guard = jnp.min(gp[:, 1] - ground.height(gp[:, 0]))
+        heights = gp[:, 1] - ground.height(gp[:, 0])
+        guard, guard_k = jnp.min(heights), jnp.argmin(heights).astype(jnp.int32)
     else:
-        guard = jnp.asarray(jnp.inf)
+        guard, guard_k = jnp.asarray(jnp.inf), jnp.asarray(-1, dtype=jnp.int32)
     cond = g > 0
     loaded, above, own = split_conditions(cond, st.n_feet, sizes)
     return Observation(
@@ -187,6 +204,7 @@ def observe(model: Model, t, y, gates: Gates, opts: RolloutOptions) -> Observati
         foot_x=foot_x,
         hip_height=q[1] - ground.height(q[0]),
         guard_height=guard,
+        guard_index=guard_k,
         finite=jnp.all(jnp.isfinite(y)) & jnp.all(jnp.isfinite(force)),
         g=g,
         cond=cond,
@@ -231,6 +249,7 @@ class SectionRecord(eqx.Module):
     section_y: Float[Array, "S ny"]
     section_lead: Int[Array, " S"]
     stats: Float[Array, "S 3"]
+    marks: Float[Array, "S nm"]
 
 
 class LoopState(eqx.Module):
@@ -261,7 +280,7 @@ def _solver(opts: RolloutOptions):
 
 def _terms(model):
     return diffrax.ODETerm(
-        lambda t, y, gates: vector_field_traced_once(model, y, gates))
+        lambda t, y, gates: vector_field_traced_once(model, y, gates.at(model, t)))
 
 
 def _max_iters(opts: RolloutOptions):
@@ -290,10 +309,9 @@ def init_state(model: Model, y0, opts: RolloutOptions, phase0: int = DSLF, t0=0.
     record = SectionRecord(
         section_t=jnp.full((s,), jnp.nan).at[0].set(t0),
         section_y=jnp.full((s, ny), jnp.nan).at[0].set(y0),
-        section_lead=jnp.full((s,), -1, dtype=jnp.int32).at[0].set(
-            jnp.where(sw.phase == 2, 1, 0)
-        ),
+        section_lead=jnp.full((s,), -1, dtype=jnp.int32).at[0].set(stance_foot(sw.phase)),
         stats=jnp.full((s, 3), jnp.nan),
+        marks=jnp.full((s, sw.marks.shape[0]), jnp.nan),
     )
     ns = max(opts.n_save, 1)
     traj = Trajectory(
@@ -385,13 +403,17 @@ def _step(model, opts, terms, solver, controller, t_end, t0_run, s: LoopState,
         ending = keep & (s.event_k >= 0) & (t1 == s.event_t)
         flip = ending & (jnp.arange(ne) == s.event_k)
         obs1 = obs1.with_conditions(jnp.where(flip, ~prev.cond, obs1.cond))
+    # a foot held loaded until it is clear (RolloutOptions.off_height)
+    obs1 = eqx.tree_at(lambda o: o.loaded, obs1,
+                       held_loaded(prev.loaded, obs1.cond, st.n_feet, opts.off_height))
+    if opts.locate_events:
         # Any other crossing in the step: the step is redone from its start to
         # the earliest one, located on its dense output (jaxwalk._sim._events),
         # so that the state there is an integration step's, not the dense
         # output's (less accurate, and not the same from one cut to the next).
         cut, t_cut, k = locate(
             lambda m, yy: event_vector(m, yy, gates, opts), model, t, t1, interp,
-            prev, obs1, keep & active & event_active(model, sw, prev) & ~flip,
+            prev, obs1, keep & active & event_active(model, sw, prev, opts) & ~flip,
             opts.dt_min)
         accept = keep & ~cut
         event_k = jnp.where(cut, k, jnp.where(accept, -1, s.event_k))
@@ -413,6 +435,8 @@ def _step(model, opts, terms, solver, controller, t_end, t0_run, s: LoopState,
             jumped = jumped | jnp.any(sw1.contact_on != before.contact_on) | jnp.any(
                 sw1.actuator != before.actuator
             )
+    if st.actuator_pairs:
+        sw1 = gate_changes(model, sw, sw1, obs.t)
     # A collapsing step size ends the cell as diverged.
     sw1 = _decide(sw1, (nt1 - nt0) < opts.dt_min, DIVERGED, R_STEP_SIZE)
     traj = s.trajectory
@@ -459,6 +483,7 @@ def _flush(state: LoopState, opts: RolloutOptions) -> LoopState:
             section_y=put(rec.section_y, sw.pending_y[p]),
             section_lead=put(rec.section_lead, sw.pending_lead[p]),
             stats=put(rec.stats, sw.pending_stats[p]),
+            marks=put(rec.marks, sw.pending_marks[p]),
         )
     sw = eqx.tree_at(lambda s: s.pending_count, sw, jnp.zeros_like(sw.pending_count))
     return eqx.tree_at(lambda s: (s.sw, s.record), state, (sw, rec))
@@ -505,6 +530,7 @@ def finalize(state: LoopState, opts: RolloutOptions) -> RolloutResult:
     return RolloutResult(
         outcome=outcome.astype(jnp.int32),
         reason=reason.astype(jnp.int32),
+        reason_detail=jnp.where(reason == sw.reason, sw.detail, -1).astype(jnp.int32),
         t_end=state.t,
         y_end=state.y,
         n_steps=sw.n_steps,
@@ -514,6 +540,7 @@ def finalize(state: LoopState, opts: RolloutOptions) -> RolloutResult:
         section_t=rec.section_t,
         section_y=rec.section_y,
         section_lead=rec.section_lead,
+        step_marks=rec.marks,
         gait_length=gait[0],
         gait_period=gait[1],
         gait_speed=gait[2],

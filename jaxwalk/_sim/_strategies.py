@@ -40,7 +40,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
-from .._physics._dynamics import contact_state_traced_once, foot_max
+from .._physics._dynamics import Gates, contact_state_traced_once, foot_max
 from ._events import split_conditions
 from ._options import STATIC_OPTIONS, TRACED_OPTIONS
 from ._options import RolloutOptions as RolloutOptions
@@ -125,7 +125,8 @@ class Observation(eqx.Module):
     - `foot_depth (nf,)`: deepest penetration of the foot's contacts (m; < 0: clear).
     - `foot_x (nf,)`: mean slope coordinate of the foot's contact points (m).
     - `hip_height`: hip above the ground below it (m).
-    - `guard_height`: lowest guard point above the ground (m; +inf if none).
+    - `guard_height`: lowest guard point above the ground (m; +inf if none);
+      `guard_index`: which guard that is (-1 if none).
     - `finite`: state and forces finite.
     - `loaded`, `above (nf,)`: the foot-on and foot-above conditions.
     - `g`: every event function at the state, `cond`: the conditions `g > 0`
@@ -140,6 +141,7 @@ class Observation(eqx.Module):
     foot_x: Float[Array, " nf"]
     hip_height: Float[Array, ""]
     guard_height: Float[Array, ""]
+    guard_index: Int[Array, ""]
     finite: Bool[Array, ""]
     loaded: Bool[Array, " nf"]
     above: Bool[Array, " nf"]
@@ -185,23 +187,32 @@ N_PENDING = 2  # sections a cell may hold between two flushes of its record
 class Switches(eqx.Module):
     """Discrete state carried through a rollout (small: it is updated every step).
 
-    - `contact_on (nf,)`, `actuator (na,)`: gates read by the force laws.
+    - `contact_on (nf,)`, `actuator (na,)`: gates read by the force laws;
+      `actuator_from`, `actuator_t (na,)`: each actuator gate's value just before
+      its last change and the time of the change (the rollout keeps them, for
+      the gates' release ramps: [`Gates`][jaxwalk.Gates]).
     - `phase`, `t_phase`: current phase and the time it began.
     - `n_steps`: steps completed; `last_t`, `last_x`, `last_land_x`: time, hip x
       and landing-foot x of the latest Poincare section.
     - `recent (n_check, 3)`: (length, period, speed) of the last `n_check` steps
       (footfalls, or cycles: `RolloutOptions.per`), newest last (NaN before there
       are that many); `last_step (3,)`: those of the latest footfall.
+    - `marks (nm,)`: the times (s) of the events of the current step that the
+      strategies mark ([`mark_names`][]: the first of each since the step's
+      footfall; NaN before it happens).
     - `pending_count`, `pending_t (P,)`, `pending_y (P, ny)`, `pending_lead (P,)`,
-      `pending_stats (P, 3)`: sections not yet copied into the rollout's record (the
-      rollout flushes them every chunk of steps).
+      `pending_stats (P, 3)`, `pending_marks (P, nm)`: sections not yet copied
+      into the rollout's record (the rollout flushes them every chunk of steps).
     - `outcome`, `reason`: outcome code and reason (see `OUTCOME_NAMES`,
-      `REASON_NAMES`).
+      `REASON_NAMES`); `detail`: what the reason names, -1 if nothing
+      ([`reason_detail`][]).
     - `memory`: free for further strategies.
     """
 
     contact_on: Bool[Array, " nf"]
     actuator: Float[Array, " na"]
+    actuator_from: Float[Array, " na"]
+    actuator_t: Float[Array, " na"]
     phase: Int[Array, ""]
     t_phase: Float[Array, ""]
     n_steps: Int[Array, ""]
@@ -210,42 +221,163 @@ class Switches(eqx.Module):
     last_land_x: Float[Array, ""]
     recent: Float[Array, "nc 3"]
     last_step: Float[Array, " 3"]
+    marks: Float[Array, " nm"]
     pending_count: Int[Array, ""]
     pending_t: Float[Array, " P"]
     pending_y: Float[Array, "P ny"]
     pending_lead: Int[Array, " P"]
     pending_stats: Float[Array, "P 3"]
+    pending_marks: Float[Array, "P nm"]
     outcome: Int[Array, ""]
     reason: Int[Array, ""]
+    detail: Int[Array, ""]
     memory: dict
 
 
+def mark_names(structure) -> tuple[str, ...]:
+    """The names of the per-step event times the walker's strategies mark
+    (`Strategy.marks`, in the strategies' order): the columns of
+    `RolloutResult.step_marks`."""
+    return tuple(m for s in structure.strategies for m in getattr(s, "marks", ()))
+
+
+def set_mark(model, sw: Switches, name: str, happened, t) -> Switches:
+    """`sw` with the mark `name` (one of the strategy's `marks`) set to the time
+    `t` where `happened` and it is not set yet in this step."""
+    k = mark_names(model.structure).index(name)
+    m = sw.marks[k]
+    return eqx.tree_at(lambda s: s.marks, sw,
+                       sw.marks.at[k].set(jnp.where(happened & jnp.isnan(m), t, m)))
+
+
+# `phase0` of a rollout whose phase and switches are read from its start state.
+FROM_STATE = -1
+# A foot within TOUCH_DEPTH of the ground (m) and not leaving it faster than
+# TOUCH_RATE (m/s) bears load at a start from the state: a rigid model's heel
+# strike leaves the landing heel at depth 0 and at rest, the trailing foot
+# rising.
+TOUCH_DEPTH = 1e-6
+TOUCH_RATE = 1e-6
+START_KEY = "start_from_state"
+"""The key of `Switches.memory` where a strategy's `initial` reads whether the
+rollout starts from its state (a traced bool; removed before the rollout
+begins): see [`initial_switches`][jaxwalk._sim._strategies.initial_switches]."""
+
+
+def landing_compression(model, y):
+    """Per foot, the rate at which its deepest contact is being pressed into the
+    ground (m/s, `(nf,)`; > 0 while compressing), from the geometry alone: the
+    event function of an impact's end (it turns to zero at the largest
+    compression) and of a touching foot's load at a start from the state."""
+    st = model.structure
+    n = st.n_q
+    info = contact_state_traced_once(model, y[:n], y[n:], Gates.all_on(st))
+    out = []
+    for k in range(st.n_feet):
+        idx = [i for i, f in enumerate(st.contact_feet) if f == k]
+        d, r = info.depth[idx[0]], info.depth_rate[idx[0]]
+        for i in idx[1:]:
+            deeper = info.depth[i] > d
+            d = jnp.where(deeper, info.depth[i], d)
+            r = jnp.where(deeper, info.depth_rate[i], r)
+        out.append(r)
+    return jnp.stack(out)
+
+
+def bearing_feet(model, obs: Observation):
+    """The feet that bear load in the state of `obs` (`(nf,)` bool): loaded
+    (normal force above the threshold), or touching the ground (within
+    `TOUCH_DEPTH`) and not rising out of it (its deepest contact's
+    [`landing_compression`][] above `-TOUCH_RATE`)."""
+    touching = ((obs.foot_depth > -TOUCH_DEPTH)
+                & (landing_compression(model, obs.y) > -TOUCH_RATE))
+    return obs.loaded | touching
+
+
+def state_phase(bearing, foot_x, foot_depth):
+    """The phase of a two-footed walker whose feet `bearing (2,)` bear load:
+    both, the double support begun by the foot ahead (DSLF: the left one); one,
+    its single support (LFS, RFS); none (in flight), the single support of the
+    lower foot."""
+    single = jnp.where(bearing[0] | (~bearing[1] & (foot_depth[0] >= foot_depth[1])),
+                       LFS, RFS)
+    double = jnp.where(foot_x[0] >= foot_x[1], DSLF, DSRF)
+    return jnp.where(bearing[0] & bearing[1], double, single).astype(jnp.int32)
+
+
+def stance_foot(phase):
+    """The foot that landed last in `phase` (0 in DSLF and LFS, 1 in DSRF and
+    RFS)."""
+    return jnp.where((phase == DSRF) | (phase == RFS), 1, 0)
+
+
 def initial_switches(model, opts: RolloutOptions, obs: Observation, phase) -> Switches:
+    """The switches at the start of a rollout from the state of `obs` (seen
+    with every contact on). `phase`: the phase it starts in (a footfall's, DSLF
+    or DSRF), or `FROM_STATE` (also where `opts.start == "state"`): the phase
+    is read from the state ([`bearing_feet`][], [`state_phase`][]) and each
+    strategy's `initial` sees `obs.loaded` as the feet that bear load and
+    `memory[START_KEY]` True, so that a foot bearing no load starts with its
+    contact off (ground clearance) and its knee free (the knee lock)."""
     st = model.structure
     ny = obs.y.shape[0]
+    phase = jnp.asarray(FROM_STATE if opts.start == "state" else phase, dtype=jnp.int32)
+    from_state = phase == FROM_STATE
+    if st.n_feet == 2:
+        bearing = bearing_feet(model, obs)
+        phase = jnp.where(from_state,
+                          state_phase(bearing, obs.foot_x, obs.foot_depth), phase)
+        obs = eqx.tree_at(lambda o: o.loaded, obs, jnp.where(from_state, bearing,
+                                                             obs.loaded))
+    phase = jnp.where(phase == FROM_STATE, DSLF, phase)
     sw = Switches(
         contact_on=jnp.ones(st.n_feet, dtype=bool),
         actuator=jnp.zeros(len(st.actuator_pairs)),
+        actuator_from=jnp.zeros(len(st.actuator_pairs)),
+        actuator_t=jnp.full(len(st.actuator_pairs), obs.t),
         phase=jnp.asarray(phase, dtype=jnp.int32),
         t_phase=obs.t,
         n_steps=jnp.asarray(0, dtype=jnp.int32),
         last_t=obs.t,
         last_x=obs.y[0],
-        last_land_x=obs.foot_x[jnp.where(phase == DSRF, 1, 0)],
+        last_land_x=obs.foot_x[stance_foot(phase)],
         recent=jnp.full((opts.n_check, 3), jnp.nan),
         last_step=jnp.full((3,), jnp.nan),
+        marks=jnp.full((len(mark_names(st)),), jnp.nan),
         pending_count=jnp.asarray(0, dtype=jnp.int32),
         pending_t=jnp.full((N_PENDING,), jnp.nan),
         pending_y=jnp.full((N_PENDING, ny), jnp.nan),
         pending_lead=jnp.full((N_PENDING,), -1, dtype=jnp.int32),
         pending_stats=jnp.full((N_PENDING, 3), jnp.nan),
+        pending_marks=jnp.full((N_PENDING, len(mark_names(st))), jnp.nan),
         outcome=jnp.asarray(WALKING, dtype=jnp.int32),
         reason=jnp.asarray(R_NONE, dtype=jnp.int32),
+        detail=jnp.asarray(-1, dtype=jnp.int32),
         memory={k: v for s in st.strategies for k, v in s.init_memory(model).items()},
     )
+    sw = eqx.tree_at(lambda s: s.memory, sw, {**sw.memory, START_KEY: from_state})
     for s in st.strategies:
         sw = s.initial(model, opts, obs, sw)
-    return sw
+    memory = {k: v for k, v in sw.memory.items() if k != START_KEY}
+    return eqx.tree_at(lambda s: (s.actuator_from, s.memory), sw, (sw.actuator, memory))
+
+
+def gate_changes(model, before: Switches, after: Switches, t) -> Switches:
+    """`after` (the switches a strategy made from `before` at time `t`) with the
+    value each changed actuator gate had in effect just before `t` and the time
+    `t` recorded, where its release ramp starts from."""
+    changed = after.actuator != before.actuator
+    was = gates_of(before).at(model, t).actuator
+    return eqx.tree_at(lambda s: (s.actuator_from, s.actuator_t), after,
+                       (jnp.where(changed, was, after.actuator_from),
+                        jnp.where(changed, t, after.actuator_t)))
+
+
+def gates_of(sw: Switches) -> Gates:
+    """The [`Gates`][jaxwalk.Gates] the switches set (with the actuators' release
+    ramps)."""
+    return Gates(contact=sw.contact_on.astype(float), actuator=sw.actuator,
+                 actuator_from=sw.actuator_from, actuator_t=sw.actuator_t)
 
 
 def fire_events(prev: Observation, obs: Observation) -> Events:
@@ -258,14 +390,35 @@ def fire_events(prev: Observation, obs: Observation) -> Events:
     )
 
 
-def _decide(sw: Switches, cond, outcome, reason) -> Switches:
-    """Set the outcome where `cond` holds and none is set yet."""
+def _decide(sw: Switches, cond, outcome, reason, detail=-1) -> Switches:
+    """Set the outcome (and the reason, and what it names: `detail`) where
+    `cond` holds and none is set yet."""
     new = cond & (sw.outcome == WALKING)
     return eqx.tree_at(
-        lambda s: (s.outcome, s.reason),
+        lambda s: (s.outcome, s.reason, s.detail),
         sw,
-        (jnp.where(new, outcome, sw.outcome), jnp.where(new, reason, sw.reason)),
+        (jnp.where(new, outcome, sw.outcome), jnp.where(new, reason, sw.reason),
+         jnp.where(new, jnp.asarray(detail, dtype=jnp.int32), sw.detail)),
     )
+
+
+def reason_detail(structure, reason: int, detail: int) -> str:
+    """What a fall's or divergence's `detail` names, in words ("" if nothing):
+    the guard that touched the ground (guard_contact), the phase that lasted too
+    long (phase_timeout), the coordinate too fast (rate_limit)."""
+    detail = int(detail)
+    if detail < 0:
+        return ""
+    if reason == R_GUARD and detail < len(structure.guard_names):
+        return f"the {structure.guard_names[detail]} touched the ground"
+    if reason == R_PHASE_TIMEOUT and detail < len(PHASE_NAMES):
+        return f"in {PHASE_NAMES[detail]}"
+    if reason == R_RATE:
+        names = ["hip x", "hip y",
+                 *(f"{b.replace('_', ' ')} angle" for b in structure.body_names)]
+        if detail < len(names):
+            return f"the {names[detail]}'s rate"
+    return ""
 
 
 class Strategy:
@@ -289,6 +442,14 @@ class Strategy:
 
     smooth_switching = False
     changes_gates = True
+    # The strategies this one reads the switches of, by class name: each must
+    # come before it in the walker's strategies (they run in order, each seeing
+    # what the ones before it set), with what it reads, for the message;
+    # checked on a walker of the user's own ([`order_problem`][]).
+    after: tuple[tuple[str, str], ...] = ()
+    # The per-step event times this strategy marks ([`set_mark`][]), by name:
+    # recorded at each footfall for the step it ends (`RolloutResult.step_marks`).
+    marks: tuple[str, ...] = ()
     # A strategy with conditions of its own names them here; its `event_values`
     # are then located in time like the feet's (`jaxwalk._sim._events`) and its
     # conditions are read in `update` as `step.obs.own[event_key]`.
@@ -317,7 +478,11 @@ class Strategy:
 
     def initial(self, model, opts: RolloutOptions, obs: Observation, sw: Switches):
         """The switches at the start of a rollout (after every strategy's
-        `init_memory`; `obs` is the initial state seen with all contacts on)."""
+        `init_memory`, and the `initial` of the strategies before this one; `obs`
+        is the initial state seen with all contacts on). At a footfall (the
+        default) `sw.phase` is DSLF or DSRF; where the rollout starts from its
+        state (`sw.memory[START_KEY]` True, traced) `sw.phase` is the state's and
+        `obs.loaded` the feet that bear load ([`initial_switches`][])."""
         return sw
 
     def update(self, model, opts: RolloutOptions, step: StepInfo, sw: Switches):
@@ -333,6 +498,11 @@ class GroundClearance(Strategy):
     `force_threshold`), so they do not make the force law jump."""
 
     smooth_switching = True
+
+    def initial(self, model, opts, obs, sw):
+        # from the state: a foot that bears no load starts clear, its contact off
+        on = jnp.where(sw.memory[START_KEY], obs.loaded, sw.contact_on)
+        return eqx.tree_at(lambda s: s.contact_on, sw, on)
 
     def update(self, model, opts, step, sw):
         ev = step.events
@@ -383,10 +553,12 @@ class PhaseBookkeeping(Strategy):
     slots of the switches; the rollout copies them into its record. With
     `opts.per == "cycle"` the ring of recent steps gets, at each footfall, the
     cycle of the last two footfalls (lengths and periods summed, speed the hip's
-    displacement over both periods).
+    displacement over both periods). It marks `foot_off`: the time the
+    trailing foot leaves the ground (the double support's end) in each step.
     """
 
     changes_gates = False
+    marks = ("foot_off",)
 
     def update(self, model, opts, step, sw):
         ev = step.events
@@ -428,6 +600,10 @@ class PhaseBookkeeping(Strategy):
         stats = jnp.stack([length, period, speed])
         tested = stats if opts.per == "footfall" else cycle_stats(sw.last_step, stats)
 
+        # The step's marks go with its section; the next step's start empty
+        # (the strategies after this one mark what happens from here on).
+        sw = set_mark(model, sw, "foot_off", to_lfs | to_rfs, step.obs.t)
+        marks = sw.marks
         # Small writes only: the pending slot and the ring of recent steps.
         slot = (jnp.arange(N_PENDING) == sw.pending_count) & section
         recent = jnp.where(
@@ -438,7 +614,7 @@ class PhaseBookkeeping(Strategy):
                 s.phase, s.t_phase, s.n_steps, s.last_t, s.last_x, s.last_land_x,
                 s.recent, s.last_step,
                 s.pending_count, s.pending_t, s.pending_y, s.pending_lead,
-                s.pending_stats,
+                s.pending_stats, s.marks, s.pending_marks,
             ),
             sw,
             (
@@ -455,6 +631,8 @@ class PhaseBookkeeping(Strategy):
                 jnp.where(slot[:, None], y_s[None, :], sw.pending_y),
                 jnp.where(slot, lead, sw.pending_lead),
                 jnp.where(slot[:, None], stats[None, :], sw.pending_stats),
+                jnp.where(section, jnp.nan, marks),
+                jnp.where(slot[:, None], marks[None, :], sw.pending_marks),
             ),
         )
 
@@ -463,21 +641,25 @@ class PhaseBookkeeping(Strategy):
 class FailureDetection(Strategy):
     """Fell: hip below `min_hip_height` leg lengths, or a guard point below the
     ground. Timeout: a phase lasting over `phase_timeout`. Diverged: a non-finite
-    state or a generalised velocity above `max_rate`."""
+    state or a generalised velocity above `max_rate`. The guard, the phase or the
+    coordinate is kept as the reason's detail ([`reason_detail`][])."""
 
     changes_gates = False
+    after = (("PhaseBookkeeping", "the start of the phase"),)
 
     def update(self, model, opts, step, sw):
         obs = step.obs
         n_q = model.structure.n_q
         sw = _decide(sw, ~obs.finite, DIVERGED, R_NON_FINITE)
-        rate = jnp.max(jnp.abs(jnp.where(obs.finite, obs.y[n_q:], 0.0)))
-        sw = _decide(sw, rate > opts.max_rate, DIVERGED, R_RATE)
+        rates = jnp.abs(jnp.where(obs.finite, obs.y[n_q:], 0.0))
+        sw = _decide(sw, jnp.max(rates) > opts.max_rate, DIVERGED, R_RATE,
+                     jnp.argmax(rates))
         sw = _decide(
             sw, obs.hip_height < opts.min_hip_height * model.ref_length, FELL, R_HIP_LOW
         )
-        sw = _decide(sw, obs.guard_height < 0, FELL, R_GUARD)
-        sw = _decide(sw, obs.t - sw.t_phase > opts.phase_timeout, TIMEOUT, R_PHASE_TIMEOUT)
+        sw = _decide(sw, obs.guard_height < 0, FELL, R_GUARD, obs.guard_index)
+        sw = _decide(sw, obs.t - sw.t_phase > opts.phase_timeout, TIMEOUT, R_PHASE_TIMEOUT,
+                     sw.phase)
         return sw
 
 
@@ -505,12 +687,30 @@ class Periodicity(Strategy):
     standard deviation below eps_c (only ends the rollout if `stop_when_periodic`)."""
 
     changes_gates = False
+    after = (("PhaseBookkeeping", "the steps' speeds"),)
 
     def update(self, model, opts, step, sw):
         ok = periodicity_test(sw.recent, opts.n_check, opts.eps_check)
         if not opts.stop_when_periodic:
             return sw
         return _decide(sw, ok, PERIODIC, R_PERIODIC)
+
+
+def order_problem(strategies) -> str:
+    """"" if every strategy of `strategies` (in the order they run) comes after
+    the ones it reads ([`Strategy.after`][]); else what is wrong, in one line."""
+    names = [type(s).__name__ for s in strategies]
+    kinds = [{c.__name__ for c in type(s).__mro__} for s in strategies]  # subclasses too
+    for i, s in enumerate(strategies):
+        for need, reads in getattr(s, "after", ()):
+            at = [j for j, k in enumerate(kinds) if need in k]
+            if not at or at[0] > i:
+                where = ("is missing" if not at
+                         else f"is strategy {at[0]} and {names[i]} strategy {i}")
+                return (f"strategy {names[i]} reads {reads} that {need} sets, so {need} "
+                        f"must come before it; {need} {where} (strategies run in the "
+                        "order given)")
+    return ""
 
 
 def index_problem(what: str, idx, count: int, kind: str, n_feet: int) -> str:

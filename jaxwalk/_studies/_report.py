@@ -24,7 +24,11 @@ EnergyAccounting] and reads:
   kind, both legs together (each joint damper, each joint stop, `foot contact`:
   the feet's contact damping and friction);
 - `balance`: input work, dissipation, change of stored energy and the residual
-  `input - dissipation - change` (J), and the residual relative to the input.
+  `input - dissipation - change` (J), and the residual relative to the input;
+- `marks`: the times of the events the strategies mark (the trailing foot's
+  foot-off; the kneed walker's knee lock, knee release and push-off), in seconds
+  after the footfall that starts each step, one per footfall (None where it did
+  not happen in that step).
 """
 
 from __future__ import annotations
@@ -47,6 +51,8 @@ from .._sim._strategies import (
     REASON_NAMES,
     footfall_lead,
     footfall_phase,
+    mark_names,
+    reason_detail,
 )
 from ._record import Record
 from ._section import map_stats, walk_to_gait
@@ -59,7 +65,7 @@ class GaitReport(Record):
     `cycle`: the gait cycle of two footfalls, every figure the cycle's), and the
     figures of the module doc: `speed`, `step_length`, `step_period`, `mcot`,
     `mcot_expected`, `froude`, `double_support`, `inputs`, `actuators`,
-    `actuator_shares`, `losses`, `loss_shares`, `balance`."""
+    `actuator_shares`, `losses`, `loss_shares`, `balance`, `marks`."""
 
     walker: str
     per: str
@@ -76,6 +82,7 @@ class GaitReport(Record):
     losses: dict
     loss_shares: dict
     balance: dict
+    marks: dict = dataclasses.field(default_factory=dict)
 
 
 def step_report(cfg, section_state, lead: int = 0, *,
@@ -161,7 +168,16 @@ def _report(cfg, model, y0, res, k: int) -> GaitReport:
         balance={"input": w_in, "dissipation": loss, "stored_change": change,
                  "residual": w_in - loss - change,
                  "relative_residual": (w_in - loss - change) / w_in if w_in else None},
+        marks=step_marks(st, res, k),
     )
+
+
+def step_marks(st, res, k: int) -> dict:
+    """`{name: [seconds after footfall j - 1 of the mark in step j, j = 1..k]}`
+    of a rollout's first `k` steps (None where the step has none)."""
+    t = np.asarray(res.section_t)
+    rows = np.asarray(res.step_marks)[1:k + 1] - t[:k, None]
+    return {m: [_num(rows[j, i]) for j in range(k)] for i, m in enumerate(mark_names(st))}
 
 
 def _side(name: str) -> str:
@@ -243,6 +259,13 @@ def format_report(reports: list) -> str:
             lines.append(f"  {n:<28} {v['joules']:>10.4f} {_pct(v['share'])}")
         lines.append("  " + ", ".join(f"{g} {_pct(v).strip()}"
                                       for g, v in r["loss_shares"].items()))
+        marks = {m: v for m, v in (r.get("marks") or {}).items()
+                 if any(x is not None for x in v)}
+        if marks:
+            lines.append(f"  events, s after the {'footfall' if step == 'step' else 'footfalls'}"
+                         ": " + ", ".join(
+                             f"{m} " + " / ".join("-" if x is None else f"{x:.4f}" for x in v)
+                             for m, v in marks.items()))
         b = r["balance"]
         lines.append(f"  balance: input {b['input']:.5f} J = dissipation "
                      f"{b['dissipation']:.5f} J + stored change {b['stored_change']:.2e} J "
@@ -263,11 +286,14 @@ def _num(x):
 def result_summary(cfg, res) -> dict:
     """The JSON-ready summary of one rollout (see `jaxwalk simulate --json`)."""
     n = int(res.n_steps)
+    # the marked events' times since each step's footfall (s; None: not in it)
+    marks = step_marks(cfg.model().structure, res, n)
     steps = [
         {
             "length": _num(res.step_length[k]),
             "period": _num(res.step_period[k]),
             "speed": _num(res.step_speed[k]),
+            "marks": {m: v[k - 1] for m, v in marks.items()},
         }
         for k in range(1, n + 1)
     ]
@@ -286,6 +312,9 @@ def result_summary(cfg, res) -> dict:
         "walker": cfg.walker.name,
         "outcome": outcome,
         "reason": REASON_NAMES[int(res.reason)],
+        # what the reason names: the guard, phase or coordinate ("" if nothing)
+        "reason_detail": reason_detail(cfg.model().structure, int(res.reason),
+                                       int(res.reason_detail)),
         "steps": steps,
         "gait": gait,
         "per": cfg.options.per,  # the gait's step: one footfall, or a cycle of two

@@ -263,10 +263,12 @@ STRATEGY_KEYS = {
         allowed="events | always | never", kind=str),
     "knee_unlock": Param(
         "foot_off", "-", "with knee_lock = events, when a locked knee frees: at its "
-        "foot's foot-off (foot_off) or at the other foot's heel strike, so the "
-        "trailing knee is free through the double support (heel_strike)",
-        check=lambda v: v in ("foot_off", "heel_strike"), allowed="foot_off | heel_strike",
-        kind=str),
+        "foot's foot-off (foot_off), at the other foot's heel strike, so the "
+        "trailing knee is free through the double support (heel_strike), or at its "
+        "foot-off but not before the other foot's heel strike has stopped "
+        "compressing it (impact_end: held through the impact)",
+        check=lambda v: v in ("foot_off", "heel_strike", "impact_end"),
+        allowed="foot_off | heel_strike | impact_end", kind=str),
     "ankle_actuation": Param(
         True, "-", "ankle torque from the ankle's largest compression to toe-off",
         kind=bool),

@@ -25,8 +25,11 @@ Eight degrees of freedom (hip x, y and six absolute angles), a state of dimensio
   damping-to-stiffness ratio as the foot contact.
 - **Knee lock**: $M_k = c_{k1} e^{-c_{k2}\theta_k}$, extending the knee (an
   actuator with law `exp_lock` on the thigh-shank pair), switched by
-  [`KneeLock`][jaxwalk._sim._actuation.KneeLock] (it frees at that leg's foot-off,
-  or with `strategies.knee_unlock = "heel_strike"` at the other heel strike). It
+  [`KneeLock`][jaxwalk._sim._actuation.KneeLock] (it frees at that leg's foot-off;
+  with `strategies.knee_unlock = "heel_strike"` at the other heel strike; with
+  `"impact_end"` at its foot-off but not before the other heel strike has
+  stopped compressing the landing foot), its torque falling to zero at once or,
+  with `params.knee_release_time` > 0, along a smooth ramp over that time. It
   is strongest at the straight knee
   and fades as the knee flexes; past straight it grows, which the stop must hold:
   the config check asks that an equilibrium of lock and stop exists.
@@ -98,6 +101,9 @@ PARAMS = {
     "c_k1": Param(1000.0, "N m", "knee lock torque at the straight knee",
                   **nonnegative()),
     "c_k2": Param(100.0, "1/rad", "knee lock decay with flexion", **positive()),
+    "knee_release_time": Param(0.0, "s", "a released knee lock's torque falls to "
+                               "zero along a smooth ramp over this time (0: at once)",
+                               **nonnegative()),
     "r_stop": Param(0.05, "m", "knee stop point below the knee on the shank",
                     **positive()),
     "k_stop": Param(2e11, "N m^-1.5", "knee stop Hunt-Crossley stiffness",
@@ -187,7 +193,8 @@ def build(p, strategies: dict | None = None):
         bld.stop(t, sh, pos=jnp.stack([zero, -p["r_stop"] + zero]), normal=(1.0, 0.0),
                  k=p["k_stop"], c=p["c_stop"], name=f"{s} knee stop")
     locks = [bld.actuator(t, sh, torque=p["c_k1"], rate=p["c_k2"], law="exp_lock",
-                          powered=False, name=f"{s} knee lock")
+                          powered=False, release_time=p["knee_release_time"],
+                          name=f"{s} knee lock")
              for s, t, sh in zip(SIDES, thighs, shanks)]
     ankles = [bld.actuator(sh, f, torque=p["tau_a"], law="constant",
                            name=f"{s} ankle push-off")
@@ -200,8 +207,8 @@ def build(p, strategies: dict | None = None):
             for i in range(2)]
     bld.lumped(HIP, mass=p["m_a"])
     bld.guard(HIP)
-    for sh in shanks:
-        bld.guard(sh)  # the knee: the shank's origin
+    for side, sh in zip(SIDES, shanks):
+        bld.guard(sh, name=f"{side} knee")  # the shank's origin
     strategies = (GroundClearance(),) if choice["ground_clearance"] else ()
     strategies += (PhaseBookkeeping(), KneeLock(stops=(0, 1), locks=tuple(locks),
                                                 mode=choice["knee_lock"],

@@ -279,7 +279,12 @@ def _check_abstract(w, where, path, strategies, floats, fixed, ifloats, ifixed, 
     import jax
     import jax.numpy as jnp
 
-    from .._sim._strategies import FailureDetection, Periodicity, PhaseBookkeeping
+    from .._sim._strategies import (
+        FailureDetection,
+        Periodicity,
+        PhaseBookkeeping,
+        order_problem,
+    )
 
     try:
         model = jax.eval_shape(lambda f: w.build({**fixed, **f}, dict(strategies)), floats)
@@ -309,6 +314,9 @@ def _check_abstract(w, where, path, strategies, floats, fixed, ifloats, ifixed, 
         problem = check(st)
         if problem:
             raise WalkerError(f"{where}: {problem}")
+    problem = order_problem(st.strategies)
+    if problem:
+        raise WalkerError(f"{where}: {problem}")
     if init.get("q") is None:
         try:
             y0 = jax.eval_shape(lambda f, i: w.initial_state({**fixed, **f},
