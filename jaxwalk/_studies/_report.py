@@ -287,7 +287,8 @@ def result_summary(cfg, res) -> dict:
     """The JSON-ready summary of one rollout (see `jaxwalk simulate --json`)."""
     n = int(res.n_steps)
     # the marked events' times since each step's footfall (s; None: not in it)
-    marks = step_marks(cfg.model().structure, res, n)
+    st = cfg.model().structure
+    marks = step_marks(st, res, n)
     steps = [
         {
             "length": _num(res.step_length[k]),
@@ -313,8 +314,7 @@ def result_summary(cfg, res) -> dict:
         "outcome": outcome,
         "reason": REASON_NAMES[int(res.reason)],
         # what the reason names: the guard, phase or coordinate ("" if nothing)
-        "reason_detail": reason_detail(cfg.model().structure, int(res.reason),
-                                       int(res.reason_detail)),
+        "reason_detail": reason_detail(st, int(res.reason), int(res.reason_detail)),
         "steps": steps,
         "gait": gait,
         "per": cfg.options.per,  # the gait's step: one footfall, or a cycle of two
