@@ -53,6 +53,8 @@ _WHERE = {
     "periodicity_test": "_sim._strategies",
     "KneeLock": "_sim._actuation",
     "observe": "_sim._rollout",
+    "init_state": "_sim._rollout",
+    "finalize": "_sim._rollout",
     # walkers
     "CONTACT_PARAMS": "walkers._base",
     "GROUND_PARAMS": "walkers._base",

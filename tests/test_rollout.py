@@ -244,6 +244,28 @@ def test_fall_and_timeout_codes(compass_cfg):
     r = jw.simulate(cfg.model(), cfg.initial_state(), cfg.options)
     assert jw.OUTCOME_NAMES[int(r.outcome)] == "timeout"
     assert jw.REASON_NAMES[int(r.reason)] == "phase_timeout"
+    # the phase it stood in, the double support it started in
+    assert jw.reason_detail(model.structure, int(r.reason), int(r.reason_detail)) \
+        == "in DSLF"
+
+
+def test_a_full_step_record_and_the_time_budget_are_told_apart(compass_cfg):
+    # Reference: the rule as written (finalize): a rollout still walking when it
+    # stops is `step_buffer_full` if its record holds max_steps footfalls, else
+    # `t_max`. On a constructed loop state (the start, with its step count set),
+    # without a rollout.
+    import equinox as eqx
+
+    from jaxwalk.internal import finalize, init_state
+
+    model, opts = compass_cfg.model(), compass_cfg.options
+    state = init_state(model, jnp.asarray(compass_cfg.initial_state()), opts)
+    full = eqx.tree_at(lambda s: s.sw.n_steps, state,
+                       jnp.asarray(opts.max_steps, dtype=jnp.int32))
+    for s, reason in ((state, "t_max"), (full, "step_buffer_full")):
+        r = finalize(s, opts)
+        assert jw.OUTCOME_NAMES[int(r.outcome)] == "walking"
+        assert jw.REASON_NAMES[int(r.reason)] == reason
 
 
 _EVENTS = []
