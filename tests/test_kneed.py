@@ -43,6 +43,41 @@ def recorded():
         np.asarray(tr.actuator[:c])
 
 
+_EVENTS = []
+jax.monitoring.register_event_duration_secs_listener(
+    lambda event, duration, **kw: _EVENTS.append(event))
+
+
+def test_toggling_an_actuation_compiles_nothing(recorded):
+    # ankle_actuation and hip_actuation switch a torque (its value, traced), not a
+    # strategy: toggled, the recorded fixture's program runs (nothing compiled);
+    # off is the torque at zero, bit for bit (tau_a = 0, k_h = 0); on and off
+    # walk differently. 0.3 s of each (t_max is traced too).
+    cfg0, *_ = recorded
+    runs = {}
+    def compiled():  # programs traced or compiled so far in this process
+        return sum(e.endswith(("jaxpr_trace_duration", "backend_compile_duration"))
+                   for e in _EVENTS)
+
+    before = compiled()
+    for name, sets in (("on", []), ("ankle off", ["strategies.ankle_actuation=false"]),
+                       ("tau_a 0", ["params.tau_a=0"]),
+                       ("hip off", ["strategies.hip_actuation=false"]),
+                       ("k_h 0", ["params.k_h=0"])):
+        cfg = load_config("configs/kneed.toml", RECORDED + sets)
+        assert cfg.model().structure == cfg0.model().structure, name
+        opts = dataclasses.replace(cfg.options, t_max=0.3)
+        r = jax.device_get(jw.simulate(cfg.model(), cfg.initial_state(), opts))
+        runs[name] = np.asarray(r.y_end)
+    assert compiled() == before
+    np.testing.assert_array_equal(runs["ankle off"], runs["tau_a 0"])
+    np.testing.assert_array_equal(runs["hip off"], runs["k_h 0"])
+    assert np.abs(runs["ankle off"] - runs["on"]).max() > 1e-3
+    assert np.abs(runs["hip off"] - runs["on"]).max() > 1e-3
+    jax.jit(lambda x: x + len(runs))(1.0)  # the counter sees a new program
+    assert compiled() > before
+
+
 def test_a_switch_on_a_rejected_step_redoes_the_solver_first_stage(recorded):
     # Dopri5 keeps the vector field at a step's end as the next step's first
     # stage. A strategy may switch on a rejected step too (the push-off turns on

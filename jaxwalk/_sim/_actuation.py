@@ -251,7 +251,10 @@ class AnkleActuation(Strategy):
             new_on.append(jnp.where(o, 1.0, 0.0))
             new_armed.append(arm)
         sw = _set_gates(sw, self.ankles, new_on)
-        sw = set_mark(model, sw, "push_off", jnp.any(jnp.stack(fired)), step.obs.t)
+        # a push-off with a torque (one switched off by a zero torque is none)
+        torque = jnp.stack([model.actuator_torque[k] != 0 for k in self.ankles])
+        sw = set_mark(model, sw, "push_off", jnp.any(jnp.stack(fired) & torque),
+                      step.obs.t)
         return eqx.tree_at(lambda s: s.memory, sw,
                            {**sw.memory, "ankle_armed": jnp.stack(new_armed)})
 

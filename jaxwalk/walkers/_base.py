@@ -270,11 +270,11 @@ STRATEGY_KEYS = {
         check=lambda v: v in ("foot_off", "heel_strike", "impact_end"),
         allowed="foot_off | heel_strike | impact_end", kind=str),
     "ankle_actuation": Param(
-        True, "-", "ankle torque from the ankle's largest compression to toe-off",
-        kind=bool),
+        True, "-", "ankle torque from the ankle's largest compression to toe-off "
+        "(false: none; a toggle runs the same program)", kind=bool),
     "hip_actuation": Param(
         True, "-", "hip torque from the end of double support until the swing knee "
-        "locks", kind=bool),
+        "locks (false: none; a toggle runs the same program)", kind=bool),
     "hip_angle": Param(
         "legs", "-", "the angle the hip law reads: between the two leg lines, hip to "
         "ankle (legs) or between the two thighs (thighs)",

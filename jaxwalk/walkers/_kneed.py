@@ -196,11 +196,16 @@ def build(p, strategies: dict | None = None):
                           powered=False, release_time=p["knee_release_time"],
                           name=f"{s} knee lock")
              for s, t, sh in zip(SIDES, thighs, shanks)]
-    ankles = [bld.actuator(sh, f, torque=p["tau_a"], law="constant",
+    # ankle_actuation and hip_actuation scale their torques (values, traced: a
+    # toggle compiles no new program); their strategies are always there
+    ankle_on = 1.0 if choice["ankle_actuation"] else 0.0
+    hip_on = 1.0 if choice["hip_actuation"] else 0.0
+    ankles = [bld.actuator(sh, f, torque=p["tau_a"] * ankle_on, law="constant",
                            name=f"{s} ankle push-off")
               for s, sh, f in zip(SIDES, shanks, feet)]
     legs = choice["hip_angle"] == "legs"
-    hips = [bld.actuator(thighs[i], thighs[1 - i], rate=p["k_h"], theta0=p["theta_h0"],
+    hips = [bld.actuator(thighs[i], thighs[1 - i], rate=p["k_h"] * hip_on,
+                         theta0=p["theta_h0"],
                          law="push_spring", name=f"{SIDES[i]} hip",
                          lines=(feet[i], feet[1 - i]) if legs else None,
                          line_weight=p["hip_blend"])
@@ -213,10 +218,8 @@ def build(p, strategies: dict | None = None):
     strategies += (PhaseBookkeeping(), KneeLock(stops=(0, 1), locks=tuple(locks),
                                                 mode=choice["knee_lock"],
                                                 unlock=choice["knee_unlock"]))
-    if choice["ankle_actuation"]:
-        strategies += (AnkleActuation(ankles=tuple(ankles), springs=(0, 1)),)
-    if choice["hip_actuation"]:
-        strategies += (HipActuation(hips=tuple(hips), locks=tuple(locks)),)
+    strategies += (AnkleActuation(ankles=tuple(ankles), springs=(0, 1)),
+                   HipActuation(hips=tuple(hips), locks=tuple(locks)))
     strategies += (FailureDetection(), Periodicity())
     return bld.build(law=contact_law(p), ground=ground(p),
                      ref_length=lt + p["l_s"] + p["h_f"], strategies=strategies)
