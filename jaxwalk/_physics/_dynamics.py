@@ -474,6 +474,21 @@ def foot_sums(model: Model, values):
     )
 
 
+def foot_deepest(model: Model, depth, values):
+    """Per foot, `values` (per contact) at the foot's deepest contact by `depth`
+    (the first of equals): shape (n_feet,)."""
+    st = model.structure
+    out = []
+    for k in range(st.n_feet):
+        idx = [i for i, f in enumerate(st.contact_feet) if f == k]
+        d, v = depth[idx[0]], values[idx[0]]
+        for i in idx[1:]:
+            deeper = depth[i] > d
+            d, v = jnp.where(deeper, depth[i], d), jnp.where(deeper, values[i], v)
+        out.append(v)
+    return jnp.stack(out)
+
+
 def foot_max(model: Model, values):
     st = model.structure
     out = []

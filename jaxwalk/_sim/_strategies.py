@@ -40,7 +40,12 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
-from .._physics._dynamics import Gates, contact_state_traced_once, foot_max
+from .._physics._dynamics import (
+    Gates,
+    contact_state_traced_once,
+    foot_deepest,
+    foot_max,
+)
 from ._events import split_conditions
 from ._options import STATIC_OPTIONS, TRACED_OPTIONS
 from ._options import RolloutOptions as RolloutOptions
@@ -272,16 +277,7 @@ def landing_compression(model, y):
     st = model.structure
     n = st.n_q
     info = contact_state_traced_once(model, y[:n], y[n:], Gates.all_on(st))
-    out = []
-    for k in range(st.n_feet):
-        idx = [i for i, f in enumerate(st.contact_feet) if f == k]
-        d, r = info.depth[idx[0]], info.depth_rate[idx[0]]
-        for i in idx[1:]:
-            deeper = info.depth[i] > d
-            d = jnp.where(deeper, info.depth[i], d)
-            r = jnp.where(deeper, info.depth_rate[i], r)
-        out.append(r)
-    return jnp.stack(out)
+    return foot_deepest(model, info.depth, info.depth_rate)
 
 
 def bearing_feet(model, obs: Observation):
