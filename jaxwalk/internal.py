@@ -49,7 +49,6 @@ _WHERE = {
     "initial_switches": "_sim._strategies",
     "bearing_feet": "_sim._strategies",
     "TOUCH_DEPTH": "_sim._strategies",
-    "FROM_STATE": "_sim._strategies",
     "periodicity_test": "_sim._strategies",
     "KneeLock": "_sim._actuation",
     "observe": "_sim._rollout",

@@ -90,7 +90,7 @@ class RolloutOptions:
     **Start.** `start`: `"footfall"` (the default): the rollout starts in the
     phase it is given (`phase0`, a footfall: both contacts on, both knees
     locked); `"state"`: the phase and the switches are read from the initial
-    state instead, whatever `phase0` says (`FROM_STATE`; see
+    state instead, whatever `phase0` says (see
     `jaxwalk._sim._strategies.initial_switches`), so a rollout may start in any
     phase, e.g. just after a rigid heel strike.
     """

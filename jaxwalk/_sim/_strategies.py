@@ -255,8 +255,6 @@ def set_mark(model, sw: Switches, name: str, happened, t) -> Switches:
                        sw.marks.at[k].set(jnp.where(happened & jnp.isnan(m), t, m)))
 
 
-# `phase0` of a rollout whose phase and switches are read from its start state.
-FROM_STATE = -1
 # A foot within TOUCH_DEPTH of the ground (m) and not leaving it faster than
 # TOUCH_RATE (m/s) bears load at a start from the state: a rigid model's heel
 # strike leaves the landing heel at depth 0 and at rest, the trailing foot
@@ -265,7 +263,7 @@ TOUCH_DEPTH = 1e-6
 TOUCH_RATE = 1e-6
 START_KEY = "start_from_state"
 """The key of `Switches.memory` where a strategy's `initial` reads whether the
-rollout starts from its state (a traced bool; removed before the rollout
+rollout starts from its state (a bool array; removed before the rollout
 begins): see [`initial_switches`][jaxwalk._sim._strategies.initial_switches]."""
 
 
@@ -309,23 +307,19 @@ def stance_foot(phase):
 
 def initial_switches(model, opts: RolloutOptions, obs: Observation, phase) -> Switches:
     """The switches at the start of a rollout from the state of `obs` (seen
-    with every contact on). `phase`: the phase it starts in (a footfall's, DSLF
-    or DSRF), or `FROM_STATE` (also where `opts.start == "state"`): the phase
-    is read from the state ([`bearing_feet`][], [`state_phase`][]) and each
-    strategy's `initial` sees `obs.loaded` as the feet that bear load and
-    `memory[START_KEY]` True, so that a foot bearing no load starts with its
-    contact off (ground clearance) and its knee free (the knee lock)."""
+    with every contact on), in phase `phase` (a footfall's, DSLF or DSRF). Where
+    `opts.start == "state"` (static) the phase is read from the state instead
+    ([`bearing_feet`][], [`state_phase`][]) and each strategy's `initial` sees
+    `obs.loaded` as the feet that bear load and `memory[START_KEY]` True, so
+    that a foot bearing no load starts with its contact off (ground clearance)
+    and its knee free (the knee lock)."""
     st = model.structure
     ny = obs.y.shape[0]
-    phase = jnp.asarray(FROM_STATE if opts.start == "state" else phase, dtype=jnp.int32)
-    from_state = phase == FROM_STATE
-    if st.n_feet == 2:
+    from_state = opts.start == "state" and st.n_feet == 2
+    if from_state:
         bearing = bearing_feet(model, obs)
-        phase = jnp.where(from_state,
-                          state_phase(bearing, obs.foot_x, obs.foot_depth), phase)
-        obs = eqx.tree_at(lambda o: o.loaded, obs, jnp.where(from_state, bearing,
-                                                             obs.loaded))
-    phase = jnp.where(phase == FROM_STATE, DSLF, phase)
+        phase = state_phase(bearing, obs.foot_x, obs.foot_depth)
+        obs = eqx.tree_at(lambda o: o.loaded, obs, bearing)
     sw = Switches(
         contact_on=jnp.ones(st.n_feet, dtype=bool),
         actuator=jnp.zeros(len(st.actuator_pairs)),
@@ -351,7 +345,8 @@ def initial_switches(model, opts: RolloutOptions, obs: Observation, phase) -> Sw
         detail=jnp.asarray(-1, dtype=jnp.int32),
         memory={k: v for s in st.strategies for k, v in s.init_memory(model).items()},
     )
-    sw = eqx.tree_at(lambda s: s.memory, sw, {**sw.memory, START_KEY: from_state})
+    sw = eqx.tree_at(lambda s: s.memory, sw,
+                     {**sw.memory, START_KEY: jnp.asarray(from_state)})
     for s in st.strategies:
         sw = s.initial(model, opts, obs, sw)
     memory = {k: v for k, v in sw.memory.items() if k != START_KEY}
@@ -477,7 +472,7 @@ class Strategy:
         `init_memory`, and the `initial` of the strategies before this one; `obs`
         is the initial state seen with all contacts on). At a footfall (the
         default) `sw.phase` is DSLF or DSRF; where the rollout starts from its
-        state (`sw.memory[START_KEY]` True, traced) `sw.phase` is the state's and
+        state (`sw.memory[START_KEY]` True) `sw.phase` is the state's and
         `obs.loaded` the feet that bear load ([`initial_switches`][])."""
         return sw
 
