@@ -16,6 +16,7 @@ from .._sim._strategies import (
     WALKING,
     RolloutOptions,
 )
+from ._mapfiles import first_fit_groups
 from ._section import mirror_permutation
 
 CONTRACTION = 0.9  # early decision: each distance at most this times the one before
@@ -76,14 +77,9 @@ class EarlyDecision:
         return y
 
     def _group(self, idx, z, metrics):
-        """One target per gait, in grid-index order (greedy on the statistics)."""
-        keep: list[int] = []
-        for i in np.argsort(idx, kind="stable"):
-            if not np.all(np.isfinite(metrics[i])):
-                continue
-            if not any(np.all(np.abs(metrics[i] - metrics[k]) <= self.gait_tol
-                              * np.abs(metrics[k])) for k in keep):
-                keep.append(int(i))
+        """One target per gait, in grid-index order (the cell map's gaits' rule,
+        [`first_fit_groups`][jaxwalk._studies._mapfiles.first_fit_groups])."""
+        _, keep = first_fit_groups(metrics, self.gait_tol, np.argsort(idx, kind="stable"))
         return idx[keep], z[keep], metrics[keep]
 
     def targets(self, states):

@@ -218,22 +218,40 @@ def netcdf_available() -> str | None:
     return None
 
 
+def first_fit_groups(metrics, tol: float, order=None):
+    """Gaits told apart by their statistics `metrics (n, k)` (the one rule of
+    the cell map's gaits and of the early decision's targets): the rows taken in
+    `order` (default: as given), each joins the first group whose first row it
+    matches in every statistic to `tol` relative to that row's, or starts a
+    group; a row with a non-finite statistic joins none. Returns the group of
+    each row (`(n,)`, -1: none; groups numbered as they start) and the first row
+    of each group."""
+    metrics = np.asarray(metrics, dtype=float)
+    ids = np.full(len(metrics), -1, dtype=np.int64)
+    firsts: list[int] = []
+    for i in (range(len(metrics)) if order is None else order):
+        m = metrics[i]
+        if not np.all(np.isfinite(m)):
+            continue
+        for g, f in enumerate(firsts):
+            if np.all(np.abs(m - metrics[f]) <= tol * np.abs(metrics[f])):
+                ids[i] = g
+                break
+        else:
+            firsts.append(int(i))
+            ids[i] = len(firsts) - 1
+    return ids, firsts
+
+
 def group_gaits(res, tol: float):
     """Gait ids per cell (-1: none) and the gait list, most cells first."""
     n = len(res.outcome)
     ids = np.full(n, -1, dtype=np.int64)
-    reps: list[list[int]] = []
     metrics = np.stack([res.gait_speed, res.gait_length, res.gait_period], 1)
-    for i in np.flatnonzero(res.outcome == PERIODIC):
-        for g, members in enumerate(reps):
-            ref = metrics[members[0]]
-            if np.all(np.abs(metrics[i] - ref) <= tol * np.abs(ref)):
-                members.append(i)
-                ids[i] = g
-                break
-        else:
-            reps.append([i])
-            ids[i] = len(reps) - 1
+    cells = np.flatnonzero(res.outcome == PERIODIC)
+    groups, firsts = first_fit_groups(metrics[cells], tol)
+    reps = [[int(c) for c in cells[groups == g]] for g in range(len(firsts))]
+    ids[cells] = groups
     order = sorted(range(len(reps)), key=lambda g: -len(reps[g]))
     remap = {g: k for k, g in enumerate(order)}
     ids = np.array([remap[g] if g >= 0 else -1 for g in ids], dtype=np.int64)
