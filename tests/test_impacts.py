@@ -197,3 +197,33 @@ def test_a_fall_names_the_guard_phase_or_coordinate():
     assert decided(t=jnp.asarray(opts.phase_timeout + 0.1)) == ("phase_timeout", "in DSLF")
     fast = y0.at[8 + 5].set(2 * opts.max_rate)  # the right shank's angular rate
     assert decided(y=fast) == ("rate_limit", "the right shank angle's rate")
+
+
+def test_a_footfall_read_from_its_state_walks_as_the_footfall_start():
+    # The compass config's initial state is a left footfall with both feet
+    # loaded: read from the state (events.start = "state", through the config)
+    # it is DSLF with both contacts on, the default start's switches, so the walk
+    # is the same bit for bit.
+    from jaxwalk import simulate
+
+    runs = {}
+    for start in ("footfall", "state"):
+        cfg = load_config("configs/compass.toml", ["integrate.t_max=1.2",
+                                                   f"events.start={start}"])
+        assert cfg.options.start == start
+        r = jax.device_get(simulate(cfg.model(), cfg.initial_state(), cfg.options))
+        runs[start] = (int(r.n_steps), np.asarray(r.section_y), float(r.t_end))
+    assert runs["state"][0] == runs["footfall"][0] >= 2
+    np.testing.assert_array_equal(runs["state"][1], runs["footfall"][1])
+    # After a rigid heel strike the trailing foot is already unloaded: started as
+    # a footfall it never gets a foot-off, so the phase never leaves DSLF and the
+    # walker takes no step (measured: falls, no footfall); read from the state
+    # its contact starts off and the next footfall comes (measured at 0.31 s).
+    model, y = after_rigid_strike(cfg, "compass", rise=0.05)
+    steps = {}
+    for start in ("footfall", "state"):
+        opts = dataclasses.replace(cfg.options, start=start)
+        r = jax.device_get(simulate(model, y, opts))
+        steps[start] = (int(r.n_steps), float(r.section_t[1]))
+    assert steps["footfall"][0] == 0, steps
+    assert steps["state"][0] >= 1 and 0.2 < steps["state"][1] < 0.5, steps
