@@ -48,6 +48,7 @@ import equinox as eqx
 import jax.numpy as jnp
 
 from .._physics._dynamics import Kinematics, _pair_angles, stop_state
+from ._options import KNEE_UNLOCK
 from ._strategies import (
     DSLF,
     DSRF,
@@ -73,9 +74,6 @@ def _set_gates(sw, idx, values):
 
 def _gates(sw, idx):
     return [sw.actuator[k] > 0.5 for k in idx]
-
-
-KNEE_UNLOCK = ("foot_off", "heel_strike", "impact_end")
 
 
 @dataclasses.dataclass(frozen=True)

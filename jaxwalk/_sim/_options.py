@@ -21,6 +21,9 @@ PERIODICITY_PER = ("footfall", "cycle")
 # Where a rollout's phase and switches come from: the phase it is given (a
 # footfall), or the state it starts in.
 START_FROM = ("footfall", "state")
+# When a locked knee frees (`KneeLock.unlock`, the walkers' `knee_unlock`): here,
+# with the other choices a config reads before JAX is imported.
+KNEE_UNLOCK = ("foot_off", "heel_strike", "impact_end")
 
 
 def save_slots(n: int) -> int:

@@ -7,6 +7,8 @@ import functools
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
+from .._sim._options import KNEE_UNLOCK
+
 if TYPE_CHECKING:  # imported where used: reading a config needs no JAX
     from .._physics._contact import ContactLaw, Ground
 
@@ -267,8 +269,7 @@ STRATEGY_KEYS = {
         "trailing knee is free through the double support (heel_strike), or at its "
         "foot-off but not before the other foot's heel strike has stopped "
         "compressing it (impact_end: held through the impact)",
-        check=lambda v: v in ("foot_off", "heel_strike", "impact_end"),
-        allowed="foot_off | heel_strike | impact_end", kind=str),
+        check=lambda v: v in KNEE_UNLOCK, allowed=" | ".join(KNEE_UNLOCK), kind=str),
     "ankle_actuation": Param(
         True, "-", "ankle torque from the ankle's largest compression to toe-off "
         "(false: none; a toggle runs the same program)", kind=bool),
