@@ -38,7 +38,6 @@ import jax.numpy as jnp
 
 from .._physics._contact import contact_elastic_energy
 from .._physics._dynamics import (
-    Gates,
     Kinematics,
     _contacts,
     _mass_points,
@@ -50,7 +49,7 @@ from .._physics._dynamics import (
 )
 from .._physics._model import Model
 from .._physics._smooth import smooth_relu
-from ._strategies import Strategy
+from ._strategies import Strategy, gates_of
 
 
 def source_names(structure) -> tuple[str, ...]:
@@ -167,7 +166,7 @@ class EnergyAccounting(Strategy):
         pos = lambda p: jnp.maximum(p[1:n_in], 0.0)  # noqa: E731
         gained_pos = h / 6.0 * (pos(p0) + 4.0 * pos(pm) + pos(p1))
         # Elastic energy lost (or gained) when the contacts were switched.
-        new = Gates(contact=sw.contact_on.astype(float), actuator=sw.actuator)
+        new = gates_of(sw)
         jump = contact_elastic(model, step.obs.y, g) - contact_elastic(model, step.obs.y, new)
         i_cd = n_in + len(st.torsion_pairs) + st.n_stops
         gained = gained.at[i_cd: i_cd + st.n_contacts].add(jnp.where(h > 0, jump, 0.0))
