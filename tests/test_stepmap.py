@@ -19,7 +19,6 @@ from jaxwalk.internal import (
     foot_sums,
     footfall_phase,
     mirror_permutation,
-    newton_settled,
     write_npz,
 )
 
@@ -72,18 +71,10 @@ def test_newton_converges_far_below_the_periodicity_test(compass_refined):
         assert row[-1] < 1e-12
     # it stops there: fewer passes than the 5 updates allowed (+ 1) when the
     # round-off floor is reached sooner (~1e-3 gained per pass from 7e-4)
-    assert r["residual"].shape[1] < 6
+    assert max(len(row) for row in r["residual"]) < 6
     assert np.abs(r["u"][0] - u0[0]).max() < 1e-3  # the same gait, sharpened
     # both footfalls refine to one fixed point
     assert np.abs(r["u"][0] - r["u"][1]).max() < 1e-9
-
-
-def test_newton_stops_when_nothing_is_left_to_gain():
-    prev = np.array([1e-3, 1e-10, 1e-10, 1e-3, 1.0])
-    norm = np.array([1e-13, 8e-11, 1e-12, np.nan, 0.8])
-    # round-off; stalled on the floor (no halving below 1e-9); still gaining
-    # (halved); not finite; far off and slow (above 1e-9: keeps iterating)
-    np.testing.assert_array_equal(newton_settled(norm, prev), [True, True, False, True, False])
 
 
 def test_floquet_multipliers_of_the_stable_compass_gait(compass_refined):
@@ -209,8 +200,9 @@ def test_refine_command(capsys):
     assert len(r["multipliers"]) == len(r["section_state"]) - 1 == 7
     assert r["step_period"] == pytest.approx(0.489, abs=1e-3)
     assert "Newton" in err
-    # every pass is logged, and the residuals stop at round-off
-    assert err.count("Newton pass") == len(r["residual"]) < 6
+    # every pass is logged (the passes go on while either footfall's candidate
+    # runs: the reported one's residuals are its own), stopping at round-off
+    assert len(r["residual"]) <= err.count("Newton pass") < 6
 
 
 @pytest.mark.parametrize("argv, key", [

@@ -447,7 +447,8 @@ def cmd_refine(args) -> int:
         r = cellmap_fixed_points(cfg, arrays, iterations=args.iterations, progress=log)
         for f in r["failed"]:
             log(no_fixed_point(cfg, f"{src}: gait {f['gait_id']} ({f['cells']} cells)",
-                               f["residual"], r["tol"], args.iterations))
+                               f["residual"], r["tol"], args.iterations,
+                               f["newton"]))
         if args.json:
             print(_io.json_text(r))
         else:
@@ -468,7 +469,7 @@ def cmd_refine(args) -> int:
     r = config_fixed_point(cfg, iterations=args.iterations, progress=log)
     if not r["converged"]:
         log(no_fixed_point(cfg, cfg.path, r["residual"][-1], r["tol"],
-                           len(r["residual"]) - 1))
+                           len(r["residual"]) - 1, r["newton"]))
     if args.json:
         print(_io.json_text(r))
         return 0 if r["converged"] else 1
@@ -478,7 +479,7 @@ def cmd_refine(args) -> int:
         f"fixed point of the {what} map (left footfall)" if r["converged"] else
         f"NO fixed point of the {what} map: Newton did not converge"))
     print("Newton |P(u) - u|: " + ", ".join(f"{v:.2e}" for v in r["residual"]) +
-          f"   (converged: below {r['tol']:g})")
+          f"   (converged where below {r['tol']:g})")
     step = "cycle" if cycle else "step"
     if r["converged"]:
         print(f"gait: {step} length {r['step_length']:.6f} m, {step} period "

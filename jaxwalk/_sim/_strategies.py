@@ -46,6 +46,7 @@ from .._physics._dynamics import (
     foot_deepest,
     foot_max,
 )
+from .._physics._newton import newton
 from ._events import split_conditions
 from ._options import STATIC_OPTIONS, TRACED_OPTIONS
 from ._options import RolloutOptions as RolloutOptions
@@ -502,12 +503,14 @@ class GroundClearance(Strategy):
         return eqx.tree_at(lambda s: s.contact_on, sw, on)
 
 
-def _depth_root(model, step, lead, t_lin, iterations: int = 4):
+def _depth_root(model, step, lead, t_lin):
     """The time in the step where the landing foot's depth on the solver's dense
-    output is 0: Newton's method from the linear estimate `t_lin` (the depth's
-    time derivative by forward-mode autodiff), kept inside the step. Derivatives
-    of the result with respect to the state are those of the root (the implicit
-    function), to the convergence of the iteration."""
+    output is 0: Newton's method ([`newton`][jaxwalk._physics._newton.newton])
+    from the linear estimate `t_lin` (the depth's time derivative by forward-mode
+    autodiff), kept inside the step; where the depth does not increase the
+    iterate stays.
+    Derivatives of the result with respect to the state are those of the root
+    (the implicit function), to the convergence of the iteration."""
     n = model.structure.n_q
 
     def depth(t):
@@ -515,14 +518,15 @@ def _depth_root(model, step, lead, t_lin, iterations: int = 4):
         info = contact_state_traced_once(model, y[:n], y[n:], step.gates)
         return foot_max(model, info.depth)[lead]
 
-    def newton(t, _):
-        d, dd = jax.jvp(depth, (t,), (jnp.ones_like(t),))
-        dd_safe = jnp.where(dd > 0, dd, 1.0)
-        t_new = jnp.where(dd > 0, t - d / dd_safe, t)
-        return jnp.clip(t_new, step.t0, step.obs.t), None
+    def linearize(t):
+        d, dd = jax.jvp(depth, (t[0],), (jnp.ones_like(t[0]),))
+        rising = dd > 0
+        return (jnp.where(rising, d, 0.0)[None], jnp.where(rising, dd, 1.0)[None, None],
+                None)
 
-    t, _ = jax.lax.scan(newton, t_lin, None, length=iterations)
-    return t
+    root = newton(linearize, jnp.reshape(t_lin, (1, 1)), tol=1e-13, step_tol=1e-13,
+                  max_steps=8, lower=step.t0, upper=step.obs.t)
+    return root.y[0, 0]
 
 
 @dataclasses.dataclass(frozen=True)

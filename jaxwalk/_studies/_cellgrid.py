@@ -31,20 +31,27 @@ def grid_points(axes: list[Axis], rows) -> np.ndarray:
     return np.stack([a.values[i] for a, i in zip(axes, idx)], axis=-1).astype(float)
 
 
-def grid_states(cfg: Config, axes: list[Axis]) -> tuple[np.ndarray, np.ndarray]:
-    """(points (n, n_axes), initial states (n, 2 n_q)) of the grid, C order. The
-    states are solved GRID_BLOCK points at a time (a grid of fewer in one call),
-    so the solve's work arrays stay those of one block however large the grid."""
+def start_program(cfg: Config, axes: list[Axis]):
+    """The jitted program of the grid's starts: points `(k, n_axes)` (the axes'
+    values, in `axes`' order) to full initial states `(k, 2 n_q)`, every point's
+    reduced start solved inside it (the walker's `initial_state`, vmapped)."""
     names = [a.name for a in axes]
     base = {k: v for k, v in cfg.initial.items() if k not in ("q", "qd")}
-    n = int(np.prod([len(a.values) for a in axes]))
 
     def one(row):
         init = dict(base)
         init.update({nm: row[i] for i, nm in enumerate(names)})
         return cfg.walker.initial_state(cfg.params, init)
 
-    solve = jax.jit(jax.vmap(one))
+    return jax.jit(jax.vmap(one))
+
+
+def grid_states(cfg: Config, axes: list[Axis]) -> tuple[np.ndarray, np.ndarray]:
+    """(points (n, n_axes), initial states (n, 2 n_q)) of the grid, C order. The
+    states are solved GRID_BLOCK points at a time (a grid of fewer in one call),
+    so the solve's work arrays stay those of one block however large the grid."""
+    n = int(np.prod([len(a.values) for a in axes]))
+    solve = start_program(cfg, axes)
     pts = grid_points(axes, np.arange(n))
     if n <= GRID_BLOCK:
         return pts, np.asarray(solve(jnp.asarray(pts)))

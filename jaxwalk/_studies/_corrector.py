@@ -13,6 +13,7 @@ import math
 import numpy as np
 
 from .._config import ConfigError
+from .._physics._newton import NewtonCode
 from ._section import map_tolerances
 from ._stepmap import no_fixed_point
 
@@ -52,9 +53,12 @@ def first_fixed_point(cfg, solve, seen: dict, progress=None):
 
 @dataclasses.dataclass(frozen=True)
 class Correction:
-    """A converged Newton solve on a [`parametric_map`][]: `z`, and there `f` (F),
-    `jac` (dF/dz), `g` (the metrics), `jg` (dg/dz), `residual` (|F|),
-    `iterations` (updates made) and `tol` (the tolerance it met)."""
+    """A converged Newton solve on a [`parametric_map`][]: `z` the solution (the
+    last iterate with its update; where a noise floor's tolerance was adopted,
+    the iterate that met it), and at the last iterate evaluated `f` (F), `jac`
+    (dF/dz), `g` (the metrics), `jg` (dg/dz), `residual` (|F|, or of the
+    bordered system), `iterations` (updates before that iterate) and `tol` (the
+    tolerance it met)."""
 
     z: np.ndarray
     f: np.ndarray
@@ -66,42 +70,38 @@ class Correction:
     tol: float
 
 
-def newton_correct(step_map, zp, tangent, tol: float, newton_max: int, seen: dict,
+def newton_correct(pmap, zp, tangent, tol: float, newton_max: int, seen: dict,
                    on_stall=None) -> Correction | None:
-    """Newton's method on a [`parametric_map`][] from `zp`: on F(z) = 0 and
-    `tangent` . (z - zp) = 0 (continuation's corrector, the bordered system), or,
-    with `tangent` None, on F(u; s) = 0 in u with the parameters s of `zp` fixed
-    (dF/du alone). Returns the [`Correction`][] once |F| < `tol`, or None (not
-    finite, singular, or still above `tol` after `newton_max` updates).
+    """The one Newton ([`newton_pass`][jaxwalk._physics._newton.newton_pass], pass
+    by pass) on a [`ParametricMap`][jaxwalk._studies._section.ParametricMap]
+    `pmap` from `zp`:
+    on F(z) = 0 and `tangent` . (z - zp) = 0 (continuation's corrector, the
+    bordered system), or, with `tangent` None, on F(u; s) = 0 in u with the
+    parameters s of `zp` fixed. Returns the [`Correction`][] once the residual is
+    below `tol`, or None (not finite, still above `tol` after `newton_max`
+    updates, or stalled: no longer halving below `NOISE_MAX`).
 
-    `seen` keeps count across calls: `residual` (the latest |F|), `best` (the
-    smallest) and `evaluations` (of the map, each with its Jacobians). Where a
-    residual fails to halve, `on_stall(tol)` (if given) returns the tolerance to
-    use from then on (the map's noise floor: [`noisy_tolerance`][])."""
-    z, n, previous = np.array(zp, dtype=float), None, math.inf
-    for k in range(newton_max + 1):
-        fz, jac, g, jg = step_map(z)
-        n = fz.size
-        seen["evaluations"] = seen.get("evaluations", 0) + 1
-        res = seen["residual"] = float(np.linalg.norm(fz))
-        seen["best"] = min(seen.get("best", math.inf), res)
-        if not (math.isfinite(res) and np.all(np.isfinite(jac))
-                and np.all(np.isfinite(jg))):
-            return None
-        if on_stall is not None and res > 0.5 * previous:
-            tol = on_stall(tol)
-        if res < tol:
-            return Correction(z, fz, jac, g, jg, res, k, tol)
-        if k == newton_max:
-            return None
-        previous = res
-        try:
-            if tangent is None:  # dF/du = dP/du - I
-                z[:n] = z[:n] - np.linalg.solve(jac[:, :n], fz)
-            else:
-                a = np.vstack([jac, tangent[None]])
-                b = np.concatenate([-fz, [-(tangent @ (z - zp))]])
-                z = z + np.linalg.solve(a, b)
-        except np.linalg.LinAlgError:
-            return None
-    return None
+    `seen` keeps count across calls: `residual` (the latest), `best` (the
+    smallest) and `evaluations` (of the map, each with its Jacobians). Where the
+    residual stalls, `on_stall(tol)` (if given) returns the tolerance to use from
+    then on (the map's noise floor: [`noisy_tolerance`][]); the stalled iterate
+    is converged if below it."""
+    zp = np.asarray(zp, dtype=float)
+    state = pmap.start(zp, tangent is not None)
+    evaluations = 0
+    while bool(state.running[0]):
+        state = pmap.newton_pass(state, zp, tangent, tol, newton_max, NOISE_MAX)
+        evaluations += 1
+    seen["evaluations"] = seen.get("evaluations", 0) + evaluations
+    res = seen["residual"] = float(state.residual[0])
+    seen["best"] = min(seen.get("best", math.inf), float(state.best[0]))
+    code = int(state.code[0])
+    if code == NewtonCode.STALLED and on_stall is not None:
+        tol = on_stall(tol)
+        code = NewtonCode.CONVERGED if res < tol else code
+    if code != NewtonCode.CONVERGED:
+        return None
+    y = np.asarray(state.y[0])
+    z = y if tangent is not None else np.concatenate([y, zp[pmap.n:]])
+    big_f, big_j, g, jg = (np.asarray(a[0]) for a in state.aux)
+    return Correction(z, big_f, big_j, g, jg, res, evaluations - 1, tol)

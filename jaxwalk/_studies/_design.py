@@ -338,7 +338,14 @@ def _levenberg_marquardt(at, cur: dict, iterations: int, on_step) -> dict:
     x_from)`'s dict (None where no fixed point was found); `on_step(k, point)`
     hears of each accepted step. Returns the last point: where no step lowers the
     objective, the free gradient vanishes, or a step is below 1e-5 of the bounds'
-    width (the fixed points are only as smooth as the integration tolerance)."""
+    width (the fixed points are only as smooth as the integration tolerance).
+
+    A minimiser, not a root finder: each point's fixed point comes from the one
+    Newton ([`newton_correct`][jaxwalk._studies._corrector.newton_correct]).
+    Written here rather than `optimistix.LevenbergMarquardt`, which needs an
+    objective it can trace: this one runs on the host (a point Newton cannot
+    reach falls back to the study's walk), and its variables are projected
+    onto their bounds."""
     mu = 1e-3 * float(np.trace(2 * cur["jr"].T @ cur["jr"])) + 1e-12
     for it in range(iterations):
         h = 2.0 * cur["jr"].T @ cur["jr"]

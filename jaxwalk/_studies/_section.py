@@ -35,12 +35,14 @@ and the gradient design of one. Fixed points: `jaxwalk._studies._stepmap`.
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from .._config import ConfigError
+from .._physics._newton import Newton, newton_pass, newton_start
 from .._sim._rollout import rollout, simulate
 from .._sim._strategies import (
     DSLF,
@@ -255,17 +257,52 @@ def left_footfall(model, walk) -> np.ndarray:
 _MAPS: dict = {}
 
 
-def parametric_map(cfg, keys, lo, span, opts):
+@dataclasses.dataclass(frozen=True)
+class ParametricMap:
+    """The step map with parameters of [`parametric_map`][], ready for Newton's
+    method: `n` the unknowns u, `m` the parameters s; [`newton_pass`][] one pass
+    on F(u; s) = P(u; s) - u (see there)."""
+
+    n: int
+    m: int
+    _pass: object
+    _args: tuple
+
+    def start(self, zp, bordered: bool) -> Newton:
+        """The Newton state from z = (u, s) `zp`: over z where `bordered`, over u
+        alone (s fixed at `zp`'s) otherwise; its aux (F, dF/dz, g, dg/dz) zeros."""
+        n, m = self.n, self.m
+        zp = jnp.asarray(zp, dtype=float)
+        aux = (jnp.zeros((1, n)), jnp.zeros((1, n, n + m)), jnp.zeros((1, 3)),
+               jnp.zeros((1, 3, n + m)))
+        return newton_start((zp if bordered else zp[:n])[None], aux)
+
+    def newton_pass(self, state: Newton, zp, tangent, tol: float, max_steps: int,
+                    stall: float) -> Newton:
+        """One pass of the one Newton
+        ([`newton_pass`][jaxwalk._physics._newton.newton_pass]) from `state`: on F(z) = 0 and `tangent` . (z - `zp`) = 0 (the bordered system
+        of continuation's corrector) where `tangent` is given, else on F(u; s) = 0
+        with s fixed at `zp`'s. The state's aux at its last iterate: F, dF/dz, g
+        and dg/dz (numpy arrays, leading axis 1)."""
+        zp = jnp.asarray(zp, dtype=float)
+        bordered = tangent is not None
+        tangent = jnp.zeros_like(zp) if tangent is None else jnp.asarray(tangent, float)
+        return jax.device_get(self._pass(
+            state, zp, tangent, *self._args, jnp.asarray(tol, dtype=float),
+            jnp.asarray(max_steps), jnp.asarray(stall, dtype=float), bordered))
+
+
+def parametric_map(cfg, keys, lo, span, opts) -> ParametricMap:
     """The step map with parameters: a function of z = (u, s), u the left
     footfall without the hip's x, s the parameters `keys` scaled as
-    x = lo + span * s, returning (F, dF/dz, g, dg/dz) as numpy arrays, F = P(u; x)
-    - u and g = (speed, step length, step period) of that step, or of the stride
-    with `opts.per == "cycle"` (P and the step from
-    [`section_step`][], the step map of
-    every study); one `jax.jacfwd` through the rollout gives both Jacobians. The
-    config's real parameters, `lo` and `span` are arguments of the compiled
-    program, so that it is compiled once per walker, strategies, `keys` and
-    options (a sweep re-designing at every value reuses it)."""
+    x = lo + span * s, F = P(u; x) - u and g = (speed, step length, step period)
+    of that step, or of the stride with `opts.per == "cycle"` (P and the step
+    from [`section_step`][], the step map of every study), for Newton's method
+    ([`ParametricMap`][]); one `jax.jacfwd` through the rollout gives dF/dz and
+    dg/dz. The config's real parameters, `lo`, `span`, the tolerances and the
+    iterate are arguments of the compiled pass, so that it is compiled once per
+    walker, strategies, `keys`, options and kind of system (bordered or not): a
+    sweep re-designing at every value reuses it."""
     keys = tuple(keys)
     traced = {k: float(v) for k, v in cfg.params.items()
               if isinstance(v, float) and k not in keys}
@@ -273,10 +310,11 @@ def parametric_map(cfg, keys, lo, span, opts):
                          if k not in traced and k not in keys))
     key = (cfg.walker, repr(sorted(cfg.strategies.items())), keys, fixed,
            tuple(sorted(traced)), opts.static_key())
-    ev = _MAPS.get(key)
-    if ev is None:
-        walker, strategies = cfg.walker, dict(cfg.strategies)
-        n = 2 * walker.n_q - 1
+    walker = cfg.walker
+    n = 2 * walker.n_q - 1
+    npass = _MAPS.get(key)
+    if npass is None:
+        strategies = dict(cfg.strategies)
 
         def fg(z, params, lo, span, opts):
             u, x = z[:n], lo + span * z[n:]
@@ -291,12 +329,23 @@ def parametric_map(cfg, keys, lo, span, opts):
             out = jnp.concatenate([pu - u, jnp.stack([speed, length, period])])
             return out, out
 
-        @jax.jit
-        def ev(z, params, lo, span, opts):
-            jac, out = jax.jacfwd(fg, has_aux=True)(z, params, lo, span, opts)
-            return out[:n], jac[:n], out[n:], jac[n:]
+        @functools.partial(jax.jit, static_argnames="bordered")
+        def npass(state, zp, tangent, params, lo, span, opts, tol, max_steps, stall,
+                  bordered):
+            def linearize(y):
+                z = y if bordered else jnp.concatenate([y, zp[n:]])
+                jac, out = jax.jacfwd(fg, has_aux=True)(z, params, lo, span, opts)
+                big_f, big_j = out[:n], jac[:n]
+                if bordered:
+                    f = jnp.concatenate([big_f, (tangent @ (z - zp))[None]])
+                    j = jnp.concatenate([big_j, tangent[None]])
+                else:
+                    f, j = big_f, big_j[:, :n]
+                return f, j, (big_f, big_j, out[n:], jac[n:])
 
-        _MAPS[key] = ev
+            return newton_pass(linearize, state, tol=tol, max_steps=max_steps,
+                               stall=stall)
+
+        _MAPS[key] = npass
     lo, span = jnp.asarray(lo, dtype=float), jnp.asarray(span, dtype=float)
-    return lambda z: jax.device_get(ev(jnp.asarray(z, dtype=float), traced, lo, span,
-                                       opts))
+    return ParametricMap(n=n, m=len(keys), _pass=npass, _args=(traced, lo, span, opts))

@@ -20,6 +20,7 @@ import numpy as np
 
 from .._config import ConfigError
 from .._io import LOG
+from .._physics._newton import Newton, NewtonCode, newton_pass, newton_start
 from .._sim._rollout import simulate
 from .._sim._strategies import (
     DSLF,
@@ -42,44 +43,46 @@ from ._section import (
 
 
 @eqx.filter_jit
-def _newton_pass(model, u, opts: RolloutOptions):
-    """One Newton pass on every candidate `u (k, n)`: (u + du, |P(u) - u|, dP/du at
-    u), P(u) and dP/du from one forward-mode pass (the primal rides along)."""
+def _newton_pass(model, state: Newton, opts: RolloutOptions, tol, max_steps):
+    """One pass of Newton's method ([`newton_pass`][jaxwalk._physics._newton.newton_pass])
+    on P(u) - u for every candidate row of `state`, P and dP/du (the state's aux)
+    from one forward-mode pass (the primal rides along); below `STALL` a residual
+    that stops halving ends its row."""
     p = section_map(model, opts)
 
     def p_twice(u):
         pu = p(u)
         return pu, pu
 
-    def newton(u):
+    def linearize(u):
         jac, pu = jax.jacfwd(p_twice, has_aux=True)(u)
-        f = pu - u
-        du = jnp.linalg.solve(jac - jnp.eye(u.shape[0]), -f)
-        return u + du, jnp.linalg.norm(f), jac
+        return pu - u, jac - jnp.eye(u.shape[0]), jac
 
-    return jax.vmap(newton)(u)
+    return newton_pass(linearize, state, tol=tol, max_steps=max_steps, stall=STALL)
 
 
-ROUND_OFF = 1e-12  # |P(u) - u| below this: the fixed point is exact to round-off
 STALL = 1e-9  # below this, a residual that no longer halves sits on the map's floor
 DEFAULT_TOL = 1e-10  # Newton converged: |P(u) - u| below this (`refine.tol`)
 
 
-def newton_settled(norm, prev, tol: float = ROUND_OFF):
-    """Candidates whose Newton iteration has nothing more to gain: residual below
-    `tol` or at round-off, stalled on the map's noise floor, or not finite."""
-    stalled = (norm < STALL) & (norm > 0.5 * prev)
-    return ~np.isfinite(norm) | (norm < max(tol, ROUND_OFF)) | stalled
+NEWTON_ENDS = {  # how a Newton solve that did not converge ended, in words
+    "max_steps": "out of updates",
+    "stalled": "stalled on the map's noise: its residual stopped halving",
+    "not_finite": "the map left its domain: no footfall from an iterate",
+}
 
 
 def no_fixed_point(cfg, what: str, residual: float, tol: float,
-                   iterations: int | None = None) -> str:
+                   iterations: int | None = None, ended: str | None = None) -> str:
     """The one line of a Newton solve on the config's step map that did not
-    converge (`what` names where), with what to try."""
+    converge (`what` names where; `ended` how, where known: a
+    [`NewtonCode`][jaxwalk._physics._newton.NewtonCode]'s name in lower case),
+    with what to try."""
     rtol, atol = map_tolerances(cfg)
     after = f" after {iterations} update(s)" if iterations is not None else ""
+    how = f" ({NEWTON_ENDS[ended]})" if ended in NEWTON_ENDS else ""
     return (f"{what}: Newton on the step map did not converge: |P(u) - u| = "
-            f"{residual:.1e}{after}, {tol:g} needed (refine.tol); try a tighter "
+            f"{residual:.1e}{after}{how}, {tol:g} needed (refine.tol); try a tighter "
             f"integration of the map (refine.rtol, refine.atol, now {rtol:g}, "
             f"{atol:g}), more --iterations, or a looser refine.tol")
 
@@ -87,16 +90,22 @@ def no_fixed_point(cfg, what: str, residual: float, tol: float,
 @dataclasses.dataclass(frozen=True, eq=False)
 class NewtonResult(Record):
     """What [`refine`][jaxwalk.refine] found for k candidates (numpy arrays; fields
-    also read as keys): `u (k, n)` the last iterate, `residual (k, passes)` the
-    norm of P(u) - u before each update and at the last iterate, `jacobian (k, n,
-    n)` dP/du at the last iterate, `multipliers (k, n)` its eigenvalues (largest
-    modulus first), `converged (k,)` the last residual below the tolerance,
-    `stable (k,)` converged and all but the flow multiplier inside the unit
-    circle (False where not converged: no fixed point, no verdict), `tol` the
-    tolerance."""
+    also read as keys): `u (k, n)` the fixed point where converged (the last
+    iterate with its update), else the last finite iterate, `residual` a list of
+    k arrays, each the norm of P(u) - u at every iterate its candidate evaluated,
+    `final (k,)` the last of those, `code (k,)` how its Newton ended (a
+    [`NewtonCode`][jaxwalk._physics._newton.NewtonCode]: 0 converged, 1 the most
+    updates, 2 stalled on the map's noise, 3 not finite: the map left its
+    domain), `jacobian (k, n, n)` dP/du at the last iterate evaluated,
+    `multipliers (k, n)` its eigenvalues (largest modulus first), `converged
+    (k,)` the final residual below the tolerance, `stable (k,)` converged and
+    all but the flow multiplier inside the unit circle (False where not
+    converged: no fixed point, no verdict), `tol` the tolerance."""
 
     u: np.ndarray
-    residual: np.ndarray
+    residual: list
+    final: np.ndarray
+    code: np.ndarray
     jacobian: np.ndarray
     multipliers: np.ndarray
     stable: np.ndarray
@@ -117,11 +126,14 @@ class FixedPoint(Record):
     residual for comparison: the speeds' standard deviation over its last N_c
     steps); `converged` (the residual below `tol`, `refine.tol`): where False
     the point is no fixed point, `stable` is None and the figures are those
-    of the last iterate."""
+    of the last iterate; `newton` how Newton ended (`"converged"`,
+    `"max_steps"`, `"stalled"`, `"not_finite"`: a
+    [`NewtonCode`][jaxwalk._physics._newton.NewtonCode]'s name)."""
 
     walker: str
     per: str
     converged: bool
+    newton: str
     tol: float
     residual: list
     speed: float
@@ -145,7 +157,8 @@ class FixedPoints(Record):
     distinct fixed point (`cells`, `residual`, `section_state`, `multipliers`,
     `moduli`, `stable`, `speed`, `step_length`, `step_period`), most cells
     first, and `failed`: one dict per map gait whose candidates did not converge
-    (`gait_id`, `cells`, `residual`)."""
+    (`gait_id`, `cells`, `residual`, `newton`: how its Newton ended, as in
+    [`FixedPoint`][jaxwalk.FixedPoint])."""
 
     walker: str
     per: str
@@ -160,13 +173,16 @@ def refine(model, opts: RolloutOptions, u0, *, iterations: int = 8,
            tol: float = DEFAULT_TOL, progress=None) -> NewtonResult:
     """Newton's method on P(u) - u from the candidates `u0 (k, 2 n_q - 1)` (left
     footfalls without the hip's x), all at once, for at most `iterations`
-    updates (>= 1): it stops as soon as every candidate's residual is below
-    `tol` or has stalled below 1e-9 (the map's own noise). A candidate has
-    converged where its last residual is below `tol`. One compiled program
-    serves any number of iterations, and any number of candidates up to the
-    same power of two (at least 2; the last is repeated to fill it);
-    `progress(message)` hears of each pass (default: the logger `"jaxwalk"` at
-    INFO).
+    updates (>= 1), by the one Newton
+    ([`newton_pass`][jaxwalk._physics._newton.newton_pass], its stop rule): a
+    candidate stops where its residual is below `tol` (converged), has stopped
+    halving below 1e-9 (the map's own noise), is not finite (the map left its
+    domain: a fall) or has had its updates; the passes
+    end when every candidate has stopped. Each pass is one compiled program
+    called from here (progress between passes); it serves any number of
+    iterations, any `tol`, and any number of candidates up to the same power of
+    two (at least 2; the last is repeated to fill it); `progress(message)` hears
+    of each pass (default: the logger `"jaxwalk"` at INFO).
 
     Returns a [`NewtonResult`][jaxwalk.NewtonResult]; a ValueError for
     `iterations` < 1, a `tol` that is not positive or a start that is not
@@ -188,32 +204,41 @@ def refine(model, opts: RolloutOptions, u0, *, iterations: int = 8,
     # count up to the next power of two
     lanes = max(2, 1 << (k - 1).bit_length())
     u0 = np.asarray(u0, dtype=float)
-    u = jnp.asarray(np.concatenate([u0, np.repeat(u0[-1:], lanes - k, 0)]))
-    topts = opts.traced()
-    norms, prev = [], np.full(lanes, np.inf)
+    state = newton_start(np.concatenate([u0, np.repeat(u0[-1:], lanes - k, 0)]),
+                         aux=jnp.zeros((lanes, width, width)))
+    topts, targs = opts.traced(), (jnp.asarray(tol, dtype=float), jnp.asarray(iterations))
+    norms, last_finite = [], np.array(state.y)
+    evals = np.zeros(lanes, dtype=int)  # passes in which each row ran
     if progress is not None:
         progress(f"Newton on {k} candidate(s), at most {iterations} updates "
                  "(the first pass compiles the step map and its derivatives) ...")
     t0 = time.perf_counter()
-    for it in range(iterations + 1):
-        nxt, norm, jac = jax.device_get(_newton_pass(model, u, topts))
-        norms.append(norm)
+    while True:
+        ran = np.asarray(state.running)
+        state = jax.device_get(_newton_pass(model, state, topts, *targs))
+        norms.append(state.residual)
+        evals += ran
+        finite = np.all(np.isfinite(state.y), axis=1)
+        last_finite[finite] = state.y[finite]
         if progress is not None:
-            finite = norm[:k][np.isfinite(norm[:k])]
-            worst = f"{finite.max():.1e}" if finite.size else "nan"
-            progress(f"Newton pass {it}: largest |P(u) - u| {worst} over {k} "
-                     f"candidate(s) ({time.perf_counter() - t0:.1f} s)")
-        if it == iterations or np.all(newton_settled(norm, prev, tol)):
+            shown = state.residual[:k][ran[:k] & np.isfinite(state.residual[:k])]
+            worst = f"{shown.max():.1e}" if shown.size else "nan"
+            progress(f"Newton pass {len(norms) - 1}: largest |P(u) - u| {worst} over "
+                     f"{int(ran[:k].sum())} candidate(s) "
+                     f"({time.perf_counter() - t0:.1f} s)")
+        if not np.any(state.running[:k]):
             break
-        u, prev = jnp.asarray(nxt), norm
-    u = np.asarray(u)[:k]
-    res = np.stack(norms, axis=1)[:k]
-    jac = np.asarray(jac)[:k]
+    hist = np.stack(norms, axis=1)[:k]
+    residual = [row[:e] for row, e in zip(hist, evals[:k])]
+    code = np.asarray(state.code)[:k]
+    jac = np.asarray(state.aux)[:k]
     mult = floquet_multipliers(jac)
-    converged = np.isfinite(res[:, -1]) & (res[:, -1] < tol)
+    final = np.asarray(state.residual)[:k]
+    converged = (code == NewtonCode.CONVERGED)
     stable = converged & np.array([unstable_count(m) == 0 for m in np.abs(mult)])
-    return NewtonResult(u=u, residual=res, jacobian=jac, multipliers=mult,
-                        stable=stable, converged=converged, tol=float(tol))
+    return NewtonResult(u=last_finite[:k], residual=residual, final=final, code=code,
+                        jacobian=jac, multipliers=mult, stable=stable,
+                        converged=converged, tol=float(tol))
 
 
 def refine_tol(cfg) -> float:
@@ -242,8 +267,7 @@ def config_fixed_point(cfg, *, iterations: int = 6, progress=None) -> FixedPoint
     tol = refine_tol(cfg)
     r = refine(model, opts, left[:, 1:], iterations=iterations, tol=tol,
                progress=progress)
-    best = int(np.argmin(np.where(np.isfinite(r["residual"][:, -1]),
-                                  r["residual"][:, -1], np.inf)))
+    best = int(np.argmin(np.where(np.isfinite(r["final"]), r["final"], np.inf)))
     y_star = np.concatenate([[0.0], r["u"][best]])
     one = jax.device_get(simulate(model, jnp.asarray(y_star), opts, DSLF))
     speed, length, period = map_stats(one, k_map)
@@ -258,6 +282,7 @@ def config_fixed_point(cfg, *, iterations: int = 6, progress=None) -> FixedPoint
         walker=cfg.walker.name,
         per=opts.per,
         converged=converged,
+        newton=NewtonCode(int(r["code"][best])).name.lower(),
         tol=tol,
         residual=[float(v) for v in r["residual"][best]],
         speed=speed,
@@ -328,11 +353,11 @@ def cellmap_fixed_points(cfg, arrays: dict, *, iterations: int = 6,
                    tol=newton_tol, progress=progress)
         for j, (gid, _) in enumerate(todo):
             if r["converged"][j]:
-                done[gid] = (r["u"][j], r["residual"][j, -1], r["multipliers"][j],
+                done[gid] = (r["u"][j], r["final"][j], r["multipliers"][j],
                              bool(r["stable"][j]))
                 failed.pop(gid, None)
             else:
-                failed[gid] = float(r["residual"][j, -1])
+                failed[gid] = (float(r["final"][j]), int(r["code"][j]))
 
     def same(u, ref):
         return np.all(np.abs(u - ref) <= tol * (1.0 + np.abs(ref)))
@@ -376,5 +401,6 @@ def cellmap_fixed_points(cfg, arrays: dict, *, iterations: int = 6,
         walker=cfg.walker.name, per=opts.per,
         candidates=n_refined,
         converged=len(done), tol=newton_tol, gaits=gaits,
-        failed=[{"gait_id": gid, "cells": sizes[gid], "residual": res}
-                for gid, res in sorted(failed.items())])
+        failed=[{"gait_id": gid, "cells": sizes[gid], "residual": res,
+                 "newton": NewtonCode(code).name.lower()}
+                for gid, (res, code) in sorted(failed.items())])

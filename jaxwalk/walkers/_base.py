@@ -13,44 +13,31 @@ if TYPE_CHECKING:  # imported where used: reading a config needs no JAX
     from .._physics._contact import ContactLaw, Ground
 
 
-def solve_root(f, y0, *, tol: float = 1e-13, max_steps: int = 40):
+def solve_root(f, y0, *, tol: float = 1e-13, max_steps: int = 40, lower=None,
+               upper=None):
     """The root of `f(y, None) = 0` near `y0` (a scalar or vector) by Newton's
-    method (the Jacobian by forward-mode autodiff, the update by LU), for the
-    reduced initial states: pure and batchable, so that every cell of a map solves
-    its own start inside one program. It stops after the update that finds both
-    that update below `tol` relative and absolute and `f` below `tol` where it was
-    taken (optimistix's Cauchy termination), at a non-finite iterate or update,
-    or after `max_steps` updates; a start where it does not converge keeps its
-    last iterate (the rollout then decides the cell's outcome as for any other
-    start). Hand-written (the same iterates as `optimistix.root_find` with
-    `optimistix.Newton`) because it is traced for every map and this loop traces
-    in a fraction of the time."""
-    import jax
+    method ([`newton`][jaxwalk._physics._newton.newton]: the Jacobian by
+    forward-mode autodiff, the update by LU), for the reduced initial states:
+    pure and batchable, so that every cell of a map solves its own start inside
+    one program. It stops after the update that is below `tol` relative and
+    absolute where `f` is below `tol`, or after `max_steps` updates; `lower`,
+    `upper` (broadcast to `y0`) bound the iterates. A start where it does not
+    converge keeps its last iterate, one where an iterate or update is not
+    finite is not finite (the rollout then decides the cell's outcome as for any
+    other start)."""
     import jax.numpy as jnp
+
+    from .._physics._newton import newton, newton_jacobian
 
     y0 = jnp.asarray(y0, dtype=float)
 
-    def update(y):
-        fy, lin = jax.linearize(lambda v: f(v, None), y)
-        if y.ndim == 0:
-            return fy, fy / lin(jnp.ones_like(y))
-        jac = jax.vmap(lin, out_axes=-1)(jnp.eye(y.size, dtype=y.dtype))
-        return fy, jax.scipy.linalg.lu_solve(jax.scipy.linalg.lu_factor(jac), fy)
+    def flat(b):
+        return None if b is None else jnp.broadcast_to(b, y0.shape).reshape(1, -1)
 
-    def cond(carry):
-        _, k, stop = carry
-        return (k < max_steps) & ~stop
-
-    def body(carry):
-        y, k, _ = carry
-        fy, diff = update(y)
-        small = (jnp.max(jnp.abs(diff) / (tol + tol * jnp.abs(y))) < 1) & (
-            jnp.max(jnp.abs(fy)) / tol < 1
-        )
-        bad = ~jnp.all(jnp.isfinite(diff)) | ~jnp.all(jnp.isfinite(y))
-        return y - diff, k + 1, small | bad
-
-    return jax.lax.while_loop(cond, body, (y0, 0, jnp.asarray(False)))[0]
+    root = newton(newton_jacobian(lambda v: f(v.reshape(y0.shape), None).reshape(-1)),
+                  y0.reshape(1, -1), tol=tol, max_steps=max_steps, step_tol=tol,
+                  lower=flat(lower), upper=flat(upper))
+    return root.y[0].reshape(y0.shape)
 
 
 @dataclasses.dataclass(frozen=True)

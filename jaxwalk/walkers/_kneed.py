@@ -70,6 +70,7 @@ from ._base import (
     hip_angle,
     nonnegative,
     positive,
+    solve_root,
     strategy_choice,
 )
 from ._flatfoot import INITIAL as FLAT_INITIAL
@@ -141,9 +142,12 @@ def lock_balance(p, psi, lock=None, xp=None):
 
 def lock_equilibrium(p):
     r"""The hyperextension $\psi_e$ (rad) at which the knee lock and the stop
-    balance ([`lock_balance`][] = 0), the smaller root (Newton); 0 when the lock
-    torque is 0."""
-    import jax
+    balance ([`lock_balance`][] = 0), the smaller root: Newton's method
+    ([`solve_root`][jaxwalk.solve_root]) from the stop's compression under the lock's
+    torque alone $\psi_0$, the iterates kept between $0.1\psi_0$ and $1.5 / c_{k2}$
+    (the balance's minimum lies near $1.5 / c_{k2}$ for small $\psi$, the larger
+    root beyond it); where the two do not balance (no root), the last iterate. 0 when the
+    lock torque is 0."""
     import jax.numpy as jnp
 
     t = jnp.asarray(p["c_k1"], dtype=float)
@@ -153,15 +157,8 @@ def lock_equilibrium(p):
     on = t > 0
     t_safe = jnp.where(on, t, 1.0)
     psi0 = jnp.minimum((t_safe / (k * r**2.5)) ** (2.0 / 3.0), 0.5 / c2)
-
-    def f(psi):
-        return lock_balance(p, psi, t_safe)
-
-    def newton(psi, _):
-        step = f(psi) / jax.grad(f)(psi)
-        return jnp.clip(psi - step, 0.1 * psi, 1.5 / c2), None
-
-    psi, _ = jax.lax.scan(newton, psi0, None, length=30)
+    psi = solve_root(lambda psi, _: lock_balance(p, psi, t_safe), psi0, tol=1e-12,
+                     max_steps=30, lower=0.1 * psi0, upper=1.5 / c2)
     return jnp.where(on, psi, 0.0)
 
 
