@@ -72,6 +72,15 @@ def small_map(small_run):
     return small_run[0]
 
 
+# the same cells with periodicity per gait cycle of two footfalls
+CYCLE = [*SMALL, "periodicity.per='cycle'"]
+
+
+@pytest.fixture(scope="module")
+def cycle_map():
+    return cellmap(load_config(CONFIG, CYCLE))
+
+
 def test_small_grid_matches_single_rollouts(small_cfg, small_run, small_map):
     # (its determinism: the command line maps the same grid bit for bit below)
     assert "cells decided" in small_run[1] and "compiling the rollout" in small_run[1]
@@ -132,20 +141,24 @@ KNEED_SMALL = [
 # test, and the study's test on each cell reproduces its gait's mean speed to the
 # test's eps_c: the two agree to twice eps_c relative to the speed (compass and
 # flat-foot: 5e-5 m/s of 0.43 and 1.25 m/s, 2e-4 relative kept from before;
-# kneed walker: 5e-4 m/s of 0.794 m/s, 1.3e-3).
+# kneed walker: 5e-4 m/s of 0.794 m/s, 1.3e-3). Per cycle the study's test
+# passes the compass cells on cycles whose periods still differ by up to 3e-4
+# (measured 0.97767 to 0.97796 s; speeds within 1.2e-4): 4e-4.
 @pytest.mark.parametrize("config,sets,rtol", [
     (CONFIG, SMALL, 2e-4),
+    (CONFIG, CYCLE, 4e-4),
     # eight cells of the study's flat-foot grid: two fall, six walk into its gait
     # (slow: the mechanism is the walker's own; the compass cells check it)
     pytest.param("configs/flatfoot.toml", FLATFOOT_SMALL, 2e-4, marks=pytest.mark.slow),
     pytest.param("configs/kneed_walking.toml", KNEED_SMALL, 1.3e-3, marks=pytest.mark.slow),
-], ids=["compass", "flatfoot", "kneed"])
+], ids=["compass", "compass_cycle", "flatfoot", "kneed"])
 def test_early_decisions_agree_with_the_study_test(config, sets, rtol, request):
     # The reference is the study's own test run on the same cells: a cell decided
     # early (its footfalls contracting onto a gait found) must end in the outcome
     # and the gait that the study's test gives it.
     study = cellmap(load_config(config, [*sets, "cellmap.decide=study"]))
-    fast = (request.getfixturevalue("small_map") if sets == SMALL
+    fixture = {id(SMALL): "small_map", id(CYCLE): "cycle_map"}.get(id(sets))
+    fast = (request.getfixturevalue(fixture) if fixture
             else cellmap(load_config(config, sets)))
     early = fast.reason == jw.REASON_NAMES.index("contracting")
     assert early.sum() >= 1 and study.summary()["decided_early"] == 0
@@ -161,6 +174,22 @@ def test_early_decisions_agree_with_the_study_test(config, sets, rtol, request):
     # they stop sooner; the others run exactly as under the study's test
     assert np.all(fast.t_end[early] < study.t_end[early])
     np.testing.assert_array_equal(fast.t_end[~early], study.t_end[~early])
+
+
+def test_a_map_per_cycle_finds_the_gait_of_two_steps(small_map, cycle_map):
+    # Reference: the same cells per footfall. The compass gait is period one, so
+    # per cycle the same cells walk into it and its cycle is two of its steps:
+    # twice the length and period, the same speed (to the periodicity test's
+    # spread: per footfall the cells' gait periods differ by 1.8e-4, per cycle
+    # by 3e-4, measured; speeds by 1.2e-4)
+    np.testing.assert_array_equal(cycle_map.outcome, small_map.outcome)
+    assert len(cycle_map.gaits) == len(small_map.gaits) == 1
+    (c,), (f,) = cycle_map.gaits, small_map.gaits
+    assert c["cells"] == f["cells"]
+    assert c["step_period"] == pytest.approx(2 * f["step_period"], rel=5e-4)
+    assert c["step_length"] == pytest.approx(2 * f["step_length"], rel=5e-4)
+    assert c["speed"] == pytest.approx(f["speed"], rel=2e-4)
+    assert cycle_map.summary()["decided_early"] >= 1
 
 
 def test_retiring_cells_changes_nothing(small_cfg):

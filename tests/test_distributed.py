@@ -1,6 +1,7 @@
 """Multi-process runs, checkpoints and resume: a 2-process cell map on loopback
 equals a 1-process one; a run killed with SIGKILL resumes to the same results bit
-for bit; a changed config is refused; a process that dies ends the others.
+for bit; a changed config is refused; a process that dies ends the others, and
+the run resumes from what both saved.
 
 The runs are real `python -m jaxwalk` processes, against a reference mapped
 in the test process itself (on its two CPU devices: the same results bit for
@@ -179,18 +180,28 @@ def test_resume_with_changed_config_is_refused(reference, capsys, tmp_path):
 
 
 @pytest.mark.parametrize("victim", [1, 0])
-def test_dead_process_stops_the_others(env, tmp_path, victim):
+def test_dead_process_stops_the_others(env, tmp_path, victim, request, capsys):
     """Killing process 1 fails process 0's next collective (one line, status 3);
     killing process 0, the coordinator, makes JAX's runtime end process 1 (its
-    own line: another task died). Either way within a bounded time."""
+    own line: another task died). Either way within a bounded time. Process 1
+    is killed after both have saved a chunk: the folder then resumes (here, one
+    process on two devices) to the uninterrupted run's results, bit for bit."""
     out = str(tmp_path / "dead")
     procs = _two(["cellmap", CONFIG, *GRID, "--out", out], env, tmp_path, "d")
     log0 = tmp_path / "d0.log"
+    ckpt = os.path.join(out, "checkpoint")
+
+    def ready():
+        if victim == 0:
+            return "cells decided" in open(log0).read()  # both are at work
+        parts = os.listdir(ckpt) if os.path.isdir(ckpt) else []
+        return all(any(f.startswith(f"part-{i}.") for f in parts) for i in (0, 1))
+
     t0 = time.monotonic()
-    while "cells decided" not in open(log0).read():  # both are at work
+    while not ready():
         assert all(p.poll() is None for p in procs), open(log0).read()
         assert time.monotonic() - t0 < RUN_S
-        time.sleep(0.1)
+        time.sleep(0.05)
     procs[victim].send_signal(signal.SIGKILL)
     t_kill = time.monotonic()
     other = 1 - victim
@@ -205,6 +216,12 @@ def test_dead_process_stops_the_others(env, tmp_path, victim):
         assert ("another task died" in log or "lost the coordinator" in log
                 or "another process of the run stopped" in log), log[-3000:]
     assert not os.path.exists(os.path.join(out, "results.npz"))
+    if victim == 1:
+        capsys.readouterr()
+        assert main(["cellmap", "--resume", out, "--no-plot"]) == 0
+        err = capsys.readouterr().err
+        assert "resuming after chunk " in err, err[-2000:]
+        _same(_arrays(out), _arrays(request.getfixturevalue("reference")))
 
 
 @pytest.mark.parametrize("args, says", [

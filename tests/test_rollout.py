@@ -93,6 +93,32 @@ def test_tolerance_convergence(compass_cfg):
     assert errs[2] < 1e-7
 
 
+def test_tsit5_rollouts_converge_to_dopri5s(compass_cfg):
+    # Another pair of the same order (Tsit5: its own tableau and dense output,
+    # which locates the switches) against Dopri5 at 1e-11, an independent
+    # integration of the same equations: the first three step periods and
+    # footfall states converge to it as the tolerance tightens (measured at 1e-7,
+    # 1e-9, 1e-11: periods 3.1e-7, 3.7e-9, 6.9e-11 s; states 6.4e-6, 8.3e-8,
+    # 5.9e-10), each hundredfold tightening cutting both by 80 to 140 (bounds: 30,
+    # and 5x the last figures). At 1e-7 it is not Dopri5 (they differ by 3e-7 s).
+    base = dataclasses.replace(compass_cfg.options, t_max=1.6, dt_max=1e-2)
+    model, y0 = compass_cfg.model(), compass_cfg.initial_state()
+
+    def run(solver, tol):
+        r = jw.simulate(model, y0, dataclasses.replace(base, solver=solver, rtol=tol,
+                                                       atol=tol))
+        assert int(r.n_steps) >= 3
+        return np.asarray(r.step_period)[1:4], np.asarray(r.section_y)[1:4]
+
+    ref_p, ref_y = run("dopri5", 1e-11)
+    errs = [(np.abs(p - ref_p).max(), np.abs(y - ref_y).max())
+            for p, y in (run("tsit5", tol) for tol in (1e-7, 1e-9, 1e-11))]
+    for (p0, y0_), (p1, y1) in zip(errs, errs[1:]):
+        assert p1 < p0 / 30 and y1 < y0_ / 30, errs
+    assert errs[-1][0] < 3.5e-10 and errs[-1][1] < 3e-9, errs
+    assert errs[0][0] > 1e-8, errs
+
+
 @pytest.fixture(scope="module")
 def short_opts(compass_cfg):
     # only the (traced) time budget differs from the config: the programs of
