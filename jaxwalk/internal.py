@@ -102,6 +102,7 @@ _WHERE = {
     "held_loaded": "_sim._events",
     "walk_to_gait": "_studies._section",
     "ParametricMap": "_studies._section",
+    "bordered_pass": "_studies._section",
     "newton_correct": "_studies._corrector",
     "first_fixed_point": "_studies._corrector",
     "NOISE_MAX": "_studies._corrector",

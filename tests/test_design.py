@@ -36,6 +36,29 @@ def test_both_methods_find_the_slope_of_the_target_gait(tmp_path, capsys):
     assert json.loads((tmp_path / "optimize_nelder_mead.json").read_text()) == nm
 
 
+def test_both_methods_step_towards_the_target_gait(tmp_path, capsys):
+    # The slow test's run cut short (6 evaluations of Nelder-Mead, 2 gradient
+    # iterations; the program of each Newton pass is the continuation's in the
+    # slope): the gradient method already lands on the target gait's slope
+    # (2.6 deg, within 2e-3 as the full run: measured 2.59968 deg, objective
+    # 9e-10 after 2 iterations), and Nelder-Mead improves on its start by more
+    # than tenfold (measured 5.7e-4 to 8.6e-6), each path of new bests only.
+    code = main(["optimize", "configs/compass.toml", "--set", "optimize.max_evals=6",
+                 "--set", "optimize.iterations=2", "--json", "--out", str(tmp_path)])
+    out, err = capsys.readouterr()
+    assert code == 0, err
+    r = json.loads(out)
+    nm, gr = r["nelder-mead"], r["gradient"]
+    for res in (nm, gr):
+        assert res["found"]
+        objectives = [p["objective"] for p in res["path"]]
+        assert all(b < a for a, b in zip(objectives, objectives[1:]))
+    assert gr["optimum"]["x"]["ground.slope_deg"] == pytest.approx(SLOPE, abs=2e-3)
+    assert gr["optimum"]["objective"] < 1e-8 and gr["stable"] and gr["rollouts"] == 0
+    assert nm["optimum"]["objective"] < nm["path"][0]["objective"] / 10
+    assert nm["evaluations"] <= 6
+
+
 def test_the_flat_foot_config_states_the_studys_objective():
     prob = design_problem(load_config("configs/flatfoot.toml"))
     assert prob.names == ("ground.slope_deg", "params.k_a", "params.k_h")

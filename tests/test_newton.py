@@ -117,28 +117,14 @@ def _noisy_map(noise: float, c: float = 2.0):
     + noise sin(1e9 u0) in the values only (a map integrated to a tolerance is
     noisy at about that level), g = (u0, u1, s); its root at s = 0 is u =
     (sqrt c, sqrt c), none for c < 0."""
-    import functools
-
-    from jaxwalk.internal import ParametricMap
+    from jaxwalk.internal import ParametricMap, bordered_pass
 
     def fg(z):
         u0, u1, s = z
         wobble = jax.lax.stop_gradient(noise * jnp.sin(1e9 * u0))
-        return jnp.stack([u0**2 - c - s + wobble, u1 - u0]), jnp.stack([u0, u1, s])
+        return jnp.stack([u0**2 - c - s + wobble, u1 - u0, u0, u1, s])
 
-    @functools.partial(jax.jit, static_argnames="bordered")
-    def npass(state, zp, tangent, tol, max_steps, stall, bordered):
-        def linearize(y):
-            z = y if bordered else jnp.concatenate([y, zp[2:]])
-            (big_f, g), (jf, jg) = fg(z), jax.jacfwd(fg)(z)
-            if bordered:
-                return (jnp.concatenate([big_f, (tangent @ (z - zp))[None]]),
-                        jnp.concatenate([jf, tangent[None]]), (big_f, jf, g, jg))
-            return big_f, jf[:, :2], (big_f, jf, g, jg)
-
-        return newton_pass(linearize, state, tol=tol, max_steps=max_steps, stall=stall)
-
-    return ParametricMap(n=2, m=1, _pass=npass, _args=())
+    return ParametricMap(n=2, m=1, _pass=bordered_pass(fg, 2), _args=())
 
 
 def test_the_first_fixed_point_retries_at_the_maps_noise_floor():

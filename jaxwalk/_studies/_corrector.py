@@ -76,8 +76,8 @@ def newton_correct(pmap, zp, tangent, tol: float, newton_max: int, seen: dict,
     by pass) on a [`ParametricMap`][jaxwalk._studies._section.ParametricMap]
     `pmap` from `zp`:
     on F(z) = 0 and `tangent` . (z - zp) = 0 (continuation's corrector, the
-    bordered system), or, with `tangent` None, on F(u; s) = 0 in u with the
-    parameters s of `zp` fixed. Returns the [`Correction`][] once the residual is
+    bordered system), or, with `tangent` None, on F(u; s) = 0 with the
+    parameters s held at `zp`'s (the same program: [`ParametricMap.newton_pass`][jaxwalk._studies._section.ParametricMap.newton_pass]). Returns the [`Correction`][] once the residual is
     below `tol`, or None (not finite, still above `tol` after `newton_max`
     updates, or stalled: no longer halving below `NOISE_MAX`).
 
@@ -87,7 +87,7 @@ def newton_correct(pmap, zp, tangent, tol: float, newton_max: int, seen: dict,
     then on (the map's noise floor: [`noisy_tolerance`][]); the stalled iterate
     is converged if below it."""
     zp = np.asarray(zp, dtype=float)
-    state = pmap.start(zp, tangent is not None)
+    state = pmap.start(zp)
     evaluations = 0
     while bool(state.running[0]):
         state = pmap.newton_pass(state, zp, tangent, tol, newton_max, NOISE_MAX)
@@ -101,7 +101,6 @@ def newton_correct(pmap, zp, tangent, tol: float, newton_max: int, seen: dict,
         code = NewtonCode.CONVERGED if res < tol else code
     if code != NewtonCode.CONVERGED:
         return None
-    y = np.asarray(state.y[0])
-    z = y if tangent is not None else np.concatenate([y, zp[pmap.n:]])
     big_f, big_j, g, jg = (np.asarray(a[0]) for a in state.aux)
-    return Correction(z, big_f, big_j, g, jg, res, evaluations - 1, tol)
+    return Correction(np.asarray(state.y[0]), big_f, big_j, g, jg, res, evaluations - 1,
+                      tol)

@@ -35,7 +35,6 @@ and the gradient design of one. Fixed points: `jaxwalk._studies._stepmap`.
 from __future__ import annotations
 
 import dataclasses
-import functools
 
 import jax
 import jax.numpy as jnp
@@ -260,36 +259,47 @@ _MAPS: dict = {}
 @dataclasses.dataclass(frozen=True)
 class ParametricMap:
     """The step map with parameters of [`parametric_map`][], ready for Newton's
-    method: `n` the unknowns u, `m` the parameters s; [`newton_pass`][] one pass
-    on F(u; s) = P(u; s) - u (see there)."""
+    method: `n` the unknowns u, `m` the parameters s, z = (u, s);
+    [`newton_pass`][] one pass on F(z) = P(u; s) - u = 0 bordered by m more
+    equations."""
 
     n: int
     m: int
     _pass: object
     _args: tuple
 
-    def start(self, zp, bordered: bool) -> Newton:
-        """The Newton state from z = (u, s) `zp`: over z where `bordered`, over u
-        alone (s fixed at `zp`'s) otherwise; its aux (F, dF/dz, g, dg/dz) zeros."""
+    def start(self, zp) -> Newton:
+        """The Newton state from z = (u, s) `zp`, its aux (F, dF/dz, g, dg/dz)
+        zeros."""
         n, m = self.n, self.m
-        zp = jnp.asarray(zp, dtype=float)
         aux = (jnp.zeros((1, n)), jnp.zeros((1, n, n + m)), jnp.zeros((1, 3)),
                jnp.zeros((1, 3, n + m)))
-        return newton_start((zp if bordered else zp[:n])[None], aux)
+        return newton_start(jnp.asarray(zp, dtype=float)[None], aux)
 
     def newton_pass(self, state: Newton, zp, tangent, tol: float, max_steps: int,
                     stall: float) -> Newton:
         """One pass of the one Newton
-        ([`newton_pass`][jaxwalk._physics._newton.newton_pass]) from `state`: on F(z) = 0 and `tangent` . (z - `zp`) = 0 (the bordered system
-        of continuation's corrector) where `tangent` is given, else on F(u; s) = 0
-        with s fixed at `zp`'s. The state's aux at its last iterate: F, dF/dz, g
-        and dg/dz (numpy arrays, leading axis 1)."""
+        ([`newton_pass`][jaxwalk._physics._newton.newton_pass]) from `state` on
+        F(z) = 0 and B (z - `zp`) = 0: B = `tangent` (one row, m = 1: the bordered
+        system of continuation's corrector), or, with `tangent` None, B = [0 I]
+        (m rows: s fixed at `zp`'s, its iterates held there exactly). Either way
+        one compiled program per map. The state's aux at its last iterate: F,
+        dF/dz, g and dg/dz (numpy arrays, leading axis 1)."""
+        n, m = self.n, self.m
         zp = jnp.asarray(zp, dtype=float)
-        bordered = tangent is not None
-        tangent = jnp.zeros_like(zp) if tangent is None else jnp.asarray(tangent, float)
+        if tangent is None:
+            border = jnp.eye(n + m)[n:]
+            held = np.arange(n + m) >= n
+        else:
+            if m != 1:
+                raise ValueError(f"a tangent borders a map of one parameter, not {m}")
+            border = jnp.asarray(tangent, dtype=float)[None]
+            held = np.zeros(n + m, bool)
+        lower = jnp.where(held, zp, -jnp.inf)[None]
+        upper = jnp.where(held, zp, jnp.inf)[None]
         return jax.device_get(self._pass(
-            state, zp, tangent, *self._args, jnp.asarray(tol, dtype=float),
-            jnp.asarray(max_steps), jnp.asarray(stall, dtype=float), bordered))
+            state, zp, border, lower, upper, *self._args, jnp.asarray(tol, dtype=float),
+            jnp.asarray(max_steps), jnp.asarray(stall, dtype=float)))
 
 
 def parametric_map(cfg, keys, lo, span, opts) -> ParametricMap:
@@ -301,8 +311,8 @@ def parametric_map(cfg, keys, lo, span, opts) -> ParametricMap:
     ([`ParametricMap`][]); one `jax.jacfwd` through the rollout gives dF/dz and
     dg/dz. The config's real parameters, `lo`, `span`, the tolerances and the
     iterate are arguments of the compiled pass, so that it is compiled once per
-    walker, strategies, `keys`, options and kind of system (bordered or not): a
-    sweep re-designing at every value reuses it."""
+    walker, strategies, `keys` and options: a sweep re-designing at every value
+    reuses it, and a design in one parameter the continuation's in it."""
     keys = tuple(keys)
     traced = {k: float(v) for k, v in cfg.params.items()
               if isinstance(v, float) and k not in keys}
@@ -326,26 +336,36 @@ def parametric_map(cfg, keys, lo, span, opts) -> ParametricMap:
             st = jnp.stack([res.step_length, res.step_period, res.step_speed], -1)
             length, period, speed = (st[1] if map_footfalls(opts) == 1
                                      else cycle_stats(st[1], st[2]))
-            out = jnp.concatenate([pu - u, jnp.stack([speed, length, period])])
-            return out, out
+            return jnp.concatenate([pu - u, jnp.stack([speed, length, period])])
 
-        @functools.partial(jax.jit, static_argnames="bordered")
-        def npass(state, zp, tangent, params, lo, span, opts, tol, max_steps, stall,
-                  bordered):
-            def linearize(y):
-                z = y if bordered else jnp.concatenate([y, zp[n:]])
-                jac, out = jax.jacfwd(fg, has_aux=True)(z, params, lo, span, opts)
-                big_f, big_j = out[:n], jac[:n]
-                if bordered:
-                    f = jnp.concatenate([big_f, (tangent @ (z - zp))[None]])
-                    j = jnp.concatenate([big_j, tangent[None]])
-                else:
-                    f, j = big_f, big_j[:, :n]
-                return f, j, (big_f, big_j, out[n:], jac[n:])
-
-            return newton_pass(linearize, state, tol=tol, max_steps=max_steps,
-                               stall=stall)
-
-        _MAPS[key] = npass
+        npass = _MAPS[key] = bordered_pass(fg, n)
     lo, span = jnp.asarray(lo, dtype=float), jnp.asarray(span, dtype=float)
     return ParametricMap(n=n, m=len(keys), _pass=npass, _args=(traced, lo, span, opts))
+
+
+def bordered_pass(fg, n: int):
+    """The compiled pass of a [`ParametricMap`][]: `fg(z, *args) -> (F (n,), g)`
+    concatenated, z = (u, s); its arguments (state, zp, border, lower, upper,
+    *args, tol, max_steps, stall), Newton on (F(z), border (z - zp)) = 0 with the
+    Jacobian [dF/dz; border] (one `jax.jacfwd` for dF/dz and dg/dz) and the
+    iterates kept in [lower, upper]; the aux (F, dF/dz, g, dg/dz)."""
+
+    def fg2(z, *args):
+        out = fg(z, *args)
+        return out, out
+
+    @jax.jit
+    def npass(state, zp, border, lower, upper, *rest):
+        *args, tol, max_steps, stall = rest
+
+        def linearize(z):
+            jac, out = jax.jacfwd(fg2, has_aux=True)(z, *args)
+            big_f, big_j = out[:n], jac[:n]
+            f = jnp.concatenate([big_f, border @ (z - zp)])
+            return (f, jnp.concatenate([big_j, border]),
+                    (big_f, big_j, out[n:], jac[n:]))
+
+        return newton_pass(linearize, state, tol=tol, max_steps=max_steps,
+                           stall=stall, lower=lower, upper=upper)
+
+    return npass
