@@ -234,9 +234,10 @@ def test_refine_says_when_newton_does_not_converge(capsys):
     assert status == 1
     r = json.loads(out)
     assert r["converged"] is False and r["stable"] is None
-    assert r["residual"][-1] > r["tol"] == 1e-10
+    assert r["residual"][-1] > r["tol"] == 1e-10 and r["newton"] == "max_steps"
     line = [x for x in err.splitlines() if "did not converge" in x]
     assert len(line) == 1 and "refine.rtol" in line[0] and "--iterations" in line[0]
+    assert "after 1 update(s) (out of updates)" in line[0]
     status = main(["refine", "configs/compass.toml", "--iterations", "1",
                    "--set", "refine.tol=1e-7"])
     out, _ = capsys.readouterr()

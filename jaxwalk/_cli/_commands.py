@@ -447,7 +447,8 @@ def cmd_refine(args) -> int:
         r = cellmap_fixed_points(cfg, arrays, iterations=args.iterations, progress=log)
         for f in r["failed"]:
             log(no_fixed_point(cfg, f"{src}: gait {f['gait_id']} ({f['cells']} cells)",
-                               f["residual"], r["tol"], args.iterations,
+                               f["residual"], r["tol"],
+                               args.iterations if f["newton"] == "max_steps" else None,
                                f["newton"]))
         if args.json:
             print(_io.json_text(r))
