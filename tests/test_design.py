@@ -12,22 +12,30 @@ from jaxwalk import design_problem, load_config, main
 SLOPE = 2.6  # deg: the compass config's [optimize] targets are its gait there
 
 
-@pytest.mark.slow
-def test_both_methods_find_the_slope_of_the_target_gait(tmp_path, capsys):
-    code = main(["optimize", "configs/compass.toml", "--json", "--out", str(tmp_path)])
+def _optimize(tmp_path, capsys, *sets):
+    """`jaxwalk optimize` on the compass config (`--set` each of `sets`): the
+    Nelder-Mead and gradient results, each found, each path of new bests only."""
+    code = main(["optimize", "configs/compass.toml", *sum([["--set", s] for s in sets], []),
+                 "--json", "--out", str(tmp_path)])
     out, err = capsys.readouterr()
     assert code == 0, err
     r = json.loads(out)
-    nm, gr = r["nelder-mead"], r["gradient"]
+    for res in r.values():
+        assert res["found"]
+        objectives = [p["objective"] for p in res["path"]]
+        assert all(b < a for a, b in zip(objectives, objectives[1:]))  # new bests only
+    return r["nelder-mead"], r["gradient"]
+
+
+@pytest.mark.slow
+def test_both_methods_find_the_slope_of_the_target_gait(tmp_path, capsys):
+    nm, gr = _optimize(tmp_path, capsys)
     # The targets are the gait at 2.6 deg rounded to 1e-4 m and 1e-4 s: the
     # optimum lies within 2e-3 deg of 2.6 (the metrics change by ~4e-3 m and
     # 1e-3 s per degree) for both methods.
     for res in (nm, gr):
-        assert res["found"]
         assert res["optimum"]["x"]["ground.slope_deg"] == pytest.approx(SLOPE, abs=2e-3)
         assert res["optimum"]["objective"] < 1e-8
-        objectives = [p["objective"] for p in res["path"]]
-        assert all(b < a for a, b in zip(objectives, objectives[1:]))  # new bests only
     assert gr["stable"] and gr["rollouts"] == 0  # Newton from point to point
     # the gradient method needs far fewer step-map evaluations than Nelder-Mead
     # needs rollouts (measured 16 against 30)
@@ -43,16 +51,7 @@ def test_both_methods_step_towards_the_target_gait(tmp_path, capsys):
     # (2.6 deg, within 2e-3 as the full run: measured 2.59968 deg, objective
     # 9e-10 after 2 iterations), and Nelder-Mead improves on its start by more
     # than tenfold (measured 5.7e-4 to 8.6e-6), each path of new bests only.
-    code = main(["optimize", "configs/compass.toml", "--set", "optimize.max_evals=6",
-                 "--set", "optimize.iterations=2", "--json", "--out", str(tmp_path)])
-    out, err = capsys.readouterr()
-    assert code == 0, err
-    r = json.loads(out)
-    nm, gr = r["nelder-mead"], r["gradient"]
-    for res in (nm, gr):
-        assert res["found"]
-        objectives = [p["objective"] for p in res["path"]]
-        assert all(b < a for a, b in zip(objectives, objectives[1:]))
+    nm, gr = _optimize(tmp_path, capsys, "optimize.max_evals=6", "optimize.iterations=2")
     assert gr["optimum"]["x"]["ground.slope_deg"] == pytest.approx(SLOPE, abs=2e-3)
     assert gr["optimum"]["objective"] < 1e-8 and gr["stable"] and gr["rollouts"] == 0
     assert nm["optimum"]["objective"] < nm["path"][0]["objective"] / 10
