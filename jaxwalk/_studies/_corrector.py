@@ -74,12 +74,12 @@ def newton_correct(pmap, zp, tangent, tol: float, newton_max: int, seen: dict,
                    on_stall=None) -> Correction | None:
     """The one Newton ([`newton_pass`][jaxwalk._physics._newton.newton_pass], pass
     by pass) on a [`ParametricMap`][jaxwalk._studies._section.ParametricMap]
-    `pmap` from `zp`:
-    on F(z) = 0 and `tangent` . (z - zp) = 0 (continuation's corrector, the
-    bordered system), or, with `tangent` None, on F(u; s) = 0 with the
-    parameters s held at `zp`'s (the same program: [`ParametricMap.newton_pass`][jaxwalk._studies._section.ParametricMap.newton_pass]). Returns the [`Correction`][] once the residual is
-    below `tol`, or None (not finite, still above `tol` after `newton_max`
-    updates, or stalled: no longer halving below `NOISE_MAX`).
+    `pmap` from `zp`: on F(z) = 0 and `tangent` . (z - zp) = 0 (continuation's
+    corrector, the bordered system), or, with `tangent` None, on F(u; s) = 0
+    with the parameters s held at `zp`'s (the same compiled program). Returns
+    the [`Correction`][] once the residual is below `tol`, or None (not finite,
+    still above `tol` after `newton_max` updates, or stalled: no longer halving
+    below `NOISE_MAX`).
 
     `seen` keeps count across calls: `residual` (the latest), `best` (the
     smallest) and `evaluations` (of the map, each with its Jacobians). Where the
@@ -89,9 +89,11 @@ def newton_correct(pmap, zp, tangent, tol: float, newton_max: int, seen: dict,
     zp = np.asarray(zp, dtype=float)
     state = pmap.start(zp)
     evaluations = 0
-    while bool(state.running[0]):
+    for _ in range(newton_max + 1):  # every pass stops the solve or counts an update
         state = pmap.newton_pass(state, zp, tangent, tol, newton_max, NOISE_MAX)
         evaluations += 1
+        if not bool(state.running[0]):
+            break
     seen["evaluations"] = seen.get("evaluations", 0) + evaluations
     res = seen["residual"] = float(state.residual[0])
     seen["best"] = min(seen.get("best", math.inf), float(state.best[0]))

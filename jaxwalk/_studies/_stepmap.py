@@ -41,13 +41,17 @@ from ._section import (
     walk_to_gait,
 )
 
+STALL = 1e-9  # below this, a residual that no longer halves sits on the map's floor
+DEFAULT_TOL = 1e-10  # Newton converged: |P(u) - u| below this (`refine.tol`)
+
 
 @eqx.filter_jit
 def _newton_pass(model, state: Newton, opts: RolloutOptions, tol, max_steps):
-    """One pass of Newton's method ([`newton_pass`][jaxwalk._physics._newton.newton_pass])
-    on P(u) - u for every candidate row of `state`, P and dP/du (the state's aux)
-    from one forward-mode pass (the primal rides along); below `STALL` a residual
-    that stops halving ends its row."""
+    """One pass of Newton's method
+    ([`newton_pass`][jaxwalk._physics._newton.newton_pass]) on P(u) - u for every
+    candidate row of `state`, P and dP/du (the state's aux) from one forward-mode
+    pass (the primal rides along); below `STALL` a residual that stops halving
+    ends its row."""
     p = section_map(model, opts)
 
     def p_twice(u):
@@ -59,10 +63,6 @@ def _newton_pass(model, state: Newton, opts: RolloutOptions, tol, max_steps):
         return pu - u, jac - jnp.eye(u.shape[0]), jac
 
     return newton_pass(linearize, state, tol=tol, max_steps=max_steps, stall=STALL)
-
-
-STALL = 1e-9  # below this, a residual that no longer halves sits on the map's floor
-DEFAULT_TOL = 1e-10  # Newton converged: |P(u) - u| below this (`refine.tol`)
 
 
 NEWTON_ENDS = {  # how a Newton solve that did not converge ended, in words
@@ -177,8 +177,8 @@ def refine(model, opts: RolloutOptions, u0, *, iterations: int = 8,
     ([`newton_pass`][jaxwalk._physics._newton.newton_pass], its stop rule): a
     candidate stops where its residual is below `tol` (converged), has stopped
     halving below 1e-9 (the map's own noise), is not finite (the map left its
-    domain: a fall) or has had its updates; the passes
-    end when every candidate has stopped. Each pass is one compiled program
+    domain: a fall) or has had its updates; the passes end when every candidate
+    has stopped (at most `iterations` + 1). Each pass is one compiled program
     called from here (progress between passes); it serves any number of
     iterations, any `tol`, and any number of candidates up to the same power of
     two (at least 2; the last is repeated to fill it); `progress(message)` hears
@@ -213,7 +213,7 @@ def refine(model, opts: RolloutOptions, u0, *, iterations: int = 8,
         progress(f"Newton on {k} candidate(s), at most {iterations} updates "
                  "(the first pass compiles the step map and its derivatives) ...")
     t0 = time.perf_counter()
-    while True:
+    for _ in range(iterations + 1):  # every pass stops a row or counts its update
         ran = np.asarray(state.running)
         state = jax.device_get(_newton_pass(model, state, topts, *targs))
         norms.append(state.residual)
