@@ -134,30 +134,47 @@ def test_stiff_point_foot_compass_approaches_rigid_gait(rigid_gait):
     assert abs(stiff[1] - length) < abs(soft[1] - length)
 
 
-@pytest.mark.slow
-def test_floquet_multipliers_approach_the_impact_maps(rigid_gait):
-    # The rigid gait's multipliers: eigenvalues of the impact-to-impact map's
-    # Jacobian (3 x 3: phi1, w1, w2 after impact) by central differences of the
-    # scipy integration (rtol 1e-12: differences of 1e-6 are exact to ~1e-6).
-    # Measured: -0.200 +- 0.544j (modulus 0.580) and 0.132.
-    x, _, pre = rigid_gait
+def _rigid_pair(x):
+    """The rigid gait's dominant multipliers: eigenvalues of the impact-to-impact
+    map's Jacobian (3 x 3: phi1, w1, w2 after impact) by central differences of
+    the scipy integration (rtol 1e-12: differences of 1e-6 are exact to ~1e-6),
+    the one of positive imaginary part. Measured: -0.200 +- 0.544j (modulus
+    0.580) and 0.132."""
     h = 1e-6
     jac = np.stack([(stride(x + h * e)[0] - stride(x - h * e)[0]) / (2 * h)
                     for e in np.eye(3)], axis=1)
     rigid = np.linalg.eigvals(jac)
     pair = rigid[np.argmax(rigid.imag)]
     assert abs(pair.imag) > 0.1  # a complex pair dominates
-    # jaxwalk's: the refined fixed point of its 7-D step map on stiff contact (the
-    # section is foot-on, not post-impact: multipliers do not depend on it).
-    gaps = []
-    for k_c in (1e7, 1e8):
-        r = config_fixed_point(stiff_config(pre, k_c), iterations=4)
-        m = np.array([complex(*z) for z in r["multipliers"]])
-        # the flow direction and the contact's stiff, damped motion die within
-        # the step: four multipliers near 0
-        assert np.abs(m[3:]).max() < 1e-3
-        soft = m[np.argmax(m.imag)]
-        gaps.append(abs(soft - pair))
+    return pair
+
+
+def _soft_gap(pre, k_c, pair):
+    """jaxwalk's multipliers on contact stiffness k_c (the fixed point of its 7-D
+    step map refined from the stiff gait; the section is foot-on, not
+    post-impact: multipliers do not depend on it) and the distance of their
+    dominant pair from the rigid `pair`."""
+    r = config_fixed_point(stiff_config(pre, k_c), iterations=4)
+    m = np.array([complex(*z) for z in r["multipliers"]])
+    # the flow direction and the contact's stiff, damped motion die within the
+    # step: four multipliers near 0
+    assert np.abs(m[3:]).max() < 1e-3
+    return abs(m[np.argmax(m.imag)] - pair)
+
+
+def test_floquet_multipliers_near_the_impact_maps_on_stiff_contact(rigid_gait):
+    # The one stiffness of the slow test below that is cheap: k_c = 1e7, where the
+    # dominant pair lies 0.139 from the rigid one (measured; -0.181 +- 0.407j
+    # against -0.200 +- 0.544j); bound 0.15, the slow test's at 1e8 (0.10 there).
+    x, _, pre = rigid_gait
+    assert _soft_gap(pre, 1e7, _rigid_pair(x)) < 0.15
+
+
+@pytest.mark.slow
+def test_floquet_multipliers_approach_the_impact_maps(rigid_gait):
+    x, _, pre = rigid_gait
+    pair = _rigid_pair(x)
+    gaps = [_soft_gap(pre, k_c, pair) for k_c in (1e7, 1e8)]
     # The dominant pair approaches the rigid one as the contact stiffens
     # (measured: -0.182 +- 0.401j at 1e7, -0.182 +- 0.441j at 1e8, gaps 0.14 and
     # 0.10). The approach is slow: the soft gait's period stays ~0.4 % longer
