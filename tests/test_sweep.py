@@ -183,3 +183,37 @@ def test_redesign_sweep_picture(monkeypatch):
     for ax in fig.axes:  # the value without a gait is marked on every panel
         assert [list(ln.get_xdata()) for ln in ax.lines if ln.get_linestyle() == ":"] == [
             [2e5, 2e5]]
+
+
+def test_a_stopped_sweep_resumes_from_its_checkpoint(tmp_path):
+    """A sweep stopped after its first value (a Ctrl-C in its progress line, right
+    after that value's record is saved) resumes from the folder with that value
+    taken from the record and the second run, and ends with the points of an
+    uninterrupted sweep (the same rollouts: equal to the last digit)."""
+    from jaxwalk import sweep
+    from jaxwalk.internal import RunFolder
+
+    cfg = load_config("configs/compass.toml", [
+        COMPASS_COARSE, "sweep.param=contact.k_c", "sweep.values=[9.392e5, 1.2e6]",
+        'sweep.start="config"'])
+    whole = sweep(cfg)
+
+    def folder():
+        return RunFolder(str(tmp_path / "s"), "sweep", cfg.raw, {}, key="sweep_k_c")
+
+    def stop_after_one(msg):
+        if msg.startswith("1/2:"):
+            raise KeyboardInterrupt
+
+    run = folder()
+    run.check_fresh()
+    run.begin(1)
+    with pytest.raises(KeyboardInterrupt):
+        sweep(cfg, progress=stop_after_one, run=run)
+    said = []
+    again = folder()
+    again.check_resume()
+    resumed = sweep(cfg, progress=said.append, run=again, resume=True)
+    assert "resuming with 1 of the 2 values finished" in said[0]
+    assert [m.split(":")[0] for m in said[1:]] == ["2/2"]  # only the second rolled out
+    assert resumed.points == whole.points
