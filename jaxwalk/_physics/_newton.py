@@ -1,5 +1,7 @@
-r"""Newton's method, written once: every root jaxwalk solves goes through
-[`newton_pass`][], one update and one stop rule for a batch of rows.
+r"""Newton's method, written once: every Newton solve of jaxwalk goes through
+[`newton_pass`][], one update and one stop rule for a batch of rows (the
+switches' times are located by a bracketed iteration of their own,
+`jaxwalk._sim._events.locate`).
 
 Two drivers run it: [`newton`][] loops in the trace (a `jax.lax.while_loop`: the
 walkers' reduced initial states, the section's depth root and the knee lock's
