@@ -162,8 +162,10 @@ def _soft_gap(pre, k_c, pair):
     return abs(m[np.argmax(m.imag)] - pair)
 
 
+@pytest.mark.slow
 def test_floquet_multipliers_near_the_impact_maps_on_stiff_contact(rigid_gait):
-    # The one stiffness of the slow test below that is cheap: k_c = 1e7, where the
+    # (slow: 16 to 30 s on two cores, over the suite's budget on a slow hour of
+    # the machine) The one stiffness of the slow test below: k_c = 1e7, where the
     # dominant pair lies 0.139 from the rigid one (measured; -0.181 +- 0.407j
     # against -0.200 +- 0.544j); bound 0.15, the slow test's at 1e8 (0.10 there).
     x, _, pre = rigid_gait
