@@ -57,9 +57,8 @@ class Newton(eqx.Module):
     (inf before the first), `previous (k,)` |f| at the one before, `best (k,)`
     the smallest |f| seen, `steps (k,)` the updates applied (a `CONVERGED` row's
     last one included: it evaluated `steps` times, any other row `steps` + 1),
-    `code (k,)` a
-    [`NewtonCode`][], `aux` the linearisation's aux at the last iterate
-    evaluated (a pytree of arrays with leading axis k, or None)."""
+    `code (k,)` a [`NewtonCode`][], `aux` the linearisation's aux at the last
+    iterate evaluated (a pytree of arrays with leading axis k, or None)."""
 
     y: jax.Array
     residual: jax.Array

@@ -259,21 +259,22 @@ _MAPS: dict = {}
 @dataclasses.dataclass(frozen=True)
 class ParametricMap:
     """The step map with parameters of [`parametric_map`][], ready for Newton's
-    method: `n` the unknowns u, `m` the parameters s, z = (u, s);
-    [`newton_pass`][] one pass on F(z) = P(u; s) - u = 0 bordered by m more
-    equations."""
+    method: `n` the unknowns u, `m` the parameters s, z = (u, s), `n_g` the
+    metrics g beside F; [`newton_pass`][] one pass on F(z) = P(u; s) - u = 0
+    bordered by m more equations."""
 
     n: int
     m: int
     _pass: object
     _args: tuple
+    n_g: int = 3  # speed, step length, step period
 
     def start(self, zp) -> Newton:
         """The Newton state from z = (u, s) `zp`, its aux (F, dF/dz, g, dg/dz)
         zeros."""
-        n, m = self.n, self.m
-        aux = (jnp.zeros((1, n)), jnp.zeros((1, n, n + m)), jnp.zeros((1, 3)),
-               jnp.zeros((1, 3, n + m)))
+        n, m, k = self.n, self.m, self.n_g
+        aux = (jnp.zeros((1, n)), jnp.zeros((1, n, n + m)), jnp.zeros((1, k)),
+               jnp.zeros((1, k, n + m)))
         return newton_start(jnp.asarray(zp, dtype=float)[None], aux)
 
     def newton_pass(self, state: Newton, zp, tangent, tol: float, max_steps: int,

@@ -143,11 +143,11 @@ def lock_balance(p, psi, lock=None, xp=None):
 def lock_equilibrium(p):
     r"""The hyperextension $\psi_e$ (rad) at which the knee lock and the stop
     balance ([`lock_balance`][] = 0), the smaller root: Newton's method
-    ([`solve_root`][jaxwalk.solve_root]) from the stop's compression under the lock's
-    torque alone $\psi_0$, the iterates kept between $0.1\psi_0$ and $1.5 / c_{k2}$
-    (the balance's minimum lies near $1.5 / c_{k2}$ for small $\psi$, the larger
-    root beyond it); where the two do not balance (no root), the last iterate. 0 when the
-    lock torque is 0."""
+    ([`solve_root`][jaxwalk.solve_root]) from the stop's compression under the
+    lock's torque alone $\psi_0$, the iterates kept between $0.1\psi_0$ and
+    $1.5 / c_{k2}$ (the balance's minimum lies near $1.5 / c_{k2}$ for small
+    $\psi$, the larger root beyond it); where the two do not balance (no root),
+    the last iterate. 0 when the lock torque is 0."""
     import jax.numpy as jnp
 
     t = jnp.asarray(p["c_k1"], dtype=float)
