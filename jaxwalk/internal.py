@@ -40,6 +40,8 @@ _WHERE = {
     "newton_pass": "_physics._newton",
     "newton_start": "_physics._newton",
     # simulation
+    "cached_jit": "_sim._programs",
+    "call_key": "_sim._programs",
     "powers": "_sim._energy",
     "source_names": "_sim._energy",
     "Unrolled": "_sim._solvers",

@@ -32,6 +32,7 @@ from .._physics._dynamics import (
 )
 from .._physics._model import Model
 from ._events import foot_event_values, held_loaded, locate, split_conditions
+from ._programs import cached_jit
 from ._solvers import Unrolled
 from ._strategies import (
     DIVERGED,
@@ -578,7 +579,7 @@ def rollout(
     return finalize(state, opts)
 
 
-_simulate = eqx.filter_jit(rollout)
+_simulate = cached_jit(rollout)
 
 
 def check_states(model: Model, y, what: str, *, batched: bool) -> None:

@@ -35,6 +35,7 @@ and the gradient design of one. Fixed points: `jaxwalk._studies._stepmap`.
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -42,6 +43,7 @@ import numpy as np
 
 from .._config import ConfigError
 from .._physics._newton import Newton, newton_pass, newton_start
+from .._sim._programs import cached_jit
 from .._sim._rollout import rollout, simulate
 from .._sim._strategies import (
     DSLF,
@@ -139,14 +141,18 @@ def section_map(model, opts: RolloutOptions):
     return lambda u: step(u)[0]
 
 
+def map_figures(res, k: int):
+    """(speed, length, period) of a step map's rollout `res` (traced, `(3,)`): of
+    its one footfall, or (`k` = 2) of the cycle of two (lengths and periods add)."""
+    st = jnp.stack([res.step_length, res.step_period, res.step_speed], -1)
+    length, period, speed = st[1] if k == 1 else cycle_stats(st[1], st[2])
+    return jnp.stack([speed, length, period])
+
+
 def map_stats(res, k: int):
     """(speed, length, period) of the first `k` footfalls of a rollout result
-    (one step, or the cycle of two)."""
-    st = np.stack([np.asarray(res.step_length[1:k + 1]), np.asarray(res.step_period[1:k + 1]),
-                   np.asarray(res.step_speed[1:k + 1])], -1)
-    if k == 2:
-        st = np.asarray(cycle_stats(st[0], st[1]))[None]
-    length, period, speed = (float(v) for v in st[0])
+    (one step, or the cycle of two), as floats."""
+    speed, length, period = (float(v) for v in np.asarray(map_figures(res, k)))
     return speed, length, period
 
 
@@ -253,8 +259,6 @@ def left_footfall(model, walk) -> np.ndarray:
 # -- the step map with parameters, and Newton on it (continuation, design) ---------
 
 
-_MAPS: dict = {}
-
 
 @dataclasses.dataclass(frozen=True)
 class ParametricMap:
@@ -315,33 +319,59 @@ def parametric_map(cfg, keys, lo, span, opts) -> ParametricMap:
     walker, strategies, `keys` and options: a sweep re-designing at every value
     reuses it, and a design in one parameter the continuation's in it."""
     keys = tuple(keys)
-    traced = {k: float(v) for k, v in cfg.params.items()
+    traced = {k: jnp.asarray(float(v)) for k, v in cfg.params.items()
               if isinstance(v, float) and k not in keys}
     fixed = tuple(sorted((k, v) for k, v in cfg.params.items()
                          if k not in traced and k not in keys))
-    key = (cfg.walker, repr(sorted(cfg.strategies.items())), keys, fixed,
-           tuple(sorted(traced)), opts.static_key())
-    walker = cfg.walker
-    n = 2 * walker.n_q - 1
-    npass = _MAPS.get(key)
-    if npass is None:
-        strategies = dict(cfg.strategies)
-
-        def fg(z, params, lo, span, opts):
-            u, x = z[:n], lo + span * z[n:]
-            model = walker.build({**params, **dict(fixed), **dict(zip(keys, x))},
-                                 strategies)
-            pu, res = section_step(model, opts)(u)
-            # (length, period, speed) of each footfall of the map, then of the
-            # step or the stride (two footfalls: lengths and periods add)
-            st = jnp.stack([res.step_length, res.step_period, res.step_speed], -1)
-            length, period, speed = (st[1] if map_footfalls(opts) == 1
-                                     else cycle_stats(st[1], st[2]))
-            return jnp.concatenate([pu - u, jnp.stack([speed, length, period])])
-
-        npass = _MAPS[key] = bordered_pass(fg, n)
+    n = 2 * cfg.walker.n_q - 1
+    # what the program depends on besides its arrays: the walker's build, its
+    # strategies, the parameters s and those that are not floats
+    spec = (cfg.walker.build, tuple(sorted(cfg.strategies.items())), keys, fixed, n)
     lo, span = jnp.asarray(lo, dtype=float), jnp.asarray(span, dtype=float)
-    return ParametricMap(n=n, m=len(keys), _pass=npass, _args=(traced, lo, span, opts))
+    return ParametricMap(n=n, m=len(keys), _pass=functools.partial(_parametric_pass, spec),
+                         _args=(traced, lo, span, opts.traced()))
+
+
+def _parametric_fg(spec):
+    """fg(z, params, lo, span, opts) of [`bordered_pass`][] for a
+    [`parametric_map`][]'s `spec`: F = P(u; x) - u and g = (speed, length,
+    period) of [`map_figures`][], x = lo + span * s."""
+    build, strategies, keys, fixed, n = spec
+
+    def fg(z, params, lo, span, opts):
+        u, x = z[:n], lo + span * z[n:]
+        model = build({**params, **dict(fixed), **dict(zip(keys, x))}, dict(strategies))
+        pu, res = section_step(model, opts)(u)
+        return jnp.concatenate([pu - u, map_figures(res, map_footfalls(opts))])
+
+    return fg
+
+
+@cached_jit
+def _parametric_pass(spec, state, zp, border, lower, upper, *rest):
+    """The compiled pass of a [`parametric_map`][] (its arguments those of
+    [`bordered_pass`][]'s program, after the static `spec`): one program per
+    walker, strategies, parameters and options, traced once per machine."""
+    return _bordered(_parametric_fg(spec), spec[-1], state, zp, border, lower, upper,
+                     *rest)
+
+
+def _bordered(fg, n, state, zp, border, lower, upper, *rest):
+    *args, tol, max_steps, stall = rest
+
+    def fg2(z, *args):
+        out = fg(z, *args)
+        return out, out
+
+    def linearize(z):
+        jac, out = jax.jacfwd(fg2, has_aux=True)(z, *args)
+        big_f, big_j = out[:n], jac[:n]
+        f = jnp.concatenate([big_f, border @ (z - zp)])
+        return (f, jnp.concatenate([big_j, border]),
+                (big_f, big_j, out[n:], jac[n:]))
+
+    return newton_pass(linearize, state, tol=tol, max_steps=max_steps,
+                       stall=stall, lower=lower, upper=upper)
 
 
 def bordered_pass(fg, n: int):
@@ -350,23 +380,4 @@ def bordered_pass(fg, n: int):
     *args, tol, max_steps, stall), Newton on (F(z), border (z - zp)) = 0 with the
     Jacobian [dF/dz; border] (one `jax.jacfwd` for dF/dz and dg/dz) and the
     iterates kept in [lower, upper]; the aux (F, dF/dz, g, dg/dz)."""
-
-    def fg2(z, *args):
-        out = fg(z, *args)
-        return out, out
-
-    @jax.jit
-    def npass(state, zp, border, lower, upper, *rest):
-        *args, tol, max_steps, stall = rest
-
-        def linearize(z):
-            jac, out = jax.jacfwd(fg2, has_aux=True)(z, *args)
-            big_f, big_j = out[:n], jac[:n]
-            f = jnp.concatenate([big_f, border @ (z - zp)])
-            return (f, jnp.concatenate([big_j, border]),
-                    (big_f, big_j, out[n:], jac[n:]))
-
-        return newton_pass(linearize, state, tol=tol, max_steps=max_steps,
-                           stall=stall, lower=lower, upper=upper)
-
-    return npass
+    return jax.jit(functools.partial(_bordered, fg, n))

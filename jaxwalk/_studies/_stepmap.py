@@ -13,7 +13,6 @@ import dataclasses
 import math
 import time
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -21,6 +20,7 @@ import numpy as np
 from .._config import ConfigError
 from .._io import LOG
 from .._physics._newton import Newton, NewtonCode, newton_pass, newton_start
+from .._sim._programs import cached_jit
 from .._sim._rollout import simulate
 from .._sim._strategies import (
     DSLF,
@@ -33,11 +33,11 @@ from ._record import Record
 from ._section import (
     config_step_options,
     left_footfalls,
+    map_figures,
     map_footfalls,
-    map_stats,
     map_tolerances,
     mirror_permutation,
-    section_map,
+    section_step,
     walk_to_gait,
 )
 
@@ -45,22 +45,23 @@ STALL = 1e-9  # below this, a residual that no longer halves sits on the map's f
 DEFAULT_TOL = 1e-10  # Newton converged: |P(u) - u| below this (`refine.tol`)
 
 
-@eqx.filter_jit
+@cached_jit
 def _newton_pass(model, state: Newton, opts: RolloutOptions, tol, max_steps):
     """One pass of Newton's method
     ([`newton_pass`][jaxwalk._physics._newton.newton_pass]) on P(u) - u for every
-    candidate row of `state`, P and dP/du (the state's aux) from one forward-mode
-    pass (the primal rides along); below `STALL` a residual that stops halving
-    ends its row."""
-    p = section_map(model, opts)
+    candidate row of `state`, P and dP/du from one forward-mode pass (the primal
+    rides along); the state's aux is (dP/du, the map's (speed, length, period)
+    from [`map_figures`][jaxwalk._studies._section.map_figures]) at the iterate
+    evaluated. Below `STALL` a residual that stops halving ends its row."""
+    p, k = section_step(model, opts), map_footfalls(opts)
 
     def p_twice(u):
-        pu = p(u)
-        return pu, pu
+        pu, res = p(u)
+        return pu, (pu, map_figures(res, k))
 
     def linearize(u):
-        jac, pu = jax.jacfwd(p_twice, has_aux=True)(u)
-        return pu - u, jac - jnp.eye(u.shape[0]), jac
+        jac, (pu, figures) = jax.jacfwd(p_twice, has_aux=True)(u)
+        return pu - u, jac - jnp.eye(u.shape[0]), (jac, figures)
 
     return newton_pass(linearize, state, tol=tol, max_steps=max_steps, stall=STALL)
 
@@ -97,7 +98,8 @@ class NewtonResult(Record):
     [`NewtonCode`][jaxwalk._physics._newton.NewtonCode]: 0 converged, 1 the most
     updates, 2 stalled on the map's noise, 3 not finite: the map left its
     domain), `jacobian (k, n, n)` dP/du at the last iterate evaluated,
-    `multipliers (k, n)` its eigenvalues (largest modulus first), `converged
+    `figures (k, 3)` the map's speed (m/s), length (m) and period (s) there (one
+    step, or the stride's cycle), `multipliers (k, n)` its eigenvalues (largest modulus first), `converged
     (k,)` the final residual below the tolerance, `stable (k,)` converged and
     all but the flow multiplier inside the unit circle (False where not
     converged: no fixed point, no verdict), `tol` the tolerance."""
@@ -107,6 +109,7 @@ class NewtonResult(Record):
     final: np.ndarray
     code: np.ndarray
     jacobian: np.ndarray
+    figures: np.ndarray
     multipliers: np.ndarray
     stable: np.ndarray
     converged: np.ndarray
@@ -119,7 +122,8 @@ class FixedPoint(Record):
     (fields also read as keys, as in the JSON of `jaxwalk refine --json`):
     `walker`, `per` (`footfall`: the step map; `cycle`: the stride map, the step
     figures the cycle's), `residual` (|P(u) - u| per iteration), `speed`,
-    `step_length`, `step_period` of one step from the fixed point,
+    `step_length`, `step_period` of one step from the fixed point (from the
+    last iterate Newton evaluated, within `tol` of it),
     `section_state` (a left footfall, hip at x = 0), `multipliers` as [re, im]
     pairs, `moduli`, `stable`, `footfalls_agree` (both footfalls refined to the
     same point, to 1e-9) and `periodicity_std` (the rollout's own periodicity
@@ -205,7 +209,7 @@ def refine(model, opts: RolloutOptions, u0, *, iterations: int = 8,
     lanes = max(2, 1 << (k - 1).bit_length())
     u0 = np.asarray(u0, dtype=float)
     state = newton_start(np.concatenate([u0, np.repeat(u0[-1:], lanes - k, 0)]),
-                         aux=jnp.zeros((lanes, width, width)))
+                         aux=(jnp.zeros((lanes, width, width)), jnp.zeros((lanes, 3))))
     topts, targs = opts.traced(), (jnp.asarray(tol, dtype=float), jnp.asarray(iterations))
     norms, last_finite = [], np.array(state.y)
     evals = np.zeros(lanes, dtype=int)  # passes in which each row ran
@@ -231,13 +235,13 @@ def refine(model, opts: RolloutOptions, u0, *, iterations: int = 8,
     hist = np.stack(norms, axis=1)[:k]
     residual = [row[:e] for row, e in zip(hist, evals[:k])]
     code = np.asarray(state.code)[:k]
-    jac = np.asarray(state.aux)[:k]
+    jac, figures = (np.asarray(a)[:k] for a in state.aux)
     mult = floquet_multipliers(jac)
     final = np.asarray(state.residual)[:k]
     converged = (code == NewtonCode.CONVERGED)
     stable = converged & np.array([unstable_count(m) == 0 for m in np.abs(mult)])
     return NewtonResult(u=last_finite[:k], residual=residual, final=final, code=code,
-                        jacobian=jac, multipliers=mult, stable=stable,
+                        jacobian=jac, figures=figures, multipliers=mult, stable=stable,
                         converged=converged, tol=float(tol))
 
 
@@ -269,8 +273,7 @@ def config_fixed_point(cfg, *, iterations: int = 6, progress=None) -> FixedPoint
                progress=progress)
     best = int(np.argmin(np.where(np.isfinite(r["final"]), r["final"], np.inf)))
     y_star = np.concatenate([[0.0], r["u"][best]])
-    one = jax.device_get(simulate(model, jnp.asarray(y_star), opts, DSLF))
-    speed, length, period = map_stats(one, k_map)
+    speed, length, period = (float(v) for v in r["figures"][best])
     mult = r["multipliers"][best]
     converged = bool(r["converged"][best])
     k = cfg.options.n_check
@@ -337,7 +340,7 @@ def cellmap_fixed_points(cfg, arrays: dict, *, iterations: int = 6,
     newton_tol = refine_tol(cfg)
     picks = gait_candidates(flat, ys, cells, 2)
     sizes = {gid: int(np.sum(flat["gait_id"][cells] == gid)) for gid in picks}
-    done: dict = {}  # gait id -> (row in ys, u, residuals, multipliers, stable)
+    done: dict = {}  # gait id -> (u, residual, multipliers, stable, figures)
     failed: dict = {}
     n_refined = 0
     for round_ in (0, 1):
@@ -354,7 +357,7 @@ def cellmap_fixed_points(cfg, arrays: dict, *, iterations: int = 6,
         for j, (gid, _) in enumerate(todo):
             if r["converged"][j]:
                 done[gid] = (r["u"][j], r["final"][j], r["multipliers"][j],
-                             bool(r["stable"][j]))
+                             bool(r["stable"][j]), r["figures"][j])
                 failed.pop(gid, None)
             else:
                 failed[gid] = (float(r["final"][j]), int(r["code"][j]))
@@ -370,11 +373,11 @@ def cellmap_fixed_points(cfg, arrays: dict, *, iterations: int = 6,
                 break
         else:
             groups.append([gid])
-    runs = {g[0]: jax.device_get(simulate(model, jnp.asarray(
-        np.concatenate([[0.0], done[g[0]][0]])), opts, DSLF)) for g in groups}
     if k_map == 2:
         # a right footfall mirrored starts the stride map on the gait's mirror
         # image: merge a fixed point with the mirrored middle footfall of another
+        runs = {g[0]: jax.device_get(simulate(model, jnp.asarray(
+            np.concatenate([[0.0], done[g[0]][0]])), opts, DSLF)) for g in groups}
         merged: list[list[int]] = []
         for g in groups:
             for h in merged:
@@ -387,8 +390,8 @@ def cellmap_fixed_points(cfg, arrays: dict, *, iterations: int = 6,
         groups = merged
     gaits = []
     for g in groups:
-        u, residual, mult, stable = done[g[0]]
-        speed, length, period = map_stats(runs[g[0]], k_map)
+        u, residual, mult, stable, figures = done[g[0]]
+        speed, length, period = (float(v) for v in figures)
         gaits.append({
             "cells": sum(sizes[gid] for gid in g), "residual": float(residual),
             "section_state": [float(v) for v in np.concatenate([[0.0], u])],
