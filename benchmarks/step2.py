@@ -47,7 +47,7 @@ COMMANDS = {
     "continue compass": (["continue", "compass", "--param", "ground.slope_deg",
                           "--to", "3.0"], None),
 }
-WRITES = ("robustness", "continue")  # commands that take --out
+WRITES = ("continue",)  # commands that take --out
 
 
 def run(tree: str, args: list[str], env: dict) -> tuple[float, int]:
@@ -125,7 +125,9 @@ def main() -> None:
     print(f"{'command':22s} {'this (s)':>9s} {'base (s)':>9s} {'this/base':>10s} "
           f"{'goal (s)':>9s}  exit")
     for r in rows:
-        ok = "" if r["this_s"] <= r["goal_s"] else "  over the goal"
+        failed = r["exit"]["this"] != [0] or r["exit"]["base"] != [0]
+        ok = ("  FAILED: a run did not exit 0 (its error above)" if failed
+              else "" if r["this_s"] <= r["goal_s"] else "  over the goal")
         print(f"{r['command']:22s} {r['this_s']:9.1f} {r['base_s']:9.1f} "
               f"{r['ratio']:10.2f} {r['goal_s']:9.1f}  {r['exit']['this']}/"
               f"{r['exit']['base']}{ok}")
