@@ -165,6 +165,10 @@ def test_second_run_compiles_nothing(compass_walk):
     assert len(lines[0]) == 1 and len(lines[1]) == 1
     assert lines[1][0].startswith("jaxwalk: the whole command compiled 0 program(s)"), lines[1]
     assert int(lines[1][0].split("loaded ")[1].split()[0]) > 0  # all from the cache
+    # and traces nothing it traced before: the rollout's program read, none written
+    assert lines[1][0].endswith("traced program(s) read from its traced/ folder, 0 "
+                                "written)"), lines[1]
+    assert int(lines[1][0].split("cache (")[1].split()[0]) >= 1
 
 
 def test_configure_sets_up_jax(tmp_path):

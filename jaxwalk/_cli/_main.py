@@ -35,12 +35,21 @@ class _CompileLog:
             cls.listening = True
         cls.compiled = cls.loaded = 0
         cls.compile_s = 0.0
+        from .._sim._programs import COUNTS
+
+        COUNTS.update(read=0, written=0)
 
     @classmethod
     def line(cls) -> str:
+        from .._sim._programs import COUNTS
+
+        traced = ""
+        if COUNTS["read"] or COUNTS["written"]:
+            traced = (f" ({COUNTS['read']} traced program(s) read from its traced/ "
+                      f"folder, {COUNTS['written']} written)")
         return (f"the whole command compiled {cls.compiled} program(s) in "
                 f"{max(cls.compile_s, 0.0):.1f} s and loaded {cls.loaded} from the compile "
-                "cache")
+                f"cache{traced}")
 
 
 def _on_sigint(signum, frame):

@@ -56,6 +56,11 @@ _ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # jaxwalk/
 _FORMAT = "1"  # the files' layout; a new one ignores the old files
 
 
+COUNTS = {"read": 0, "written": 0}
+"""Traced programs this process read from the trace cache and wrote to it (the
+command line reports them with its compilations)."""
+
+
 class _Unkeyable(Exception):
     """A static value whose text is not exact: the call is not kept on disk."""
 
@@ -241,6 +246,7 @@ def _write(path: str, exported, skeleton) -> None:
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)  # as an ordinary file (mkstemp's is private)
         os.replace(tmp, path)
+        COUNTS["written"] += 1
     except OSError:
         try:
             os.unlink(tmp)
@@ -252,11 +258,13 @@ def _read(path: str):
     try:
         with open(path, "rb") as f:
             blob, skeleton = pickle.load(f)
-        return _Program(jax.export.deserialize(bytearray(blob)), skeleton)
+        program = _Program(jax.export.deserialize(bytearray(blob)), skeleton)
     except FileNotFoundError:
         return None
     except Exception:  # a damaged or foreign file: traced again, and rewritten
         return None
+    COUNTS["read"] += 1
+    return program
 
 
 class _CachedJit:
