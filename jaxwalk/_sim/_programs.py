@@ -21,18 +21,23 @@ name, every static argument (the non-array leaves, and the static fields of
 equinox modules, walked field by field), the shape, dtype and weak type of every
 array argument, the source of every module of the jaxwalk package, the versions
 of jax, jaxlib, equinox, diffrax, lineax, optimistix and numpy, JAX's float64
-setting and its default backend (a program is exported for one platform). A static value is written down only when its text is exact:
-numbers, strings, booleans, None, enums, tuples, lists and dicts of them, numpy
-dtypes, arrays in static fields (by their bytes), dataclasses and equinox modules
-of them, and classes and plain functions defined in the jaxwalk package (whose
-source is in the key). Anything else (a user's own strategy class, a lambda, a
+setting and its default backend (a program is exported for one platform). A
+static value is written down only when its text is exact: numbers, strings,
+booleans, None, enums, tuples, lists and dicts of them, numpy dtypes, arrays in
+static fields (by their bytes), dataclasses and equinox modules of them, and
+classes and plain functions defined in the jaxwalk package (whose source is in
+the key). Anything else (a user's own strategy class, a lambda, a
 function with a closure) has no exact text, and such a call is traced as
 `eqx.filter_jit` traces it, every process.
 
 Outputs: arrays (any pytree of them) and static values that pickle; a program
 whose output does not pickle, or that `jax.export` cannot export (a host
-callback), is not kept, and runs as `eqx.filter_jit` runs it. The results are
-the same program's: the exported StableHLO is what the trace lowered to.
+callback), is not kept, and runs as `eqx.filter_jit` runs it. The exported
+StableHLO is what the trace lowered to, and a program traced in this process or
+read from its file is the same; XLA may still round a few such programs apart
+from the direct trace's in the last digits (the user guide gives the measure),
+so a machine's results agree bit for bit among runs with the cache on, and
+among runs with it off.
 """
 
 from __future__ import annotations
@@ -189,8 +194,8 @@ def _folder() -> str | None:
 
 
 class _Program:
-    """One exported program loaded or made: its jitted call, the input treedef
-    and the output's skeleton (its static part, and the treedef of its arrays)."""
+    """One exported program loaded or made: its jitted call and its output's
+    skeleton (the output's static part, and the treedef of its arrays)."""
 
     def __init__(self, exported, skeleton):
         self.call = jax.jit(exported.call)
@@ -255,13 +260,14 @@ def _write(path: str, exported, skeleton) -> None:
 
 
 def _read(path: str):
+    """The program in the file at `path`; None where there is none, or where it
+    does not read back (damaged, or another layout): then it is traced again and
+    the file rewritten."""
     try:
         with open(path, "rb") as f:
             blob, skeleton = pickle.load(f)
         program = _Program(jax.export.deserialize(bytearray(blob)), skeleton)
-    except FileNotFoundError:
-        return None
-    except Exception:  # a damaged or foreign file: traced again, and rewritten
+    except Exception:
         return None
     COUNTS["read"] += 1
     return program

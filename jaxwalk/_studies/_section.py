@@ -259,7 +259,6 @@ def left_footfall(model, walk) -> np.ndarray:
 # -- the step map with parameters, and Newton on it (continuation, design) ---------
 
 
-
 @dataclasses.dataclass(frozen=True)
 class ParametricMap:
     """The step map with parameters of [`parametric_map`][], ready for Newton's
@@ -357,6 +356,7 @@ def _parametric_pass(spec, state, zp, border, lower, upper, *rest):
 
 
 def _bordered(fg, n, state, zp, border, lower, upper, *rest):
+    """The pass of [`bordered_pass`][] for `fg` with `n` unknowns (traced)."""
     *args, tol, max_steps, stall = rest
 
     def fg2(z, *args):

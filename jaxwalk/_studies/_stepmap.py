@@ -99,10 +99,11 @@ class NewtonResult(Record):
     updates, 2 stalled on the map's noise, 3 not finite: the map left its
     domain), `jacobian (k, n, n)` dP/du at the last iterate evaluated,
     `figures (k, 3)` the map's speed (m/s), length (m) and period (s) there (one
-    step, or the stride's cycle), `multipliers (k, n)` its eigenvalues (largest modulus first), `converged
-    (k,)` the final residual below the tolerance, `stable (k,)` converged and
-    all but the flow multiplier inside the unit circle (False where not
-    converged: no fixed point, no verdict), `tol` the tolerance."""
+    step, or the stride's cycle), `multipliers (k, n)` its eigenvalues (largest
+    modulus first), `converged (k,)` the final residual below the tolerance,
+    `stable (k,)` converged and all but the flow multiplier inside the unit
+    circle (False where not converged: no fixed point, no verdict), `tol` the
+    tolerance."""
 
     u: np.ndarray
     residual: list
