@@ -77,6 +77,19 @@ def test_newton_converges_far_below_the_periodicity_test(compass_refined):
     assert np.abs(r["u"][0] - r["u"][1]).max() < 1e-9
 
 
+def test_the_step_figures_are_those_of_a_step_from_the_fixed_point(compass_refined):
+    # refine takes the step's speed, length and period from its last Newton pass
+    # (the map's own rollout there), not from one more rollout: they agree with a
+    # rollout of one step from each fixed point (the last update, below 1e-12,
+    # moves them by about as much; measured: to 4e-15 relative)
+    _, model, opts, _, r, _, _, _ = compass_refined
+    for u, fig in zip(r["u"], r["figures"]):
+        one = jw.simulate(model, np.concatenate([[0.0], u]), opts)
+        want = [float(one.step_speed[1]), float(one.step_length[1]),
+                float(one.step_period[1])]
+        np.testing.assert_allclose(fig, want, rtol=1e-11)
+
+
 def test_floquet_multipliers_of_the_stable_compass_gait(compass_refined):
     _, _, _, _, r, _, _, _ = compass_refined
     mod = np.abs(r["multipliers"][0])

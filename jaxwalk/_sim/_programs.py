@@ -107,10 +107,10 @@ def _text(x, static: bool, out: list) -> None:
     shape, dtype and weak type; inside: their bytes too); raises `_Unkeyable`."""
     if x is None or isinstance(x, bool | int | float | complex | str | bytes):
         out.append(f"{type(x).__name__}:{x!r}")
-    elif isinstance(x, jax.Array | np.ndarray | np.generic):
+    elif isinstance(x, jax.Array | np.ndarray | np.generic):  # eqx.is_array's
         weak = bool(getattr(x, "weak_type", False))
         out.append(f"array:{np.shape(x)}:{np.dtype(x.dtype).str}:{weak}")
-        if static or isinstance(x, np.generic):
+        if static:
             out.append(hashlib.sha256(np.ascontiguousarray(x).tobytes()).hexdigest())
     elif isinstance(x, enum.Enum):
         out.append(f"enum:{_name(type(x))}:{x.name}")
