@@ -35,8 +35,7 @@ def configure(*, cpu_devices: int | None = None, cache_dir: str | None = None,
       with a warning on the logger `"jaxwalk"`.
       A program compiled for one CPU device is loaded from there for the others
       ([`share_programs_across_devices`][]). Its `traced/` folder keeps the
-      programs of rollouts (one or batched) and step maps as traced (exported
-      StableHLO), so that
+      rollouts' and step maps' programs as traced (exported StableHLO), so that
       a second run does not trace them again either (the environment variable
       `JAXWALK_TRACE_CACHE=0` turns that part off; see
       [`cached_jit`][jaxwalk._sim._programs.cached_jit]);

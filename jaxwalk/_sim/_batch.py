@@ -6,9 +6,7 @@ one host thread per device runs that device's blocks in turn (execution releases
 the GIL), so all devices work at once, and a block whose cells have all finished
 frees its device for the next block. Every cell sees the same program with the
 same block shape whatever the number of devices, so the results are bit-identical
-for any split. The programs are traced once per machine
-([`cached_jit`][jaxwalk._sim._programs.cached_jit], beside the compile cache).
-On a CPU the cores are exposed as separate host devices by
+for any split. On a CPU the cores are exposed as separate host devices by
 `jax.config.update("jax_num_cpu_devices", n)` at program start (the CLI and the
 tests do this); on GPUs the same code spreads the blocks over the GPUs (use a
 larger `block` there).
@@ -29,7 +27,6 @@ import equinox as eqx
 import jax
 import numpy as np
 
-from ._programs import cached_jit
 from ._rollout import RolloutResult, advance, check_states, init_state, rollout, running
 from ._strategies import DSLF, RolloutOptions
 
@@ -110,9 +107,7 @@ def _executable(kind, static, args, model_batched, opts, phase0, device):
     # reuse its traced jaxpr and lower it for themselves
     with _LOWERING:
         if program not in _JITTED:
-            _JITTED[program] = cached_jit(_programs(static, model_batched, phase0)[kind],
-                                          like=_programs,
-                                          key=(kind, static, model_batched, phase0))
+            _JITTED[program] = jax.jit(_programs(static, model_batched, phase0)[kind])
         lowered = _JITTED[program].lower(*jax.device_put(args, device))
     exe = lowered.compile()
     _CACHE[key] = exe

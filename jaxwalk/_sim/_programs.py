@@ -274,12 +274,11 @@ def _read(path: str):
 
 
 class _CachedJit:
-    """`cached_jit(fun, like, key)`: `key_fun` is the function keys are named by
-    (`like`, else `fun` itself; a test may trace through a wrapper of it under
-    its key)."""
+    """`cached_jit(fun)`: `key_fun` is the function keys are made of (`fun`
+    itself; a test may trace through a wrapper of it under its key)."""
 
-    def __init__(self, fun, like=None, key=None):
-        self.fun, self.key_fun, self.key = fun, like or fun, key
+    def __init__(self, fun):
+        self.fun = self.key_fun = fun
         self.jitted = eqx.filter_jit(fun)
         self.programs: dict[str, _Program | None] = {}
         functools.update_wrapper(self, fun)
@@ -288,10 +287,7 @@ class _CachedJit:
         """(the loaded or exported program, the array leaves of the arguments),
         or (None, None) where this call is traced as `eqx.filter_jit` traces it."""
         folder = _folder()
-        key = None
-        if folder:
-            key = call_key(self.key_fun, args if self.key is None else (self.key, args),
-                           kwargs)
+        key = call_key(self.key_fun, args, kwargs) if folder else None
         if key is None:
             return None, None
         dyn, static = eqx.partition((args, kwargs), eqx.is_array)
@@ -339,10 +335,7 @@ class _Lowered:
         return run
 
 
-def cached_jit(fun, *, like=None, key=None):
+def cached_jit(fun):
     """`eqx.filter_jit(fun)` whose traced programs are kept on disk (module doc):
-    called as `fun` is; `.lower(...)` lowers as `eqx.filter_jit` does. For a
-    closure `fun` (which has no exact text), `like` is the jaxwalk function that
-    made it and `key` the values it made it from: both stand for `fun` in the
-    key."""
-    return _CachedJit(fun, like, key)
+    called as `fun` is; `.lower(...)` lowers as `eqx.filter_jit` does."""
+    return _CachedJit(fun)
