@@ -103,6 +103,7 @@ _WHERE = {
     "foot_event_values": "_sim._events",
     "held_loaded": "_sim._events",
     "walk_to_gait": "_studies._section",
+    "left_footfall": "_studies._section",
     "ParametricMap": "_studies._section",
     "bordered_pass": "_studies._section",
     "newton_correct": "_studies._corrector",
