@@ -53,12 +53,17 @@ def main() -> None:
     import jax.numpy as jnp
     import numpy as np
 
-    from jaxwalk.internal import DSLF, config_step_options, left_footfall, walk_to_gait
+    from jaxwalk.internal import (
+        config_step_options,
+        left_footfall,
+        section_step,
+        walk_to_gait,
+    )
 
     @eqx.filter_jit
-    def step(model, y0, opts):
-        r = jw.rollout(model, y0, opts, DSLF)
-        return r.section_y[1], r.n_accepted, r.n_rejected
+    def step(model, u, opts):
+        pu, r = section_step(model, opts)(u)  # the step map refine solves
+        return pu, r.n_accepted, r.n_rejected
 
     rows = []
     for name in a.configs:
@@ -66,15 +71,15 @@ def main() -> None:
         gait = walk_to_gait(cfg, "benchmark its step map")
         n = int(gait.walk.n_steps)
         base = config_step_options(cfg, float(np.asarray(gait.walk.step_period)[n]))
-        y0 = jnp.asarray(left_footfall(gait.model, gait.walk))
+        u = jnp.asarray(left_footfall(gait.model, gait.walk))[1:]  # no hip x
 
         def run(solver, tol, timed):
             o = dataclasses.replace(base, solver=solver, rtol=tol, atol=tol).traced()
-            out = jax.device_get(step(gait.model, y0, o))  # compiles once per solver
+            out = jax.device_get(step(gait.model, u, o))  # compiles once per solver
             times = []
             for _ in range(a.repeats if timed else 0):
                 t0 = time.perf_counter()
-                out = jax.device_get(step(gait.model, y0, o))
+                out = jax.device_get(step(gait.model, u, o))
                 times.append(time.perf_counter() - t0)
             return out, (statistics.median(times) if times else None)
 

@@ -35,7 +35,8 @@ def configure(*, cpu_devices: int | None = None, cache_dir: str | None = None,
       with a warning on the logger `"jaxwalk"`.
       A program compiled for one CPU device is loaded from there for the others
       ([`share_programs_across_devices`][]). Its `traced/` folder keeps the
-      rollouts' and step maps' programs as traced (exported StableHLO), so that
+      one-walker rollouts' and step maps' programs as traced (exported
+      StableHLO; the batched rollouts' are traced each run), so that
       a second run does not trace them again either (the environment variable
       `JAXWALK_TRACE_CACHE=0` turns that part off; see
       [`cached_jit`][jaxwalk._sim._programs.cached_jit]);

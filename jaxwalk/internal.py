@@ -104,6 +104,7 @@ _WHERE = {
     "held_loaded": "_sim._events",
     "walk_to_gait": "_studies._section",
     "left_footfall": "_studies._section",
+    "section_step": "_studies._section",
     "ParametricMap": "_studies._section",
     "bordered_pass": "_studies._section",
     "newton_correct": "_studies._corrector",

@@ -81,7 +81,7 @@ def test_the_step_figures_are_those_of_a_step_from_the_fixed_point(compass_refin
     # refine takes the step's speed, length and period from its last Newton pass
     # (the map's own rollout there), not from one more rollout: they agree with a
     # rollout of one step from each fixed point (the last update, below 1e-12,
-    # moves them by about as much; measured: to 4e-15 relative)
+    # moves them by about as much; measured 2.5e-14 and 5.9e-14 relative)
     _, model, opts, _, r, _, _, _ = compass_refined
     for u, fig in zip(r["u"], r["figures"]):
         one = jw.simulate(model, np.concatenate([[0.0], u]), opts)
