@@ -202,24 +202,30 @@ def _jaxlib_knows(flag: str) -> bool:
 
 
 def share_programs_across_devices() -> bool:
-    """Let one compiled CPU program serve every CPU device through the compile
-    cache.
+    """Let one compiled CPU program serve every CPU device, of this process and of
+    the other processes of a multi-process run, through the compile cache.
 
     A batched run compiles its block program once per device it runs on. JAX's
-    compile cache keys a program by its device assignment too, except on GPUs,
-    where it leaves the assignment out so that one entry serves every device; a
-    CPU program is the same machine code for any core, so jaxwalk leaves it out on
-    CPUs as well. The second device then loads what the first compiled (the same
-    executable: results are bit for bit those of a compilation of its own) instead
-    of compiling it again, which halves the compilation of a two-core run. Needs
-    the compile cache (see [`configure`][]); returns False, changing nothing, when
-    this JAX version keys its cache differently."""
+    compile cache keys a program by its device assignment and by a fingerprint of
+    the devices it runs on (which, on CPUs, names the process they belong to),
+    except on GPUs, where it leaves the assignment out so that one entry serves
+    every device. A CPU program is the same machine code for any core of any
+    process, so jaxwalk leaves both out on CPUs: the devices are keyed by their
+    number, their kind and the number of processes they span (a program over
+    devices of two processes, with collectives between them, stays apart from one
+    over two devices of one process). The second device, and every process of a
+    run on one machine (or sharing a cache folder), then loads what the first
+    compiled (the same executable: results are bit for bit those of a compilation
+    of its own) instead of compiling it again. Needs the compile cache (see
+    [`configure`][]); returns False, changing nothing, when this JAX version keys
+    its cache differently."""
     try:
         from jax._src import cache_key
     except ImportError:  # pragma: no cover - another JAX layout
         return False
     orig = getattr(cache_key, "_hash_serialized_compile_options", None)
-    if orig is None:  # pragma: no cover
+    orig_devices = getattr(cache_key, "_hash_accelerator_config", None)
+    if orig is None or orig_devices is None:  # pragma: no cover
         return False
     if getattr(orig, "_jaxwalk_shared", False):
         return True
@@ -231,6 +237,15 @@ def share_programs_across_devices() -> bool:
     def hash_options(hash_obj, compile_options, strip_device_assignment=False):
         return orig(hash_obj, compile_options, strip_device_assignment=True)
 
+    def hash_devices(hash_obj, accelerators):
+        devices = list(accelerators.flat)
+        if not devices or any(d.platform != "cpu" for d in devices):
+            return orig_devices(hash_obj, accelerators)
+        kinds = sorted({str(d.device_kind) for d in devices})
+        processes = len({d.process_index for d in devices})
+        hash_obj.update(f"cpu:{len(devices)}:{processes}:{kinds}".encode())
+
     hash_options._jaxwalk_shared = True
     cache_key._hash_serialized_compile_options = hash_options
+    cache_key._hash_accelerator_config = hash_devices
     return True

@@ -17,6 +17,7 @@ below compares runs on one machine).
 
 import json
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -108,6 +109,14 @@ def test_two_processes_equal_one(reference, env, tmp_path):
     summary = json.loads(procs[0].stdout.read())
     assert procs[1].stdout.read() == ""  # process 0 alone reports
     assert "on 2 processes" in open(tmp_path / "p1.log").read()
+    # each process loads the rollout programs that the reference (one process,
+    # two devices) compiled, instead of compiling them again: measured 16 and 17
+    # programs loaded; 0 and 1 (everything compiled again) when the cache keyed
+    # a CPU program by the process its device belongs to
+    for i in (0, 1):
+        (loaded,) = re.findall(r"loaded (\d+) from the compile cache",
+                               open(tmp_path / f"p{i}.log").read())
+        assert int(loaded) >= 10, (i, loaded)
     _same(_arrays(out), _arrays(reference))
     ref = json.load(open(os.path.join(reference, "summary.json")))
     assert summary["outcomes"] == ref["outcomes"] and summary["gaits"] == ref["gaits"]

@@ -9,7 +9,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxwalk import load_config, refine
-from jaxwalk.internal import config_step_options, foot_event_values, locate, walk_to_gait
+from jaxwalk.internal import (
+    config_step_options,
+    foot_event_values,
+    locate,
+    walk_to_gait,
+)
 
 
 class _Cubic:

@@ -177,9 +177,9 @@ def test_dir_lists_the_public_names_and_static_tools_see_the_same():
     # `dir(jaxwalk)` holds the public names (and dunders, public submodules), not
     # the namespace's helpers; the names a static tool reads from the
     # TYPE_CHECKING imports are those of the lazy table, each from its module.
-    import jaxwalk
-
     import types
+
+    import jaxwalk
 
     # (public submodules imported so far, e.g. `walkers`, `plots`, `configs`, are
     # listed too, as in any package)
