@@ -4,7 +4,9 @@ results; every static value is in the key; what cannot be keyed or read is
 traced as `eqx.filter_jit` traces it."""
 
 import dataclasses
+import functools
 import os
+import sys
 
 import equinox as eqx
 import jax
@@ -21,15 +23,15 @@ CFG = "configs/compass.toml"
 
 @pytest.fixture
 def folder(tmp_path, monkeypatch):
-    """The trace cache in a folder of this test: JAX's compile cache opens its
-    folder at its first compilation and keeps it (the run's, compiled here
-    first), while the trace cache follows the setting."""
-    jax.jit(lambda v: v + 1.0)(1.0)
-    before = jax.config.jax_compilation_cache_dir
-    jax.config.update("jax_compilation_cache_dir", str(tmp_path))
+    """The trace cache in a folder of this test (`traced/` under a compile cache
+    folder of its own, as the trace cache finds it), while XLA's compiled
+    programs stay in the run's compile cache: there the tests share one
+    compiled rollout (the folder is in XLA's compile options, so a compile cache
+    folder of each test's own would compile it again in each)."""
+    programs = sys.modules[cached_jit.__module__]
+    monkeypatch.setattr(programs, "_cache_dir", lambda: str(tmp_path))
     monkeypatch.delenv("JAXWALK_TRACE_CACHE", raising=False)
-    yield tmp_path / "traced"
-    jax.config.update("jax_compilation_cache_dir", before)
+    return tmp_path / "traced"
 
 
 def _short_walk():
@@ -43,6 +45,7 @@ def _counting(fun):
     prog = cached_jit(fun)
     traces = []
 
+    @functools.wraps(fun)  # named as `fun`: the same program as `fun`'s own trace
     def traced_fun(*a, **k):
         traces.append(1)
         return fun(*a, **k)
