@@ -75,6 +75,12 @@ VARIANTS = {
     "unlock at impact end, 10 ms ramp, k_stop=2e12": [
         "strategies.knee_unlock=impact_end", "params.knee_release_time=0.01",
         "params.k_stop=2e12"],
+    # the trailing knee freed at its foot-off or later, once its rate is below
+    # params.knee_quiet_rate (not while it still rattles against its stop)
+    "unlock when quiet": ["strategies.knee_unlock=quiet"],
+    "unlock when quiet (0.1 rad/s), 10 ms ramp": [
+        "strategies.knee_unlock=quiet", "params.knee_quiet_rate=0.1",
+        "params.knee_release_time=0.01"],
     "knees always locked": ["strategies.knee_lock=always"],
     # the hip law's angle between the thighs
     "hip angle on thighs": ["strategies.hip_angle=thighs"],

@@ -342,7 +342,7 @@ def test_hip_law_reads_the_angle_it_is_set_to(reading):
         assert theta_left < 0.25 - (-0.2)
 
 
-@pytest.mark.parametrize("unlock", ["foot_off", "heel_strike", "impact_end"])
+@pytest.mark.parametrize("unlock", ["foot_off", "heel_strike", "impact_end", "quiet"])
 def test_knee_unlocks_at_the_event_it_is_set_to(unlock):
     # Reference: the rule as written (the strategy's docs), applied by hand to
     # constructed events at the start state (both knees locked at the stop): a
@@ -350,8 +350,10 @@ def test_knee_unlocks_at_the_event_it_is_set_to(unlock):
     # the other foot's heel strike that starts the double support it trails in;
     # with impact_end at its foot-off but never while the other foot's heel
     # strike still compresses it (held from that foot-on until its compression
-    # ends, then freed if its own foot has unloaded); and at nothing else (a
-    # foot-on outside that phase, a scuff, leaves it locked).
+    # ends, then freed if its own foot has unloaded); with quiet at its foot-off
+    # where the knee is quiet, else later, once it is (until its foot lands
+    # again); and at nothing else (a foot-on outside that phase, a scuff, leaves
+    # it locked).
     from jaxwalk import Gates
     from jaxwalk.internal import (
         DSLF,
@@ -369,19 +371,21 @@ def test_knee_unlocks_at_the_event_it_is_set_to(unlock):
     y0 = cfg.initial_state()
     obs = observe(model, jnp.asarray(0.0), y0, Gates.all_on(model.structure), opts)
     sw0 = initial_switches(model, opts, obs, DSLF)
-    impact = unlock == "impact_end"
+    impact, quiet = unlock == "impact_end", unlock == "quiet"
     # the flat conditions: loaded, clear, ahead (2 each), then the knee lock's
-    # block (the stops' contact; with impact_end each foot's compression over)
+    # block (the stops' contact; with impact_end each foot's compression over,
+    # with quiet each knee quiet)
     k0 = 6
+    memory = {"impact_end": "knee_hold", "quiet": "knee_wait"}.get(unlock)
 
     def after(phase, on=(False, False), off=(False, False), loaded=(True, True),
               over=(False, False), hold=None):
         sw = eqx.tree_at(lambda s: s.phase, sw0, jnp.asarray(phase, jnp.int32))
         if hold is not None:
             sw = eqx.tree_at(lambda s: s.memory, sw, {**sw.memory,
-                                                     "knee_hold": jnp.array(hold)})
+                                                     memory: jnp.array(hold)})
         cond = obs.cond.at[:2].set(jnp.array(loaded))
-        if impact:
+        if memory:
             cond = cond.at[k0 + 2:k0 + 4].set(jnp.array(over))
         o = obs.with_conditions(cond)
         no = jnp.zeros(2, bool)
@@ -390,7 +394,30 @@ def test_knee_unlocks_at_the_event_it_is_set_to(unlock):
                         interpolation=None)
         out = lock.update(model, opts, step, sw)
         locks = [bool(out.actuator[LEFT_LOCK] > 0.5), bool(out.actuator[RIGHT_LOCK] > 0.5)]
-        return locks, [bool(h) for h in out.memory.get("knee_hold", [])]
+        return locks, [bool(h) for h in out.memory.get(memory, [])]
+
+    if quiet:
+        # `over` is each knee quiet here. No event: both locked, none waits
+        assert after(DSLF) == ([True, True], [False, False])
+        # the right foot's foot-off with its knee still moving: held, waiting
+        assert after(DSLF, off=(False, True), loaded=(True, False)) == (
+            [True, True], [False, True])
+        # quiet at its foot-off: freed at once
+        assert after(DSLF, off=(False, True), loaded=(True, False),
+                     over=(True, True)) == ([True, False], [False, False])
+        # waiting, then quiet: freed
+        assert after(LFS, loaded=(True, False), over=(False, True),
+                     hold=[False, True]) == ([True, False], [False, False])
+        # waiting, the left knee quiet: nothing freed on the right
+        assert after(LFS, loaded=(True, False), over=(True, False),
+                     hold=[False, True]) == ([True, True], [False, True])
+        # waiting, and the right foot lands: the wait ends, the knee locked
+        assert after(DSRF, on=(False, True), hold=[False, True]) == (
+            [True, True], [False, False])
+        # quiet without a foot-off frees nothing
+        assert after(LFS, over=(True, True), hold=[False, False]) == (
+            [True, True], [False, False])
+        return
 
     # at a left footfall (DSLF) the trailing right knee is held through the impact
     assert after(DSLF)[1] == ([False, True] if impact else [])

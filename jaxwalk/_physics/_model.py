@@ -144,6 +144,9 @@ class Model(eqx.Module):
       lines' angle against its pair's in the angle its law reads (1: the lines').
     - `actuator_release (na,)`: release time (s) over which a lowered gate falls
       to its new value (0: at once; see [`Gates`][jaxwalk.Gates]).
+    - `actuator_quiet_rate (na,)`: the pair's relative rate (rad/s) below which
+      a strategy that waits for a quiet joint lowers the gate (the knee lock's
+      `"quiet"` release; inf: it never waits).
     - `stop_pos (ns, 2)`, `stop_normal (ns, 2)`, `stop_k`, `stop_c (ns,)`: joint
       stops: a point of body b (its frame) that must stay behind the plane through
       b's joint with unit normal `stop_normal` (body a's frame); Hunt-Crossley law
@@ -170,6 +173,7 @@ class Model(eqx.Module):
     actuator_theta0: Float[Array, " na"]
     actuator_line_weight: Float[Array, " na"]
     actuator_release: Float[Array, " na"]
+    actuator_quiet_rate: Float[Array, " na"]
     stop_pos: Float[Array, "ns 2"]
     stop_normal: Float[Array, "ns 2"]
     stop_k: Float[Array, " ns"]
@@ -256,7 +260,8 @@ class ModelBuilder:
 
     def actuator(self, a, b, *, torque=0.0, rate=0.0, theta0=0.0, law="constant",
                  powered=True, lines: tuple[int, int] | None = None,
-                 line_weight=1.0, release_time=0.0, name: str | None = None) -> int:
+                 line_weight=1.0, release_time=0.0, quiet_rate=jnp.inf,
+                 name: str | None = None) -> int:
         """Add an actuator applying `gate * tau` to `a` and the reaction to `b`, tau
         from its `law` ([`ACTUATOR_LAWS`][]); the gate (in [-1, 1]) is set by a
         strategy. `powered=False` marks a passive device. `lines = (tip_a, tip_b)`:
@@ -268,7 +273,10 @@ class ModelBuilder:
         `release_time` (s, traced, default 0): when a strategy lowers the gate,
         the torque falls to its new value along a smooth ramp over this time
         instead of at once (a knee lock released without throwing the energy its
-        stop holds into the swing). Returns its index."""
+        stop holds into the swing). `quiet_rate` (rad/s, traced, default inf): a
+        strategy that releases the gate once its joint is quiet (the knee lock's
+        `"quiet"` release) waits until the pair's relative rate is below this
+        (inf: no wait). Returns its index."""
         self._check_body(a, "actuator")
         self._check_body(b, "actuator")
         if lines is not None:
@@ -283,7 +291,7 @@ class ModelBuilder:
         self._actuators.append(((a, b), torque, name or f"actuator {len(self._actuators)}",
                                 rate, theta0, law, bool(powered),
                                 None if lines is None else tuple(lines), line_weight,
-                                release_time))
+                                release_time, quiet_rate))
         return len(self._actuators) - 1
 
     def stop(self, a, b, *, pos, normal=(1.0, 0.0), k, c=0.0, name: str | None = None):
@@ -352,6 +360,7 @@ class ModelBuilder:
             actuator_theta0=_stack([a[4] for a in self._actuators], ()),
             actuator_line_weight=_stack([a[8] for a in self._actuators], ()),
             actuator_release=_stack([a[9] for a in self._actuators], ()),
+            actuator_quiet_rate=_stack([a[10] for a in self._actuators], ()),
             stop_pos=_stack([x[1] for x in self._stops], (2,)),
             stop_normal=_stack([x[2] for x in self._stops], (2,)),
             stop_k=_stack([x[3] for x in self._stops], ()),

@@ -19,7 +19,13 @@ Per leg `i` (leg i carries foot i; 0 = left):
     stops compressing (its depth rate turns to zero), the trailing knee stays
     locked, as a rigid model keeps both knees locked through the impulse; a
     foot that unloads at the start of the impulse frees its knee at the
-    compression's end.
+    compression's end;
+  - `"quiet"`: at foot i's foot-off, or after it, at the first moment the knee is
+    quiet: its relative rate (shank against thigh) below the lock actuator's
+    `quiet_rate` (`ModelBuilder.actuator(quiet_rate=...)`, traced), so a knee
+    still rattling against its stop after the heel strike's impulse is not
+    freed in mid-motion. A knee that is still not quiet when its foot lands
+    again stays locked (a stiff-legged swing).
 
   Both knees start locked at a footfall (both legs straight). Where the lock
   actuator has a release time (`ModelBuilder.actuator(release_time=...)`), its
@@ -85,9 +91,12 @@ class KneeLock(Strategy):
     Event functions (`event_key = "knee_stop"`): the stops' depths (a knee
     reaches its stop where its depth turns positive) and, with `"impact_end"`,
     minus each foot's [`landing_compression`][] (an impact ends where it turns
-    positive), located only while a knee waits for it. Memory: `knee_contact`
-    (each stop in contact after the last step) and, with `"impact_end"`,
-    `knee_hold` (leg i's knee held locked through the other foot's impact)."""
+    positive), with `"quiet"` each lock's quiet rate minus the magnitude of its
+    pair's relative rate (the knee is quiet where it turns positive), located
+    only while a knee waits for it. Memory: `knee_contact` (each stop in contact
+    after the last step), with `"impact_end"` `knee_hold` (leg i's knee held
+    locked through the other foot's impact), with `"quiet"` `knee_wait` (leg
+    i's foot is off and its knee waits to be quiet)."""
 
     stops: tuple[int, ...]
     locks: tuple[int, ...]
@@ -108,27 +117,44 @@ class KneeLock(Strategy):
     def _impact(self):
         return self.mode == "events" and self.unlock == "impact_end"
 
+    def _quiet(self):
+        return self.mode == "events" and self.unlock == "quiet"
+
     def event_values(self, model, opts, y):
         if self.mode != "events":
             return jnp.zeros(0)
         n = model.structure.n_q
         stops = stop_state(Kinematics(model, y[:n], y[n:]))
         depth = jnp.stack([stops.depth[s] for s in self.stops])
-        if not self._impact():
-            return depth
-        return jnp.concatenate([depth, -landing_compression(model, y)])
+        if self._impact():
+            return jnp.concatenate([depth, -landing_compression(model, y)])
+        if self._quiet():
+            st = model.structure
+            kin = Kinematics(model, y[:n], y[n:])
+            rates = jnp.stack([thd for _, thd in _pair_angles(
+                kin, [st.actuator_pairs[k] for k in self.locks])])
+            limit = jnp.stack([model.actuator_quiet_rate[k] for k in self.locks])
+            # inf (no wait): always quiet, with a finite value to locate on
+            quiet = jnp.where(jnp.isfinite(limit), limit - jnp.abs(rates), 1.0)
+            return jnp.concatenate([depth, quiet])
+        return depth
 
     def event_active(self, model, sw):
-        if not self._impact():
-            return None
-        hold = sw.memory["knee_hold"]
-        # leg i's knee waits for the end of the other foot's impact
-        return jnp.concatenate([jnp.ones_like(hold), hold[::-1]])
+        if self._impact():
+            hold = sw.memory["knee_hold"]
+            # leg i's knee waits for the end of the other foot's impact
+            return jnp.concatenate([jnp.ones_like(hold), hold[::-1]])
+        if self._quiet():
+            wait = sw.memory["knee_wait"]  # leg i's knee waits to be quiet
+            return jnp.concatenate([jnp.ones_like(wait), wait])
+        return None
 
     def init_memory(self, model):
         mem = {"knee_contact": jnp.ones(len(self.stops), dtype=bool)}
         if self._impact():
             mem["knee_hold"] = jnp.zeros(len(self.stops), dtype=bool)
+        if self._quiet():
+            mem["knee_wait"] = jnp.zeros(len(self.stops), dtype=bool)
         return mem
 
     def initial(self, model, opts, obs, sw):
@@ -170,6 +196,13 @@ class KneeLock(Strategy):
             hold = hold & ~over
             free = (free & ~hold) | (over & ~step.obs.loaded)
             memory["knee_hold"] = hold
+        elif self.unlock == "quiet":
+            quiet = own[nl:]
+            # from its foot's foot-off (its knee still locked) until the knee is
+            # quiet; a landing of that foot ends the wait with the knee locked
+            wait = (sw.memory["knee_wait"] | (ev.off & jnp.stack(locked))) & ~ev.on
+            free = wait & quiet
+            memory["knee_wait"] = wait & ~quiet
         new, locking, freeing = [], [], []
         for i in range(nl):
             lock = jnp.where(free[i], False, locked[i])

@@ -23,7 +23,7 @@ PERIODICITY_PER = ("footfall", "cycle")
 START_FROM = ("footfall", "state")
 # When a locked knee frees (`KneeLock.unlock`, the walkers' `knee_unlock`): here,
 # with the other choices a config reads before JAX is imported.
-KNEE_UNLOCK = ("foot_off", "heel_strike", "impact_end")
+KNEE_UNLOCK = ("foot_off", "heel_strike", "impact_end", "quiet")
 
 
 def save_slots(n: int) -> int:

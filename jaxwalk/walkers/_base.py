@@ -255,7 +255,8 @@ STRATEGY_KEYS = {
         "foot's foot-off (foot_off), at the other foot's heel strike, so the "
         "trailing knee is free through the double support (heel_strike), or at its "
         "foot-off but not before the other foot's heel strike has stopped "
-        "compressing it (impact_end: held through the impact)",
+        "compressing it (impact_end: held through the impact), or at its foot-off "
+        "or after it, once the knee's rate is below params.knee_quiet_rate (quiet)",
         check=lambda v: v in KNEE_UNLOCK, allowed=" | ".join(KNEE_UNLOCK), kind=str),
     "ankle_actuation": Param(
         True, "-", "ankle torque from the ankle's largest compression to toe-off "

@@ -28,7 +28,9 @@ Eight degrees of freedom (hip x, y and six absolute angles), a state of dimensio
   [`KneeLock`][jaxwalk._sim._actuation.KneeLock] (it frees at that leg's foot-off;
   with `strategies.knee_unlock = "heel_strike"` at the other heel strike; with
   `"impact_end"` at its foot-off but not before the other heel strike has
-  stopped compressing the landing foot), its torque falling to zero at once or,
+  stopped compressing the landing foot; with `"quiet"` at its foot-off or
+  after it, once the knee's rate is below `params.knee_quiet_rate`), its torque
+  falling to zero at once or,
   with `params.knee_release_time` > 0, along a smooth ramp over that time. It
   is strongest at the straight knee
   and fades as the knee flexes; past straight it grows, which the stop must hold:
@@ -105,6 +107,9 @@ PARAMS = {
     "knee_release_time": Param(0.0, "s", "a released knee lock's torque falls to "
                                "zero along a smooth ramp over this time (0: at once)",
                                **nonnegative()),
+    "knee_quiet_rate": Param(1.0, "rad/s", "with strategies.knee_unlock = quiet, a "
+                             "knee frees at or after its foot-off once its rate "
+                             "(shank against thigh) is below this", **positive()),
     "r_stop": Param(0.05, "m", "knee stop point below the knee on the shank",
                     **positive()),
     "k_stop": Param(2e11, "N m^-1.5", "knee stop Hunt-Crossley stiffness",
@@ -191,7 +196,7 @@ def build(p, strategies: dict | None = None):
                  k=p["k_stop"], c=p["c_stop"], name=f"{s} knee stop")
     locks = [bld.actuator(t, sh, torque=p["c_k1"], rate=p["c_k2"], law="exp_lock",
                           powered=False, release_time=p["knee_release_time"],
-                          name=f"{s} knee lock")
+                          quiet_rate=p["knee_quiet_rate"], name=f"{s} knee lock")
              for s, t, sh in zip(SIDES, thighs, shanks)]
     # ankle_actuation and hip_actuation scale their torques (values, traced: a
     # toggle compiles no new program); their strategies are always there
