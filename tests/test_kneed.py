@@ -397,6 +397,18 @@ def test_knee_unlocks_at_the_event_it_is_set_to(unlock):
         return locks, [bool(h) for h in out.memory.get(memory, [])]
 
     if quiet:
+        # The event functions after the stops' depths: the lock's quiet rate
+        # (the config's 1 rad/s) minus the knee's rate, shank against thigh
+        # (q: x, y, thighs, shanks, feet), located only while its knee waits
+        y = np.asarray(y0).copy()
+        y[8 + 4] += 0.25  # the left shank turning 0.25 rad/s against its thigh
+        g = np.asarray(lock.event_values(model, opts, jnp.asarray(y)))
+        base = np.asarray(lock.event_values(model, opts, y0))
+        np.testing.assert_allclose(g[2:] - base[2:], [-0.25, 0.0], atol=1e-12)
+        assert base[2] == pytest.approx(1.0 - abs(float(y0[8 + 4] - y0[8 + 2])), abs=1e-12)
+        sw = eqx.tree_at(lambda s: s.memory, sw0, {**sw0.memory,
+                                                  memory: jnp.array([False, True])})
+        assert np.asarray(lock.event_active(model, sw)).tolist() == [True, True, False, True]
         # `over` is each knee quiet here. No event: both locked, none waits
         assert after(DSLF) == ([True, True], [False, False])
         # the right foot's foot-off with its knee still moving: held, waiting

@@ -123,14 +123,14 @@ class KneeLock(Strategy):
     def event_values(self, model, opts, y):
         if self.mode != "events":
             return jnp.zeros(0)
-        n = model.structure.n_q
-        stops = stop_state(Kinematics(model, y[:n], y[n:]))
+        st = model.structure
+        n = st.n_q
+        kin = Kinematics(model, y[:n], y[n:])
+        stops = stop_state(kin)
         depth = jnp.stack([stops.depth[s] for s in self.stops])
         if self._impact():
             return jnp.concatenate([depth, -landing_compression(model, y)])
         if self._quiet():
-            st = model.structure
-            kin = Kinematics(model, y[:n], y[n:])
             rates = jnp.stack([thd for _, thd in _pair_angles(
                 kin, [st.actuator_pairs[k] for k in self.locks])])
             limit = jnp.stack([model.actuator_quiet_rate[k] for k in self.locks])
