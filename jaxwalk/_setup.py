@@ -4,6 +4,7 @@ CPU compiler's options and the compile cache. The command line calls
 
 from __future__ import annotations
 
+import functools
 import glob
 import os
 
@@ -201,6 +202,28 @@ def _jaxlib_knows(flag: str) -> bool:
     return False
 
 
+@functools.cache
+def host_processor() -> str:
+    """The host's processor as the compile cache keys CPU programs by: its
+    architecture and, on Linux, its instruction-set features (the `flags` or
+    `Features` line of `/proc/cpuinfo`, sorted), elsewhere the processor's name:
+    XLA compiles for the host's instruction set, so a program compiled on one
+    kind of processor must not be loaded on another."""
+    import platform
+
+    features = ""
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                key, _, value = line.partition(":")
+                if key.strip().lower() in ("flags", "features"):
+                    features = " ".join(sorted(value.split()))
+                    break
+    except OSError:
+        pass
+    return f"{platform.machine()}:{features or platform.processor()}"
+
+
 def share_programs_across_devices() -> bool:
     """Let one compiled CPU program serve every CPU device, of this process and of
     the other processes of a multi-process run, through the compile cache.
@@ -210,11 +233,15 @@ def share_programs_across_devices() -> bool:
     the devices it runs on (which, on CPUs, names the process they belong to),
     except on GPUs, where it leaves the assignment out so that one entry serves
     every device. A CPU program is the same machine code for any core of any
-    process, so jaxwalk leaves both out on CPUs: the devices are keyed by their
-    number, their kind and the number of processes they span (a program over
-    devices of two processes, with collectives between them, stays apart from one
-    over two devices of one process). The second device, and every process of a
-    run on one machine (or sharing a cache folder), then loads what the first
+    process on the same kind of processor, so jaxwalk leaves both out on CPUs:
+    the devices are keyed by their number, their kind, the number of processes
+    they span (a program over devices of two processes, with collectives between
+    them, stays apart from one over two devices of one process) and the host's
+    processor (its architecture and instruction-set features,
+    [`host_processor`][jaxwalk._setup.host_processor]: machines of another kind
+    that share a cache folder keep their programs apart). The second device, and
+    every process of a run on one machine (or on machines of one kind sharing a
+    cache folder), then loads what the first
     compiled (the same executable: results are bit for bit those of a compilation
     of its own) instead of compiling it again. Needs the compile cache (see
     [`configure`][]); returns False, changing nothing, when this JAX version keys
@@ -243,7 +270,8 @@ def share_programs_across_devices() -> bool:
             return orig_devices(hash_obj, accelerators)
         kinds = sorted({str(d.device_kind) for d in devices})
         processes = len({d.process_index for d in devices})
-        hash_obj.update(f"cpu:{len(devices)}:{processes}:{kinds}".encode())
+        hash_obj.update(f"cpu:{len(devices)}:{processes}:{kinds}:{host_processor()}"
+                        .encode())
 
     hash_options._jaxwalk_shared = True
     cache_key._hash_serialized_compile_options = hash_options

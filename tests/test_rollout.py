@@ -2,6 +2,7 @@
 sharding, and failure codes."""
 
 import dataclasses
+import sys
 
 import jax
 import jax.numpy as jnp
@@ -166,6 +167,37 @@ def test_a_program_compiled_for_one_device_is_loaded_for_the_other():
     assert yb.devices() == {devs[1]}
     np.testing.assert_array_equal(np.asarray(ya), np.asarray(yb))
 
+
+def test_cpu_programs_are_keyed_by_device_count_processes_and_processor(monkeypatch):
+    # The compile cache's key for the devices a CPU program runs on (as
+    # share_programs_across_devices sets it): one device is keyed as any other
+    # (of this process or another's), two devices apart from one, and another
+    # kind of processor apart from this one (its programs are another
+    # instruction set's).
+    import hashlib
+    import types
+
+    from jax._src import cache_key
+
+    from jaxwalk.internal import share_programs_across_devices
+
+    assert share_programs_across_devices()
+
+    def key(devices):
+        h = hashlib.sha256()
+        cache_key._hash_accelerator_config(h, np.array(devices, dtype=object))
+        return h.hexdigest()
+
+    d0, d1 = jax.local_devices()[:2]
+    other = types.SimpleNamespace(platform="cpu", device_kind=d0.device_kind,
+                                  process_index=1)  # a device of process 1
+    assert key([d0]) == key([d1]) == key([other])
+    assert key([d0, d1]) != key([d0])
+    assert key([d0, other]) != key([d0, d1])  # devices of two processes
+    here = key([d0])
+    setup = sys.modules[share_programs_across_devices.__module__]
+    monkeypatch.setattr(setup, "host_processor", lambda: "aarch64:asimd fp")
+    assert key([d0]) != here
 
 def test_batches_of_initial_states_equal_single_rollouts(compass_cfg, short_opts):
     model = compass_cfg.model()
