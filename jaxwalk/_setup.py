@@ -241,11 +241,10 @@ def share_programs_across_devices() -> bool:
     [`host_processor`][jaxwalk._setup.host_processor]: machines of another kind
     that share a cache folder keep their programs apart). The second device, and
     every process of a run on one machine (or on machines of one kind sharing a
-    cache folder), then loads what the first
-    compiled (the same executable: results are bit for bit those of a compilation
-    of its own) instead of compiling it again. Needs the compile cache (see
-    [`configure`][]); returns False, changing nothing, when this JAX version keys
-    its cache differently."""
+    cache folder), then loads what the first compiled (the same executable:
+    results are bit for bit those of a compilation of its own) instead of
+    compiling it again. Needs the compile cache (see [`configure`][]); returns
+    False, changing nothing, when this JAX version keys its cache differently."""
     try:
         from jax._src import cache_key
     except ImportError:  # pragma: no cover - another JAX layout

@@ -254,6 +254,8 @@ def test_locked_unpowered_kneed_walker_is_the_flatfoot_walker():
     ("configs/kneed.toml", ["params.k_h=-25"], "params.k_h"),
     ("configs/kneed.toml", ["params.c_k1=-1"], "params.c_k1"),
     ("configs/kneed.toml", ["params.k_stop=1e6"], "params.k_stop"),
+    ("configs/kneed.toml", ["strategies.knee_unlock='quiet'", "params.knee_quiet_rate=0"],
+     "params.knee_quiet_rate"),
     ("configs/kneed.toml", ["strategies.knee_lock='sometimes'"], "strategies.knee_lock"),
     ("configs/flatfoot.toml", ["strategies.knee_lock='events'"], "strategies.knee_lock"),
     ("configs/compass.toml", ["strategies.hip_actuation=true"], "strategies.hip_actuation"),
