@@ -2,7 +2,7 @@
 at step ends, back to back in one process.
 
     python benchmarks/events.py [CONFIG] [--set k=v ...] [--order located,step-end]
-                                [--json]
+                                [--repeats N] [--json]
 
 CONFIG defaults to the bundled flat-foot walker (the study's 2560-cell grid).
 The map runs twice with `jaxwalk.cellmap`, `events.locate = true` and `false`
@@ -13,6 +13,12 @@ ratio of the rollout times (located over step-end), the cells whose outcome
 differs (where they start: their grid values) and, gait by gait, the largest
 relative difference of speed, step length and period between the two maps'
 gaits matched by speed (within `cellmap.gait_tol`).
+
+The machine's speed drifts by up to a quarter between two maps a minute apart,
+more than the difference measured; `--repeats N` runs the pair N times in
+turn (the programs compiled once), and the ratio printed is the median of the
+N pairs' ratios, each pair's maps back to back (the rollout times of every run
+printed too).
 """
 
 from __future__ import annotations
@@ -43,8 +49,13 @@ def main(argv=None):
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--order", default="located,step-end",
                     help="which map runs first (default: located,step-end)")
+    ap.add_argument("--repeats", type=int, default=1,
+                    help="run the pair this many times in turn (default 1); the "
+                         "ratio is the median of the pairs'")
     ap.add_argument("--json", action="store_true", help="print the figures as JSON")
     args = ap.parse_args(argv)
+    if args.repeats < 1:
+        ap.error(f"--repeats {args.repeats}: must be at least 1")
     order = args.order.split(",")
     if sorted(order) != ["located", "step-end"]:
         ap.error(f"--order {args.order!r}: must name located and step-end once each")
@@ -53,13 +64,21 @@ def main(argv=None):
     import jaxwalk as jw
 
     jw.configure()
-    out, maps = {}, {}
+    out, maps, runs = {}, {}, {name: [] for name in order}
+    for rep in range(args.repeats):
+        for name in order:
+            print(f"[events] {name} ({rep + 1}/{args.repeats}): the map of "
+                  f"{args.config} ...", file=sys.stderr, flush=True)
+            cfg, cm, whole = run(args.config, args.set, name == "located")
+            runs[name].append(cm.wall_s)
+            if rep == 0:
+                maps[name] = cm
+                out[name] = {"compile_s": cm.compile_s, "whole_s": whole}
     for name in order:
-        print(f"[events] {name}: the map of {args.config} ...", file=sys.stderr, flush=True)
-        cfg, cm, whole = run(args.config, args.set, name == "located")
-        maps[name] = cm
+        cm = maps[name]
         out[name] = {
-            "rollouts_s": cm.wall_s, "compile_s": cm.compile_s, "whole_s": whole,
+            "rollouts_s": float(np.median(runs[name])), "runs_s": runs[name],
+            **out[name],
             "integration_steps": int(np.sum(cm.integration_steps)),
             "outcomes": cm.outcome_counts(),
             "gaits": [{k: g[k] for k in ("speed", "step_length", "step_period", "cells")}
@@ -76,7 +95,9 @@ def main(argv=None):
             h = near[0]
             pairs.append({k: abs(g[k] - h[k]) / abs(h[k])
                           for k in ("speed", "step_length", "step_period")})
-    out["ratio_rollouts"] = out["located"]["rollouts_s"] / out["step-end"]["rollouts_s"]
+    ratios = [x / y for x, y in zip(runs["located"], runs["step-end"])]
+    out["ratio_rollouts"] = float(np.median(ratios))
+    out["pair_ratios"] = ratios
     out["differing_cells"] = [
         {"cell": int(c), "start": dict(zip(a.axes, map(float, grid[c]))),
          "located": jw.OUTCOME_NAMES[int(a.outcome.ravel()[c])],
@@ -87,12 +108,15 @@ def main(argv=None):
         return 0
     for name in order:
         r = out[name]
-        print(f"{name:>9}: rollouts {r['rollouts_s']:.1f} s, compile {r['compile_s']:.1f} s, "
+        each = ", ".join(f"{x:.1f}" for x in r["runs_s"])
+        print(f"{name:>9}: rollouts {r['rollouts_s']:.1f} s (median of {each}), "
+              f"compile {r['compile_s']:.1f} s, "
               f"{r['integration_steps']} integration steps, outcomes {r['outcomes']}")
         for g in r["gaits"]:
             print(f"{'':>11}gait {g['speed']:.6f} m/s, {g['step_length']:.6f} m, "
                   f"{g['step_period']:.6f} s ({g['cells']} cells)")
-    print(f"rollouts located / step-end: {out['ratio_rollouts']:.3f}")
+    print(f"rollouts located / step-end: {out['ratio_rollouts']:.3f} (median of the "
+          f"pairs' {', '.join(f'{x:.3f}' for x in ratios)})")
     print(f"cells with another outcome: {len(diff)}")
     for d in out["differing_cells"]:
         print(f"  cell {d['cell']}: {d['start']}  located {d['located']}, step-end "

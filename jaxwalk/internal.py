@@ -101,6 +101,7 @@ _WHERE = {
     "config_step_options": "_studies._section",
     "locate": "_sim._events",
     "foot_event_values": "_sim._events",
+    "event_floors": "_sim._events",
     "held_loaded": "_sim._events",
     "walk_to_gait": "_studies._section",
     "left_footfall": "_studies._section",

@@ -7,10 +7,12 @@ import types
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from jaxwalk import load_config, refine
 from jaxwalk.internal import (
     config_step_options,
+    event_floors,
     foot_event_values,
     locate,
     walk_to_gait,
@@ -117,6 +119,52 @@ def test_a_newton_step_on_the_bracket_end_ends_the_iteration():
     jax.effects_barrier()
     assert bool(cut) and float(ts) == 0.3
     assert len(calls) <= 3  # measured: 2 (one iteration, the derivatives' last step)
+
+
+@pytest.mark.parametrize("p", [2 / 3, 4 / 3, 1.0])
+@pytest.mark.parametrize("kind", ["foot-off", "foot-on"])
+@pytest.mark.parametrize("tc", [0.05, 0.97])
+def test_a_force_crossing_on_its_floor_takes_few_iterations(kind, p, tc):
+    # A foot's force function phi - eps, phi = F^(2/3) >= 0, reaches its
+    # threshold inside the contact law's smoothed onset or damping clip, where
+    # phi goes as a power p of the time to the moment t_c the force vanishes
+    # (p = 4/3 in the smoothed onset, 2/3 at the damping's clip, 1 past the
+    # onset), and rests on its floor -eps beyond it (no force). Closed-form
+    # root t_c -+ (eps / C)^(1/p), the force's end near either end of the step.
+    # Newton alone (no floor given) took 4 to 24 evaluations over these cases,
+    # overshooting onto the floor and bisecting back (10 to 17 iterations a
+    # foot-off on the flat-foot walk, each one the cost of the whole block in a
+    # cell map); the power-law step from the last two iterates, started from the
+    # end off the floor, takes 3 to 5 (measured, the derivatives' last step
+    # included).
+    eps, calls = 1e-4, []
+
+    def ev(model, y):
+        jax.debug.callback(lambda: calls.append(1))
+        s = tc - y[0] if kind == "foot-off" else y[0] - tc
+        return jnp.stack([jnp.where(s > 0, jnp.abs(s), 0.0) ** p - eps])
+
+    root = tc - eps ** (1 / p) if kind == "foot-off" else tc + eps ** (1 / p)
+    g0, g1 = ev(None, jnp.array([0.0])), ev(None, jnp.array([1.0]))
+    calls.clear()
+    cut, ts, k = locate(ev, None, jnp.asarray(0.0), jnp.asarray(1.0), _Touchdown(),
+                        _obs(g0), _obs(g1), jnp.array([True]), 1e-10,
+                        jnp.array([eps]))
+    jax.effects_barrier()
+    assert bool(cut) and int(k) == 0
+    assert abs(float(ts) - root) < 1e-12  # measured: 0
+    assert len(calls) <= 5  # measured: 3 (p = 1) to 5
+
+
+def test_the_floors_are_the_force_functions_own():
+    # the floor given for a force function is the value it takes with no force,
+    # bit for bit (the iteration tells the floor from the other side by it)
+    thr, nf = 1e-6, 2
+    g = foot_event_values(jnp.zeros(nf), jnp.full(nf, -0.1), jnp.array([0.0, 0.3]),
+                          thr)
+    fl = np.asarray(event_floors(nf, thr, g.shape[0] + 2))
+    assert fl.shape == (3 * nf + 2,)
+    assert np.all(np.asarray(g[:nf]) + fl[:nf] == 0.0) and np.all(fl[nf:] == 0.0)
 
 
 def test_a_crossing_at_the_step_start_is_not_cut():

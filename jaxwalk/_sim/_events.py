@@ -26,7 +26,9 @@ the foot-above event, a switch at zero force that needs no location) are
 located: the earliest crossing, by the linear estimate from the step's ends, is
 found on the solver's dense output $y(t)$ by a safeguarded Newton iteration on
 $g_k(y(t))$ (a bracket kept, bisection where a Newton step leaves it or $g_k$
-is flat), and the
+is flat; on a force function, which rests on a floor where the force is 0,
+Newton's step on a power law fitted to the last two iterates: [`locate`][]),
+and the
 step is redone from $t_0$ to that time $t^*$: the state at the switch is then an
 integration step's (the dense output is less accurate than the step, and
 differently so from one cut to the next). At the end of the redone step that
@@ -88,6 +90,17 @@ def foot_event_values(force, depth, foot_x, force_threshold, off_height=0.0):
                             jnp.stack(ahead)])
 
 
+def event_floors(nf: int, force_threshold, n_events: int):
+    r"""The floor each event function rests on where its condition is false
+    `(n_events,)` ([`locate`][]'s `floor`): the feet's force functions
+    ($F^{2/3} - F_\mathrm{th}^{2/3}$ is $-F_\mathrm{th}^{2/3}$ wherever the force
+    is 0) $F_\mathrm{th}^{2/3}$ (N$^{2/3}$), the others (clearance, lead, the
+    strategies' own) 0: no floor."""
+    thr = jnp.cbrt(jnp.asarray(force_threshold, dtype=float))
+    return jnp.concatenate([jnp.full((nf,), 1.0) * thr * thr,
+                            jnp.zeros((n_events - nf,))])
+
+
 def held_loaded(prev_loaded, cond, nf: int, off_height):
     """Which feet are loaded `(nf,)`, with the foot-off's clearance
     (`RolloutOptions.off_height` > 0): a foot loaded before stays loaded until
@@ -116,8 +129,9 @@ def _no_tangents(tree):
         lambda x: jax.lax.stop_gradient(x) if eqx.is_inexact_array(x) else x, tree)
 
 
-def locate(event_vector, model, t0, t1, interp, prev, obs1, active, min_step):
-    """The earliest crossing of an active event function in the step `[t0, t1]`.
+def locate(event_vector, model, t0, t1, interp, prev, obs1, active, min_step,
+           floor=None):
+    r"""The earliest crossing of an active event function in the step `[t0, t1]`.
 
     - `event_vector(model, y) -> g`: the flat event functions at a state;
     - `interp`: the step's dense output (`.evaluate(t)`);
@@ -125,7 +139,23 @@ def locate(event_vector, model, t0, t1, interp, prev, obs1, active, min_step):
     - `active`: which conditions are located (the others switch at step ends);
     - `min_step`: a crossing closer than this to `t0` is not cut there (the
       step's own end applies the switch), so that a condition sitting on its
-      boundary at the start of a step cannot stall the rollout on empty steps.
+      boundary at the start of a step cannot stall the rollout on empty steps;
+    - `floor (ne,)`: for each function, the depth of the flat floor it rests on
+      where its condition is false, or 0 where it has none (the feet's force
+      functions: $F_\mathrm{th}^{2/3}$, their value $-F_\mathrm{th}^{2/3}$
+      wherever the force is 0); default no floor anywhere.
+
+    The iteration (module doc) is Newton's on a function without a floor. On
+    one with a floor $\epsilon$ it models $\phi = g + \epsilon \ge 0$ as a
+    power of the time to the moment it reaches the floor, $\phi \approx C\,|t -
+    t_c|^p$, with $p$ from the last two iterates off the floor ($u = \phi /
+    \phi'$ is linear in $t$ with slope $1/p$ there) and steps to the model's
+    root $\phi = \epsilon$: a foot's force reaches the threshold inside the
+    contact law's smoothed onset or damping clip, where $\phi$ goes as a power
+    $p \ne 1$ of the time and Newton's steps overshoot onto the floor or creep
+    (with $p = 1$ the step is Newton's). A step's end on the floor is no start
+    (nothing is known there but the side): the iteration starts from the other
+    end.
 
     Returns `(cut, t_star, k)`: whether the step is to be cut, the crossing time
     (t1 where not cut) and the index of the event located. Runs the iteration
@@ -140,6 +170,9 @@ def locate(event_vector, model, t0, t1, interp, prev, obs1, active, min_step):
         frac = jnp.clip(jnp.where(ok, g0 / jnp.where(ok, denom, 1.0), 1.0), 0.0, 1.0)
         k = jnp.argmin(jnp.where(crossed, frac, jnp.inf))
         pre = prev.cond[k]
+        eps = (jnp.zeros((), g0.dtype) if floor is None
+               else jax.lax.stop_gradient(jnp.asarray(floor, g0.dtype)[k]))
+        floored = eps > 0
 
         def gk(t, model=model, interp=interp):
             return event_vector(model, interp.evaluate(t))[k]
@@ -150,35 +183,56 @@ def locate(event_vector, model, t0, t1, interp, prev, obs1, active, min_step):
         tol = LOCATE_TOL * (t11 - t00) + 4e-16 * jnp.maximum(jnp.abs(t11), 1.0)
 
         def newton(carry):
-            a, b, t, _, i = carry
+            a, b, t, _, i, t_last, u_last, have_last = carry
             g, dg = jax.jvp(lambda tt: gk(tt, model_c, interp_c), (t,),
                             (jnp.ones_like(t),))
             at_pre = (g > 0) == pre
             a, b = jnp.where(at_pre, t, a), jnp.where(at_pre, b, t)
-            tn = t - g / jnp.where(dg != 0, dg, 1.0)
+            phi = g + eps
+            # off the floor with a slope: the model can step from here
+            live = (dg != 0) & jnp.isfinite(dg) & (~floored | (phi > 0))
+            u = phi / jnp.where(live, dg, 1.0)
+            du = u - u_last
+            p = jnp.where(floored & have_last & live & (du != 0),
+                          (t - t_last) / jnp.where(du != 0, du, 1.0), 1.0)
+            p = jnp.clip(jnp.where(jnp.isfinite(p), p, 1.0), 0.2, 5.0)
+            t_c = t - p * u
+            ratio = jnp.where(floored & live, eps / jnp.where(live & (phi > 0), phi, 1.0),
+                              0.0)
+            # with p = 1 (and always without a floor): t - g / g', Newton's step
+            tn = t_c + (t - t_c) * ratio ** (1.0 / p)
             # a step within the tolerance is taken as it is, clipped to the
             # bracket (a < b): at the root it can fall on an end, or on t itself,
             # by round-off, where bisection would throw the converged iterate away
             # (and take up to 30 more iterations to come back)
-            done = (dg != 0) & jnp.isfinite(tn) & (jnp.abs(tn - t) <= tol)
-            ok = (dg != 0) & (tn > a) & (tn < b) & jnp.isfinite(tn)
-            # where Newton leaves the bracket, or g is flat (a foot's force before
-            # touchdown): bisection (a secant between the ends creeps where g is
-            # flat on one side)
+            done = live & jnp.isfinite(tn) & (jnp.abs(tn - t) <= tol)
+            ok = live & (tn > a) & (tn < b) & jnp.isfinite(tn)
+            # where the step leaves the bracket, or g is flat (a foot's force
+            # before touchdown): bisection (a secant between the ends creeps where
+            # g is flat on one side)
             tn = jnp.where(done, jnp.clip(tn, a, b), jnp.where(ok, tn, 0.5 * (a + b)))
-            return a, b, tn, jnp.abs(tn - t), i + 1
+            t_last = jnp.where(live, t, t_last)
+            u_last = jnp.where(live, u, u_last)
+            return a, b, tn, jnp.abs(tn - t), i + 1, t_last, u_last, have_last | live
 
         def more(carry):
             # a cell without a crossing does not iterate (under vmap the loop
             # runs while any cell of the batch does)
-            *_, dt, i = carry
+            dt, i = carry[3], carry[4]
             return need & (dt > tol) & (i < LOCATE_ITERATIONS)
 
         # the iteration without tangents: its result's derivatives are the root's,
-        # carried by the last step below
-        start = t00 + jax.lax.stop_gradient(frac[k]) * (t11 - t00)
-        carry = (t00, t11, start, jnp.asarray(jnp.inf), jnp.asarray(0))
-        a, b, ts, _, _ = jax.lax.while_loop(more, newton, carry)
+        # carried by the last step below; it starts from the linear estimate
+        # between the step's ends, or from the end off the floor where the other
+        # is on it
+        on0 = floored & (g0[k] + eps <= 0) & (g1[k] + eps > 0)
+        on1 = floored & (g1[k] + eps <= 0) & (g0[k] + eps > 0)
+        start = jnp.where(on0, t11, jnp.where(
+            on1, t00, t00 + jax.lax.stop_gradient(frac[k]) * (t11 - t00)))
+        zero = jnp.zeros_like(t00)
+        carry = (t00, t11, start, jnp.asarray(jnp.inf), jnp.asarray(0), zero, zero,
+                 jnp.asarray(False))
+        a, b, ts, *_ = jax.lax.while_loop(more, newton, carry)
         ts = jax.lax.stop_gradient(ts)
         g, dg = jax.jvp(gk, (ts,), (jnp.ones_like(ts),))
         # the last Newton step: its value where it stays in the bracket (it does

@@ -31,7 +31,13 @@ from .._physics._dynamics import (
     vector_field_traced_once,
 )
 from .._physics._model import Model
-from ._events import foot_event_values, held_loaded, locate, split_conditions
+from ._events import (
+    event_floors,
+    foot_event_values,
+    held_loaded,
+    locate,
+    split_conditions,
+)
 from ._programs import cached_jit
 from ._solvers import Unrolled
 from ._strategies import (
@@ -415,7 +421,7 @@ def _step(model, opts, terms, solver, controller, t_end, t0_run, s: LoopState,
         cut, t_cut, k = locate(
             lambda m, yy: event_vector(m, yy, gates, opts), model, t, t1, interp,
             prev, obs1, keep & active & event_active(model, sw, prev, opts) & ~flip,
-            opts.dt_min)
+            opts.dt_min, event_floors(st.n_feet, opts.force_threshold, ne))
         accept = keep & ~cut
         event_k = jnp.where(cut, k, jnp.where(accept, -1, s.event_k))
         event_t = jnp.where(cut, t_cut, s.event_t)
