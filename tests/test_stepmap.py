@@ -213,9 +213,11 @@ def test_refine_command(capsys):
     assert len(r["multipliers"]) == len(r["section_state"]) - 1 == 7
     assert r["step_period"] == pytest.approx(0.489, abs=1e-3)
     assert "Newton" in err
-    # every pass is logged (the passes go on while either footfall's candidate
-    # runs: the reported one's residuals are its own), stopping at round-off
-    assert len(r["residual"]) <= err.count("Newton pass") < 6
+    # every pass is logged, and the passes end with the first footfall's
+    # convergence (the reported one: its residuals are its own); the other
+    # footfall, started 7e-4 away, would take one pass more (measured: 4 passes
+    # against 3), its last iterate compared with the fixed point
+    assert err.count("Newton pass") == len(r["residual"]) == 3
 
 
 @pytest.mark.parametrize("argv, key", [

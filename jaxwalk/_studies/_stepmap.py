@@ -127,7 +127,8 @@ class FixedPoint(Record):
     last iterate Newton evaluated, within `tol` of it),
     `section_state` (a left footfall, hip at x = 0), `multipliers` as [re, im]
     pairs, `moduli`, `stable`, `footfalls_agree` (both footfalls refined to the
-    same point, to 1e-9) and `periodicity_std` (the rollout's own periodicity
+    same point, to 1e-9: Newton stops when one of them has converged, and the
+    other's last iterate is compared with it) and `periodicity_std` (the rollout's own periodicity
     residual for comparison: the speeds' standard deviation over its last N_c
     steps); `converged` (the residual below `tol`, `refine.tol`): where False
     the point is no fixed point, `stable` is None and the figures are those
@@ -175,7 +176,8 @@ class FixedPoints(Record):
 
 
 def refine(model, opts: RolloutOptions, u0, *, iterations: int = 8,
-           tol: float = DEFAULT_TOL, progress=None) -> NewtonResult:
+           tol: float = DEFAULT_TOL, progress=None,
+           until_first: bool = False) -> NewtonResult:
     """Newton's method on P(u) - u from the candidates `u0 (k, 2 n_q - 1)` (left
     footfalls without the hip's x), all at once, for at most `iterations`
     updates (>= 1), by the one Newton
@@ -183,7 +185,10 @@ def refine(model, opts: RolloutOptions, u0, *, iterations: int = 8,
     candidate stops where its residual is below `tol` (converged), has stopped
     halving below 1e-9 (the map's own noise), is not finite (the map left its
     domain: a fall) or has had its updates; the passes end when every candidate
-    has stopped (at most `iterations` + 1). Each pass is one compiled program
+    has stopped (at most `iterations` + 1), or with `until_first` when one
+    candidate has converged (the others' last iterates are then their updates
+    from the last pass: starts of one fixed point, checked against it, need no
+    pass more). Each pass is one compiled program
     called from here (progress between passes); it serves any number of
     iterations, any `tol`, and any number of candidates up to the same power of
     two (at least 2; the last is repeated to fill it); `progress(message)` hears
@@ -231,7 +236,8 @@ def refine(model, opts: RolloutOptions, u0, *, iterations: int = 8,
             progress(f"Newton pass {len(norms) - 1}: largest |P(u) - u| {worst} over "
                      f"{int(ran[:k].sum())} candidate(s) "
                      f"({time.perf_counter() - t0:.1f} s)")
-        if not np.any(state.running[:k]):
+        if not np.any(state.running[:k]) or (
+                until_first and np.any(np.asarray(state.code)[:k] == NewtonCode.CONVERGED)):
             break
     hist = np.stack(norms, axis=1)[:k]
     residual = [row[:e] for row, e in zip(hist, evals[:k])]
@@ -270,9 +276,13 @@ def config_fixed_point(cfg, *, iterations: int = 6, progress=None) -> FixedPoint
     leads = np.asarray(walk.section_lead[rows])
     left = np.where(leads[:, None] == 1, secs[:, perm], secs)
     tol = refine_tol(cfg)
+    # the two footfalls are starts of one fixed point: Newton stops when one of
+    # them has converged, the other's last iterate checked against it
     r = refine(model, opts, left[:, 1:], iterations=iterations, tol=tol,
-               progress=progress)
-    best = int(np.argmin(np.where(np.isfinite(r["final"]), r["final"], np.inf)))
+               progress=progress, until_first=True)
+    final = np.where(np.isfinite(r["final"]), r["final"], np.inf)
+    best = int(np.argmin(np.where(r["converged"], final, np.inf))
+               if np.any(r["converged"]) else np.argmin(final))
     y_star = np.concatenate([[0.0], r["u"][best]])
     speed, length, period = (float(v) for v in r["figures"][best])
     mult = r["multipliers"][best]
