@@ -85,9 +85,16 @@ def foot_event_values(force, depth, foot_x, force_threshold, off_height=0.0):
     pos = force > 0
     c = jnp.cbrt(jnp.where(pos, force, 1.0))
     f23 = jnp.where(pos, c * c, 0.0)
-    thr = jnp.cbrt(jnp.asarray(force_threshold, dtype=force.dtype))
-    return jnp.concatenate([f23 - thr * thr, -depth - off_height,
-                            jnp.stack(ahead)])
+    return jnp.concatenate([f23 - _threshold_23(force_threshold, force.dtype),
+                            -depth - off_height, jnp.stack(ahead)])
+
+
+def _threshold_23(force_threshold, dtype):
+    r"""$F_\mathrm{th}^{2/3}$: the force functions' offset and their floor (the
+    two computed alike, so that a force function with no force plus its floor
+    is 0 bit for bit)."""
+    thr = jnp.cbrt(jnp.asarray(force_threshold, dtype=dtype))
+    return thr * thr
 
 
 def event_floors(nf: int, force_threshold, n_events: int):
@@ -96,8 +103,7 @@ def event_floors(nf: int, force_threshold, n_events: int):
     ($F^{2/3} - F_\mathrm{th}^{2/3}$ is $-F_\mathrm{th}^{2/3}$ wherever the force
     is 0) $F_\mathrm{th}^{2/3}$ (N$^{2/3}$), the others (clearance, lead, the
     strategies' own) 0: no floor."""
-    thr = jnp.cbrt(jnp.asarray(force_threshold, dtype=float))
-    return jnp.concatenate([jnp.full((nf,), 1.0) * thr * thr,
+    return jnp.concatenate([jnp.full((nf,), _threshold_23(force_threshold, float)),
                             jnp.zeros((n_events - nf,))])
 
 

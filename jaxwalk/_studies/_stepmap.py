@@ -128,9 +128,9 @@ class FixedPoint(Record):
     `section_state` (a left footfall, hip at x = 0), `multipliers` as [re, im]
     pairs, `moduli`, `stable`, `footfalls_agree` (both footfalls refined to the
     same point, to 1e-9: Newton stops when one of them has converged, and the
-    other's last iterate is compared with it) and `periodicity_std` (the rollout's own periodicity
-    residual for comparison: the speeds' standard deviation over its last N_c
-    steps); `converged` (the residual below `tol`, `refine.tol`): where False
+    other's last iterate is compared with it) and `periodicity_std` (the
+    rollout's own periodicity residual for comparison: the speeds' standard
+    deviation over its last N_c steps); `converged` (the residual below `tol`, `refine.tol`): where False
     the point is no fixed point, `stable` is None and the figures are those
     of the last iterate; `newton` how Newton ended (`"converged"`,
     `"max_steps"`, `"stalled"`, `"not_finite"`: a
