@@ -158,13 +158,18 @@ def test_a_force_crossing_on_its_floor_takes_few_iterations(kind, p, tc):
 
 def test_the_floors_are_the_force_functions_own():
     # the floor given for a force function is the value it takes with no force,
-    # bit for bit (the iteration tells the floor from the other side by it)
-    thr, nf = 1e-6, 2
-    g = foot_event_values(jnp.zeros(nf), jnp.full(nf, -0.1), jnp.array([0.0, 0.3]),
-                          thr)
-    fl = np.asarray(event_floors(nf, thr, g.shape[0] + 2))
-    assert fl.shape == (3 * nf + 2,)
-    assert np.all(np.asarray(g[:nf]) + fl[:nf] == 0.0) and np.all(fl[nf:] == 0.0)
+    # bit for bit (the iteration tells the floor from the other side by it), at
+    # thresholds where thr^(2/3) computed otherwise (a power) differs from the
+    # cube root squared in its last bits (measured: 0.5, 0.3, 7 N; not at 1e-6 N
+    # under the compiler options jaxwalk sets)
+    nf = 2
+    for thr in (1e-6, 0.5, 0.3, 7.0):
+        g = foot_event_values(jnp.zeros(nf), jnp.full(nf, -0.1),
+                              jnp.array([0.0, 0.3]), thr)
+        fl = np.asarray(event_floors(nf, thr, g.shape[0] + 2))
+        assert fl.shape == (3 * nf + 2,)
+        assert np.all(np.asarray(g[:nf]) + fl[:nf] == 0.0), thr
+        assert np.all(fl[nf:] == 0.0)
 
 
 def test_a_crossing_at_the_step_start_is_not_cut():
