@@ -45,6 +45,7 @@ _WHERE = {
     "powers": "_sim._energy",
     "source_names": "_sim._energy",
     "Unrolled": "_sim._solvers",
+    "StageLoop": "_sim._solvers",
     "DSLF": "_sim._strategies",
     "DSRF": "_sim._strategies",
     "LFS": "_sim._strategies",

@@ -204,7 +204,7 @@ def test_foot_force_event_is_the_two_thirds_power():
 def test_newton_converges_quadratically_on_the_flatfoot_step_map():
     """Switches located in time make the step map smooth: from the gait's last
     footfall, Newton's second residual is about the square of the first (measured
-    r1 / r0^2 = 0.18, r0 ~ 3e-4), where switches at step ends left it at 1e-4. A
+    r1 / r0^2 = 0.12, r0 = 3.4e-4), where switches at step ends left it at 1e-4. A
     Jacobian off by a relative e converges only linearly, r1 ~ e r0: the bound
     r1 < r0^2 fails for e > 3e-4. (The compass gait's: tests/test_stepmap.py.)"""
     cfg = load_config("configs/flatfoot.toml")
@@ -216,6 +216,6 @@ def test_newton_converges_quadratically_on_the_flatfoot_step_map():
     assert res[1] < res[0] ** 2
     # then on the map's noise: its values jump by up to 5e-10 between neighbouring
     # starts (1e-10 typical) at the [refine] tolerance 1e-10 and at 1e-11 alike
-    # (measured along two axes, 41 starts each): measured 6.7e-10 after two
-    # updates from this start (6.4e-10 after a third), 3.9e-11 from the command's
+    # (measured along two axes, 41 starts each): measured 5.8e-10 after two
+    # updates from this start, 3.9e-11 from the command's
     assert res[2] < 1e-9

@@ -1,4 +1,4 @@
-"""The unrolled Runge-Kutta step against diffrax's own step, the exactness of the
+"""The unrolled and looped Runge-Kutta steps against diffrax's own step, the exactness of the
 barrier that keeps shared subexpressions from being recomputed, and the
 written-out Cholesky solve against LAPACK's."""
 
@@ -12,6 +12,7 @@ from helpers import compass_params, gates
 import jaxwalk as jw
 from jaxwalk.internal import (
     BACK_SUBSTITUTION_KEPT_FROM,
+    StageLoop,
     Unrolled,
     cholesky_solve,
     materialize,
@@ -19,16 +20,18 @@ from jaxwalk.internal import (
 from jaxwalk.walkers import COMPASS as compass
 
 
+@pytest.mark.parametrize("layout", [Unrolled, StageLoop])
 @pytest.mark.parametrize("solver", [diffrax.Dopri5, diffrax.Tsit5, diffrax.Bosh3])
-def test_unrolled_step_matches_diffrax(solver):
-    # Reference: diffrax's step of the same tableau (a loop over the stages). The
-    # two sum the stage increments in a different order, so they agree to
-    # rounding: 1e-12 relative to the size of the state and of the increments.
+def test_unrolled_and_looped_steps_match_diffrax(solver, layout):
+    # Reference: diffrax's step of the same tableau (its own loop over the
+    # stages). Each layout sums the stage increments in another order, so they
+    # agree to rounding: 1e-12 relative to the size of the state and of the
+    # increments (a coefficient off by 1e-9, or one stage's row shifted, fails).
     model = compass.build(compass_params())
     g = gates(model)
     term = diffrax.ODETerm(lambda t, y, a: jw.vector_field(model, y, a))
     y = jnp.array([0.0, 0.49, 0.25, -0.25, 0.4, -0.05, -1.2, -1.9])
-    base, un = solver(), Unrolled(solver())
+    base, un = solver(), layout(solver())
     sb, su = base.init(term, 0.0, 1e-3, y, g), un.init(term, 0.0, 1e-3, y, g)
     yb = yu = y
     for k in range(4):
@@ -49,6 +52,44 @@ def test_unrolled_step_matches_diffrax(solver):
     fresh = un.step(term, 0.0, 1e-3, y, g, un.init(term, 0.0, 1e-3, y, g), False)[0]
     jumped = un.step(term, 0.0, 1e-3, y, g, stale, jnp.asarray(True))[0]
     np.testing.assert_array_equal(jumped, fresh)
+
+
+@pytest.mark.parametrize("solver", [diffrax.Dopri5, diffrax.Bosh3])
+def test_the_stage_loop_steps_as_the_unrolled_stages_do(solver):
+    # The loop sums each stage's combination in the unrolled order, its zero
+    # coefficients adding exact zeros: compiled, the two layouts step to the same
+    # states bit for bit, so that a step map's values, and Newton's residuals at
+    # its noise floor, do not depend on the layout. The stages and the error
+    # estimate (a cancellation, ~1e-19 here) may round apart where XLA fuses
+    # their products differently: within 1e-15 of the stages' size (measured
+    # 1.4e-20 and 3.2e-20 absolute, 3e-17 of it). Summed in another order (a dot
+    # product of the tableau's row with the stages), the states differ in their
+    # last bits.
+    model = compass.build(compass_params())
+    g = gates(model)
+    term = diffrax.ODETerm(lambda t, y, a: jw.vector_field(model, y, a))
+    y = jnp.array([0.0, 0.49, 0.25, -0.25, 0.4, -0.05, -1.2, -1.9])
+
+    def steps(layout):
+        s = layout(solver())
+
+        @jax.jit
+        def run(y):
+            f = s.init(term, 0.0, 1e-3, y, g)
+            out = []
+            for k in range(3):
+                y1, err, dense, f, _ = s.step(term, k * 1e-3, (k + 1) * 1e-3, y, g, f, False)
+                out.append((y1, err, dense["k"]))
+                y = y1
+            return out
+
+        return jax.device_get(run(y))
+
+    for (ya, ea, ka), (yb, eb, kb) in zip(steps(Unrolled), steps(StageLoop)):
+        np.testing.assert_array_equal(ya, yb)
+        scale = float(np.abs(ka).max())
+        np.testing.assert_allclose(kb, ka, rtol=0, atol=1e-15 * scale)
+        np.testing.assert_allclose(eb, ea, rtol=0, atol=1e-15 * scale)
 
 
 def test_materialize_is_exact():

@@ -14,8 +14,11 @@ TRACED_OPTIONS = ("rtol", "atol", "dt_max", "dt0", "dt_min", "t_max", "force_thr
                   "phase_timeout", "min_hip_height", "max_rate", "eps_check", "save_dt",
                   "chunk")
 # The shapes and solver choices: static, a change compiles a new program.
-STATIC_OPTIONS = ("solver", "n_check", "per", "stop_when_periodic", "max_steps",
+STATIC_OPTIONS = ("solver", "stages", "n_check", "per", "stop_when_periodic", "max_steps",
                   "n_save", "exact_sections", "locate_events", "start")
+# How a Runge-Kutta step's stages are laid out in the compiled program
+# (jaxwalk._sim._solvers): written out, or a loop over one vector field.
+STAGES = ("unrolled", "loop")
 # What the periodicity test compares: footfalls, or gait cycles of two footfalls.
 PERIODICITY_PER = ("footfall", "cycle")
 # Where a rollout's phase and switches come from: the phase it is given (a
@@ -40,13 +43,17 @@ class RolloutOptions:
     """Options of a rollout: a pytree whose float fields and chunk length
     (`TRACED_OPTIONS`: the tolerances, step sizes, `t_max`, thresholds,
     `eps_check`, `save_dt`, `chunk`) are its leaves, traced by `jax.jit`, and whose
-    shapes and solver choices (`solver`, `n_check`, `stop_when_periodic`,
+    shapes and solver choices (`solver`, `stages`, `n_check`, `stop_when_periodic`,
     `max_steps`, `n_save`, `exact_sections`, `locate_events`) are static: changing one of those
     compiles a new program, changing a traced field does not (`per` is static
     too). Under `eqx.filter_jit`, pass [`traced`][] options (its leaves are
     arrays).
 
     **Integration.** `solver`: "dopri5" | "tsit5" | "bosh3" (diffrax explicit RK);
+    `stages`: "unrolled" (the default: the stages written out, the cheapest
+    steps at large batches) | "loop" (a loop over one vector field evaluation:
+    about half the compilation, and cheaper steps at small batches: the step
+    maps' choice; see `jaxwalk._sim._solvers`), the same method to rounding;
     `rtol`, `atol`: error tolerances of the PID step-size controller; `dt_max`:
     largest step (s); `dt0`: first step (s); `dt_min`: a step below this means the
     rollout diverged; `t_max`: simulated time budget (s).
@@ -99,6 +106,7 @@ class RolloutOptions:
     """
 
     solver: str = "dopri5"
+    stages: str = "unrolled"
     rtol: float = 1e-5
     atol: float = 1e-5
     dt_max: float = 1e-4

@@ -39,7 +39,7 @@ from ._events import (
     split_conditions,
 )
 from ._programs import cached_jit
-from ._solvers import Unrolled
+from ._solvers import StageLoop, Unrolled
 from ._strategies import (
     DIVERGED,
     DSLF,
@@ -280,7 +280,8 @@ class LoopState(eqx.Module):
 
 
 def _solver(opts: RolloutOptions):
-    solver = Unrolled(SOLVERS[opts.solver]())
+    layout = StageLoop if opts.stages == "loop" else Unrolled
+    solver = layout(SOLVERS[opts.solver]())
     controller = diffrax.PIDController(rtol=opts.rtol, atol=opts.atol, dtmax=opts.dt_max)
     return solver, controller
 

@@ -92,10 +92,15 @@ def step_options(opts: RolloutOptions, period: float, rtol: float | None = None,
     """Rollout options for one step (or stride: [`map_footfalls`][]) of a gait of
     about `period` seconds (its step's, or its cycle's), integrated by `solver`
     at `rtol`, `atol` where given (else `opts`' own). The map starts at a
-    footfall (`start = "footfall"`), whatever the config's rollouts start from."""
+    footfall (`start = "footfall"`), whatever the config's rollouts start from,
+    and its Runge-Kutta stages run in a loop (`stages = "loop"`): a step map is
+    rolled out one candidate, with its tangents, at a time, where the loop's
+    steps cost less and its program compiles in about half the time
+    (`jaxwalk._sim._solvers`)."""
     return dataclasses.replace(opts, max_steps=map_footfalls(opts),
                                stop_when_periodic=False, t_max=4.0 * period,
                                n_save=0, exact_sections=True, start="footfall",
+                               stages="loop",
                                rtol=opts.rtol if rtol is None else rtol,
                                atol=opts.atol if atol is None else atol,
                                solver=opts.solver if solver is None else solver)
