@@ -58,13 +58,12 @@ def test_unrolled_and_looped_steps_match_diffrax(solver, layout):
 def test_the_stage_loop_steps_as_the_unrolled_stages_do(solver):
     # The loop sums each stage's combination in the unrolled order, its zero
     # coefficients adding exact zeros: compiled, the two layouts step to the same
-    # states bit for bit, so that a step map's values, and Newton's residuals at
-    # its noise floor, do not depend on the layout. The stages and the error
-    # estimate (a cancellation, ~1e-19 here) may round apart where XLA fuses
-    # their products differently: within 1e-15 of the stages' size (measured
-    # 1.4e-20 and 3.2e-20 absolute, 3e-17 of it). Summed in another order (a dot
-    # product of the tableau's row with the stages), the states differ in their
-    # last bits.
+    # states bit for bit here. The stages and the error estimate (a
+    # cancellation, ~1e-19 here) may round apart where XLA fuses their products
+    # differently: within 1e-15 of the stages' size (measured 1.4e-20 and
+    # 3.2e-20 absolute, 3e-17 of it); through the step-size controller such last
+    # bits can move a rollout's. Summed in another order (a dot product of the
+    # tableau's row with the stages), the states differ in their last bits.
     model = compass.build(compass_params())
     g = gates(model)
     term = diffrax.ODETerm(lambda t, y, a: jw.vector_field(model, y, a))

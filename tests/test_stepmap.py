@@ -38,7 +38,7 @@ def compass_refined(compass_cfg, compass_walk):
     perm = mirror_permutation(model.structure)
     left = np.where(leads[:, None] == 1, sections[:, perm], sections)
     opts = config_step_options(cfg, float(walk.gait_period))
-    # tol: the round-off floor the test below asks for (measured 1.2e-13 to 2.4e-13)
+    # tol: the round-off floor the test below asks for (measured 7e-14 to 1.5e-13)
     r = refine(model, opts, left[:, 1:], iterations=5, tol=1e-12)
     return cfg, model, opts, left[:, 1:], r, sections, leads, float(walk.gait_period)
 
@@ -56,7 +56,7 @@ def test_newton_converges_far_below_the_periodicity_test(compass_refined):
     res = r["residual"][0]
     # Switches located in time and step sizes held fixed by the derivatives make
     # the map smooth and its Jacobian the flow's on the step grid: Newton
-    # converges quadratically (measured 8.6e-5, 1.7e-9, 1.2e-13), down to the
+    # converges quadratically (measured 8.6e-5, 1.7e-9, 7.2e-14), down to the
     # map's floor (~1e-13 at 1e-10).
     assert res[0] < 1e-3  # the cell map's gait is already close
     for row in r["residual"]:
@@ -81,7 +81,7 @@ def test_the_step_figures_are_those_of_a_step_from_the_fixed_point(compass_refin
     # refine takes the step's speed, length and period from its last Newton pass
     # (the map's own rollout there), not from one more rollout: they agree with a
     # rollout of one step from each fixed point (the last update, below 1e-12,
-    # moves them by about as much; measured 1.7e-14 and 2.9e-14 relative)
+    # moves them by about as much; measured 3.7e-14 and 4.9e-14 relative)
     _, model, opts, _, r, _, _, _ = compass_refined
     for u, fig in zip(r["u"], r["figures"]):
         one = jw.simulate(model, np.concatenate([[0.0], u]), opts)
