@@ -16,9 +16,6 @@ TRACED_OPTIONS = ("rtol", "atol", "dt_max", "dt0", "dt_min", "t_max", "force_thr
 # The shapes and solver choices: static, a change compiles a new program.
 STATIC_OPTIONS = ("solver", "stages", "n_check", "per", "stop_when_periodic", "max_steps",
                   "n_save", "exact_sections", "locate_events", "start")
-# How a Runge-Kutta step's stages are laid out in the compiled program
-# (jaxwalk._sim._solvers): written out, or a loop over one vector field.
-STAGES = ("unrolled", "loop")
 # What the periodicity test compares: footfalls, or gait cycles of two footfalls.
 PERIODICITY_PER = ("footfall", "cycle")
 # Where a rollout's phase and switches come from: the phase it is given (a

@@ -18,9 +18,11 @@ field is small, so that how the stages are laid out decides what a step costs:
   candidate and its tangents at a time), and more at large ones.
 
 Both perform the same method (tableau, error estimate, dense output by the
-solver's own interpolation class, first-same-as-last reuse); they sum the stage
-increments in different orders, so they agree to rounding, not bit for bit
-(checked against diffrax's step in the tests). `RolloutOptions.stages` chooses.
+solver's own interpolation class, first-same-as-last reuse), checked against
+diffrax's step in the tests. The loop sums each stage's combination in the
+unrolled order, so the states agree bit for bit where XLA rounds the products
+alike; the stages and the error estimate may round apart in their last bits
+where it fuses them differently. `RolloutOptions.stages` chooses.
 """
 
 from __future__ import annotations
@@ -109,9 +111,9 @@ class StageLoop(_FirstSameAsLast):
     """A diffrax first-same-as-last explicit RK solver (`Dopri5`, `Tsit5`,
     `Bosh3`) with its stages evaluated in a `lax.fori_loop` (forward-mode
     differentiable): stage i combines every row of the stage stack with row i of
-    the tableau (the rows not yet computed are 0), then evaluates the one vector
-    field of the loop's body (see the module doc for when this is the cheaper
-    layout)."""
+    the tableau, in the unrolled order (the rows not yet computed are 0), then
+    evaluates the one vector field of the loop's body (see the module doc for
+    when this is the cheaper layout)."""
 
     def _stages(self, terms, t0, h, y0, f0, args):
         tab = self.base.tableau
@@ -128,8 +130,8 @@ class StageLoop(_FirstSameAsLast):
         def stage(i, carry):
             k, _, _ = carry
             # y0 + a_i0 k_0 + a_i1 k_1 + ..., summed in [`Unrolled`][]'s order:
-            # the zero coefficients add exact zeros, so that both layouts give
-            # the same numbers (a finite stage's)
+            # the zero coefficients add exact zeros (to a finite stage), so that
+            # both layouts form the same sums
             y_i = y0
             for j in range(n - 1):
                 y_i = y_i + a[i, j] * k[j]
