@@ -54,10 +54,11 @@ def pytest_addoption(parser):
 # The files that take longest (mostly compilation), longest first. They are run
 # first, so that the two workers, which take whole files in turn, end together
 # instead of one waiting on the other's last long file.
-LONG_FIRST = ("test_events.py", "test_kneed.py", "test_cellmap.py", "test_continuation.py",
-              "test_stepmap.py", "test_rollout.py", "test_robustness.py",
-              "test_distributed.py", "test_periodicity.py", "test_sweep.py",
-              "test_energy.py", "test_cli.py")
+LONG_FIRST = ("test_kneed.py", "test_docs.py", "test_cellmap.py", "test_continuation.py",
+              "test_stepmap.py", "test_events.py", "test_distributed.py", "test_rollout.py",
+              "test_solvers.py", "test_dynamics.py", "test_plots.py", "test_design.py",
+              "test_robustness.py", "test_energy.py", "test_programs.py", "test_impacts.py",
+              "test_cli.py")
 
 
 def pytest_collection_modifyitems(config, items):
