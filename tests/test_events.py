@@ -217,5 +217,6 @@ def test_newton_converges_quadratically_on_the_flatfoot_step_map():
     # then on the map's noise: its values jump by up to 5e-10 between neighbouring
     # starts (1e-10 typical) at the [refine] tolerance 1e-10 and at 1e-11 alike
     # (measured along two axes, 41 starts each): measured 4.8e-11 after two
-    # updates from this start, 3.9e-11 from the command's
+    # updates from this start (the command's own: `jaxwalk refine flatfoot`
+    # prints the same residuals)
     assert res[2] < 1e-9

@@ -20,6 +20,15 @@ from jaxwalk.internal import (
 from jaxwalk.walkers import COMPASS as compass
 
 
+def _compass_step_problem():
+    """The compass walker's vector field as a diffrax term, a state in its swing
+    and its gates (both contacts on): what the step tests integrate."""
+    model = compass.build(compass_params())
+    term = diffrax.ODETerm(lambda t, y, a: jw.vector_field(model, y, a))
+    y = jnp.array([0.0, 0.49, 0.25, -0.25, 0.4, -0.05, -1.2, -1.9])
+    return term, y, gates(model)
+
+
 @pytest.mark.parametrize("layout", [Unrolled, StageLoop])
 @pytest.mark.parametrize("solver", [diffrax.Dopri5, diffrax.Tsit5, diffrax.Bosh3])
 def test_unrolled_and_looped_steps_match_diffrax(solver, layout):
@@ -27,10 +36,7 @@ def test_unrolled_and_looped_steps_match_diffrax(solver, layout):
     # stages). Each layout sums the stage increments in another order, so they
     # agree to rounding: 1e-12 relative to the size of the state and of the
     # increments (a coefficient off by 1e-9, or one stage's row shifted, fails).
-    model = compass.build(compass_params())
-    g = gates(model)
-    term = diffrax.ODETerm(lambda t, y, a: jw.vector_field(model, y, a))
-    y = jnp.array([0.0, 0.49, 0.25, -0.25, 0.4, -0.05, -1.2, -1.9])
+    term, y, g = _compass_step_problem()
     base, un = solver(), layout(solver())
     sb, su = base.init(term, 0.0, 1e-3, y, g), un.init(term, 0.0, 1e-3, y, g)
     yb = yu = y
@@ -64,10 +70,7 @@ def test_the_stage_loop_steps_as_the_unrolled_stages_do(solver):
     # 3.2e-20 absolute, 3e-17 of it); through the step-size controller such last
     # bits can move a rollout's. Summed in another order (a dot product of the
     # tableau's row with the stages), the states differ in their last bits.
-    model = compass.build(compass_params())
-    g = gates(model)
-    term = diffrax.ODETerm(lambda t, y, a: jw.vector_field(model, y, a))
-    y = jnp.array([0.0, 0.49, 0.25, -0.25, 0.4, -0.05, -1.2, -1.9])
+    term, y, g = _compass_step_problem()
 
     def steps(layout):
         s = layout(solver())
