@@ -148,8 +148,8 @@ KNEED_SMALL = [
     (CONFIG, SMALL, 2e-4),
     (CONFIG, CYCLE, 4e-4),
     # eight cells of the study's flat-foot grid: two fall, six walk into its gait
-    # (slow: the mechanism is the walker's own; the compass cells check it)
-    pytest.param("configs/flatfoot.toml", FLATFOOT_SMALL, 2e-4, marks=pytest.mark.slow),
+    # (its programs serve test_make_config_and_flatfoot_grid below too)
+    ("configs/flatfoot.toml", FLATFOOT_SMALL, 2e-4),
     pytest.param("configs/kneed_walking.toml", KNEED_SMALL, 1.3e-3, marks=pytest.mark.slow),
 ], ids=["compass", "compass_cycle", "flatfoot", "kneed"])
 def test_early_decisions_agree_with_the_study_test(config, sets, rtol, request):

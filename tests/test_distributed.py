@@ -282,6 +282,23 @@ def test_unreachable_coordinator_is_one_line(env, tmp_path):
     assert r.returncode == 3 and "no coordinator at" in r.stderr
 
 
+def test_a_two_process_sweep_equals_this_process(env, tmp_path, capsys):
+    """Two values, one on each of two processes (start = "config": each walks
+    from the config's state), against the same sweep in this process: the same
+    points to the last bit (the slow test below adds a kill and a resume, and a
+    third value)."""
+    sets = ["--set", "sweep.values=[4,3]", "--set", 'sweep.start="config"']
+    procs = _two(["sweep", CONFIG, *sets, "--json", "--out", str(tmp_path / "two")], env,
+                 tmp_path, "w")
+    assert main(["sweep", CONFIG, *sets, "--json", "--out", str(tmp_path / "one")]) == 0
+    one = json.loads(capsys.readouterr().out)
+    assert [q.wait(RUN_S) for q in procs] == [0, 0]
+    two = json.loads(procs[0].stdout.read())
+    assert [p["value"] for p in two["points"]] == [4, 3]
+    assert all(p["outcome"] == "periodic" for p in two["points"])
+    assert two["points"] == one["points"]
+
+
 @pytest.mark.slow
 def test_sweep_resume_and_two_processes(env, tmp_path):
     """A sweep killed after its first value resumes to the uninterrupted points;

@@ -162,12 +162,12 @@ def _soft_gap(pre, k_c, pair):
     return abs(m[np.argmax(m.imag)] - pair)
 
 
-@pytest.mark.slow
 def test_floquet_multipliers_near_the_impact_maps_on_stiff_contact(rigid_gait):
-    # (slow: 16 to 30 s on two cores, over the suite's budget on a slow hour of
-    # the machine) The one stiffness of the slow test below: k_c = 1e7, where the
-    # dominant pair lies 0.139 from the rigid one (measured; -0.181 +- 0.407j
-    # against -0.200 +- 0.544j); bound 0.15, the slow test's at 1e8 (0.10 there).
+    # The one stiffness of the slow test below, the suite's one independent check
+    # of Floquet multipliers: k_c = 1e7, where the dominant pair lies 0.139 from
+    # the rigid one (measured; -0.181 +- 0.407j against -0.200 +- 0.544j; 0.221 at
+    # 1e6, 0.172 at 3e6, 0.10 at 1e8); bound 0.15, below the 0.172 of a contact
+    # three times softer.
     x, _, pre = rigid_gait
     assert _soft_gap(pre, 1e7, _rigid_pair(x)) < 0.15
 

@@ -145,6 +145,29 @@ def test_redesign_sweep(tmp_path, capsys):
     assert [float(r["contact.k_c"]) for r in rows] == [9.392e5, 1.2e6]
 
 
+def test_a_redesign_sweep_point(tmp_path, capsys):
+    """The slow test's second value alone, the gradient method cut to 3
+    iterations: at a stiffer contact (1.2e6 against the config's 9.392e5) the
+    slope re-optimised from the config's 2.05 deg meets the [optimize] targets
+    (measured at 20 iterations: 2.5236 deg, objective 1.3e-6, 0.2330 m in 0.4957
+    s), and the optimum's gait survives a step of 2.2 mm up and 2.8 mm down."""
+    argv = ["sweep", "configs/compass.toml", "--set", "sweep.param=contact.k_c",
+            "--set", "sweep.values=[1.2e6]", "--set", "sweep.redesign=true",
+            "--set", "optimize.iterations=3", "--json", "--out", str(tmp_path)]
+    assert main(argv) == 0
+    (p,) = json.loads(capsys.readouterr().out)["points"]
+    assert p["outcome"] == "periodic" and p["stable"]
+    # the slope moved off the config's 2.05 deg to the stiffer contact's optimum
+    assert p["ground.slope_deg"] == pytest.approx(2.5236, abs=2e-3)
+    assert p["objective"] < 1e-4
+    assert p["step_length"] == pytest.approx(0.2333, abs=2e-3)
+    assert p["step_period"] == pytest.approx(0.4946, abs=2e-3)
+    # the stone's limits of the redesigned gait: within the robustness
+    # bisection's resolution (1 mm) of the measured ones
+    assert p["step_up"] == pytest.approx(2.2e-3, abs=1e-3)
+    assert p["step_down"] == pytest.approx(-2.8e-3, abs=1e-3)
+
+
 def test_length_exponent_closed_form_and_redesign():
     """l = c v^a exactly gives a back; speeds within 1 % (a redesign sweep holds
     the speed) or fewer than 3 gaits give no fit."""
