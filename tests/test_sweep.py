@@ -149,8 +149,9 @@ def test_a_redesign_sweep_point(tmp_path, capsys):
     """The slow test's second value alone, the gradient method cut to 3
     iterations: at a stiffer contact (1.2e6 against the config's 9.392e5) the
     slope re-optimised from the config's 2.05 deg meets the [optimize] targets
-    (measured at 20 iterations: 2.5236 deg, objective 1.3e-6, 0.2330 m in 0.4957
-    s), and the optimum's gait survives a step of 2.2 mm up and 2.8 mm down."""
+    (measured, at 3 iterations as at 20: 2.52355 deg, objective 1.295e-6, 0.2330
+    m in 0.4957 s), and the optimum's gait survives a step of 2.2 mm up and 2.8
+    mm down."""
     argv = ["sweep", "configs/compass.toml", "--set", "sweep.param=contact.k_c",
             "--set", "sweep.values=[1.2e6]", "--set", "sweep.redesign=true",
             "--set", "optimize.iterations=3", "--json", "--out", str(tmp_path)]
@@ -159,7 +160,9 @@ def test_a_redesign_sweep_point(tmp_path, capsys):
     assert p["outcome"] == "periodic" and p["stable"]
     # the slope moved off the config's 2.05 deg to the stiffer contact's optimum
     assert p["ground.slope_deg"] == pytest.approx(2.5236, abs=2e-3)
-    assert p["objective"] < 1e-4
+    # the optimum's own miss of the targets (mostly the period's 1.1 ms, which
+    # the slope alone cannot take out): a slope off the optimum adds to it
+    assert p["objective"] < 1.5e-6
     assert p["step_length"] == pytest.approx(0.2333, abs=2e-3)
     assert p["step_period"] == pytest.approx(0.4946, abs=2e-3)
     # the stone's limits of the redesigned gait: within the robustness
