@@ -91,6 +91,21 @@ VARIANTS = {
 }
 
 
+def cycle_figures(rep) -> dict:
+    """A cycle's figures as the study's Table VIII gives them, from its report
+    (a [`GaitReport`][jaxwalk.GaitReport] per cycle): speed (m/s), stride (m),
+    period (s), mCOT, and in percent the double support, the ankle and hip
+    shares of the input and the ankle damping, foot contact and knee stop
+    shares of the losses."""
+    act, loss = rep["actuator_shares"], rep["loss_shares"]
+    return dict(
+        speed=rep["speed"], stride=rep["step_length"], period=rep["step_period"],
+        mcot=rep["mcot"], ds=100 * rep["double_support"],
+        ankle=100 * act.get("ankle push-off", 0.0), hip=100 * act.get("hip", 0.0),
+        l_ankle=100 * loss.get("ankle damping", 0.0),
+        l_foot=100 * loss.get("foot contact", 0.0), l_knee=100 * loss.get("knee stop", 0.0))
+
+
 def row(cfg, res):
     """The variant's figures: counts and one cycle's report (or None)."""
     names = jw.OUTCOME_NAMES
@@ -116,16 +131,10 @@ def row(cfg, res):
     except jw.ConfigError as e:
         out["error"] = str(e)
         return out
-    act, loss = rep["actuator_shares"], rep["loss_shares"]
     out["cell"] = {"index": i, "n_steps": int(n[i]), "periodic": bool(periodic.ravel()[i]),
                    "start": {a: float(np.asarray(v)[np.unravel_index(i, res.outcome.shape)[k]])
                              for k, (a, v) in enumerate(zip(res.axes, res.axis_values))}}
-    out["report"] = dict(
-        speed=rep["speed"], stride=rep["step_length"], period=rep["step_period"],
-        mcot=rep["mcot"], ds=100 * rep["double_support"],
-        ankle=100 * act.get("ankle push-off", 0.0), hip=100 * act.get("hip", 0.0),
-        l_ankle=100 * loss.get("ankle damping", 0.0),
-        l_foot=100 * loss.get("foot contact", 0.0), l_knee=100 * loss.get("knee stop", 0.0))
+    out["report"] = cycle_figures(rep)
     out["losses"] = {k: v["joules"] for k, v in rep["losses"].items()}
     out["report"]["loss_j"] = rep["balance"]["dissipation"]
     return out

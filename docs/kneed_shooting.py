@@ -32,11 +32,14 @@ import sys
 import time
 
 import numpy as np
+from kneed_search import STUDY as TABLE_VIII  # this folder's: the study's two gaits
+from kneed_search import cycle_figures
 
 import jaxwalk as jw
 
 # the study's Table VIII: speed (m/s), stride (m), period (s) of a gait cycle
-STUDY = {"gait1": (1.002, 1.449, 1.447), "gait2": (0.755, 1.238, 1.639)}
+STUDY = {f"gait{k + 1}": (r["speed"], r["stride"], r["period"])
+         for k, (_, r) in enumerate(TABLE_VIII)}
 # the walking gait's step, from which the guesses are scaled
 WALKING = (0.7945, 0.6307, 0.7938)
 GUESSES = ["gait1:1:1", "gait2:1:1", "gait1:1:0.95", "gait1:1:1.05", "gait1:0.95:1",
@@ -99,18 +102,9 @@ def main(argv=None) -> int:
             rep = jw.step_report(jw.load_config("configs/kneed.toml"), y, 0,
                                  period_hint=2 * period_k if args.per == "footfall"
                                  else period_k)
-            act, loss = rep["actuator_shares"], rep["loss_shares"]
             res.update(speed=speed, length=length, period=period_k,
                        multipliers=[[float(z.real), float(z.imag)] for z in m[:4]],
-                       section_state=[float(x) for x in y],
-                       cycle=dict(speed=rep["speed"], stride=rep["step_length"],
-                                  period=rep["step_period"], mcot=rep["mcot"],
-                                  double_support=rep["double_support"],
-                                  ankle=act.get("ankle push-off", 0.0),
-                                  hip=act.get("hip", 0.0),
-                                  ankle_damping=loss.get("ankle damping", 0.0),
-                                  foot_contact=loss.get("foot contact", 0.0),
-                                  knee_stop=loss.get("knee stop", 0.0)))
+                       section_state=[float(x) for x in y], cycle=cycle_figures(rep))
         out.append(res)
         line = f"{n}: {res['newton']}, residuals " + ", ".join(
             f"{x:.2g}" for x in res["residuals"])
@@ -120,10 +114,10 @@ def main(argv=None) -> int:
             line += (f"; {res['speed']:.4f} m/s, {res['length']:.4f} m in "
                      f"{res['period']:.4f} s, largest moduli {moduli}; a cycle: "
                      f"{c['stride']:.4f} m in {c['period']:.4f} s, mCOT {c['mcot']:.4f}, "
-                     f"double support {100 * c['double_support']:.1f} %, input ankle / hip "
-                     f"{100 * c['ankle']:.1f} / {100 * c['hip']:.1f} %, losses ankle "
-                     f"damping / foot contact / knee stop {100 * c['ankle_damping']:.1f} / "
-                     f"{100 * c['foot_contact']:.1f} / {100 * c['knee_stop']:.1f} %")
+                     f"double support {c['ds']:.1f} %, input ankle / hip "
+                     f"{c['ankle']:.1f} / {c['hip']:.1f} %, losses ankle damping / foot "
+                     f"contact / knee stop {c['l_ankle']:.1f} / {c['l_foot']:.1f} / "
+                     f"{c['l_knee']:.1f} %")
         print(line)
     if args.json:
         with open(args.json, "w") as f:
