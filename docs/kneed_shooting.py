@@ -77,8 +77,14 @@ def main(argv=None) -> int:
 
     names = args.only or GUESSES
     for n in names:
-        if len(n.split(":")) != 3 or n.split(":")[0] not in STUDY:
-            ap.error(f"{n}: a guess is gait1:a:v or gait2:a:v (a, v numbers)")
+        parts = n.split(":")
+        try:
+            ok = len(parts) == 3 and parts[0] in STUDY and all(
+                float(x) > 0 for x in parts[1:])
+        except ValueError:
+            ok = False
+        if not ok:
+            ap.error(f"{n}: a guess is gait1:a:v or gait2:a:v (a, v positive numbers)")
     y_walk = np.asarray(jw.load_config("configs/kneed_walking.toml").initial_state(), float)
     states = [guess_state(n, y_walk) for n in names]
     for n, s in zip(names, states):
