@@ -21,7 +21,8 @@ For each guess: the residuals, how Newton ended, and, where it ends within
 1e-6 (converged, or its last update still halving), the orbit's speed, step,
 period and largest multipliers, and the report of a gait cycle from it next to
 the study's gaits. A guess whose map leaves its domain (an iterate from which
-the walker falls before its next footfall) ends "not finite".
+the walker falls before its next footfall) ends `not_finite` (the names of
+`jaxwalk.internal.NewtonCode`, as `jaxwalk refine --json` gives them).
 """
 
 from __future__ import annotations
@@ -29,7 +30,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 
 import numpy as np
 from kneed_search import STUDY as TABLE_VIII  # this folder's: the study's two gaits
@@ -72,9 +72,6 @@ def main(argv=None) -> int:
     ap.add_argument("--per", choices=("footfall", "cycle"), default="footfall")
     ap.add_argument("--json", metavar="FILE", help="also write the results as JSON")
     args = ap.parse_args(argv)
-    jw.configure()
-    from jaxwalk.internal import config_step_options
-
     names = args.only or GUESSES
     for n in names:
         parts = n.split(":")
@@ -85,22 +82,22 @@ def main(argv=None) -> int:
             ok = False
         if not ok:
             ap.error(f"{n}: a guess is gait1:a:v or gait2:a:v (a, v positive numbers)")
+    jw.configure()
+    from jaxwalk.internal import NewtonCode, config_step_options
+
     y_walk = np.asarray(jw.load_config("configs/kneed_walking.toml").initial_state(), float)
     states = [guess_state(n, y_walk) for n in names]
     for n, s in zip(names, states):
         print(f"{n}: walked from, {walk_from(s)}", file=sys.stderr, flush=True)
     cfg = jw.load_config("configs/kneed.toml", [f"periodicity.per='{args.per}'"])
     period = STUDY["gait2"][2] / (2 if args.per == "footfall" else 1)
-    t0 = time.perf_counter()
     r = jw.refine(cfg.model(), config_step_options(cfg, period),
                   np.stack([s[1:] for s in states]), iterations=10,
                   progress=lambda m: print(m, file=sys.stderr, flush=True))
-    print(f"Newton: {time.perf_counter() - t0:.0f} s", file=sys.stderr)
     out = []
     for k, n in enumerate(names):
         res = {"guess": n, "residuals": [float(x) for x in r.residual[k]],
-               "newton": ["converged", "out of updates", "stalled",
-                          "not finite"][int(r.code[k])]}
+               "newton": NewtonCode(int(r.code[k])).name.lower()}
         if np.isfinite(r.final[k]) and r.final[k] < 1e-6:
             speed, length, period_k = (float(x) for x in r.figures[k])
             m = r.multipliers[k]
