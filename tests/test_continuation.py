@@ -4,6 +4,7 @@ failure, the command writes its table, and bad input is refused."""
 
 import csv
 import dataclasses
+import importlib
 import json
 
 import numpy as np
@@ -36,6 +37,10 @@ def test_branch_reaches_the_target_with_converged_stable_points(branch):
     for p in r["points"]:
         assert p["residual"] < 1e-9 and p["stable"] and p["max_modulus"] < 1
     assert r["events"] == []
+    # the corrector's pass made ready during the walk is the one that ran (a
+    # prefetch whose key the passes did not have would still wait here)
+    section = importlib.import_module("jaxwalk._studies._section")
+    assert section._parametric_pass._ready == {} and section._parametric_pass.programs
 
 
 def test_branch_reproduces_the_rollout_gait_at_an_intermediate_slope(branch):

@@ -2,6 +2,7 @@
 the differentiable fixed point reach the same optimum; bad [optimize] sections
 are refused."""
 
+import importlib
 import json
 
 import pytest
@@ -56,6 +57,10 @@ def test_both_methods_step_towards_the_target_gait(tmp_path, capsys):
     assert gr["optimum"]["objective"] < 1e-8 and gr["stable"] and gr["rollouts"] == 0
     assert nm["optimum"]["objective"] < nm["path"][0]["objective"] / 10
     assert nm["evaluations"] <= 6
+    # the fixed point's pass made ready during the walk is the one that ran (a
+    # prefetch whose key the passes did not have would still wait here)
+    section = importlib.import_module("jaxwalk._studies._section")
+    assert section._parametric_pass._ready == {} and section._parametric_pass.programs
 
 
 def test_the_flat_foot_config_states_the_studys_objective():

@@ -81,6 +81,49 @@ def test_a_second_process_loads_the_program_and_traces_nothing(folder):
     assert t2 == [] and not np.array_equal(c.section_y, b.section_y)
 
 
+_EVENTS = []  # JAX's timed events in this process: traces, lowerings, compilations
+jax.monitoring.register_event_duration_secs_listener(
+    lambda event, duration, **kw: _EVENTS.append(event))
+
+
+def test_a_prefetched_program_is_the_one_the_call_runs(folder):
+    # A prefetch (in a thread of its own, from zeros of the call's shapes) traces
+    # and compiles the program; the call with the real values then runs it:
+    # nothing traced, lowered, compiled or read from the compile cache by the
+    # call, and the same bits as a program the call makes itself.
+    model, y0, opts = _short_walk()
+    args = (model, y0, opts, jnp.asarray(0), jnp.asarray(0.0))
+    zeros = (model, jnp.zeros_like(y0), opts, jnp.asarray(0), jnp.asarray(0.0))
+    prog, traces = _counting(rollout)
+    prog.prefetch(*zeros)
+    a = jax.device_get(prog(*args))  # at once: the call waits for the thread
+    assert traces == [1] and len(list(folder.iterdir())) == 1 and prog._ready == {}
+    other, t2 = _counting(rollout)  # another process: the file read back
+    b = jax.device_get(other(*args))
+    assert t2 == [] and _same(a, b) and int(a.n_accepted) > 100
+    # the thread done, the call does nothing but run the program
+    again, t3 = _counting(rollout)
+    again.prefetch(*zeros)
+    (thread,) = again._ready.values()
+    thread.join()
+    before = len(_EVENTS)
+    assert _same(a, jax.device_get(again(*args)))
+    assert t3 == [] and _EVENTS[before:] == []
+    # a prefetch whose key the call does not have leaves the call to itself
+    third, _ = _counting(rollout)
+    third.prefetch(model, jnp.zeros_like(y0), dataclasses.replace(opts, solver="tsit5"),
+                   jnp.asarray(0), jnp.asarray(0.0))
+    assert _same(a, jax.device_get(third(*args)))
+    # a prefetch that fails in its thread: the call meets the error itself
+    fourth, _ = _counting(rollout)
+    fourth.prefetch(model, y0[:3], opts, jnp.asarray(0), jnp.asarray(0.0))
+    for t in [*third._ready.values(), *fourth._ready.values()]:
+        t.join()
+    with pytest.raises(Exception):
+        fourth(model, y0[:3], opts, jnp.asarray(0), jnp.asarray(0.0))
+    assert _same(a, jax.device_get(fourth(*args)))
+
+
 def test_every_static_value_and_shape_is_in_the_key():
     model, y0, opts = _short_walk()
     args = (model, y0, opts)

@@ -2,6 +2,7 @@
 refinement of the compass gait, Floquet multipliers, the refine command and its
 verdict when Newton does not converge."""
 
+import importlib
 import json
 
 import jax
@@ -218,6 +219,10 @@ def test_refine_command(capsys):
     # footfall, started 7e-4 away, would take one pass more (measured: 4 passes
     # against 3), its last iterate compared with the fixed point
     assert err.count("Newton pass") == len(r["residual"]) == 3
+    # the pass made ready during the walk is the one that ran (a prefetch whose
+    # key the passes did not have would still wait here, its work wasted)
+    stepmap = importlib.import_module("jaxwalk._studies._stepmap")
+    assert stepmap._newton_pass._ready == {} and stepmap._newton_pass.programs
 
 
 @pytest.mark.parametrize("argv, key", [

@@ -50,6 +50,7 @@ import importlib.metadata
 import os
 import pickle
 import tempfile
+import threading
 import types
 
 import equinox as eqx
@@ -281,15 +282,27 @@ class _CachedJit:
         self.fun = self.key_fun = fun
         self.jitted = eqx.filter_jit(fun)
         self.programs: dict[str, _Program | None] = {}
+        self._ready: dict[str, threading.Thread] = {}  # prefetches, by key
         functools.update_wrapper(self, fun)
+
+    def _key(self, args, kwargs) -> tuple[str | None, str | None]:
+        """(the trace cache's folder, this call's key), or Nones where the call is
+        traced as `eqx.filter_jit` traces it."""
+        folder = _folder()
+        key = call_key(self.key_fun, args, kwargs) if folder else None
+        return (folder, key) if key is not None else (None, None)
 
     def _program(self, args, kwargs):
         """(the loaded or exported program, the array leaves of the arguments),
-        or (None, None) where this call is traced as `eqx.filter_jit` traces it."""
-        folder = _folder()
-        key = call_key(self.key_fun, args, kwargs) if folder else None
+        or (None, None) where this call is traced as `eqx.filter_jit` traces it.
+        A prefetch of the same program still running is waited for first."""
+        folder, key = self._key(args, kwargs)
         if key is None:
             return None, None
+        pending = self._ready.get(key)
+        if pending is not None and pending is not threading.current_thread():
+            pending.join()  # its program is then in self.programs, compiled
+            self._ready.pop(key, None)
         dyn, static = eqx.partition((args, kwargs), eqx.is_array)
         leaves, dyn_tree = jax.tree.flatten(dyn)
         if key not in self.programs:
@@ -309,6 +322,34 @@ class _CachedJit:
         if program is None:
             return self.jitted(*args, **kwargs)
         return program(program.call, leaves)
+
+    def prefetch(self, *args, **kwargs) -> None:
+        """Make the program of a call with these arguments ready in a thread of
+        its own, while the caller goes on with other work: read or traced,
+        exported, and compiled or loaded from JAX's compile cache, as a call
+        would (the arrays' values are not read: zeros of the call's shapes and
+        dtypes do). A later call with the same key runs it without tracing or
+        compiling again, waiting for the thread where it has not finished. Its
+        key must be the later call's exactly (the same static values, shapes,
+        dtypes and weak types), or the work is wasted. Nothing where the call
+        has no key (the trace cache off, a static value without exact text: the
+        call then traces it itself) or where a prefetch of it is running; an
+        error in the thread is left to the call, which meets it again. Python
+        waits for a running prefetch at exit, so that what it writes to the
+        caches is whole."""
+        _, key = self._key(args, kwargs)
+        if key is None or key in self._ready or key in self.programs:
+            return
+        thread = threading.Thread(target=self._warm, args=(args, kwargs),
+                                  name=f"jaxwalk prefetch {self.key_fun.__name__}")
+        self._ready[key] = thread
+        thread.start()
+
+    def _warm(self, args, kwargs) -> None:
+        try:
+            self.lower(*args, **kwargs).compile()
+        except Exception:  # the call itself meets it again, and raises it there
+            pass
 
     def lower(self, *args, **kwargs):
         """Lowered for these arguments' shapes and static values, as
@@ -337,5 +378,6 @@ class _Lowered:
 
 def cached_jit(fun):
     """`eqx.filter_jit(fun)` whose traced programs are kept on disk (module doc):
-    called as `fun` is; `.lower(...)` lowers as `eqx.filter_jit` does."""
+    called as `fun` is; `.lower(...)` lowers as `eqx.filter_jit` does;
+    `.prefetch(...)` makes a call's program ready in the background."""
     return _CachedJit(fun)

@@ -259,6 +259,10 @@ def gradient_design(cfg, prob: Problem | None = None, *, tol: float = 1e-10,
     [`GradientDesignResult`][jaxwalk.GradientDesignResult]."""
     prob = prob or design_problem(cfg)
     t0 = time.perf_counter()
+    # the fixed point's program made ready while the walk runs: its static fields
+    # and shapes do not depend on the gait's period (traced)
+    parametric_map(cfg, prob.keys, prob.lo, prob.hi - prob.lo,
+                   config_step_options(cfg, 1.0)).prefetch(tangent=False)
     gait = walk_to_gait(cfg, KNOWN_GAIT)
     y0, period = gait.left_footfall, gait.step_period
     step_map = parametric_map(cfg, prob.keys, prob.lo, prob.hi - prob.lo,

@@ -212,10 +212,11 @@ class Gait:
         return left_footfall(self.model, self.walk)
 
 
-def walk_to_gait(cfg, needed_for: str) -> Gait:
+def walk_to_gait(cfg, needed_for: str, model=None) -> Gait:
     """The config's initial state walked into its gait (a [`Gait`][]); a
-    ConfigError saying what it was `needed_for` when it reaches none."""
-    model = cfg.model()
+    ConfigError saying what it was `needed_for` when it reaches none. `model`:
+    the config's model where the caller has built it already."""
+    model = cfg.model() if model is None else model
     walk = jax.device_get(simulate(model, cfg.initial_state(), cfg.options))
     if int(walk.outcome) != PERIODIC:
         raise ConfigError(f"{cfg.path}: the initial state reaches no periodic gait "
@@ -294,6 +295,23 @@ class ParametricMap:
         (m rows: s fixed at `zp`'s, its iterates held there exactly). Either way
         one compiled program per map. The state's aux at its last iterate: F,
         dF/dz, g and dg/dz (numpy arrays, leading axis 1)."""
+        return jax.device_get(self._pass(
+            *self._pass_args(state, zp, tangent, tol, max_steps, stall)))
+
+    def prefetch(self, tangent: bool) -> None:
+        """Make the compiled pass of [`newton_pass`][] ready in the background
+        ([`cached_jit`][jaxwalk._sim._programs.cached_jit]'s `prefetch`), while
+        the caller walks to the gait it starts from: with a `tangent` or
+        without (one program for a map of one parameter either way)."""
+        zp = np.zeros(self.n + self.m)
+        border = zp if tangent else None
+        call = self._pass  # functools.partial(_parametric_pass, spec)
+        call.func.prefetch(*call.args, *self._pass_args(self.start(zp), zp, border,
+                                                        1.0, 1, 1.0))
+
+    def _pass_args(self, state, zp, tangent, tol, max_steps, stall) -> tuple:
+        """The arguments of the compiled pass after its `spec` (built one way for
+        a pass and its prefetch: the same shapes, dtypes and weak types)."""
         n, m = self.n, self.m
         zp = jnp.asarray(zp, dtype=float)
         if tangent is None:
@@ -306,9 +324,8 @@ class ParametricMap:
             held = np.zeros(n + m, bool)
         lower = jnp.where(held, zp, -jnp.inf)[None]
         upper = jnp.where(held, zp, jnp.inf)[None]
-        return jax.device_get(self._pass(
-            state, zp, border, lower, upper, *self._args, jnp.asarray(tol, dtype=float),
-            jnp.asarray(max_steps), jnp.asarray(stall, dtype=float)))
+        return (state, zp, border, lower, upper, *self._args, jnp.asarray(tol, dtype=float),
+                jnp.asarray(max_steps), jnp.asarray(stall, dtype=float))
 
 
 def parametric_map(cfg, keys, lo, span, opts) -> ParametricMap:

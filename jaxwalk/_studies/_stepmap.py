@@ -66,6 +66,35 @@ def _newton_pass(model, state: Newton, opts: RolloutOptions, tol, max_steps):
     return newton_pass(linearize, state, tol=tol, max_steps=max_steps, stall=STALL)
 
 
+def _pass_args(opts: RolloutOptions, u0, tol: float, iterations: int):
+    """(the Newton state of the candidates `u0 (k, width)`, padded to the
+    program's rows, the traced options, (tol, max_steps)): the arguments of
+    [`_newton_pass`][] after the model, built one way for [`refine`][] and its
+    [`prefetch_refine`][]. The rows: k rounded up to a power of two, at least 2
+    (the last candidate repeated), so that one compiled pass serves a config's
+    two footfalls and a map's one gait, and any count up to the next power of
+    two."""
+    u0 = np.asarray(u0, dtype=float)
+    k, width = u0.shape
+    lanes = max(2, 1 << (k - 1).bit_length())
+    state = newton_start(np.concatenate([u0, np.repeat(u0[-1:], lanes - k, 0)]),
+                         aux=(jnp.zeros((lanes, width, width)), jnp.zeros((lanes, 3))))
+    return state, opts.traced(), (jnp.asarray(tol, dtype=float), jnp.asarray(iterations))
+
+
+def prefetch_refine(model, opts: RolloutOptions, k: int, *, iterations: int = 8,
+                    tol: float = DEFAULT_TOL) -> None:
+    """Make the Newton pass of a later [`refine`][] of `k` candidates on `model`
+    with `opts` (its static fields and shapes: floats such as the step period
+    may differ) ready in the background
+    ([`cached_jit`][jaxwalk._sim._programs.cached_jit]'s `prefetch`): its
+    program read or traced, and compiled or loaded, while the caller walks to
+    the gait that gives the candidates."""
+    width = 2 * model.structure.n_q - 1
+    state, topts, targs = _pass_args(opts, np.zeros((k, width)), tol, iterations)
+    _newton_pass.prefetch(model, state, topts, *targs)
+
+
 NEWTON_ENDS = {  # how a Newton solve that did not converge ended, in words
     "max_steps": "out of updates",
     "stalled": "stalled on the map's noise: its residual stopped halving",
@@ -209,14 +238,9 @@ def refine(model, opts: RolloutOptions, u0, *, iterations: int = 8,
         raise ValueError("u0: every start must be finite")
     progress = progress or LOG.info  # from Python: the logger "jaxwalk", at INFO
     k = int(np.shape(u0)[0])
-    # the candidates padded (the last repeated) to a power of two, at least 2: one
-    # compiled pass serves a config's two footfalls and a map's one gait, and any
-    # count up to the next power of two
-    lanes = max(2, 1 << (k - 1).bit_length())
-    u0 = np.asarray(u0, dtype=float)
-    state = newton_start(np.concatenate([u0, np.repeat(u0[-1:], lanes - k, 0)]),
-                         aux=(jnp.zeros((lanes, width, width)), jnp.zeros((lanes, 3))))
-    topts, targs = opts.traced(), (jnp.asarray(tol, dtype=float), jnp.asarray(iterations))
+    # the candidates padded to the program's rows (_pass_args)
+    state, topts, targs = _pass_args(opts, u0, tol, iterations)
+    lanes = state.y.shape[0]
     norms, last_finite = [], np.array(state.y)
     evals = np.zeros(lanes, dtype=int)  # passes in which each row ran
     if progress is not None:
@@ -261,9 +285,14 @@ def config_fixed_point(cfg, *, iterations: int = 6, progress=None) -> FixedPoint
     """Walk the config's initial state into its gait, refine the gait's fixed point
     from its last two footfalls (one mirrored) by Newton's method and report it (a
     [`FixedPoint`][jaxwalk.FixedPoint]). Per cycle (`periodicity.per`), the stride
-    map from the last two left footfalls, and the step figures are the cycle's."""
-    gait = walk_to_gait(cfg, "refine a state that reaches a gait")
-    model, walk, n = gait.model, gait.walk, gait.n
+    map from the last two left footfalls, and the step figures are the cycle's.
+    The Newton pass's program is made ready while the walk runs."""
+    model, tol = cfg.model(), refine_tol(cfg)
+    # its static fields and shapes do not depend on the gait's period (traced)
+    prefetch_refine(model, config_step_options(cfg, 1.0), 2, iterations=iterations,
+                    tol=tol)
+    gait = walk_to_gait(cfg, "refine a state that reaches a gait", model)
+    walk, n = gait.walk, gait.n
     opts = config_step_options(cfg, gait.step_period)
     k_map = map_footfalls(opts)
     perm = mirror_permutation(model.structure)
@@ -275,7 +304,6 @@ def config_fixed_point(cfg, *, iterations: int = 6, progress=None) -> FixedPoint
     secs = np.asarray(walk.section_y[rows])
     leads = np.asarray(walk.section_lead[rows])
     left = np.where(leads[:, None] == 1, secs[:, perm], secs)
-    tol = refine_tol(cfg)
     # the two footfalls are starts of one fixed point: Newton stops when one of
     # them has converged, the other's last iterate checked against it
     r = refine(model, opts, left[:, 1:], iterations=iterations, tol=tol,
