@@ -1,6 +1,7 @@
 """Energy accounting: the balance closes over a periodic step and the passive
 walkers' mechanical cost of transport is sin(gamma); the report command."""
 
+import importlib
 import json
 import math
 
@@ -97,5 +98,9 @@ def test_report_command(capsys):
     p = load_config("configs/compass.toml").params
     assert g["froude"] == pytest.approx(g["speed"] / math.sqrt(p["g"] * p["l"]), rel=1e-12)
     assert g["balance"]["relative_residual"] == pytest.approx(0.0, abs=1e-5)
+    # the report's program made ready during the walk is the one that ran (a
+    # prefetch whose key the report's rollout did not have would still wait here)
+    rollout = importlib.import_module("jaxwalk._sim._rollout")
+    assert rollout._simulate._ready == {} and rollout._simulate.programs
     assert main(["report", "configs/compass.toml", "--set", "initial.omega_left_leg=3"]) == 2
     assert "reaches no periodic gait" in capsys.readouterr().err

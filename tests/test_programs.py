@@ -109,19 +109,16 @@ def test_a_prefetched_program_is_the_one_the_call_runs(folder):
     before = len(_EVENTS)
     assert _same(a, jax.device_get(again(*args)))
     assert t3 == [] and _EVENTS[before:] == []
-    # a prefetch whose key the call does not have leaves the call to itself
-    third, _ = _counting(rollout)
-    third.prefetch(model, jnp.zeros_like(y0), dataclasses.replace(opts, solver="tsit5"),
-                   jnp.asarray(0), jnp.asarray(0.0))
-    assert _same(a, jax.device_get(third(*args)))
-    # a prefetch that fails in its thread: the call meets the error itself
+    # a prefetch that fails in its thread (a state of the wrong shape): the call
+    # of that key meets the error itself, and a call of another key is left to
+    # itself
     fourth, _ = _counting(rollout)
     fourth.prefetch(model, y0[:3], opts, jnp.asarray(0), jnp.asarray(0.0))
-    for t in [*third._ready.values(), *fourth._ready.values()]:
+    assert _same(a, jax.device_get(fourth(*args)))
+    for t in list(fourth._ready.values()):
         t.join()
     with pytest.raises(Exception):
         fourth(model, y0[:3], opts, jnp.asarray(0), jnp.asarray(0.0))
-    assert _same(a, jax.device_get(fourth(*args)))
 
 
 def test_every_static_value_and_shape_is_in_the_key():

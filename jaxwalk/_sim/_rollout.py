@@ -625,6 +625,17 @@ def simulate(
                      jnp.asarray(phase0, dtype=jnp.int32), jnp.asarray(t0, dtype=float))
 
 
+def prefetch_simulate(model: Model, opts: RolloutOptions = RolloutOptions()) -> None:
+    """Make [`simulate`][]'s program for `model` and the static fields of `opts`
+    ready in the background ([`cached_jit`][jaxwalk._sim._programs.cached_jit]'s
+    `prefetch`), while the caller does other work: a later `simulate(model, y0,
+    opts', phase0, t0)` whose options differ from `opts` in traced fields only
+    runs it without tracing or compiling."""
+    y0 = jnp.zeros(2 * model.structure.n_q)
+    _simulate.prefetch(model, y0, opts.traced(), jnp.asarray(DSLF, dtype=jnp.int32),
+                       jnp.asarray(0.0, dtype=float))
+
+
 def compile_simulate(model: Model, y0, opts: RolloutOptions = RolloutOptions(),
                      phase0: int = DSLF):
     """[`simulate`][]'s program compiled ahead of time for these arguments' shapes

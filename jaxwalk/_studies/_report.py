@@ -44,7 +44,7 @@ from .._config import ConfigError
 from .._physics._dynamics import Gates
 from .._sim._energy import n_inputs, source_names, stored_energy, with_energy
 from .._sim._options import save_slots
-from .._sim._rollout import simulate
+from .._sim._rollout import prefetch_simulate, simulate
 from .._sim._strategies import (
     OUTCOME_NAMES,
     PHASE_NAMES,
@@ -95,19 +95,29 @@ def step_report(cfg, section_state, lead: int = 0, *,
     return _report(cfg, *_step_rollout(cfg, section_state, lead, period_hint))
 
 
-def _step_rollout(cfg, section_state, lead, period_hint, save_dt=None):
+def _step_rollout(cfg, section_state, lead, period_hint, save_dt=None, model=None):
     """The rollout of the report's step or cycle (its trajectory sampled every
     `save_dt` seconds, or not at all): (model with the energy accounting, start
-    state, rollout result, footfalls)."""
-    model = with_energy(cfg.model())
+    state, rollout result, footfalls). `model`: that model where the caller has
+    built it ([`_report_rollout`][])."""
+    model, opts, k = _report_rollout(cfg, period_hint, save_dt, model)
     y0 = jnp.asarray(section_state, dtype=float)
+    return model, y0, jax.device_get(simulate(model, y0, opts, footfall_phase(lead))), k
+
+
+def _report_rollout(cfg, period_hint, save_dt=None, model=None):
+    """(the model with the energy accounting, the options of the report's
+    rollout, its footfalls): one step, or a cycle of two, of about `period_hint`
+    seconds each (traced: the program does not depend on it unless the
+    trajectory is sampled, whose slots it sizes)."""
+    model = with_energy(cfg.model()) if model is None else model
     k = 2 if cfg.options.per == "cycle" else 1
     t_max = 4.0 * period_hint if period_hint else cfg.options.t_max
     saving = {"n_save": 0} if save_dt is None else {
         "save_dt": save_dt, "n_save": save_slots(math.ceil(t_max / save_dt) + 2)}
     opts = dataclasses.replace(cfg.options, max_steps=k, stop_when_periodic=False,
                                t_max=t_max, **saving)
-    return model, y0, jax.device_get(simulate(model, y0, opts, footfall_phase(lead))), k
+    return model, opts, k
 
 
 def _report(cfg, model, y0, res, k: int) -> GaitReport:
@@ -225,9 +235,14 @@ def step_energy_breakdown(cfg, *, save_dt: float = 2e-4):
 
 def config_report(cfg) -> list[GaitReport]:
     """Reports of the gait the config's initial state walks into (a list of one),
-    or a ConfigError when it reaches none."""
+    or a ConfigError when it reaches none. The report's program is made ready
+    while the walk runs."""
+    # its static fields and shapes do not depend on the gait's period (traced)
+    model, opts, _ = _report_rollout(cfg, 1.0)
+    prefetch_simulate(model, opts)
     g = walk_to_gait(cfg, "report a cell map result instead")
-    return [step_report(cfg, g.section_state, g.lead, period_hint=g.step_period)]
+    return [_report(cfg, *_step_rollout(cfg, g.section_state, g.lead, g.step_period,
+                                        model=model))]
 
 
 def cellmap_report(cfg, gaits: list) -> list[GaitReport]:
