@@ -52,6 +52,7 @@ from ._section import (
     config_step_options,
     left_footfall,
     parametric_map,
+    prefetch_parametric_map,
     state_footfall,
     walk_to_gait,
 )
@@ -321,10 +322,9 @@ def arclength_continuation(cfg, name: str, to: float, *, ds: float = 0.1,
     Returns an [`ArclengthBranch`][jaxwalk.ArclengthBranch]."""
     target = parameter_target(cfg, name, to)
     check_arclength(ds, max_points, ds_min, ds_max)
-    # the corrector's program made ready while the walk runs: its static fields
-    # and shapes do not depend on the gait's period (traced)
-    parametric_map(cfg, [target.key], [target.start], [target.to - target.start],
-                   config_step_options(cfg, 1.0)).prefetch(tangent=True)
+    # the corrector's program made ready while the walk runs
+    prefetch_parametric_map(cfg, [target.key], [target.start],
+                            [target.to - target.start], tangent=True)
     if from_state:
         y, period = state_footfall(cfg, "--from-state")
     else:

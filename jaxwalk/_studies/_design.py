@@ -42,7 +42,12 @@ from ._continuation import sensitivity, study_walk
 from ._corrector import NOISE_MAX, first_fixed_point, newton_correct, noisy_tolerance
 from ._floquet import map_multipliers, multiplier_pairs, unstable_count
 from ._record import Record
-from ._section import config_step_options, parametric_map, walk_to_gait
+from ._section import (
+    config_step_options,
+    parametric_map,
+    prefetch_parametric_map,
+    walk_to_gait,
+)
 
 KNOWN_GAIT = "the gait design starts from a known gait"
 
@@ -259,10 +264,8 @@ def gradient_design(cfg, prob: Problem | None = None, *, tol: float = 1e-10,
     [`GradientDesignResult`][jaxwalk.GradientDesignResult]."""
     prob = prob or design_problem(cfg)
     t0 = time.perf_counter()
-    # the fixed point's program made ready while the walk runs: its static fields
-    # and shapes do not depend on the gait's period (traced)
-    parametric_map(cfg, prob.keys, prob.lo, prob.hi - prob.lo,
-                   config_step_options(cfg, 1.0)).prefetch(tangent=False)
+    # the fixed point's program made ready while the walk runs
+    prefetch_parametric_map(cfg, prob.keys, prob.lo, prob.hi - prob.lo, tangent=False)
     gait = walk_to_gait(cfg, KNOWN_GAIT)
     y0, period = gait.left_footfall, gait.step_period
     step_map = parametric_map(cfg, prob.keys, prob.lo, prob.hi - prob.lo,

@@ -55,7 +55,7 @@ from .._sim._strategies import (
     reason_detail,
 )
 from ._record import Record
-from ._section import map_stats, walk_to_gait
+from ._section import PERIOD_UNKNOWN, map_stats, walk_to_gait
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -237,8 +237,7 @@ def config_report(cfg) -> list[GaitReport]:
     """Reports of the gait the config's initial state walks into (a list of one),
     or a ConfigError when it reaches none. The report's program is made ready
     while the walk runs."""
-    # its static fields and shapes do not depend on the gait's period (traced)
-    model, opts, _ = _report_rollout(cfg, 1.0)
+    model, opts, _ = _report_rollout(cfg, PERIOD_UNKNOWN)
     prefetch_simulate(model, opts)
     g = walk_to_gait(cfg, "report a cell map result instead")
     return [_report(cfg, *_step_rollout(cfg, g.section_state, g.lead, g.step_period,

@@ -106,6 +106,12 @@ def step_options(opts: RolloutOptions, period: float, rtol: float | None = None,
                                solver=opts.solver if solver is None else solver)
 
 
+PERIOD_UNKNOWN = 1.0
+"""s: the period given to [`step_options`][] for a program made ready before the
+walk that finds the gait's own (a prefetch): the period sets `t_max` only,
+which is traced, so the program is the same."""
+
+
 def config_step_options(cfg, period: float) -> RolloutOptions:
     """[`step_options`][] for the config's step map with its `[refine]` solver
     and tolerances (default Dopri5 at 1e-10: Newton's method needs a map smooth
@@ -326,6 +332,14 @@ class ParametricMap:
         upper = jnp.where(held, zp, jnp.inf)[None]
         return (state, zp, border, lower, upper, *self._args, jnp.asarray(tol, dtype=float),
                 jnp.asarray(max_steps), jnp.asarray(stall, dtype=float))
+
+
+def prefetch_parametric_map(cfg, keys, lo, span, *, tangent: bool) -> None:
+    """Make the Newton pass of the config's [`parametric_map`][] in `keys` ready
+    in the background ([`ParametricMap.prefetch`][]), before the walk that finds
+    the gait's period: with the config's step options at `PERIOD_UNKNOWN`."""
+    parametric_map(cfg, keys, lo, span,
+                   config_step_options(cfg, PERIOD_UNKNOWN)).prefetch(tangent)
 
 
 def parametric_map(cfg, keys, lo, span, opts) -> ParametricMap:

@@ -31,6 +31,7 @@ from .._sim._strategies import (
 from ._floquet import floquet_multipliers, multiplier_pairs, unstable_count
 from ._record import Record
 from ._section import (
+    PERIOD_UNKNOWN,
     config_step_options,
     left_footfalls,
     map_figures,
@@ -82,16 +83,15 @@ def _pass_args(opts: RolloutOptions, u0, tol: float, iterations: int):
     return state, opts.traced(), (jnp.asarray(tol, dtype=float), jnp.asarray(iterations))
 
 
-def prefetch_refine(model, opts: RolloutOptions, k: int, *, iterations: int = 8,
-                    tol: float = DEFAULT_TOL) -> None:
+def prefetch_refine(model, opts: RolloutOptions, k: int) -> None:
     """Make the Newton pass of a later [`refine`][] of `k` candidates on `model`
-    with `opts` (its static fields and shapes: floats such as the step period
-    may differ) ready in the background
-    ([`cached_jit`][jaxwalk._sim._programs.cached_jit]'s `prefetch`): its
-    program read or traced, and compiled or loaded, while the caller walks to
-    the gait that gives the candidates."""
+    with `opts` (its static fields and shapes; floats such as the step period,
+    the tolerance and the count of updates are traced and may differ) ready in
+    the background ([`cached_jit`][jaxwalk._sim._programs.cached_jit]'s
+    `prefetch`): its program read or traced, and compiled or loaded, while the
+    caller walks to the gait that gives the candidates."""
     width = 2 * model.structure.n_q - 1
-    state, topts, targs = _pass_args(opts, np.zeros((k, width)), tol, iterations)
+    state, topts, targs = _pass_args(opts, np.zeros((k, width)), DEFAULT_TOL, 1)
     _newton_pass.prefetch(model, state, topts, *targs)
 
 
@@ -288,9 +288,7 @@ def config_fixed_point(cfg, *, iterations: int = 6, progress=None) -> FixedPoint
     map from the last two left footfalls, and the step figures are the cycle's.
     The Newton pass's program is made ready while the walk runs."""
     model, tol = cfg.model(), refine_tol(cfg)
-    # its static fields and shapes do not depend on the gait's period (traced)
-    prefetch_refine(model, config_step_options(cfg, 1.0), 2, iterations=iterations,
-                    tol=tol)
+    prefetch_refine(model, config_step_options(cfg, PERIOD_UNKNOWN), 2)
     gait = walk_to_gait(cfg, "refine a state that reaches a gait", model)
     walk, n = gait.walk, gait.n
     opts = config_step_options(cfg, gait.step_period)
