@@ -333,8 +333,9 @@ class _CachedJit:
         key must be the later call's exactly (the same static values, shapes,
         dtypes and weak types), or the work is wasted. Nothing where the call
         has no key (the trace cache off, a static value without exact text: the
-        call then traces it itself) or where a prefetch of it is running; an
-        error in the thread is left to the call, which meets it again. Python
+        call then traces it itself), where a prefetch of it is running and
+        where this process has its program already; an error in the thread is
+        left to the call, which meets it again. Python
         waits for a running prefetch at exit, so that what it writes to the
         caches is whole."""
         _, key = self._key(args, kwargs)
