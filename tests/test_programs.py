@@ -7,6 +7,7 @@ import dataclasses
 import functools
 import os
 import sys
+import threading
 
 import equinox as eqx
 import jax
@@ -81,9 +82,11 @@ def test_a_second_process_loads_the_program_and_traces_nothing(folder):
     assert t2 == [] and not np.array_equal(c.section_y, b.section_y)
 
 
-_EVENTS = []  # JAX's timed events in this process: traces, lowerings, compilations
+# JAX's timed events in this process (traces, lowerings, compilations), with the
+# thread each ran on: another test's prefetch may still compile in its own
+_EVENTS = []
 jax.monitoring.register_event_duration_secs_listener(
-    lambda event, duration, **kw: _EVENTS.append(event))
+    lambda event, duration, **kw: _EVENTS.append((threading.get_ident(), event)))
 
 
 def test_a_prefetched_program_is_the_one_the_call_runs(folder):
@@ -108,7 +111,8 @@ def test_a_prefetched_program_is_the_one_the_call_runs(folder):
     thread.join()
     before = len(_EVENTS)
     assert _same(a, jax.device_get(again(*args)))
-    assert t3 == [] and _EVENTS[before:] == []
+    mine = [e for t, e in _EVENTS[before:] if t == threading.get_ident()]
+    assert t3 == [] and mine == []
     # a prefetch that fails in its thread (a state of the wrong shape): the call
     # of that key meets the error itself, and a call of another key is left to
     # itself
