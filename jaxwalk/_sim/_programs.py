@@ -286,11 +286,10 @@ class _CachedJit:
         functools.update_wrapper(self, fun)
 
     def _key(self, args, kwargs) -> tuple[str | None, str | None]:
-        """(the trace cache's folder, this call's key), or Nones where the call is
-        traced as `eqx.filter_jit` traces it."""
+        """(the trace cache's folder, this call's key); the key is None where the
+        call is traced as `eqx.filter_jit` traces it."""
         folder = _folder()
-        key = call_key(self.key_fun, args, kwargs) if folder else None
-        return (folder, key) if key is not None else (None, None)
+        return folder, call_key(self.key_fun, args, kwargs) if folder else None
 
     def _program(self, args, kwargs):
         """(the loaded or exported program, the array leaves of the arguments),
