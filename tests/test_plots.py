@@ -61,9 +61,13 @@ def test_animation_frames(results):
 
 
 def test_cellmap_writes_its_images_and_convergence(results):
-    # 2 x 2 x 2 cells: two panels of 2 x 2, (2.3 * 2 + 1.5) x (2.3 + 1.6) inches
-    for by in ("outcome", "gait"):
-        check_image(results / "map" / f"cellmap_{by}.png", (610, 390))
+    # 2 x 2 x 2 cells: two panels of 2 x 2 on the narrowest figure (6.6 in), under
+    # three lines of title (11 pt) and the legend: two rows of outcomes (9 pt), one
+    # of gaits; each panel's title is one line (8 pt). Height in inches: margin
+    # 0.1, title 3 x 1.3 x 11 / 72, legend rows x 1.3 x 9 / 72 + 0.15, panel title
+    # 1.3 x 8 / 72 + 0.12, panel 1.6, bottom 0.6 (jaxwalk.plots._maps._layout).
+    for by, size in (("outcome", (660, 363)), ("gait", (660, 347))):
+        check_image(results / "map" / f"cellmap_{by}.png", size)
     out = results / "conv.png"
     assert main(["plot", "convergence", str(results / "map"), "--out", str(out)]) == 0
     check_image(out, (900, 500))
@@ -72,6 +76,53 @@ def test_cellmap_writes_its_images_and_convergence(results):
                  "--out", str(out)]) == 0
     with Image.open(out) as a, Image.open(results / "map" / "cellmap_gait.png") as b:
         assert np.array_equal(np.asarray(a), np.asarray(b))
+
+
+def _made_up_map(shape, title_lines=2, n_gaits=3):
+    """A cell map of `shape` (no rollout): outcomes and gaits cycling through the
+    codes, axes named like the flat-foot grid's, a title of `title_lines` lines."""
+    names = ["omega_right_foot", "omega_right_leg", "omega_left_leg", "theta_h"][:len(shape)]
+    n = int(np.prod(shape))
+    return plots.CellMapData(
+        walker="flatfoot", axes=names,
+        axis_values=[np.linspace(-4.5, -0.5, k) for k in shape],
+        outcome=(np.arange(n) % 4).reshape(shape),
+        gait_id=(np.arange(n) % (n_gaits + 1) - 1).reshape(shape),
+        n_steps=np.zeros(shape, int), step_speed=np.zeros((*shape, 2)), n_gaits=n_gaits,
+        title="\n".join(["slope 1.567 deg, k_h = 109.15 N m/rad (hip spring stiffness),"]
+                        * title_lines),
+        gait_speeds=(1.249, 0.8, 0.5), units={a: "rad/s" for a in names})
+
+
+@pytest.mark.parametrize("shape", [(2, 2, 2), (8, 8, 8, 5), (8, 8, 10), (3,)],
+                         ids=["one_row", "study_grid", "short_last_row", "one_axis"])
+@pytest.mark.parametrize("by", ["outcome", "gait"])
+def test_cellmap_picture_text_does_not_overlap(shape, by, monkeypatch):
+    # What the picture's layout (set, not measured) must give: the title, the
+    # legend and every panel (its tick labels, axis names and title) each inside
+    # the figure and none over another. Before the layout was set by hand the
+    # legend covered the title on a narrow figure.
+    from matplotlib.transforms import Bbox
+
+    figs = []
+    monkeypatch.setattr(plots, "_save", lambda fig, out: figs.append(fig) or out)
+    plots.cellmap_image(_made_up_map(shape), "unused.png", by=by)
+    (fig,) = figs
+    r = fig.canvas.get_renderer()
+    fig.draw(r)
+    boxes = {"title": fig.texts[0].get_window_extent(r),
+             "legend": fig.legends[0].get_window_extent(r)}
+    boxes.update({f"panel {k}": ax.get_tightbbox(r)
+                  for k, ax in enumerate(fig.axes) if ax.axison})
+    page = fig.bbox
+    for name, b in boxes.items():  # inside, to a pixel
+        assert (b.x0 >= page.x0 - 1 and b.y0 >= page.y0 - 1 and b.x1 <= page.x1 + 1
+                and b.y1 <= page.y1 + 1), f"{name} {b} outside the figure {page}"
+    names = list(boxes)
+    for i, a in enumerate(names):
+        for b in names[i + 1:]:
+            both = Bbox.intersection(boxes[a], boxes[b])
+            assert both is None or both.width < 1 or both.height < 1, f"{a} over {b}"
 
 
 def test_convergence_shows_a_cell_of_one_step(results, monkeypatch):

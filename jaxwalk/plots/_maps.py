@@ -47,6 +47,7 @@ def cellmap_image(cm, out: str, *, by: str = "outcome") -> str:
     axes span each panel, one panel per combination of the other axes."""
     from matplotlib.colors import ListedColormap
     from matplotlib.patches import Patch
+    from matplotlib.ticker import MaxNLocator
 
     from .._sim._strategies import OUTCOME_NAMES
 
@@ -81,8 +82,15 @@ def cellmap_image(cm, out: str, *, by: str = "outcome") -> str:
     ncols = min(len(combos), shape[rest[-1]] if rest else 1)
     ncols = max(1, min(ncols, 8))
     nrows = -(-len(combos) // ncols)
-    fig, axs = plt.subplots(nrows, ncols, figsize=(2.3 * ncols + 1.5, 2.3 * nrows + 1.6),
-                            squeeze=False)
+    title = f"{d.walker} walker: cell map of {d.outcome.size} cells by {by}"
+    title_lines = [title] + (d.title.split("\n") if d.title else [])
+    size, grid, legend_cols, legend_top = _layout(nrows, ncols, len(rest), title_lines,
+                                                  labels)
+    fig, axs = plt.subplots(nrows, ncols, squeeze=False, sharex=True, sharey=True,
+                            figsize=size, gridspec_kw=grid)
+    # at most five ticks an axis: the axes are shared, and so are their locators
+    axs[0][0].xaxis.set_major_locator(MaxNLocator(nbins=5))
+    axs[0][0].yaxis.set_major_locator(MaxNLocator(nbins=5))
     xv = d.axis_values[ix]
     yv = d.axis_values[iy] if iy is not None else np.array([0.0])
     for k, combo in enumerate(combos):
@@ -104,20 +112,58 @@ def cellmap_image(cm, out: str, *, by: str = "outcome") -> str:
         ax.grid(False)
         # one line per axis: a 2.3-inch panel holds one value, not three
         ax.set_title("\n".join(_axis_value(d, d.axes[a], d.axis_values[a][v])
-                                for a, v in zip(rest, combo)), fontsize=8)
-        if k // ncols == nrows - 1:
+                                for a, v in zip(rest, combo)), fontsize=PANEL_TITLE_PT)
+        if k + ncols >= len(combos):  # no panel below: the x axis's labels here
             ax.set_xlabel(_axis_label(d, d.axes[ix]), fontsize=9)
+            ax.tick_params(labelbottom=True)
         if k % ncols == 0 and iy is not None:
             ax.set_ylabel(_axis_label(d, d.axes[iy]), fontsize=9)
         ax.tick_params(labelsize=7)
     for k in range(len(combos), nrows * ncols):
         axs[k // ncols][k % ncols].axis("off")
+    fig.text(MARGIN / size[0], 1 - MARGIN / size[1], "\n".join(title_lines),
+             ha="left", va="top", fontsize=HEADER_PT)
     fig.legend(handles=[Patch(color=c, label=lab) for c, lab in zip(colours, labels)],
-               loc="upper right", ncol=min(len(colours), 5))
-    fig.suptitle(f"{d.walker} walker: cell map of {d.outcome.size} cells by {by}"
-                 f"{chr(10) + d.title if d.title else ''}", x=0.02, ha="left")
-    fig.tight_layout(rect=(0, 0, 1, 0.93))
+               loc="upper left", bbox_to_anchor=(0.0, 1 - legend_top / size[1]),
+               ncol=legend_cols, frameon=False, fontsize=LEGEND_PT)
     return _common.saved(fig, out)
+
+
+# The cell map's picture, in inches and points: each panel's size (wider where
+# the header needs the room), the gaps between panels (a panel's title lines
+# above it), the margins (the tick labels and the axis names at the left and
+# the bottom), the header's text and the legend's, and an estimate of a
+# character's width in the legend (DejaVu Sans averages about 0.6 of its size).
+PANEL_W, PANEL_H, MIN_WIDTH = 1.9, 1.6, 6.6
+GAP_W, GAP_BELOW_TITLE = 0.3, 0.12
+LEFT, RIGHT, BOTTOM, MARGIN = 0.85, 0.2, 0.6, 0.1
+PANEL_TITLE_PT, HEADER_PT, LEGEND_PT = 8, 11, 9
+LINE = 1.3 / 72  # a line's height per point of type, inches
+CHAR = 0.6 / 72  # a character's width per point of type, inches
+LEGEND_ENTRY = 0.55  # a legend entry's handle and spacing, inches
+
+
+def _layout(nrows, ncols, panel_title_lines, header_lines, legend_labels):
+    """The cell map's picture of `nrows` x `ncols` panels sharing their axes, each
+    under `panel_title_lines` lines of its title, below the `header_lines` of the
+    title and a legend of `legend_labels`: (figsize, gridspec_kw, the legend's
+    columns, the legend's top below the figure's top in inches). The margins are
+    set here, not measured: matplotlib's tight layout measures every tick label of
+    every panel, which takes seconds on a map of 40 panels."""
+    w = max(MIN_WIDTH, LEFT + RIGHT + PANEL_W * ncols + GAP_W * (ncols - 1))
+    entries = [LEGEND_ENTRY + CHAR * LEGEND_PT * len(s) for s in legend_labels]
+    cols = len(entries)  # as many columns as fit the width
+    while cols > 1 and max(entries) * cols > w - 2 * MARGIN:
+        cols -= 1
+    legend_rows = -(-len(entries) // cols)
+    legend_top = MARGIN + LINE * HEADER_PT * len(header_lines)
+    gap_h = LINE * PANEL_TITLE_PT * panel_title_lines + GAP_BELOW_TITLE
+    top = legend_top + LINE * LEGEND_PT * legend_rows + 0.15 + gap_h
+    h = top + BOTTOM + PANEL_H * nrows + gap_h * (nrows - 1)
+    panel_w = (w - LEFT - RIGHT - GAP_W * (ncols - 1)) / ncols
+    grid = {"left": LEFT / w, "right": 1 - RIGHT / w, "bottom": BOTTOM / h,
+            "top": 1 - top / h, "wspace": GAP_W / panel_w, "hspace": gap_h / PANEL_H}
+    return (w, h), grid, cols, legend_top
 
 
 def _extent(xv, yv):
