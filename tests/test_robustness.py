@@ -101,6 +101,37 @@ def test_brackets_hold_and_json(capsys, coarse, block, resolution):
                                            rtol=1e-9)
 
 
+def test_both_limits_are_bracketed_in_each_call(coarse, monkeypatch):
+    # The step-up and the step-down are independent searches: each round rolls
+    # out both limits' heights in one call, each limit a block of its own (eight
+    # cells: two blocks, one per device), so the test above's two rounds each
+    # way take two calls, not four; the heights are its first round's.
+    import jaxwalk._studies._robustness as rb
+
+    calls, heights = [], []
+    real_rollout, real_models = rb.batched_rollout, rb.block_models
+
+    def rollout(models, ys, opts, **kw):
+        calls.append((len(ys), kw.get("block")))
+        return real_rollout(models, ys, opts, **kw)
+
+    def models(cfg, hs, x0, x1):
+        heights.append(np.asarray(hs))
+        return real_models(cfg, hs, x0, x1)
+
+    monkeypatch.setattr(rb, "batched_rollout", rollout)
+    monkeypatch.setattr(rb, "block_models", models)
+    cfg, _ = coarse
+    r = jw.robustness(cfg, resolution=4e-3, per_round=8, progress=lambda m: None)
+    assert calls == [(16, 8), (16, 8)]
+    reach = 0.3 * r.leg_length  # the search's max_fraction of the leg
+    np.testing.assert_allclose(heights[0], np.r_[np.linspace(0, reach, 8),
+                                                 np.linspace(0, -reach, 8)], rtol=1e-12)
+    up, down = heights[1][:8], heights[1][8:]
+    assert up.min() >= 0 >= down.max()
+    assert r.brackets["step_up"][0] in up and r.brackets["step_down"][0] in down
+
+
 def test_zero_height_stone_leaves_the_gait_unchanged(compass_cfg, compass_walk):
     # A stone of zero height is flat ground: every footfall the same to round-off.
     cfg = compass_cfg

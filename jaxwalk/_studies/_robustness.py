@@ -24,7 +24,9 @@ without falling, timing out or diverging.
 Each round rolls out `per_round` heights evenly spaced over the current bracket in
 one batched program (the height is a traced parameter) and keeps the first
 interval where survival turns into failure; rounds go on until the bracket is
-narrower than `resolution`. The result is the lower end of the final bracket (a
+narrower than `resolution`. The step-up and the step-down are bracketed side by
+side: a round rolls out both limits' heights in one call, each limit's a block
+of its own, so that the local devices run them at once (one block per device). The result is the lower end of the final bracket (a
 height that survived) and the bracket itself. Survival need not be monotonic in
 h; the search reports the first failure counted from h = 0.
 """
@@ -170,11 +172,15 @@ def robustness(cfg, *, resolution: float = 1e-3, per_round: int = 16,
     x1 = x_f + (1.5 * length if block == "stone" else 1e3)
 
     seen = {}  # height -> (sections, leads, steps) of its rollout (the latest round)
+    # a block per limit: one limit's heights in a program call of their own (the
+    # block of a lone limit's round, so that every round runs one program)
+    block_cells = -(-per_round // 8) * 8
 
     def survives(heights):
         models = block_models(cfg, heights, x0, x1)
         ys = np.tile(y_s, (len(heights), 1))
-        r = batched_rollout(models, ys, opts, model_batched=True, phase0=phase0)
+        r = batched_rollout(models, ys, opts, model_batched=True, phase0=phase0,
+                            block=block_cells)
         # still walking after the steps (finalize calls it periodic if it is)
         oc = np.asarray(r.outcome)
         ok = np.isin(oc, (WALKING, PERIODIC)) & (np.asarray(r.n_steps) >= steps_after)
@@ -183,10 +189,11 @@ def robustness(cfg, *, resolution: float = 1e-3, per_round: int = 16,
             np.asarray(r.n_steps))})
         return ok
 
+    limits = {"step_up": max_fraction * leg, "step_down": -max_fraction * leg}
+    found = _bisect(survives, limits, per_round, block_cells, resolution, progress)
     out = {}
-    for name, sign in (("step_up", 1.0), ("step_down", -1.0)):
-        lo, failed_end = _bisect(survives, name, sign * max_fraction * leg, per_round,
-                                 resolution, progress)
+    for name in limits:
+        lo, failed_end = found[name]
         if lo is None:
             raise ConfigError(f"{cfg.path}: the gait does not survive flat ground "
                               f"for {steps_after} steps from its section")
@@ -224,31 +231,45 @@ def _footfall_means(fx) -> list:
     return means + [[None, None]] * (2 - len(means))
 
 
-def _bisect(survives, name: str, limit: float, per_round: int, resolution: float,
-            progress):
-    """(the largest surviving height, the smallest failing one or None) between 0
-    and `limit` (either sign): `survives(heights)` tells which of `per_round`
-    heights at once the gait survives, and each round narrows the bracket to one
-    interval of the last, to `resolution`. (None, None) when flat ground fails."""
-    lo, hi = 0.0, limit
-    failed_end = None
-    while True:
-        hs = np.linspace(lo, hi, per_round)
-        ok = survives(hs)
-        if not ok[0]:
-            if lo == 0.0:
-                return None, None
-            raise RuntimeError("bracket lost its surviving end")  # not expected
-        bad = np.flatnonzero(~ok)
-        if len(bad) == 0:
-            return float(hs[-1]), failed_end
-        k = int(bad[0])
-        lo, hi = float(hs[k - 1]), float(hs[k])
-        failed_end = hi
-        if progress:
-            progress(f"{name}: survives {_height(lo)}, fails {_height(hi)}")
-        if abs(hi - lo) < resolution:
-            return float(lo), failed_end
+def _bisect(survives, limits: dict, per_round: int, block: int, resolution: float,
+            progress) -> dict:
+    """{name: (the largest surviving height, the smallest failing one or None)}
+    between 0 and each limit of `limits` ({name: limit}, either sign), all
+    bracketed side by side: each round calls `survives(heights)` once on
+    `per_round` heights of every limit still open, each limit's heights padded to
+    `block` cells (a program call's block: the limits' blocks run on the local
+    devices at once), and narrows each bracket to one interval of the last, to
+    `resolution`. (None, None) for a limit where flat ground fails."""
+    bracket = {name: (0.0, limit) for name, limit in limits.items()}
+    failed = dict.fromkeys(limits)
+    done = {}
+    while len(done) < len(limits):
+        open_ = [name for name in limits if name not in done]
+        hs = {name: np.linspace(*bracket[name], per_round) for name in open_}
+        # each limit's heights, then copies of its last up to the block's end:
+        # cells of one limit never share a program call with another's
+        padded = np.concatenate([np.pad(hs[name], (0, block - per_round), mode="edge")
+                                 for name in open_])
+        ok_all = np.asarray(survives(padded)).reshape(len(open_), block)[:, :per_round]
+        for name, ok in zip(open_, ok_all):
+            h, (lo, _) = hs[name], bracket[name]
+            if not ok[0]:
+                if lo == 0.0:
+                    done[name] = (None, None)
+                    continue
+                raise RuntimeError("bracket lost its surviving end")  # not expected
+            bad = np.flatnonzero(~ok)
+            if len(bad) == 0:
+                done[name] = (float(h[-1]), failed[name])
+                continue
+            k = int(bad[0])
+            lo, hi = float(h[k - 1]), float(h[k])
+            bracket[name], failed[name] = (lo, hi), hi
+            if progress:
+                progress(f"{name}: survives {_height(lo)}, fails {_height(hi)}")
+            if abs(hi - lo) < resolution:
+                done[name] = (lo, hi)
+    return done
 
 
 def _check_stone(cfg, name: str, heights, fx, x0: float, x1: float, x_f: float):
