@@ -106,8 +106,9 @@ def test_both_limits_are_bracketed_in_each_call(coarse, monkeypatch):
     # out both limits' heights in one call, each limit a block of its own (eight
     # cells: two blocks, one per device), so the test above's two rounds each
     # way take two calls, not four; the heights are its first round's.
-    import jaxwalk._studies._robustness as rb
+    import sys
 
+    rb = sys.modules[jw.robustness.__module__]
     calls, heights = [], []
     real_rollout, real_models = rb.batched_rollout, rb.block_models
 

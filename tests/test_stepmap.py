@@ -78,6 +78,33 @@ def test_newton_converges_far_below_the_periodicity_test(compass_refined):
     assert np.abs(r["u"][0] - r["u"][1]).max() < 1e-9
 
 
+def test_chord_passes_reach_newtons_fixed_point(compass_refined, monkeypatch):
+    # Once a Newton pass has evaluated the Jacobian where |P(u) - u| < CHORD_FROM
+    # (here 1.7e-9 and 2.3e-8 after the walk's 7e-4 and 8.6e-5), the passes reuse
+    # it and evaluate P alone: the fixture's third pass on.
+    sm = importlib.import_module(refine.__module__)
+    _, model, opts, u0, r, _, _, _ = compass_refined
+    kinds = r["passes"]
+    assert kinds[:2] == ["newton", "newton"] and kinds[2] == "chord", kinds
+    for row in r["residual"]:  # each chord pass gains as a Newton pass would
+        for k in range(2, len(row)):
+            if kinds[k] == "chord" and row[k - 1] > 1e-11:  # above round-off
+                assert row[k] < sm.CHORD_GAIN * row[k - 1], row
+    # Reference: Newton's method alone from the same starts (the chord method
+    # off). The same fixed point to the map's floor (measured 1.7e-13 and 1.1e-13
+    # apart), and the multipliers of a Jacobian evaluated 2.3e-8 from the
+    # fixed point (in |P(u) - u|) those of the Jacobian there to about that
+    # (measured 7.2e-8 relative on the moduli above 1e-3)
+    monkeypatch.setattr(sm, "CHORD_FROM", 0.0)
+    alone = refine(model, opts, u0, iterations=5, tol=1e-12)
+    assert "chord" not in alone["passes"] and alone["converged"].all()
+    np.testing.assert_allclose(r["u"], alone["u"], rtol=0, atol=1e-11)
+    for a, b in zip(r["multipliers"], alone["multipliers"]):
+        ma, mb = np.sort(np.abs(a))[::-1], np.sort(np.abs(b))[::-1]
+        big = mb > 1e-3
+        np.testing.assert_allclose(ma[big], mb[big], rtol=1e-6)
+
+
 def test_the_step_figures_are_those_of_a_step_from_the_fixed_point(compass_refined):
     # refine takes the step's speed, length and period from its last Newton pass
     # (the map's own rollout there), not from one more rollout: they agree with a
@@ -218,11 +245,15 @@ def test_refine_command(capsys):
     # convergence (the reported one: its residuals are its own); the other
     # footfall, started 7e-4 away, would take one pass more (measured: 4 passes
     # against 3), its last iterate compared with the fixed point
-    assert err.count("Newton pass") == len(r["residual"]) == 3
-    # the pass made ready during the walk is the one that ran (a prefetch whose
-    # key the passes did not have would still wait here, its work wasted)
+    # against 3), its last iterate compared with the fixed point; the third is a
+    # chord pass (the Jacobian of the second reused)
+    assert r["passes"] == ["newton", "newton", "chord"] and len(r["residual"]) == 3
+    assert err.count("Newton pass") == 2 and err.count("chord pass") == 1
+    # the passes made ready during the walk are the ones that ran (a prefetch
+    # whose key the passes did not have would still wait here, its work wasted)
     stepmap = importlib.import_module("jaxwalk._studies._stepmap")
-    assert stepmap._newton_pass._ready == {} and stepmap._newton_pass.programs
+    for p in (stepmap._newton_pass, stepmap._chord_pass):
+        assert p._ready == {} and p.programs
 
 
 @pytest.mark.parametrize("argv, key", [

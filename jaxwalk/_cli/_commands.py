@@ -479,8 +479,11 @@ def cmd_refine(args) -> int:
     print(f"walker: {r['walker']}   " + (
         f"fixed point of the {what} map (left footfall)" if r["converged"] else
         f"NO fixed point of the {what} map: Newton did not converge"))
+    chord = [str(i + 1) for i, kind in enumerate(r["passes"]) if kind == "chord"]
+    reused = (f"; number {', '.join(chord)} by a chord pass: the Jacobian of the "
+              "Newton pass before reused" if chord else "")
     print("Newton |P(u) - u|: " + ", ".join(f"{v:.2e}" for v in r["residual"]) +
-          f"   (converged where below {r['tol']:g})")
+          f"   (converged where below {r['tol']:g}{reused})")
     step = "cycle" if cycle else "step"
     if r["converged"]:
         print(f"gait: {step} length {r['step_length']:.6f} m, {step} period "

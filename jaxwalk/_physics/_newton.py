@@ -93,15 +93,18 @@ def _update(f, jac):
 
 
 def newton_pass(linearize, state: Newton, *, tol, max_steps, step_tol=jnp.inf,
-                stall=0.0, lower=None, upper=None) -> Newton:
+                stall=0.0, lower=None, upper=None, with_aux=False) -> Newton:
     """One Newton pass on every running row of `state` (module doc: the update
     and the stop rule). `linearize(y (n,)) -> (f (m,), J (m, n), aux)` for one
     row, m = n (aux a pytree, or None); it is evaluated for every row (vmapped)
-    and its results kept where the row runs. `tol`, `step_tol`, `stall` (floats)
+    and its results kept where the row runs. With `with_aux`, `linearize(y,
+    aux)` also reads the row's aux from the state (a Jacobian kept from an
+    earlier pass, for the chord method). `tol`, `step_tol`, `stall` (floats)
     and `max_steps` (an integer) may be traced; `lower`, `upper` (broadcast to
     y) bound the iterates."""
     y = state.y
-    f, jac, aux = jax.vmap(linearize)(y)
+    f, jac, aux = (jax.vmap(linearize)(y, state.aux) if with_aux
+                   else jax.vmap(linearize)(y))
     dy = jax.vmap(_update)(f, jac)
     r = jnp.linalg.norm(f, axis=-1)
     finite = (jnp.all(jnp.isfinite(y), -1) & jnp.all(jnp.isfinite(f), -1)

@@ -67,6 +67,35 @@ def _newton_pass(model, state: Newton, opts: RolloutOptions, tol, max_steps):
     return newton_pass(linearize, state, tol=tol, max_steps=max_steps, stall=STALL)
 
 
+@cached_jit
+def _chord_pass(model, state: Newton, opts: RolloutOptions, tol, max_steps):
+    """One pass of the chord method on P(u) - u for every candidate row of
+    `state`: as [`_newton_pass`][], but P alone is evaluated (no derivatives) and
+    the update solves with the dP/du kept in the state's aux by the Newton pass
+    before (the aux's figures are the new iterate's). A pass of P alone costs
+    about a seventh of a Newton pass on the bundled gaits."""
+    p, k = section_step(model, opts), map_footfalls(opts)
+
+    def linearize(u, aux):
+        jac, _ = aux
+        pu, res = p(u)
+        return pu - u, jac - jnp.eye(u.shape[0]), (jac, map_figures(res, k))
+
+    return newton_pass(linearize, state, tol=tol, max_steps=max_steps, stall=STALL,
+                       with_aux=True)
+
+
+# The chord method takes over from Newton's once every running candidate's
+# Jacobian was evaluated where |P(u) - u| < CHORD_FROM: a Jacobian that close to
+# the fixed point (within about CHORD_FROM times |(dP/du - I)^-1|) gains as much
+# as a new one on the next updates, whose residuals the map's own noise floors
+# (1e-13 to 1e-10 at the [refine] tolerances), and its multipliers are the fixed
+# point's to that distance. A chord pass that does not cut every residual by
+# CHORD_GAIN hands back to Newton's.
+CHORD_FROM = 1e-5
+CHORD_GAIN = 0.1
+
+
 def _pass_args(opts: RolloutOptions, u0, tol: float, iterations: int):
     """(the Newton state of the candidates `u0 (k, width)`, padded to the
     program's rows, the traced options, (tol, max_steps)): the arguments of
@@ -93,6 +122,7 @@ def prefetch_refine(model, opts: RolloutOptions, k: int) -> None:
     width = 2 * model.structure.n_q - 1
     state, topts, targs = _pass_args(opts, np.zeros((k, width)), DEFAULT_TOL, 1)
     _newton_pass.prefetch(model, state, topts, *targs)
+    _chord_pass.prefetch(model, state, topts, *targs)
 
 
 NEWTON_ENDS = {  # how a Newton solve that did not converge ended, in words
@@ -126,13 +156,16 @@ class NewtonResult(Record):
     `final (k,)` the last of those, `code (k,)` how its Newton ended (a
     [`NewtonCode`][jaxwalk._physics._newton.NewtonCode]: 0 converged, 1 the most
     updates, 2 stalled on the map's noise, 3 not finite: the map left its
-    domain), `jacobian (k, n, n)` dP/du at the last iterate evaluated,
-    `figures (k, 3)` the map's speed (m/s), length (m) and period (s) there (one
-    step, or the stride's cycle), `multipliers (k, n)` its eigenvalues (largest
+    domain), `jacobian (k, n, n)` dP/du at the last iterate a Newton pass
+    evaluated (the chord passes after it reuse it: an iterate where |P(u) - u|
+    was below `CHORD_FROM`, or the last one), `figures (k, 3)` the map's speed
+    (m/s), length (m) and period (s) at the last iterate evaluated (one step, or
+    the stride's cycle), `multipliers (k, n)` its eigenvalues (largest
     modulus first), `converged (k,)` the final residual below the tolerance,
     `stable (k,)` converged and all but the flow multiplier inside the unit
     circle (False where not converged: no fixed point, no verdict), `tol` the
-    tolerance."""
+    tolerance, `passes` the kind of each pass in turn (`"newton"`, or `"chord"`:
+    P alone, the Jacobian of the Newton pass before reused)."""
 
     u: np.ndarray
     residual: list
@@ -144,6 +177,7 @@ class NewtonResult(Record):
     stable: np.ndarray
     converged: np.ndarray
     tol: float
+    passes: list
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -151,7 +185,10 @@ class FixedPoint(Record):
     """The fixed point of [`config_fixed_point`][jaxwalk.config_fixed_point]
     (fields also read as keys, as in the JSON of `jaxwalk refine --json`):
     `walker`, `per` (`footfall`: the step map; `cycle`: the stride map, the step
-    figures the cycle's), `residual` (|P(u) - u| per iteration), `speed`,
+    figures the cycle's), `residual` (|P(u) - u| per iteration), `passes` (the
+    kind of the pass that evaluated each residual: `"newton"`, or `"chord"`: the
+    Jacobian of the Newton pass before reused; [`refine`][jaxwalk.refine]),
+    `speed`,
     `step_length`, `step_period` of one step from the fixed point (from the
     last iterate Newton evaluated, within `tol` of it),
     `section_state` (a left footfall, hip at x = 0), `multipliers` as [re, im]
@@ -171,6 +208,7 @@ class FixedPoint(Record):
     newton: str
     tol: float
     residual: list
+    passes: list
     speed: float
     step_length: float
     step_period: float
@@ -217,7 +255,11 @@ def refine(model, opts: RolloutOptions, u0, *, iterations: int = 8,
     has stopped (at most `iterations` + 1), or with `until_first` when one
     candidate has converged (the others' last iterates are then their updates
     from the last pass: starts of one fixed point, checked against it, need no
-    pass more). Each pass is one compiled program
+    pass more). Once every running candidate's Jacobian was evaluated where
+    its residual is below `CHORD_FROM`, the passes are the chord method's (P
+    alone, the update from that Jacobian: a seventh of the cost) for as long as
+    each cuts every residual by `CHORD_GAIN`, Newton's again where one does not.
+    Each pass is one compiled program
     called from here (progress between passes); it serves any number of
     iterations, any `tol`, and any number of candidates up to the same power of
     two (at least 2; the last is repeated to fill it); `progress(message)` hears
@@ -247,9 +289,14 @@ def refine(model, opts: RolloutOptions, u0, *, iterations: int = 8,
         progress(f"Newton on {k} candidate(s), at most {iterations} updates "
                  "(the first pass compiles the step map and its derivatives) ...")
     t0 = time.perf_counter()
+    chord = False  # this pass reuses the last Newton pass's Jacobian
+    passes = []
     for _ in range(iterations + 1):  # every pass stops a row or counts its update
         ran = np.asarray(state.running)
-        state = jax.device_get(_newton_pass(model, state, topts, *targs))
+        before = np.asarray(state.residual)
+        passes.append("chord" if chord else "newton")
+        state = jax.device_get((_chord_pass if chord else _newton_pass)(
+            model, state, topts, *targs))
         norms.append(state.residual)
         evals += ran
         finite = np.all(np.isfinite(state.y), axis=1)
@@ -257,9 +304,16 @@ def refine(model, opts: RolloutOptions, u0, *, iterations: int = 8,
         if progress is not None:
             shown = state.residual[:k][ran[:k] & np.isfinite(state.residual[:k])]
             worst = f"{shown.max():.1e}" if shown.size else "nan"
-            progress(f"Newton pass {len(norms) - 1}: largest |P(u) - u| {worst} over "
+            how = "chord" if chord else "Newton"
+            progress(f"{how} pass {len(norms) - 1}: largest |P(u) - u| {worst} over "
                      f"{int(ran[:k].sum())} candidate(s) "
                      f"({time.perf_counter() - t0:.1f} s)")
+        going = np.asarray(state.running)[:k]
+        r = np.asarray(state.residual)[:k][going]
+        # the next pass: the chord method's while it gains, from a Jacobian
+        # evaluated close enough to the fixed point (CHORD_FROM)
+        chord = bool(going.any()) and (bool(np.all(r < CHORD_GAIN * before[:k][going]))
+                                       if chord else bool(np.all(r < CHORD_FROM)))
         if not np.any(state.running[:k]) or (
                 until_first and np.any(np.asarray(state.code)[:k] == NewtonCode.CONVERGED)):
             break
@@ -273,7 +327,7 @@ def refine(model, opts: RolloutOptions, u0, *, iterations: int = 8,
     stable = converged & np.array([unstable_count(m) == 0 for m in np.abs(mult)])
     return NewtonResult(u=last_finite[:k], residual=residual, final=final, code=code,
                         jacobian=jac, figures=figures, multipliers=mult, stable=stable,
-                        converged=converged, tol=float(tol))
+                        converged=converged, tol=float(tol), passes=passes)
 
 
 def refine_tol(cfg) -> float:
@@ -325,6 +379,7 @@ def config_fixed_point(cfg, *, iterations: int = 6, progress=None) -> FixedPoint
         newton=NewtonCode(int(r["code"][best])).name.lower(),
         tol=tol,
         residual=[float(v) for v in r["residual"][best]],
+        passes=r["passes"][:len(r["residual"][best])],
         speed=speed,
         step_length=length,
         step_period=period,
