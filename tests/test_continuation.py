@@ -40,7 +40,9 @@ def test_branch_reaches_the_target_with_converged_stable_points(branch):
     # the corrector's pass made ready during the walk is the one that ran (a
     # prefetch whose key the passes did not have would still wait here)
     section = importlib.import_module("jaxwalk._studies._section")
-    assert section._parametric_pass._ready == {} and section._parametric_pass.programs
+    # (both passes: Newton's, and the chord method's near each solution)
+    for program in (section._parametric_pass, section._parametric_chord):
+        assert program._ready == {} and program.programs
 
 
 def test_branch_reproduces_the_rollout_gait_at_an_intermediate_slope(branch):

@@ -60,7 +60,9 @@ def test_both_methods_step_towards_the_target_gait(tmp_path, capsys):
     # the fixed point's pass made ready during the walk is the one that ran (a
     # prefetch whose key the passes did not have would still wait here)
     section = importlib.import_module("jaxwalk._studies._section")
-    assert section._parametric_pass._ready == {} and section._parametric_pass.programs
+    # (both passes: Newton's, and the chord method's near each solution)
+    for program in (section._parametric_pass, section._parametric_chord):
+        assert program._ready == {} and program.programs
 
 
 def test_the_flat_foot_config_states_the_studys_objective():

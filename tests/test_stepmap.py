@@ -82,7 +82,7 @@ def test_chord_passes_reach_newtons_fixed_point(compass_refined, monkeypatch):
     # Once a Newton pass has evaluated the Jacobian where |P(u) - u| < CHORD_FROM
     # (here 1.7e-9 and 2.3e-8 after the walk's 7e-4 and 8.6e-5), the passes reuse
     # it and evaluate P alone: the fixture's third pass on.
-    sm = importlib.import_module(refine.__module__)
+    sm = importlib.import_module(section_map.__module__)  # the chord rule's home
     _, model, opts, u0, r, _, _, _ = compass_refined
     kinds = r["passes"]
     assert kinds[:2] == ["newton", "newton"] and kinds[2] == "chord", kinds

@@ -14,7 +14,7 @@ import numpy as np
 
 from .._config import ConfigError
 from .._physics._newton import NewtonCode
-from ._section import map_tolerances
+from ._section import chord_next, map_tolerances
 from ._stepmap import no_fixed_point
 
 NOISE_MAX = 1e-3  # a residual floor above this is no fixed point at all
@@ -81,19 +81,29 @@ def newton_correct(pmap, zp, tangent, tol: float, newton_max: int, seen: dict,
     still above `tol` after `newton_max` updates, or stalled: no longer halving
     below `NOISE_MAX`).
 
+    Near the solution the passes are chord passes (the map alone, the last
+    Newton pass's Jacobians reused: [`chord_next`][jaxwalk._studies._section.chord_next]),
+    so the Correction's `jac` and `jg` are those of the last iterate a Newton
+    pass evaluated.
+
     `seen` keeps count across calls: `residual` (the latest), `best` (the
-    smallest) and `evaluations` (of the map, each with its Jacobians). Where the
+    smallest) and `evaluations` (of the map: with its Jacobians, or alone in a
+    chord pass). Where the
     residual stalls, `on_stall(tol)` (if given) returns the tolerance to use from
     then on (the map's noise floor: [`noisy_tolerance`][]); the stalled iterate
     is converged if below it."""
     zp = np.asarray(zp, dtype=float)
     state = pmap.start(zp)
     evaluations = 0
+    chord = False
     for _ in range(newton_max + 1):  # every pass stops the solve or counts an update
-        state = pmap.newton_pass(state, zp, tangent, tol, newton_max, NOISE_MAX)
+        before = np.asarray(state.residual)
+        state = pmap.newton_pass(state, zp, tangent, tol, newton_max, NOISE_MAX,
+                                 chord=chord)
         evaluations += 1
         if not bool(state.running[0]):
             break
+        chord = chord_next(chord, state.residual, before)
     seen["evaluations"] = seen.get("evaluations", 0) + evaluations
     res = seen["residual"] = float(state.residual[0])
     seen["best"] = min(seen.get("best", math.inf), float(state.best[0]))

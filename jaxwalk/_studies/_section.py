@@ -271,6 +271,35 @@ def left_footfall(model, walk) -> np.ndarray:
 # -- the step map with parameters, and Newton on it (continuation, design) ---------
 
 
+# The chord method takes over from Newton's once every running row's Jacobian
+# was evaluated where its residual is below CHORD_FROM: a Jacobian that close to
+# the solution (within about CHORD_FROM times the inverse Jacobian's norm) gains
+# as much as a new one on the next updates, whose residuals the map's own noise
+# floors (1e-13 to 1e-10 at the [refine] tolerances), and what is read from it
+# (multipliers, tangents, gradients) is the solution's to that distance. A chord
+# pass that does not cut every residual by CHORD_GAIN hands back to Newton's.
+# Starting it further from the solution (1e-6) left the kneed walking gait's
+# first chord pass on the map's noise: P alone and P with its derivatives are
+# two programs whose values differ at the floor (about 1e-10 there).
+CHORD_FROM = 1e-5
+CHORD_GAIN = 0.1
+
+
+def chord_next(chord: bool, residual, before) -> bool:
+    """Whether the next pass of a Newton solve is a chord pass (P alone, the
+    Jacobian of the last Newton pass reused): after a Newton pass, where every
+    running row's `residual` (at the iterate its Jacobian was evaluated) is below
+    `CHORD_FROM`; after a chord pass, where each cut its row's residual from
+    `before` by `CHORD_GAIN`. `residual`, `before`: the running rows' (none
+    running: False)."""
+    residual, before = np.asarray(residual), np.asarray(before)
+    if residual.size == 0:
+        return False
+    if chord:
+        return bool(np.all(residual < CHORD_GAIN * before))
+    return bool(np.all(residual < CHORD_FROM))
+
+
 @dataclasses.dataclass(frozen=True)
 class ParametricMap:
     """The step map with parameters of [`parametric_map`][], ready for Newton's
@@ -293,27 +322,35 @@ class ParametricMap:
         return newton_start(jnp.asarray(zp, dtype=float)[None], aux)
 
     def newton_pass(self, state: Newton, zp, tangent, tol: float, max_steps: int,
-                    stall: float) -> Newton:
+                    stall: float, chord: bool = False) -> Newton:
         """One pass of the one Newton
         ([`newton_pass`][jaxwalk._physics._newton.newton_pass]) from `state` on
         F(z) = 0 and B (z - `zp`) = 0: B = `tangent` (one row, m = 1: the bordered
         system of continuation's corrector), or, with `tangent` None, B = [0 I]
         (m rows: s fixed at `zp`'s, its iterates held there exactly). Either way
         one compiled program per map. The state's aux at its last iterate: F,
-        dF/dz, g and dg/dz (numpy arrays, leading axis 1)."""
-        return jax.device_get(self._pass(
+        dF/dz, g and dg/dz (numpy arrays, leading axis 1). With `chord`, a chord
+        pass: F and g alone are evaluated, dF/dz and dg/dz kept from the state's
+        aux (the last Newton pass's; [`chord_next`][] says when)."""
+        call = self._chord if chord else self._pass
+        return jax.device_get(call(
             *self._pass_args(state, zp, tangent, tol, max_steps, stall)))
 
+    @property
+    def _chord(self):
+        return functools.partial(_parametric_chord, *self._pass.args)
+
     def prefetch(self, tangent: bool) -> None:
-        """Make the compiled pass of [`newton_pass`][] ready in the background
+        """Make the compiled passes of [`newton_pass`][] (Newton's and the chord
+        method's) ready in the background
         ([`cached_jit`][jaxwalk._sim._programs.cached_jit]'s `prefetch`), while
         the caller walks to the gait it starts from: with a `tangent` or
-        without (one program for a map of one parameter either way)."""
+        without (one program each for a map of one parameter either way)."""
         zp = np.zeros(self.n + self.m)
         border = zp if tangent else None
-        call = self._pass  # functools.partial(_parametric_pass, spec)
-        call.func.prefetch(*call.args, *self._pass_args(self.start(zp), zp, border,
-                                                        1.0, 1, 1.0))
+        args = self._pass_args(self.start(zp), zp, border, 1.0, 1, 1.0)
+        for call in (self._pass, self._chord):  # functools.partial(program, spec)
+            call.func.prefetch(*call.args, *args)
 
     def _pass_args(self, state, zp, tangent, tol, max_steps, stall) -> tuple:
         """The arguments of the compiled pass after its `spec` (built one way for
@@ -389,6 +426,25 @@ def _parametric_pass(spec, state, zp, border, lower, upper, *rest):
     walker, strategies, parameters and options, traced once per machine."""
     return _bordered(_parametric_fg(spec), spec[-1], state, zp, border, lower, upper,
                      *rest)
+
+
+@cached_jit
+def _parametric_chord(spec, state, zp, border, lower, upper, *rest):
+    """The chord pass of a [`parametric_map`][] ([`_parametric_pass`][]'s
+    arguments): F and g evaluated alone, dF/dz and dg/dz kept from the state's
+    aux, the update from them."""
+    fg, n = _parametric_fg(spec), spec[-1]
+    *args, tol, max_steps, stall = rest
+
+    def linearize(z, aux):
+        _, big_j, _, jg = aux
+        out = fg(z, *args)
+        big_f = out[:n]
+        f = jnp.concatenate([big_f, border @ (z - zp)])
+        return f, jnp.concatenate([big_j, border]), (big_f, big_j, out[n:], jg)
+
+    return newton_pass(linearize, state, tol=tol, max_steps=max_steps, stall=stall,
+                       lower=lower, upper=upper, with_aux=True)
 
 
 def _bordered(fg, n, state, zp, border, lower, upper, *rest):

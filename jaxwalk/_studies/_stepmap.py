@@ -32,6 +32,7 @@ from ._floquet import floquet_multipliers, multiplier_pairs, unstable_count
 from ._record import Record
 from ._section import (
     PERIOD_UNKNOWN,
+    chord_next,
     config_step_options,
     left_footfalls,
     map_figures,
@@ -85,15 +86,6 @@ def _chord_pass(model, state: Newton, opts: RolloutOptions, tol, max_steps):
                        with_aux=True)
 
 
-# The chord method takes over from Newton's once every running candidate's
-# Jacobian was evaluated where |P(u) - u| < CHORD_FROM: a Jacobian that close to
-# the fixed point (within about CHORD_FROM times |(dP/du - I)^-1|) gains as much
-# as a new one on the next updates, whose residuals the map's own noise floors
-# (1e-13 to 1e-10 at the [refine] tolerances), and its multipliers are the fixed
-# point's to that distance. A chord pass that does not cut every residual by
-# CHORD_GAIN hands back to Newton's.
-CHORD_FROM = 1e-5
-CHORD_GAIN = 0.1
 
 
 def _pass_args(opts: RolloutOptions, u0, tol: float, iterations: int):
@@ -309,11 +301,8 @@ def refine(model, opts: RolloutOptions, u0, *, iterations: int = 8,
                      f"{int(ran[:k].sum())} candidate(s) "
                      f"({time.perf_counter() - t0:.1f} s)")
         going = np.asarray(state.running)[:k]
-        r = np.asarray(state.residual)[:k][going]
-        # the next pass: the chord method's while it gains, from a Jacobian
-        # evaluated close enough to the fixed point (CHORD_FROM)
-        chord = bool(going.any()) and (bool(np.all(r < CHORD_GAIN * before[:k][going]))
-                                       if chord else bool(np.all(r < CHORD_FROM)))
+        chord = chord_next(chord, np.asarray(state.residual)[:k][going],
+                           before[:k][going])
         if not np.any(state.running[:k]) or (
                 until_first and np.any(np.asarray(state.code)[:k] == NewtonCode.CONVERGED)):
             break
