@@ -124,7 +124,8 @@ def _noisy_map(noise: float, c: float = 2.0):
         wobble = jax.lax.stop_gradient(noise * jnp.sin(1e9 * u0))
         return jnp.stack([u0**2 - c - s + wobble, u1 - u0, u0, u1, s])
 
-    return ParametricMap(n=2, m=1, _pass=bordered_pass(fg, 2), _args=())
+    return ParametricMap(n=2, m=1, _pass=bordered_pass(fg, 2),
+                         _chord=bordered_pass(fg, 2, chord=True), _args=())
 
 
 def test_the_first_fixed_point_retries_at_the_maps_noise_floor():

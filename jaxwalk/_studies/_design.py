@@ -63,7 +63,8 @@ class DesignResult(Record):
       `evaluations` (so far), `wall_s` (since the start).
     - `optimum`: the best point (the path's last); `found`: it has a gait.
     - `evaluations`: objective evaluations (the gradient method: step-map
-      evaluations with their Jacobians); `rollouts`: the study walks' rollouts;
+      evaluations, with their Jacobians or, in the corrector's chord passes,
+      without); `rollouts`: the study walks' rollouts;
       `wall_s`: the whole time (s).
     """
 

@@ -310,6 +310,7 @@ class ParametricMap:
     n: int
     m: int
     _pass: object
+    _chord: object  # the chord method's pass (the same arguments as `_pass`)
     _args: tuple
     n_g: int = 3  # speed, step length, step period
 
@@ -335,10 +336,6 @@ class ParametricMap:
         call = self._chord if chord else self._pass
         return jax.device_get(call(
             *self._pass_args(state, zp, tangent, tol, max_steps, stall)))
-
-    @property
-    def _chord(self):
-        return functools.partial(_parametric_chord, *self._pass.args)
 
     def prefetch(self, tangent: bool) -> None:
         """Make the compiled passes of [`newton_pass`][] (Newton's and the chord
@@ -401,6 +398,7 @@ def parametric_map(cfg, keys, lo, span, opts) -> ParametricMap:
     spec = (cfg.walker.build, tuple(sorted(cfg.strategies.items())), keys, fixed, n)
     lo, span = jnp.asarray(lo, dtype=float), jnp.asarray(span, dtype=float)
     return ParametricMap(n=n, m=len(keys), _pass=functools.partial(_parametric_pass, spec),
+                         _chord=functools.partial(_parametric_chord, spec),
                          _args=(traced, lo, span, opts.traced()))
 
 
@@ -431,20 +429,9 @@ def _parametric_pass(spec, state, zp, border, lower, upper, *rest):
 @cached_jit
 def _parametric_chord(spec, state, zp, border, lower, upper, *rest):
     """The chord pass of a [`parametric_map`][] ([`_parametric_pass`][]'s
-    arguments): F and g evaluated alone, dF/dz and dg/dz kept from the state's
-    aux, the update from them."""
-    fg, n = _parametric_fg(spec), spec[-1]
-    *args, tol, max_steps, stall = rest
-
-    def linearize(z, aux):
-        _, big_j, _, jg = aux
-        out = fg(z, *args)
-        big_f = out[:n]
-        f = jnp.concatenate([big_f, border @ (z - zp)])
-        return f, jnp.concatenate([big_j, border]), (big_f, big_j, out[n:], jg)
-
-    return newton_pass(linearize, state, tol=tol, max_steps=max_steps, stall=stall,
-                       lower=lower, upper=upper, with_aux=True)
+    arguments)."""
+    return _bordered_chord(_parametric_fg(spec), spec[-1], state, zp, border, lower,
+                           upper, *rest)
 
 
 def _bordered(fg, n, state, zp, border, lower, upper, *rest):
@@ -466,10 +453,29 @@ def _bordered(fg, n, state, zp, border, lower, upper, *rest):
                        stall=stall, lower=lower, upper=upper)
 
 
-def bordered_pass(fg, n: int):
+def _bordered_chord(fg, n, state, zp, border, lower, upper, *rest):
+    """The chord pass of [`bordered_pass`][] for `fg` with `n` unknowns: F and g
+    evaluated alone, dF/dz and dg/dz kept from the state's aux (the last Newton
+    pass's), the update from them."""
+    *args, tol, max_steps, stall = rest
+
+    def linearize(z, aux):
+        _, big_j, _, jg = aux
+        out = fg(z, *args)
+        big_f = out[:n]
+        f = jnp.concatenate([big_f, border @ (z - zp)])
+        return f, jnp.concatenate([big_j, border]), (big_f, big_j, out[n:], jg)
+
+    return newton_pass(linearize, state, tol=tol, max_steps=max_steps, stall=stall,
+                       lower=lower, upper=upper, with_aux=True)
+
+
+def bordered_pass(fg, n: int, *, chord: bool = False):
     """The compiled pass of a [`ParametricMap`][]: `fg(z, *args) -> (F (n,), g)`
     concatenated, z = (u, s); its arguments (state, zp, border, lower, upper,
     *args, tol, max_steps, stall), Newton on (F(z), border (z - zp)) = 0 with the
     Jacobian [dF/dz; border] (one `jax.jacfwd` for dF/dz and dg/dz) and the
-    iterates kept in [lower, upper]; the aux (F, dF/dz, g, dg/dz)."""
-    return jax.jit(functools.partial(_bordered, fg, n))
+    iterates kept in [lower, upper]; the aux (F, dF/dz, g, dg/dz). With `chord`,
+    the chord method's pass on the same arguments: `fg` alone, dF/dz and dg/dz
+    read from the state's aux."""
+    return jax.jit(functools.partial(_bordered_chord if chord else _bordered, fg, n))
