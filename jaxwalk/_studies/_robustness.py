@@ -26,9 +26,10 @@ one batched program (the height is a traced parameter) and keeps the first
 interval where survival turns into failure; rounds go on until the bracket is
 narrower than `resolution`. The step-up and the step-down are bracketed side by
 side: a round rolls out both limits' heights in one call, each limit's a block
-of its own, so that the local devices run them at once (one block per device). The result is the lower end of the final bracket (a
-height that survived) and the bracket itself. Survival need not be monotonic in
-h; the search reports the first failure counted from h = 0.
+of its own, so that the local devices run them at once (one block per device).
+The result is the lower end of the final bracket (a height that survived) and
+the bracket itself. Survival need not be monotonic in h; the search reports the
+first failure counted from h = 0.
 """
 
 from __future__ import annotations
@@ -42,7 +43,7 @@ import numpy as np
 from .._config import ConfigError
 from .._io import LOG
 from .._physics._dynamics import Gates, contact_state
-from .._sim._batch import batched_rollout
+from .._sim._batch import batched_rollout, round_block
 from .._sim._strategies import PERIODIC, WALKING, footfall_phase
 from ._record import Record
 from ._section import footfall_mode_only, walk_to_gait
@@ -174,7 +175,7 @@ def robustness(cfg, *, resolution: float = 1e-3, per_round: int = 16,
     seen = {}  # height -> (sections, leads, steps) of its rollout (the latest round)
     # a block per limit: one limit's heights in a program call of their own (the
     # block of a lone limit's round, so that every round runs one program)
-    block_cells = -(-per_round // 8) * 8
+    block_cells = round_block(per_round, per_round)
 
     def survives(heights):
         models = block_models(cfg, heights, x0, x1)

@@ -369,8 +369,9 @@ class ParametricMap:
 
 
 def prefetch_parametric_map(cfg, keys, lo, span, *, tangent: bool) -> None:
-    """Make the Newton pass of the config's [`parametric_map`][] in `keys` ready
-    in the background ([`ParametricMap.prefetch`][]), before the walk that finds
+    """Make the passes (Newton's and the chord method's) of the config's
+    [`parametric_map`][] in `keys` ready in the background
+    ([`ParametricMap.prefetch`][]), before the walk that finds
     the gait's period: with the config's step options at `PERIOD_UNKNOWN`."""
     parametric_map(cfg, keys, lo, span,
                    config_step_options(cfg, PERIOD_UNKNOWN)).prefetch(tangent)
