@@ -73,8 +73,8 @@ def _chord_pass(model, state: Newton, opts: RolloutOptions, tol, max_steps):
     """One pass of the chord method on P(u) - u for every candidate row of
     `state`: as [`_newton_pass`][], but P alone is evaluated (no derivatives) and
     the update solves with the dP/du kept in the state's aux by the Newton pass
-    before (the aux's figures are the new iterate's). A pass of P alone costs
-    about a seventh of a Newton pass on the bundled gaits."""
+    before (the aux's figures are the new iterate's): a pass without the
+    forward-mode tangents of dP/du."""
     p, k = section_step(model, opts), map_footfalls(opts)
 
     def linearize(u, aux):
@@ -84,8 +84,6 @@ def _chord_pass(model, state: Newton, opts: RolloutOptions, tol, max_steps):
 
     return newton_pass(linearize, state, tol=tol, max_steps=max_steps, stall=STALL,
                        with_aux=True)
-
-
 
 
 def _pass_args(opts: RolloutOptions, u0, tol: float, iterations: int):
@@ -105,12 +103,13 @@ def _pass_args(opts: RolloutOptions, u0, tol: float, iterations: int):
 
 
 def prefetch_refine(model, opts: RolloutOptions, k: int) -> None:
-    """Make the Newton pass of a later [`refine`][] of `k` candidates on `model`
+    """Make the passes (Newton's and the chord method's) of a later [`refine`][]
+    of `k` candidates on `model`
     with `opts` (its static fields and shapes; floats such as the step period,
     the tolerance and the count of updates are traced and may differ) ready in
     the background ([`cached_jit`][jaxwalk._sim._programs.cached_jit]'s
-    `prefetch`): its program read or traced, and compiled or loaded, while the
-    caller walks to the gait that gives the candidates."""
+    `prefetch`): their programs read or traced, and compiled or loaded, while
+    the caller walks to the gait that gives the candidates."""
     width = 2 * model.structure.n_q - 1
     state, topts, targs = _pass_args(opts, np.zeros((k, width)), DEFAULT_TOL, 1)
     _newton_pass.prefetch(model, state, topts, *targs)
@@ -150,7 +149,8 @@ class NewtonResult(Record):
     updates, 2 stalled on the map's noise, 3 not finite: the map left its
     domain), `jacobian (k, n, n)` dP/du at the last iterate a Newton pass
     evaluated (the chord passes after it reuse it: an iterate where |P(u) - u|
-    was below `CHORD_FROM`, or the last one), `figures (k, 3)` the map's speed
+    was below [`CHORD_FROM`][jaxwalk._studies._section.chord_next], or the last
+    one), `figures (k, 3)` the map's speed
     (m/s), length (m) and period (s) at the last iterate evaluated (one step, or
     the stride's cycle), `multipliers (k, n)` its eigenvalues (largest
     modulus first), `converged (k,)` the final residual below the tolerance,
@@ -247,10 +247,11 @@ def refine(model, opts: RolloutOptions, u0, *, iterations: int = 8,
     has stopped (at most `iterations` + 1), or with `until_first` when one
     candidate has converged (the others' last iterates are then their updates
     from the last pass: starts of one fixed point, checked against it, need no
-    pass more). Once every running candidate's Jacobian was evaluated where
-    its residual is below `CHORD_FROM`, the passes are the chord method's (P
-    alone, the update from that Jacobian: a seventh of the cost) for as long as
-    each cuts every residual by `CHORD_GAIN`, Newton's again where one does not.
+    pass more). Once every running candidate's Jacobian was evaluated close to
+    the fixed point, the passes are the chord method's (P alone, without its
+    derivatives, the update from that Jacobian) for as long as each cuts every
+    residual enough, Newton's again where one does not
+    ([`chord_next`][jaxwalk._studies._section.chord_next]: the rule).
     Each pass is one compiled program
     called from here (progress between passes); it serves any number of
     iterations, any `tol`, and any number of candidates up to the same power of
@@ -329,7 +330,7 @@ def config_fixed_point(cfg, *, iterations: int = 6, progress=None) -> FixedPoint
     from its last two footfalls (one mirrored) by Newton's method and report it (a
     [`FixedPoint`][jaxwalk.FixedPoint]). Per cycle (`periodicity.per`), the stride
     map from the last two left footfalls, and the step figures are the cycle's.
-    The Newton pass's program is made ready while the walk runs."""
+    The passes' programs are made ready while the walk runs."""
     model, tol = cfg.model(), refine_tol(cfg)
     prefetch_refine(model, config_step_options(cfg, PERIOD_UNKNOWN), 2)
     gait = walk_to_gait(cfg, "refine a state that reaches a gait", model)

@@ -110,7 +110,7 @@ def cellmap_image(cm, out: str, *, by: str = "outcome") -> str:
                   aspect="auto", interpolation="nearest",
                   extent=_extent(xv, yv))
         ax.grid(False)
-        # one line per axis: a 2.3-inch panel holds one value, not three
+        # one line per axis: a panel's width holds one value, not three
         ax.set_title("\n".join(_axis_value(d, d.axes[a], d.axis_values[a][v])
                                 for a, v in zip(rest, combo)), fontsize=PANEL_TITLE_PT)
         if k + ncols >= len(combos):  # no panel below: the x axis's labels here
