@@ -46,17 +46,18 @@ def test_both_methods_find_the_slope_of_the_target_gait(tmp_path, capsys):
 
 
 def test_both_methods_step_towards_the_target_gait(tmp_path, capsys):
-    # The slow test's run cut short (6 evaluations of Nelder-Mead, 2 gradient
-    # iterations; the program of each Newton pass is the continuation's in the
-    # slope): the gradient method already lands on the target gait's slope
-    # (2.6 deg, within 2e-3 as the full run: measured 2.59968 deg, objective
-    # 9e-10 after 2 iterations), and Nelder-Mead improves on its start by more
-    # than tenfold (measured 5.7e-4 to 8.6e-6), each path of new bests only.
-    nm, gr = _optimize(tmp_path, capsys, "optimize.max_evals=6", "optimize.iterations=2")
+    # The slow test's run cut short (4 evaluations of Nelder-Mead, each a walk
+    # into the gait; 2 gradient iterations, the program of each Newton pass the
+    # continuation's in the slope): the gradient method already lands on the
+    # target gait's slope (2.6 deg, within 2e-3 as the full run: measured
+    # 2.59968 deg, objective 9e-10 after 2 iterations), and Nelder-Mead improves
+    # on its start by more than tenfold (measured 5.67e-4 to 5.08e-5 in 4
+    # evaluations, 8.6e-6 in 6), each path of new bests only.
+    nm, gr = _optimize(tmp_path, capsys, "optimize.max_evals=4", "optimize.iterations=2")
     assert gr["optimum"]["x"]["ground.slope_deg"] == pytest.approx(SLOPE, abs=2e-3)
     assert gr["optimum"]["objective"] < 1e-8 and gr["stable"] and gr["rollouts"] == 0
     assert nm["optimum"]["objective"] < nm["path"][0]["objective"] / 10
-    assert nm["evaluations"] <= 6
+    assert nm["evaluations"] <= 4
     # the fixed point's pass made ready during the walk is the one that ran (a
     # prefetch whose key the passes did not have would still wait here)
     section = importlib.import_module("jaxwalk._studies._section")

@@ -2,6 +2,7 @@
 closed forms, two events of one step in time order, and the smooth step maps
 that follow (Newton's quadratic convergence on the flat-foot gait)."""
 
+import importlib
 import types
 
 import jax
@@ -201,22 +202,27 @@ def test_foot_force_event_is_the_two_thirds_power():
     assert np.all(np.isfinite(g0))
 
 
-def test_newton_converges_quadratically_on_the_flatfoot_step_map():
+def test_newton_converges_quadratically_on_the_flatfoot_step_map(monkeypatch):
     """Switches located in time make the step map smooth: from the gait's last
     footfall, Newton's second residual is about the square of the first (measured
     r1 / r0^2 = 0.12, r0 = 3.4e-4), where switches at step ends left it at 1e-4. A
     Jacobian off by a relative e converges only linearly, r1 ~ e r0: the bound
-    r1 < r0^2 fails for e > 3e-4. (The compass gait's: tests/test_stepmap.py.)"""
+    r1 < r0^2 fails for e > 3e-4. (The compass gait's: tests/test_stepmap.py.)
+    Newton's passes alone (no chord pass after the second: the chord method's
+    program is the compass gait's to test, and one more program here would be
+    compiled for this test alone)."""
+    section = importlib.import_module("jaxwalk._studies._section")  # the chord rule's home
+    monkeypatch.setattr(section, "CHORD_FROM", 0.0)
     cfg = load_config("configs/flatfoot.toml")
     gait = walk_to_gait(cfg, "test")
     opts = config_step_options(cfg, gait.step_period)
     r = refine(gait.model, opts, gait.left_footfall[None, 1:], iterations=2, tol=1e-13)
     res = r["residual"][0]
-    assert 1e-6 < res[0] < 1e-3
-    assert res[1] < res[0] ** 2
+    assert r["passes"] == ["newton"] * 3
+    assert 1e-6 < res[0] < 1e-3  # measured 3.40e-4
+    assert res[1] < res[0] ** 2  # measured 1.40e-8
     # then on the map's noise: its values jump by up to 5e-10 between neighbouring
     # starts (1e-10 typical) at the [refine] tolerance 1e-10 and at 1e-11 alike
-    # (measured along two axes, 41 starts each): measured 4.8e-11 after two
-    # updates from this start (the command's own: `jaxwalk refine flatfoot`
-    # prints the same residuals)
+    # (measured along two axes, 41 starts each): measured 4.77e-11 after two
+    # updates from this start
     assert res[2] < 1e-9

@@ -17,8 +17,9 @@ jax.monitoring.register_event_duration_secs_listener(
     lambda event, duration, fun_name="", **kw: _TRACED.append(fun_name)
     if event.endswith("jaxpr_trace_duration") else None)
 
-# A short compass rollout: 2.5 s is five steps, two full gait cycles.
-SIM_SETS = ["--set", "integrate.t_max=2.5", "--set", "output.n_save=300",
+# A short compass rollout: 2.5 s is five steps, two full gait cycles (2048
+# slots: the program of tests/test_rollout.py's sampled rollout).
+SIM_SETS = ["--set", "integrate.t_max=2.5", "--set", "output.n_save=2048",
             "--set", "output.save_dt=0.01"]
 # A 2 x 2 x 2 compass cell map around the gait, 2.5 s per cell.
 MAP_SETS = ["--set", "integrate.t_max=2.5",

@@ -45,8 +45,10 @@ def test_compass_config_walks_to_a_periodic_gait(compass_walk):
 
 
 def test_strategies_switch_in_order(compass_cfg):
-    opts = dataclasses.replace(compass_cfg.options, t_max=1.2, n_save=1200, save_dt=0.001,
-                               stop_when_periodic=False)
+    # 1.2 s (two and a half steps, too few for the periodicity test to end it)
+    # sampled every millisecond into 2048 slots: the program of the compass
+    # pictures' rollouts (tests/test_plots.py; the static options alike)
+    opts = dataclasses.replace(compass_cfg.options, t_max=1.2, n_save=2048, save_dt=0.001)
     res = jw.simulate(compass_cfg.model(), compass_cfg.initial_state(), opts)
     tr = res.trajectory
     n = int(tr.count)
