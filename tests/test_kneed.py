@@ -31,12 +31,22 @@ RECORDED = ["output.n_save=3001", "output.save_dt=0.001", "integrate.t_max=3.0",
             "periodicity.stop_when_periodic=false"]
 
 
+def looped(opts):
+    """`opts` with the Runge-Kutta stages in a loop (`stages = "loop"`), for this
+    file's one-walker rollouts: the same method to rounding
+    (tests/test_solvers.py), and on the kneed walker's recorded rollout half the
+    compilation (6.8 s against 15.2 s) and half the run (2.4 s against 5.2 s),
+    its samples 2.2e-16 apart (measured); the commands keep the stages written
+    out (their programs are the cell maps')."""
+    return dataclasses.replace(opts, stages="loop")
+
+
 @pytest.fixture(scope="module")
 def recorded():
     """configs/kneed.toml (the study's values) from its own initial state, its
     first 3 s sampled every millisecond: three footfalls (checked below)."""
     cfg = load_config("configs/kneed.toml", RECORDED)
-    r = jax.device_get(jw.simulate(cfg.model(), cfg.initial_state(), cfg.options))
+    r = jax.device_get(jw.simulate(cfg.model(), cfg.initial_state(), looped(cfg.options)))
     c = int(r.trajectory.count)
     tr = r.trajectory
     return cfg, r, np.asarray(tr.t[:c]), np.asarray(tr.y[:c]), np.asarray(tr.phase[:c]), \
@@ -66,7 +76,7 @@ def test_toggling_an_actuation_compiles_nothing(recorded):
                        ("k_h 0", ["params.k_h=0"])):
         cfg = load_config("configs/kneed.toml", RECORDED + sets)
         assert cfg.model().structure == cfg0.model().structure, name
-        opts = dataclasses.replace(cfg.options, t_max=0.3)
+        opts = looped(dataclasses.replace(cfg.options, t_max=0.3))
         r = jax.device_get(jw.simulate(cfg.model(), cfg.initial_state(), opts))
         runs[name] = np.asarray(r.y_end)
     assert compiled() == before
@@ -90,7 +100,7 @@ def test_a_switch_on_a_rejected_step_redoes_the_solver_first_stage(recorded):
     tight = load_config("configs/kneed.toml", [*RECORDED, "integrate.t_max=0.002",
                                                "integrate.rtol=1e-11",
                                                "integrate.atol=1e-11"])
-    r = jax.device_get(jw.simulate(tight.model(), tight.initial_state(), tight.options))
+    r = jax.device_get(jw.simulate(tight.model(), tight.initial_state(), looped(tight.options)))
     assert jw.REASON_NAMES[int(r.reason)] == "t_max", jw.REASON_NAMES[int(r.reason)]
     assert int(r.n_accepted) > 50 and int(r.n_rejected) >= 1  # measured 138 and 1
 
@@ -234,7 +244,7 @@ def test_locked_unpowered_kneed_walker_is_the_flatfoot_walker():
     # 6 * 0.1 rounds above 0.6).
     ends = {}
     for name, c in (("ff", ff), ("kn", kn)):
-        opts = dataclasses.replace(c.options, t_max=0.605, n_save=7, save_dt=0.1)
+        opts = looped(dataclasses.replace(c.options, t_max=0.605, n_save=7, save_dt=0.1))
         r = jax.device_get(jw.simulate(c.model(), c.initial_state(), opts))
         assert float(r.t_end) == pytest.approx(0.605, abs=1e-9), name  # no event ends it
         assert int(r.trajectory.count) == 7, name
