@@ -128,6 +128,40 @@ def _noisy_map(noise: float, c: float = 2.0):
                          _chord=bordered_pass(fg, 2, chord=True), _args=())
 
 
+def test_a_chord_pass_on_its_programs_noise_hands_back_to_newton():
+    # Two programs of one map (as P alone and P with its derivatives are): the
+    # chord pass's values wobble by 1e-9 where the Newton pass's do not. Chord
+    # passes from Newton's Jacobian reach that wobble and stop cutting the
+    # residual; that is not the map's noise (Newton's program has none), so the
+    # solve goes back to Newton's passes for good and converges to 1e-12
+    # (measured 2.7e-16), where a chord pass that ended the solve as stalled
+    # (its residual no longer halving below NOISE_MAX) gave no point, and
+    # chord passes taken up again after each Newton pass put the wobble back
+    # every other pass (2.4e-10 to the end). The passes: Newton's down to below
+    # CHORD_FROM, the chord method's, then Newton's.
+    from jaxwalk.internal import ParametricMap, bordered_pass, newton_correct
+
+    def fg(noise):
+        def f(z):
+            u0, u1, s = z
+            wobble = jax.lax.stop_gradient(noise * jnp.sin(1e9 * u0))
+            return jnp.stack([u0**2 - 2.0 - s + wobble, u1 - u0, u0, u1, s])
+        return f
+
+    pmap = ParametricMap(n=2, m=1, _pass=bordered_pass(fg(0.0), 2),
+                         _chord=bordered_pass(fg(1e-9), 2, chord=True), _args=())
+    seen = {}
+    sol = newton_correct(pmap, np.array([1.0, 1.2, 0.0]), None, 1e-12, 12, seen)
+    assert sol is not None and sol.residual < 1e-12
+    np.testing.assert_allclose(sol.z[:2], np.sqrt(2.0), rtol=1e-15)
+    # where Newton's program wobbles too (by 1e-8: the iterates no longer
+    # contract on it) the solve stalls on that noise, judged between two Newton
+    # passes: no point
+    noisy = ParametricMap(n=2, m=1, _pass=bordered_pass(fg(1e-8), 2),
+                          _chord=bordered_pass(fg(1e-8), 2, chord=True), _args=())
+    assert newton_correct(noisy, np.array([1.0, 1.2, 0.0]), None, 1e-12, 12, {}) is None
+
+
 def test_the_first_fixed_point_retries_at_the_maps_noise_floor():
     # continuation's first fixed point (the bordered corrector at w = 0): on a
     # map noisy at 1e-8 a tolerance of 1e-10 is out of reach; the residual stalls

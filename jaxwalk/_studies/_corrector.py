@@ -14,7 +14,7 @@ import numpy as np
 
 from .._config import ConfigError
 from .._physics._newton import NewtonCode
-from ._section import chord_next, map_tolerances
+from ._section import chord_next, judges_stall, map_tolerances
 from ._stepmap import no_fixed_point
 
 NOISE_MAX = 1e-3  # a residual floor above this is no fixed point at all
@@ -79,7 +79,8 @@ def newton_correct(pmap, zp, tangent, tol: float, newton_max: int, seen: dict,
     with the parameters s held at `zp`'s (the same compiled program). Returns
     the [`Correction`][] once the residual is below `tol`, or None (not finite,
     still above `tol` after `newton_max` updates, or stalled: no longer halving
-    below `NOISE_MAX`).
+    below `NOISE_MAX` between two Newton passes,
+    [`judges_stall`][jaxwalk._studies._section.judges_stall]).
 
     Near the solution the passes are chord passes (the map alone, the last
     Newton pass's Jacobians reused: [`chord_next`][jaxwalk._studies._section.chord_next]),
@@ -95,15 +96,18 @@ def newton_correct(pmap, zp, tangent, tol: float, newton_max: int, seen: dict,
     zp = np.asarray(zp, dtype=float)
     state = pmap.start(zp)
     evaluations = 0
-    chord = False
+    chord, previous, failed = False, None, False
     for _ in range(newton_max + 1):  # every pass stops the solve or counts an update
         before = np.asarray(state.residual)
-        state = pmap.newton_pass(state, zp, tangent, tol, newton_max, NOISE_MAX,
-                                 chord=chord)
+        stall = NOISE_MAX if judges_stall(chord, previous) else 0.0
+        state = pmap.newton_pass(state, zp, tangent, tol, newton_max, stall, chord=chord)
         evaluations += 1
+        previous = "chord" if chord else "newton"
         if not bool(state.running[0]):
             break
-        chord = chord_next(chord, state.residual, before)
+        following = chord_next(chord, state.residual, before, failed)
+        failed = failed or (chord and not following)  # a chord pass that did not cut
+        chord = following
     seen["evaluations"] = seen.get("evaluations", 0) + evaluations
     res = seen["residual"] = float(state.residual[0])
     seen["best"] = min(seen.get("best", math.inf), float(state.best[0]))

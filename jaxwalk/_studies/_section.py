@@ -285,19 +285,34 @@ CHORD_FROM = 1e-5
 CHORD_GAIN = 0.1
 
 
-def chord_next(chord: bool, residual, before) -> bool:
+def chord_next(chord: bool, residual, before, failed: bool = False) -> bool:
     """Whether the next pass of a Newton solve is a chord pass (P alone, the
     Jacobian of the last Newton pass reused): after a Newton pass, where every
     running row's `residual` (at the iterate its Jacobian was evaluated) is below
     `CHORD_FROM`; after a chord pass, where each cut its row's residual from
-    `before` by `CHORD_GAIN`. `residual`, `before`: the running rows' (none
-    running: False)."""
+    `before` by `CHORD_GAIN`; never once a chord pass of this solve has not
+    (`failed`): P alone is then on its own noise, which Newton's program need
+    not share (the two differ at the map's floor), so Newton's passes finish
+    the solve, and judge its stall ([`judges_stall`][]). `residual`, `before`:
+    the running rows' (none running: False)."""
     residual, before = np.asarray(residual), np.asarray(before)
-    if residual.size == 0:
+    if residual.size == 0 or failed:
         return False
     if chord:
         return bool(np.all(residual < CHORD_GAIN * before))
     return bool(np.all(residual < CHORD_FROM))
+
+
+def judges_stall(chord: bool, previous: str | None) -> bool:
+    """Whether a pass of a Newton solve may end a row as stalled on the map's
+    noise (its residual no longer halving): a Newton pass (`chord` False) whose
+    `previous` pass ("newton", "chord", or None for the first) was one too.
+    Stalling says the map's noise only between two values of one program: P
+    alone (a chord pass) and P with its derivatives (a Newton pass) are two
+    programs whose values differ at the map's floor, so a chord pass that does
+    not cut its residual hands back to Newton's ([`chord_next`][]) instead of
+    ending the row, and the Newton pass after it is judged from the next one."""
+    return not chord and previous != "chord"
 
 
 @dataclasses.dataclass(frozen=True)

@@ -34,6 +34,7 @@ from ._section import (
     PERIOD_UNKNOWN,
     chord_next,
     config_step_options,
+    judges_stall,
     left_footfalls,
     map_figures,
     map_footfalls,
@@ -48,13 +49,15 @@ DEFAULT_TOL = 1e-10  # Newton converged: |P(u) - u| below this (`refine.tol`)
 
 
 @cached_jit
-def _newton_pass(model, state: Newton, opts: RolloutOptions, tol, max_steps):
+def _newton_pass(model, state: Newton, opts: RolloutOptions, tol, max_steps, stall):
     """One pass of Newton's method
     ([`newton_pass`][jaxwalk._physics._newton.newton_pass]) on P(u) - u for every
     candidate row of `state`, P and dP/du from one forward-mode pass (the primal
     rides along); the state's aux is (dP/du, the map's (speed, length, period)
     from [`map_figures`][jaxwalk._studies._section.map_figures]) at the iterate
-    evaluated. Below `STALL` a residual that stops halving ends its row."""
+    evaluated. Below `stall` (traced: `STALL`, or 0 where the pass may not judge
+    it: [`judges_stall`][jaxwalk._studies._section.judges_stall]) a residual that
+    stops halving ends its row."""
     p, k = section_step(model, opts), map_footfalls(opts)
 
     def p_twice(u):
@@ -65,11 +68,11 @@ def _newton_pass(model, state: Newton, opts: RolloutOptions, tol, max_steps):
         jac, (pu, figures) = jax.jacfwd(p_twice, has_aux=True)(u)
         return pu - u, jac - jnp.eye(u.shape[0]), (jac, figures)
 
-    return newton_pass(linearize, state, tol=tol, max_steps=max_steps, stall=STALL)
+    return newton_pass(linearize, state, tol=tol, max_steps=max_steps, stall=stall)
 
 
 @cached_jit
-def _chord_pass(model, state: Newton, opts: RolloutOptions, tol, max_steps):
+def _chord_pass(model, state: Newton, opts: RolloutOptions, tol, max_steps, stall):
     """One pass of the chord method on P(u) - u for every candidate row of
     `state`: as [`_newton_pass`][], but P alone is evaluated (no derivatives) and
     the update solves with the dP/du kept in the state's aux by the Newton pass
@@ -82,7 +85,7 @@ def _chord_pass(model, state: Newton, opts: RolloutOptions, tol, max_steps):
         pu, res = p(u)
         return pu - u, jac - jnp.eye(u.shape[0]), (jac, map_figures(res, k))
 
-    return newton_pass(linearize, state, tol=tol, max_steps=max_steps, stall=STALL,
+    return newton_pass(linearize, state, tol=tol, max_steps=max_steps, stall=stall,
                        with_aux=True)
 
 
@@ -102,6 +105,11 @@ def _pass_args(opts: RolloutOptions, u0, tol: float, iterations: int):
     return state, opts.traced(), (jnp.asarray(tol, dtype=float), jnp.asarray(iterations))
 
 
+def _stall(judged: bool):
+    """The passes' traced `stall` argument: `STALL` where the pass judges it."""
+    return jnp.asarray(STALL if judged else 0.0, dtype=float)
+
+
 def prefetch_refine(model, opts: RolloutOptions, k: int) -> None:
     """Make the passes (Newton's and the chord method's) of a later [`refine`][]
     of `k` candidates on `model`
@@ -112,8 +120,8 @@ def prefetch_refine(model, opts: RolloutOptions, k: int) -> None:
     the caller walks to the gait that gives the candidates."""
     width = 2 * model.structure.n_q - 1
     state, topts, targs = _pass_args(opts, np.zeros((k, width)), DEFAULT_TOL, 1)
-    _newton_pass.prefetch(model, state, topts, *targs)
-    _chord_pass.prefetch(model, state, topts, *targs)
+    _newton_pass.prefetch(model, state, topts, *targs, _stall(True))
+    _chord_pass.prefetch(model, state, topts, *targs, _stall(False))
 
 
 NEWTON_ENDS = {  # how a Newton solve that did not converge ended, in words
@@ -242,7 +250,8 @@ def refine(model, opts: RolloutOptions, u0, *, iterations: int = 8,
     updates (>= 1), by the one Newton
     ([`newton_pass`][jaxwalk._physics._newton.newton_pass], its stop rule): a
     candidate stops where its residual is below `tol` (converged), has stopped
-    halving below 1e-9 (the map's own noise), is not finite (the map left its
+    halving below 1e-9 between two Newton passes (the map's own noise:
+    [`judges_stall`][jaxwalk._studies._section.judges_stall]), is not finite (the map left its
     domain: a fall) or has had its updates; the passes end when every candidate
     has stopped (at most `iterations` + 1), or with `until_first` when one
     candidate has converged (the others' last iterates are then their updates
@@ -283,13 +292,15 @@ def refine(model, opts: RolloutOptions, u0, *, iterations: int = 8,
                  "(the first pass compiles the step map and its derivatives) ...")
     t0 = time.perf_counter()
     chord = False  # this pass reuses the last Newton pass's Jacobian
+    failed = False  # a chord pass did not cut the residuals: Newton's from then on
     passes = []
     for _ in range(iterations + 1):  # every pass stops a row or counts its update
         ran = np.asarray(state.running)
         before = np.asarray(state.residual)
+        judged = judges_stall(chord, passes[-1] if passes else None)
         passes.append("chord" if chord else "newton")
         state = jax.device_get((_chord_pass if chord else _newton_pass)(
-            model, state, topts, *targs))
+            model, state, topts, *targs, _stall(judged)))
         norms.append(state.residual)
         evals += ran
         finite = np.all(np.isfinite(state.y), axis=1)
@@ -302,8 +313,10 @@ def refine(model, opts: RolloutOptions, u0, *, iterations: int = 8,
                      f"{int(ran[:k].sum())} candidate(s) "
                      f"({time.perf_counter() - t0:.1f} s)")
         going = np.asarray(state.running)[:k]
-        chord = chord_next(chord, np.asarray(state.residual)[:k][going],
-                           before[:k][going])
+        following = chord_next(chord, np.asarray(state.residual)[:k][going],
+                               before[:k][going], failed)
+        failed = failed or (chord and not following)  # a chord pass that did not cut
+        chord = following
         if not np.any(state.running[:k]) or (
                 until_first and np.any(np.asarray(state.code)[:k] == NewtonCode.CONVERGED)):
             break
