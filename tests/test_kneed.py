@@ -41,6 +41,12 @@ def looped(opts):
     return dataclasses.replace(opts, stages="loop")
 
 
+def looped_config(cfg):
+    """`cfg` whose rollouts take the stages in a loop (`looped`): the reports'
+    (one walker, as above)."""
+    return dataclasses.replace(cfg, options=looped(cfg.options))
+
+
 @pytest.fixture(scope="module")
 def recorded():
     """configs/kneed.toml (the study's values) from its own initial state, its
@@ -156,7 +162,7 @@ def walking_report():
     """The report of one step of the walking gait, from the config's initial state
     (a left footfall on the gait: no walk into it first; `jaxwalk report`'s own
     path is smoke-tested on the compass walker)."""
-    cfg = load_config(WALK)
+    cfg = looped_config(load_config(WALK))
     return jw.step_report(cfg, cfg.initial_state(), 0, period_hint=0.794)
 
 
@@ -191,7 +197,7 @@ def test_powered_energy_balance_closes_through_a_ramped_release():
     # config's tolerances (-3.2e-4 released at once); with the powers taken at
     # the gates' values instead of the ramp's, 5.9e-3. Bound as the released-at-
     # once test's.
-    cfg = load_config(WALK, ["params.knee_release_time=0.01"])
+    cfg = looped_config(load_config(WALK, ["params.knee_release_time=0.01"]))
     r = jw.step_report(cfg, cfg.initial_state(), 0, period_hint=0.794)
     assert abs(r["balance"]["relative_residual"]) < 5e-4, r["balance"]
 

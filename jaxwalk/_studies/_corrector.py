@@ -14,7 +14,7 @@ import numpy as np
 
 from .._config import ConfigError
 from .._physics._newton import NewtonCode
-from ._section import chord_next, judges_stall, map_tolerances
+from ._section import PassKinds, map_tolerances
 from ._stepmap import no_fixed_point
 
 NOISE_MAX = 1e-3  # a residual floor above this is no fixed point at all
@@ -96,18 +96,15 @@ def newton_correct(pmap, zp, tangent, tol: float, newton_max: int, seen: dict,
     zp = np.asarray(zp, dtype=float)
     state = pmap.start(zp)
     evaluations = 0
-    chord, previous, failed = False, None, False
+    kinds = PassKinds()
     for _ in range(newton_max + 1):  # every pass stops the solve or counts an update
         before = np.asarray(state.residual)
-        stall = NOISE_MAX if judges_stall(chord, previous) else 0.0
-        state = pmap.newton_pass(state, zp, tangent, tol, newton_max, stall, chord=chord)
+        state = pmap.newton_pass(state, zp, tangent, tol, newton_max,
+                                 NOISE_MAX if kinds.judged else 0.0, chord=kinds.chord)
         evaluations += 1
-        previous = "chord" if chord else "newton"
+        kinds.ran(state.residual, before)
         if not bool(state.running[0]):
             break
-        following = chord_next(chord, state.residual, before, failed)
-        failed = failed or (chord and not following)  # a chord pass that did not cut
-        chord = following
     seen["evaluations"] = seen.get("evaluations", 0) + evaluations
     res = seen["residual"] = float(state.residual[0])
     seen["best"] = min(seen.get("best", math.inf), float(state.best[0]))

@@ -315,6 +315,33 @@ def judges_stall(chord: bool, previous: str | None) -> bool:
     return not chord and previous != "chord"
 
 
+@dataclasses.dataclass
+class PassKinds:
+    """The kinds of one Newton solve's passes, pass by pass (refine's and the
+    corrector's one rule): `chord`, whether the next pass is a chord pass
+    ([`chord_next`][]); `judged`, whether it may end a row as stalled
+    ([`judges_stall`][]); `kinds`, the passes run ("newton" | "chord");
+    `failed`, whether a chord pass did not cut its residuals (Newton's passes
+    from then on)."""
+
+    chord: bool = False
+    failed: bool = False
+    kinds: list = dataclasses.field(default_factory=list)
+
+    @property
+    def judged(self) -> bool:
+        """Whether the next pass may end a row as stalled on the map's noise."""
+        return judges_stall(self.chord, self.kinds[-1] if self.kinds else None)
+
+    def ran(self, residual, before) -> None:
+        """The next pass has run: `residual`, `before` its running rows'
+        residuals after and before it (as [`chord_next`][] reads them)."""
+        self.kinds.append("chord" if self.chord else "newton")
+        following = chord_next(self.chord, residual, before, self.failed)
+        self.failed = self.failed or (self.chord and not following)
+        self.chord = following
+
+
 @dataclasses.dataclass(frozen=True)
 class ParametricMap:
     """The step map with parameters of [`parametric_map`][], ready for Newton's

@@ -32,9 +32,8 @@ from ._floquet import floquet_multipliers, multiplier_pairs, unstable_count
 from ._record import Record
 from ._section import (
     PERIOD_UNKNOWN,
-    chord_next,
+    PassKinds,
     config_step_options,
-    judges_stall,
     left_footfalls,
     map_figures,
     map_footfalls,
@@ -291,16 +290,13 @@ def refine(model, opts: RolloutOptions, u0, *, iterations: int = 8,
         progress(f"Newton on {k} candidate(s), at most {iterations} updates "
                  "(the first pass compiles the step map and its derivatives) ...")
     t0 = time.perf_counter()
-    chord = False  # this pass reuses the last Newton pass's Jacobian
-    failed = False  # a chord pass did not cut the residuals: Newton's from then on
-    passes = []
+    kinds = PassKinds()  # which pass next: Newton's, or the chord method's
     for _ in range(iterations + 1):  # every pass stops a row or counts its update
         ran = np.asarray(state.running)
         before = np.asarray(state.residual)
-        judged = judges_stall(chord, passes[-1] if passes else None)
-        passes.append("chord" if chord else "newton")
+        chord = kinds.chord
         state = jax.device_get((_chord_pass if chord else _newton_pass)(
-            model, state, topts, *targs, _stall(judged)))
+            model, state, topts, *targs, _stall(kinds.judged)))
         norms.append(state.residual)
         evals += ran
         finite = np.all(np.isfinite(state.y), axis=1)
@@ -313,10 +309,7 @@ def refine(model, opts: RolloutOptions, u0, *, iterations: int = 8,
                      f"{int(ran[:k].sum())} candidate(s) "
                      f"({time.perf_counter() - t0:.1f} s)")
         going = np.asarray(state.running)[:k]
-        following = chord_next(chord, np.asarray(state.residual)[:k][going],
-                               before[:k][going], failed)
-        failed = failed or (chord and not following)  # a chord pass that did not cut
-        chord = following
+        kinds.ran(np.asarray(state.residual)[:k][going], before[:k][going])
         if not np.any(state.running[:k]) or (
                 until_first and np.any(np.asarray(state.code)[:k] == NewtonCode.CONVERGED)):
             break
@@ -330,7 +323,7 @@ def refine(model, opts: RolloutOptions, u0, *, iterations: int = 8,
     stable = converged & np.array([unstable_count(m) == 0 for m in np.abs(mult)])
     return NewtonResult(u=last_finite[:k], residual=residual, final=final, code=code,
                         jacobian=jac, figures=figures, multipliers=mult, stable=stable,
-                        converged=converged, tol=float(tol), passes=passes)
+                        converged=converged, tol=float(tol), passes=kinds.kinds)
 
 
 def refine_tol(cfg) -> float:
