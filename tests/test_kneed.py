@@ -36,8 +36,9 @@ def looped(opts):
     file's one-walker rollouts: the same method to rounding
     (tests/test_solvers.py), and on the kneed walker's recorded rollout half the
     compilation (6.8 s against 15.2 s) and half the run (2.4 s against 5.2 s),
-    its samples 2.2e-16 apart (measured); the commands keep the stages written
-    out (their programs are the cell maps')."""
+    its samples 2.2e-16 apart (measured). The commands' rollouts keep the
+    stages written out (benchmarks/README.md: "One walker's rollouts with the
+    stages in a loop")."""
     return dataclasses.replace(opts, stages="loop")
 
 
