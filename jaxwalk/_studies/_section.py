@@ -277,7 +277,8 @@ def left_footfall(model, walk) -> np.ndarray:
 # as much as a new one on the next updates, whose residuals the map's own noise
 # floors (1e-13 to 1e-10 at the [refine] tolerances), and what is read from it
 # (multipliers, tangents, gradients) is the solution's to that distance. A chord
-# pass that does not cut every residual by CHORD_GAIN hands back to Newton's.
+# pass that does not cut every residual by CHORD_GAIN hands back to Newton's for
+# the rest of the solve (chord_next's `failed`).
 # Starting it further from the solution (1e-6) left the kneed walking gait's
 # first chord pass on the map's noise: P alone and P with its derivatives are
 # two programs whose values differ at the floor (about 1e-10 there).

@@ -258,7 +258,7 @@ def refine(model, opts: RolloutOptions, u0, *, iterations: int = 8,
     pass more). Once every running candidate's Jacobian was evaluated close to
     the fixed point, the passes are the chord method's (P alone, without its
     derivatives, the update from that Jacobian) for as long as each cuts every
-    residual enough, Newton's again where one does not
+    residual enough, and Newton's for the rest of the solve once one does not
     ([`chord_next`][jaxwalk._studies._section.chord_next]: the rule).
     Each pass is one compiled program
     called from here (progress between passes); it serves any number of
